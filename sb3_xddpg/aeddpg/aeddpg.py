@@ -1,0 +1,239 @@
+from collections.abc import Sequence
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3 import DDPG
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.td3.policies import TD3Policy
+
+from sb3_xddpg.common.buffers import SplitReplayBuffer, check_memory_settings
+from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
+from sb3_xddpg.ga.ga import check_box_action_space
+
+SelfAEDDPG = TypeVar("SelfAEDDPG", bound="AEDDPG")
+
+# Keys of the SplitReplayBuffer that AE-DDPG / X-DDPG set from their own constructor arguments.
+MEMORY_ARGUMENTS = (
+    "genetic_buffer_size",
+    "genetic_fraction",
+    "episodic_buffer_size",
+    "episodic_fraction",
+    "episodic_return_quantile",
+)
+
+
+class AEDDPG(DDPG):
+    """
+    AE-DDPG-style distributed exploration on top of SB3's DDPG (Zhang et al., 2019).
+
+    Every environment of the VecEnv is an explorer acting with the current actor plus its own action noise:
+    explorer ``i`` gets an independent copy of ``action_noise`` multiplied by ``explorer_noise_scales[i]``
+    (default: a :class:`~sb3_xddpg.common.noise.RandomWalkActionNoise` and scales spread geometrically from 0.5
+    to 2). Use ``make_vec_env(env_id, n_envs=N, vec_env_cls=SubprocVecEnv)`` to run explorers in parallel.
+    The replay buffer is a :class:`~sb3_xddpg.SplitReplayBuffer`: besides the explorer memory, an episodic
+    memory keeps whole explorer episodes with a high return (at least the ``episodic_return_quantile``
+    quantile of the recent ones), and a fraction ``episodic_fraction`` (AE-DDPG's rho) of each batch comes
+    from it.
+
+    All other parameters are DDPG's, with its defaults.
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: learning rate for adam optimizer, constant or a function of the remaining progress
+    :param buffer_size: size of the explorer memory
+    :param learning_starts: how many steps of the model to collect transitions for before learning starts
+    :param batch_size: Minibatch size for each gradient update
+    :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
+    :param gamma: the discount factor
+    :param train_freq: Update the model every ``train_freq`` steps (int or tuple ``(n, "step")``)
+    :param gradient_steps: How many gradient steps to do after each rollout (-1: as many as env steps)
+    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
+    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
+        0.5 to 2 (1 for a single explorer)
+    :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
+    :param episodic_fraction: Fraction of each batch from the episodic memory (rho), in [0, 1]
+    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
+        episodic memory, in [0, 1]
+    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
+    :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (the memory settings above are
+        constructor arguments and may not be given here)
+    :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
+    :param n_steps: Must be 1 (SplitReplayBuffer stores single-step transitions)
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    replay_buffer: SplitReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[TD3Policy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        explorer_noise_scales: Sequence[float] | None = None,
+        episodic_buffer_size: int = 100_000,
+        episodic_fraction: float = 0.1,
+        episodic_return_quantile: float = 0.8,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        self._check_memory_arguments(
+            episodic_buffer_size,
+            episodic_fraction,
+            episodic_return_quantile,
+            replay_buffer_class,
+            replay_buffer_kwargs,
+            n_steps,
+        )
+        env = check_box_action_space(env, verbose)
+        super().__init__(
+            policy=policy,
+            env=env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class or SplitReplayBuffer,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        if explorer_noise_scales is not None:
+            explorer_noise_scales = [float(s) for s in explorer_noise_scales]
+            if len(explorer_noise_scales) != self.n_envs or min(explorer_noise_scales) < 0:
+                raise ValueError(
+                    f"explorer_noise_scales must hold one scale >= 0 per explorer ({self.n_envs}), got {explorer_noise_scales}"
+                )
+        self.explorer_noise_scales = explorer_noise_scales
+        self.episodic_buffer_size = episodic_buffer_size
+        self.episodic_fraction = episodic_fraction
+        self.episodic_return_quantile = episodic_return_quantile
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _check_memory_arguments(
+        episodic_buffer_size: int,
+        episodic_fraction: float,
+        episodic_return_quantile: float,
+        replay_buffer_class: type[ReplayBuffer] | None,
+        replay_buffer_kwargs: dict[str, Any] | None,
+        n_steps: int,
+    ) -> None:
+        check_memory_settings(0, 0.0, episodic_buffer_size, episodic_fraction)
+        if not 0.0 <= episodic_return_quantile <= 1.0:
+            raise ValueError(f"episodic_return_quantile must be in [0, 1], got {episodic_return_quantile}")
+        if replay_buffer_class is not None and not issubclass(replay_buffer_class, SplitReplayBuffer):
+            raise ValueError(
+                f"replay_buffer_class must be SplitReplayBuffer or a subclass, got {replay_buffer_class.__name__}"
+            )
+        duplicated = sorted(set(replay_buffer_kwargs or {}) & set(MEMORY_ARGUMENTS))
+        if duplicated:
+            raise ValueError(
+                f"{duplicated} are constructor arguments of the algorithm; pass them there, not in replay_buffer_kwargs"
+            )
+        if n_steps != 1:
+            raise ValueError(f"n_steps must be 1 (SplitReplayBuffer stores one-step transitions), got {n_steps}")
+
+    def _memory_kwargs(self) -> dict[str, Any]:
+        """:return: The SplitReplayBuffer arguments that come from the constructor."""
+        return dict(
+            genetic_buffer_size=0,
+            genetic_fraction=0.0,
+            episodic_buffer_size=self.episodic_buffer_size,
+            episodic_fraction=self.episodic_fraction,
+            episodic_return_quantile=self.episodic_return_quantile,
+        )
+
+    def _setup_model(self) -> None:
+        self.replay_buffer_kwargs.update(self._memory_kwargs())
+        super()._setup_model()
+
+    def _explorer_noise(self) -> ExplorerActionNoise:
+        """:return: ``action_noise`` turned into one scaled copy per explorer (kept if it already is one)."""
+        n_explorers = self.env.num_envs  # type: ignore[union-attr]
+        noise = self.action_noise
+        if isinstance(noise, ExplorerActionNoise):
+            if noise.n_envs == n_explorers:
+                return noise
+            noise = noise.base_noise.base_noise  # the env changed: rebuild from the base noise
+        if noise is None:
+            action_dim = int(np.prod(self.action_space.shape))
+            noise = RandomWalkActionNoise(np.zeros(action_dim), 0.02 * np.ones(action_dim), bound=0.3)
+        scales = self.explorer_noise_scales
+        if scales is None or len(scales) != n_explorers:
+            scales = default_explorer_noise_scales(n_explorers)
+        return ExplorerActionNoise(noise, scales)
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        assert self.env is not None, "You must set the environment before calling learn()"
+        self.action_noise = self._explorer_noise()
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    def _record_memory_sizes(self) -> None:
+        for name, size in self.replay_buffer.memory_sizes().items():
+            self.logger.record(f"memory/{name}_size", size)
+
+    def dump_logs(self) -> None:
+        self._record_memory_sizes()
+        super().dump_logs()
+
+    def learn(
+        self: SelfAEDDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "AEDDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAEDDPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

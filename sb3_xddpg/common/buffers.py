@@ -1,0 +1,281 @@
+"""Replay buffer made of several memories: explorers', episodic (AE-DDPG) and genetic (X-DDPG)."""
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.utils import get_device
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_xddpg.common.evaluation import Transitions
+
+MEMORY_NAMES = ("explorer", "episodic", "genetic")
+
+
+def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
+    """
+    Write many transitions into a single-env :class:`ReplayBuffer` at once (circular, oldest overwritten).
+
+    :param buffer: A replay buffer with ``n_envs == 1``
+    :param transitions: Rows to append; if there are more than the buffer holds, only the newest are kept
+    """
+    assert buffer.n_envs == 1, "extend_buffer writes into single-env buffers"
+    n = len(transitions)
+    start = max(0, n - buffer.buffer_size)
+    n -= start
+    if n == 0:
+        return
+    rows = (buffer.pos + np.arange(n)) % buffer.buffer_size
+    buffer.observations[rows, 0] = transitions.observations[start:]
+    buffer.next_observations[rows, 0] = transitions.next_observations[start:]
+    buffer.actions[rows, 0] = transitions.actions[start:].reshape(n, buffer.action_dim)
+    buffer.rewards[rows, 0] = transitions.rewards[start:]
+    buffer.dones[rows, 0] = transitions.dones[start:]
+    if buffer.handle_timeout_termination:
+        buffer.timeouts[rows, 0] = transitions.timeouts[start:]
+    end = buffer.pos + n
+    buffer.full = buffer.full or end >= buffer.buffer_size
+    buffer.pos = end % buffer.buffer_size
+
+
+def _largest_remainder(total: int, weights: np.ndarray) -> np.ndarray:
+    """Integer counts summing to ``total``, proportional to ``weights`` (which sum to a positive number)."""
+    exact = total * weights / weights.sum()
+    counts = np.floor(exact).astype(int)
+    remainder = total - counts.sum()
+    # Hand the leftover units to the largest fractional parts (ties: first memory first).
+    order = np.argsort(-(exact - counts), kind="stable")
+    counts[order[:remainder]] += 1
+    return counts
+
+
+class SplitReplayBuffer(ReplayBuffer):
+    """
+    A replay buffer made of up to three memories, each batch drawn from them in fixed proportions.
+
+    - the **explorer** memory: this buffer's own storage, filled by ``add`` (what SB3's ``collect_rollouts``
+      stores, one row per step of the ``n_envs`` explorers);
+    - the **episodic** memory (AE-DDPG): whole explorer episodes whose return is at least the
+      ``episodic_return_quantile`` quantile of the previous ``episodic_window`` explorer episodes' returns (the
+      first episode is always kept);
+    - the **genetic** memory (X-DDPG): transitions of the GA's evaluation rollouts, added with
+      :meth:`add_genetic`.
+
+    A batch of ``batch_size`` takes ``round(genetic_fraction * batch_size)`` rows from the genetic memory,
+    ``round(episodic_fraction * batch_size)`` from the episodic one and the rest from the explorer memory
+    (largest-remainder rounding, so the counts always add up). The share of an empty memory goes to the
+    non-empty ones in proportion to their fractions. Within a memory rows are drawn uniformly, as in
+    :class:`ReplayBuffer`. Usable as ``replay_buffer_class`` of any SB3 off-policy algorithm.
+
+    :param buffer_size: Capacity of the explorer memory (transitions)
+    :param observation_space: Observation space
+    :param action_space: Action space
+    :param device: PyTorch device of the sampled tensors
+    :param n_envs: Number of explorers (parallel environments)
+    :param optimize_memory_usage: Not supported (must be False)
+    :param handle_timeout_termination: Treat time-limit truncation as non-terminal (SB3's default)
+    :param genetic_buffer_size: Capacity of the genetic memory; None means ``buffer_size``; 0 disables it
+    :param genetic_fraction: Fraction of each batch drawn from the genetic memory, in [0, 1]
+    :param episodic_buffer_size: Capacity of the episodic memory; 0 disables it
+    :param episodic_fraction: Fraction of each batch drawn from the episodic memory (AE-DDPG's rho), in [0, 1]
+    :param episodic_return_quantile: Quantile of recent episode returns an episode must reach to be kept, in [0, 1]
+    :param episodic_window: Number of recent explorer episodes the quantile is computed over (>= 1)
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        genetic_buffer_size: int | None = None,
+        genetic_fraction: float = 0.5,
+        episodic_buffer_size: int = 0,
+        episodic_fraction: float = 0.0,
+        episodic_return_quantile: float = 0.8,
+        episodic_window: int = 100,
+    ) -> None:
+        if genetic_buffer_size is None:
+            genetic_buffer_size = buffer_size
+        check_memory_settings(genetic_buffer_size, genetic_fraction, episodic_buffer_size, episodic_fraction)
+        if not 0.0 <= episodic_return_quantile <= 1.0:
+            raise ValueError(f"episodic_return_quantile must be in [0, 1], got {episodic_return_quantile}")
+        if episodic_window < 1:
+            raise ValueError(f"episodic_window must be >= 1, got {episodic_window}")
+        if optimize_memory_usage:
+            raise ValueError("SplitReplayBuffer does not support optimize_memory_usage=True")
+        self.genetic: ReplayBuffer | None = None
+        self.episodic: ReplayBuffer | None = None
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+
+        def memory(size: int) -> ReplayBuffer | None:
+            if size == 0:
+                return None
+            return ReplayBuffer(
+                size,
+                observation_space,
+                action_space,
+                device=self.device,
+                handle_timeout_termination=handle_timeout_termination,
+            )
+
+        self.genetic = memory(genetic_buffer_size)
+        self.episodic = memory(episodic_buffer_size)
+        self.genetic_fraction = genetic_fraction
+        self.episodic_fraction = episodic_fraction
+        self.episodic_return_quantile = episodic_return_quantile
+        self.recent_episode_returns: deque[float] = deque(maxlen=episodic_window)
+        # Transitions of each explorer's current episode, until it ends and is kept or dropped.
+        self._open_episodes: list[list[tuple]] = [[] for _ in range(n_envs)]
+
+    @property
+    def device(self) -> th.device:
+        return self._device
+
+    @device.setter
+    def device(self, device: th.device | str) -> None:
+        # load_replay_buffer() moves the buffer by assigning .device: the inner memories must follow.
+        self._device = get_device(device)
+        for inner in (getattr(self, "genetic", None), getattr(self, "episodic", None)):
+            if inner is not None:
+                inner.device = self._device
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Add one step of every explorer to the explorer memory (and track episodes for the episodic one)."""
+        super().add(obs, next_obs, action, reward, done, infos)
+        if self.episodic is None:
+            return
+        action = action.reshape((self.n_envs, self.action_dim))
+        for i in range(self.n_envs):
+            timeout = float(infos[i].get("TimeLimit.truncated", False))
+            step = (np.array(obs[i]), np.array(next_obs[i]), np.array(action[i]), float(reward[i]), float(done[i]), timeout)
+            self._open_episodes[i].append(step)
+            if done[i]:
+                self._close_episode(i)
+
+    def _close_episode(self, env_index: int) -> None:
+        assert self.episodic is not None
+        steps = self._open_episodes[env_index]
+        self._open_episodes[env_index] = []
+        episode_return = float(sum(step[3] for step in steps))
+        history = self.recent_episode_returns
+        keep = len(history) == 0 or episode_return >= np.quantile(np.asarray(history), self.episodic_return_quantile)
+        history.append(episode_return)
+        if keep:
+            columns = list(zip(*steps, strict=True))
+            extend_buffer(
+                self.episodic,
+                Transitions(
+                    *(np.asarray(column, dtype=np.float32) for column in columns),
+                    individuals=np.zeros(len(steps), dtype=np.int64),
+                ),
+            )
+
+    def add_genetic(self, transitions: Transitions) -> None:
+        """
+        Add evaluation transitions of the GA to the genetic memory.
+
+        :param transitions: Rows to add (unnormalized observations, actions in [-1, 1])
+        """
+        if self.genetic is None:
+            raise ValueError("This SplitReplayBuffer has no genetic memory (genetic_buffer_size=0)")
+        extend_buffer(self.genetic, transitions)
+
+    def memory_sizes(self) -> dict[str, int]:
+        """:return: Number of transitions in each memory."""
+        return {
+            "explorer": self.size() * self.n_envs,
+            "episodic": self.episodic.size() if self.episodic is not None else 0,
+            "genetic": self.genetic.size() if self.genetic is not None else 0,
+        }
+
+    def batch_composition(self, batch_size: int) -> dict[str, int]:
+        """
+        :param batch_size: Size of the batch
+        :return: How many rows of a batch come from each memory
+        """
+        sizes = self.memory_sizes()
+        weights = np.array(
+            [1.0 - self.genetic_fraction - self.episodic_fraction, self.episodic_fraction, self.genetic_fraction]
+        )
+        weights = np.maximum(weights, 0.0) * np.array([sizes[name] > 0 for name in MEMORY_NAMES])
+        if weights.sum() == 0:
+            # Every memory with a share is empty: draw from whichever holds data.
+            weights = np.array([sizes[name] > 0 for name in MEMORY_NAMES], dtype=float)
+        if weights.sum() == 0:
+            raise ValueError("Cannot sample from an empty SplitReplayBuffer")
+        return dict(zip(MEMORY_NAMES, _largest_remainder(batch_size, weights).tolist(), strict=True))
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        """
+        Sample a batch made of the memories in the configured proportions (see the class docstring).
+
+        :param batch_size: Number of transitions
+        :param env: VecNormalize to normalize observations and rewards with, as in :class:`ReplayBuffer`
+        :return: The batch, explorer rows first, then episodic, then genetic
+        """
+        counts = self.batch_composition(batch_size)
+        memories = {"explorer": None, "episodic": self.episodic, "genetic": self.genetic}
+        parts = []
+        for name, count in counts.items():
+            if count == 0:
+                continue
+            inner = memories[name]
+            parts.append(super().sample(count, env=env) if inner is None else inner.sample(count, env=env))
+        if len(parts) == 1:
+            return parts[0]
+        return ReplayBufferSamples(
+            observations=th.cat([p.observations for p in parts]),
+            actions=th.cat([p.actions for p in parts]),
+            next_observations=th.cat([p.next_observations for p in parts]),
+            dones=th.cat([p.dones for p in parts]),
+            rewards=th.cat([p.rewards for p in parts]),
+        )
+
+
+def check_memory_settings(
+    genetic_buffer_size: int, genetic_fraction: float, episodic_buffer_size: int, episodic_fraction: float
+) -> None:
+    """
+    Validate the memory sizes and batch fractions of a :class:`SplitReplayBuffer`.
+
+    :raises ValueError: naming the offending parameter and the allowed range
+    """
+    for name, value in (("genetic_fraction", genetic_fraction), ("episodic_fraction", episodic_fraction)):
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"{name} must be in [0, 1], got {value}")
+    if genetic_fraction + episodic_fraction > 1.0:
+        raise ValueError(
+            f"genetic_fraction + episodic_fraction must be <= 1 (the rest of each batch comes from the explorers), "
+            f"got {genetic_fraction} + {episodic_fraction}"
+        )
+    for name, value in (("genetic_buffer_size", genetic_buffer_size), ("episodic_buffer_size", episodic_buffer_size)):
+        if value < 0:
+            raise ValueError(f"{name} must be >= 0, got {value}")
+    if genetic_buffer_size == 0 and genetic_fraction > 0:
+        raise ValueError("genetic_fraction must be 0 when genetic_buffer_size is 0 (there is no genetic memory)")
+    if episodic_buffer_size == 0 and episodic_fraction > 0:
+        raise ValueError("episodic_fraction must be 0 when episodic_buffer_size is 0 (there is no episodic memory)")

@@ -1,0 +1,295 @@
+"""
+The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG`: population state on the
+algorithm (so SB3's save / load handle it), one generation at a time, the champion, and their logging.
+"""
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.td3.policies import Actor
+
+from sb3_xddpg.common.evaluation import (
+    InProcessEvaluator,
+    ObservationNormalizer,
+    PopulationEvaluator,
+    PopulationRollout,
+    population_env_factory,
+)
+from sb3_xddpg.common.genetic import rank_fitness, reproduce
+from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
+
+# Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
+POPULATION_VARIABLES = ["population", "population_fitness", "champion_params", "champion_fitness"]
+
+
+@dataclass
+class GenerationResult:
+    """
+    What happened in one generation.
+
+    :param generation: Index of the generation (0 for the first)
+    :param population: The evaluated population, ``(population_size, n_params)``, before reproduction
+    :param fitness: Scalar fitness of each evaluated individual (mean return; may hold NaN)
+    :param rollout: The evaluation: episode returns, lengths, transitions, time
+    :param injected_index: Row of the injected DDPG actor in ``population``, or None
+    :param elites: Rows of ``population`` kept unchanged in the next generation
+    :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
+    """
+
+    generation: int
+    population: th.Tensor
+    fitness: np.ndarray
+    rollout: PopulationRollout
+    injected_index: int | None
+    elites: th.Tensor
+    parents: th.Tensor
+
+    @property
+    def ranking_fitness(self) -> th.Tensor:
+        return rank_fitness(th.as_tensor(self.fitness))
+
+    @property
+    def injected_rank(self) -> int | None:
+        """1 for the fittest individual of the generation, ``population_size`` for the weakest."""
+        if self.injected_index is None:
+            return None
+        ranking = self.ranking_fitness
+        return int((ranking > ranking[self.injected_index]).sum()) + 1
+
+    @property
+    def injected_survived(self) -> bool | None:
+        """Whether the injected actor is an elite, i.e. enters the next generation unchanged."""
+        if self.injected_index is None:
+            return None
+        return bool((self.elites == self.injected_index).any())
+
+    @property
+    def injected_parent_count(self) -> int | None:
+        """How many times the injected actor was selected as a parent of an offspring."""
+        if self.injected_index is None:
+            return None
+        return int((self.parents == self.injected_index).sum())
+
+
+def check_evolution_args(
+    population_size: int,
+    n_eval_episodes: int,
+    elite_fraction: float,
+    tournament_size: int,
+    crossover_prob: float,
+    mutation_sigma: float,
+    mutation_rate: float,
+) -> None:
+    """
+    Validate the GA's hyperparameters.
+
+    :raises ValueError: naming the offending parameter and the allowed range
+    """
+    if population_size < 2:
+        raise ValueError(f"population_size must be >= 2, got {population_size}")
+    if n_eval_episodes < 1:
+        raise ValueError(f"n_eval_episodes must be >= 1, got {n_eval_episodes}")
+    if not 0.0 <= elite_fraction < 1.0:
+        raise ValueError(f"elite_fraction must be in [0, 1), got {elite_fraction}")
+    n_elites = round(elite_fraction * population_size)
+    if n_elites >= population_size:
+        raise ValueError(
+            f"elite_fraction={elite_fraction} keeps round({elite_fraction} * {population_size}) = {n_elites} elites "
+            f"out of population_size={population_size}, leaving no offspring: it must keep fewer than population_size"
+        )
+    if not 1 <= tournament_size <= population_size:
+        raise ValueError(f"tournament_size must be in [1, population_size={population_size}], got {tournament_size}")
+    if not 0.0 <= crossover_prob <= 1.0:
+        raise ValueError(f"crossover_prob must be in [0, 1], got {crossover_prob}")
+    if not mutation_sigma >= 0.0:
+        raise ValueError(f"mutation_sigma must be >= 0, got {mutation_sigma}")
+    if not 0.0 <= mutation_rate <= 1.0:
+        raise ValueError(f"mutation_rate must be in [0, 1], got {mutation_rate}")
+
+
+def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
+    """:return: The ProgressBarCallback inside ``callback`` (a CallbackList tree), if any."""
+    if isinstance(callback, ProgressBarCallback):
+        return callback
+    if isinstance(callback, CallbackList):
+        for child in callback.callbacks:
+            found = find_progress_bar(child)
+            if found is not None:
+                return found
+    return None
+
+
+class EvolutionMixin:
+    """
+    Population state and the generation loop; mixed into an SB3 algorithm that defines the hyperparameters
+    ``population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma,
+    mutation_rate, population_env`` and a ``policy`` with ``make_actor()``.
+
+    State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
+    ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
+    offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_generation``,
+    ``generation``, ``eval_timesteps`` and ``ga_rng`` (the generator all genetic randomness comes from).
+    """
+
+    population_size: int
+    n_eval_episodes: int
+    elite_fraction: float
+    tournament_size: int
+    crossover_prob: float
+    mutation_sigma: float
+    mutation_rate: float
+    population_env: Any
+    population: th.Tensor
+    population_fitness: th.Tensor
+    champion_params: th.Tensor
+    champion_fitness: th.Tensor
+    champion_generation: int
+    generation: int
+    eval_timesteps: int
+    ga_rng: np.random.Generator | None
+    _population_evaluator: PopulationEvaluator | None
+    _progress_bar: ProgressBarCallback | None
+
+    def _new_actor(self) -> Actor:
+        """:return: A new actor of the architecture every individual has (both SB3's TD3Policy and GAPolicy make one)."""
+        return self.policy.make_actor()  # type: ignore[attr-defined]
+
+    @property
+    def n_elites(self) -> int:
+        return round(self.elite_fraction * self.population_size)
+
+    def _setup_population(self) -> None:
+        """Create the population state; ``load`` overwrites the tensors afterwards with the saved ones."""
+        template = self._new_actor()
+        self.population = initial_population(template, self.population_size)
+        self.population_fitness = th.full((self.population_size,), th.nan)
+        self.champion_params = self.population[0].clone()
+        self.champion_fitness = th.tensor(-th.inf)
+        self.champion_generation = getattr(self, "champion_generation", -1)
+        self.generation = getattr(self, "generation", 0)
+        self.eval_timesteps = getattr(self, "eval_timesteps", 0)
+        # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
+        if getattr(self, "ga_rng", None) is None:
+            self.ga_rng = np.random.default_rng(self.seed)  # type: ignore[attr-defined]
+        self._population_evaluator = None
+        self._progress_bar = None
+        self._block_ids = StackedActor(template).block_ids()
+
+    def _excluded_population_params(self) -> list[str]:
+        return ["_population_evaluator", "_progress_bar", "_block_ids", "last_generation"]
+
+    @property
+    def population_evaluator(self) -> PopulationEvaluator:
+        """The evaluator of the population, built on first use from ``population_env``."""
+        if self._population_evaluator is None:
+            env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
+            self._population_evaluator = InProcessEvaluator(env_fn, self._new_actor())
+        return self._population_evaluator
+
+    def _observation_normalizer(self) -> ObservationNormalizer | None:
+        return ObservationNormalizer.from_vec_normalize(self._vec_normalize_env)  # type: ignore[attr-defined]
+
+    def run_generation(self, injected: th.Tensor | None = None, collect_transitions: bool = False) -> GenerationResult:
+        """
+        One generation: (i) ``injected`` (if given) replaces the last row of the population, which holds the
+        offspring of the weakest selected parent and is never an elite; (ii) every individual plays
+        ``n_eval_episodes`` episodes without noise and its scalar fitness is the mean return; (iii) the champion
+        is updated, then elites survive unchanged and the rest is replaced by offspring (tournament selection,
+        crossover, Gaussian mutation).
+
+        A NaN or infinite fitness ranks below every finite one (see :func:`~sb3_xddpg.common.genetic.rank_fitness`),
+        is never the champion, and is counted in the log (``ga/n_invalid_fitness``).
+
+        Every evaluation step counts in ``num_timesteps``.
+
+        :param injected: Flat parameters of an actor to inject (the DDPG actor in X-DDPG), or None
+        :param collect_transitions: Whether the result should hold the evaluation transitions
+        :return: What happened; also kept as ``self.last_generation``
+        """
+        injected_index = None
+        if injected is not None:
+            injected_index = self.population_size - 1
+            self.population[injected_index] = injected.detach().to("cpu", th.float32)
+
+        seeds = self.ga_rng.integers(0, 2**31 - 1, size=(self.population_size, self.n_eval_episodes))  # type: ignore[union-attr]
+        rollout = self.population_evaluator.evaluate(
+            self.population, seeds, self._observation_normalizer(), collect_transitions
+        )
+        fitness = rollout.fitness
+        ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float32))
+
+        best = int(th.argmax(ranking))
+        if ranking[best] > self.champion_fitness:
+            self.champion_params = self.population[best].clone()
+            self.champion_fitness = ranking[best].clone()
+            self.champion_generation = self.generation
+
+        evaluated = self.population
+        next_population, elites, parents = reproduce(
+            evaluated,
+            ranking,
+            self.n_elites,
+            self.tournament_size,
+            self.crossover_prob,
+            self.mutation_sigma,
+            self.mutation_rate,
+            self.ga_rng,  # type: ignore[arg-type]
+            self._block_ids,
+        )
+        result = GenerationResult(self.generation, evaluated.clone(), fitness, rollout, injected_index, elites, parents)
+        self.population = next_population
+        self.population_fitness = th.cat(
+            [th.as_tensor(fitness, dtype=th.float32)[elites], th.full((self.population_size - self.n_elites,), th.nan)]
+        )
+        self.generation += 1
+        self.eval_timesteps += rollout.n_steps
+        self.num_timesteps += rollout.n_steps  # type: ignore[attr-defined]
+        self.last_generation = result
+        self._record_generation(result)
+        return result
+
+    def _record_generation(self, result: GenerationResult) -> None:
+        logger = self.logger  # type: ignore[attr-defined]
+        finite = result.fitness[np.isfinite(result.fitness)]
+        logger.record("ga/generation", result.generation)
+        logger.record("ga/best_fitness", float(finite.max()) if len(finite) else float("nan"))
+        logger.record("ga/mean_fitness", float(finite.mean()) if len(finite) else float("nan"))
+        logger.record("ga/std_fitness", float(finite.std()) if len(finite) else float("nan"))
+        logger.record("ga/n_invalid_fitness", int(len(result.fitness) - len(finite)))
+        logger.record("ga/champion_fitness", float(self.champion_fitness))
+        logger.record("ga/champion_generation", self.champion_generation)
+        logger.record("ga/eval_timesteps", self.eval_timesteps)
+        logger.record("ga/eval_time_s", result.rollout.seconds)
+        logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
+        if result.injected_index is not None:
+            logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
+            logger.record("ga/injected_rank", result.injected_rank)
+            logger.record("ga/injected_survived", int(bool(result.injected_survived)))
+            logger.record("ga/injected_parent_count", result.injected_parent_count)
+
+    def _advance_progress_bar(self, n_steps: int) -> None:
+        # SB3's progress bar counts explorer steps only; evaluation steps are env interactions too.
+        if self._progress_bar is not None and n_steps > 0:
+            self._progress_bar.pbar.update(n_steps)
+
+    @property
+    def champion(self) -> Actor:
+        """
+        The best individual found so far (highest scalar fitness over all generations), as a new SB3 actor
+        (``predict``, ``save``, usable with ``evaluate_policy``). Its fitness is ``champion_fitness``.
+        """
+        if self.champion_generation < 0:
+            raise ValueError("No generation has been evaluated yet: there is no champion (call learn() first)")
+        return self.individual(self.champion_params)
+
+    def individual(self, params: th.Tensor) -> Actor:
+        """
+        :param params: Flat parameters, e.g. a row of ``population``
+        :return: A new SB3 actor with these parameters, on the algorithm's device
+        """
+        actor = self._new_actor().to(self.device)  # type: ignore[attr-defined]
+        vector_to_actor(params, actor)
+        return actor.eval()

@@ -1,0 +1,153 @@
+"""
+Genetic operators as small pure functions.
+
+Every operator works on a population stored as a ``(population_size, n_params)`` float tensor and a fitness
+vector of shape ``(population_size,)``, in the manner of DEAP and EvoTorch. Randomness always comes from an
+explicit :class:`numpy.random.Generator`, so that a run is reproducible and the generator can be saved with
+the model.
+"""
+
+import numpy as np
+import torch as th
+
+
+def rank_fitness(fitness: th.Tensor) -> th.Tensor:
+    """
+    Fitness used for ranking: NaN and infinite values become ``-inf``.
+
+    A non-finite mean return means the evaluation went wrong (a diverging policy or environment), so such an
+    individual ranks below every individual with a finite fitness: it is never preferred by selection, never an
+    elite unless the population has fewer finite individuals than elites, and never the champion.
+
+    :param fitness: Scalar fitness of each individual, shape ``(population_size,)``
+    :return: A copy of ``fitness`` with every non-finite value replaced by ``-inf``
+    """
+    return th.where(th.isfinite(fitness), fitness, th.full_like(fitness, -th.inf))
+
+
+def elite_indices(fitness: th.Tensor, n_elites: int) -> th.Tensor:
+    """
+    Indices of the ``n_elites`` fittest individuals, fittest first (ties keep population order).
+
+    :param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
+    :param n_elites: How many indices to return
+    :return: Long tensor of shape ``(n_elites,)``
+    """
+    order = th.sort(fitness, descending=True, stable=True).indices
+    return order[:n_elites]
+
+
+def tournament_selection(fitness: th.Tensor, n_selected: int, tournament_size: int, rng: np.random.Generator) -> th.Tensor:
+    """
+    Tournament selection: each winner is the fittest of ``tournament_size`` individuals drawn without replacement.
+
+    The probability of being selected increases with fitness; the weakest individual can only win a tournament
+    against itself, which never happens when ``tournament_size >= 2``.
+
+    :param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
+    :param n_selected: Number of winners to return
+    :param tournament_size: Contestants per tournament, between 1 and ``population_size``
+    :param rng: Source of randomness
+    :return: Long tensor of shape ``(n_selected,)`` with the winners' indices
+    """
+    population_size = len(fitness)
+    # One permutation prefix per tournament: contestants are distinct within a tournament.
+    contestants = np.argsort(rng.random((n_selected, population_size)), axis=1)[:, :tournament_size]
+    contestants_t = th.as_tensor(contestants, dtype=th.long)
+    # Ties go to the contestant listed first, which is random.
+    winners_pos = th.argmax(fitness[contestants_t], dim=1)
+    return contestants_t[th.arange(n_selected), winners_pos]
+
+
+def uniform_crossover(
+    parents_a: th.Tensor,
+    parents_b: th.Tensor,
+    rng: np.random.Generator,
+    block_ids: th.Tensor | None = None,
+) -> th.Tensor:
+    """
+    Uniform crossover: every block of genes of the child comes from either parent with probability 1/2.
+
+    With ``block_ids`` mapping each gene to a block (for a neural network: the incoming weights and the bias of
+    one neuron, as in ERL's row swap), whole neurons are exchanged, which keeps the features a neuron computes
+    intact. Without it, every gene is its own block.
+
+    :param parents_a: First parents, shape ``(n_children, n_params)``
+    :param parents_b: Second parents, same shape
+    :param rng: Source of randomness
+    :param block_ids: Block index of each gene, long tensor of shape ``(n_params,)``, values in ``[0, n_blocks)``
+    :return: Children, shape ``(n_children, n_params)``
+    """
+    n_children, n_params = parents_a.shape
+    if block_ids is None:
+        take_b = th.as_tensor(rng.random((n_children, n_params)) < 0.5)
+    else:
+        n_blocks = int(block_ids.max()) + 1
+        take_b = th.as_tensor(rng.random((n_children, n_blocks)) < 0.5)[:, block_ids]
+    return th.where(take_b, parents_b, parents_a)
+
+
+def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.random.Generator) -> th.Tensor:
+    """
+    Gaussian mutation: each gene, with probability ``rate``, gets zero-mean Gaussian noise of std ``sigma``.
+
+    :param params: Individuals to mutate, shape ``(n, n_params)``
+    :param sigma: Standard deviation of the noise (>= 0)
+    :param rate: Probability that a gene is mutated, in [0, 1]
+    :param rng: Source of randomness
+    :return: Mutated copy of ``params``
+    """
+    if sigma == 0.0 or rate == 0.0:
+        return params.clone()
+    shape = tuple(params.shape)
+    noise = rng.standard_normal(shape, dtype=np.float32)
+    mask = rng.random(shape, dtype=np.float32) < rate
+    return params + th.as_tensor(noise * mask, dtype=params.dtype) * sigma
+
+
+def reproduce(
+    population: th.Tensor,
+    fitness: th.Tensor,
+    n_elites: int,
+    tournament_size: int,
+    crossover_prob: float,
+    mutation_sigma: float,
+    mutation_rate: float,
+    rng: np.random.Generator,
+    block_ids: th.Tensor | None = None,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """
+    One generation of a classical elitist GA.
+
+    The next population is laid out as: the ``n_elites`` fittest individuals unchanged (fittest first), then
+    the offspring, ordered by the fitness of their first parent (best first). Each offspring is made from two
+    tournament winners: with probability ``crossover_prob`` their uniform crossover, otherwise a copy of the
+    first; then it is mutated. The last row is therefore the offspring of the weakest selected parent.
+
+    :param population: Evaluated population, shape ``(population_size, n_params)``
+    :param fitness: Ranking fitness (see :func:`rank_fitness`)
+    :param n_elites: Number of elites, in ``[0, population_size)``
+    :param tournament_size: Contestants per tournament
+    :param crossover_prob: Probability that an offspring is a crossover of two parents
+    :param mutation_sigma: See :func:`gaussian_mutation`
+    :param mutation_rate: See :func:`gaussian_mutation`
+    :param rng: Source of randomness
+    :param block_ids: See :func:`uniform_crossover`
+    :return: ``(next_population, elites, parents)``: the elites' indices into ``population`` (shape
+        ``(n_elites,)``) and the offspring's two parents' indices (shape ``(n_offspring, 2)``), both in the order
+        of the rows of ``next_population``
+    """
+    population_size = len(population)
+    n_offspring = population_size - n_elites
+    elites = elite_indices(fitness, n_elites)
+    parents_a = tournament_selection(fitness, n_offspring, tournament_size, rng)
+    parents_b = tournament_selection(fitness, n_offspring, tournament_size, rng)
+    order = th.sort(fitness[parents_a], descending=True, stable=True).indices
+    parents_a, parents_b = parents_a[order], parents_b[order]
+
+    children = uniform_crossover(population[parents_a], population[parents_b], rng, block_ids)
+    crossed = th.as_tensor(rng.random(n_offspring) < crossover_prob)
+    children = th.where(crossed[:, None], children, population[parents_a])
+    children = gaussian_mutation(children, mutation_sigma, mutation_rate, rng)
+    next_population = th.cat([population[elites], children], dim=0)
+    return next_population, elites, th.stack([parents_a, parents_b], dim=1)

@@ -1,0 +1,193 @@
+"""
+A population of actors stored as one ``(population_size, n_params)`` tensor, and its batched forward pass.
+
+Individuals share the architecture of an SB3 TD3/DDPG :class:`~stable_baselines3.td3.policies.Actor`; a row of
+the population is the actor's parameters flattened in ``actor.parameters()`` order (the layout of SB3's
+``parameters_to_vector`` / ``load_from_vector``), so a row loads into a real actor without conversion.
+"""
+
+import copy
+import logging
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.td3.policies import Actor
+from torch import nn
+
+logger = logging.getLogger(__name__)
+
+# Parameter-free modules that act elementwise: applying them to a (population, batch, features) tensor is the
+# same as applying them to each individual's (batch, features) tensor.
+ELEMENTWISE_MODULES = (
+    nn.ReLU,
+    nn.Tanh,
+    nn.LeakyReLU,
+    nn.ELU,
+    nn.SELU,
+    nn.SiLU,
+    nn.GELU,
+    nn.Sigmoid,
+    nn.Softplus,
+    nn.Identity,
+)
+
+
+def actor_to_vector(actor: nn.Module) -> th.Tensor:
+    """
+    :param actor: An actor network
+    :return: Its parameters flattened in ``actor.parameters()`` order, as a float32 CPU tensor
+    """
+    return th.nn.utils.parameters_to_vector(actor.parameters()).detach().to("cpu", th.float32).clone()
+
+
+def vector_to_actor(vector: th.Tensor, actor: nn.Module) -> None:
+    """
+    Load a flat parameter vector into ``actor`` in place.
+
+    :param vector: Parameters in ``actor.parameters()`` order
+    :param actor: The actor to overwrite
+    """
+    device = next(actor.parameters()).device
+    th.nn.utils.vector_to_parameters(vector.to(device), actor.parameters())
+
+
+def initial_population(template: Actor, population_size: int) -> th.Tensor:
+    """
+    Individuals initialised the way SB3 initialises a fresh actor of the template's architecture.
+
+    :param template: Actor whose architecture the individuals share (its weights are not used)
+    :param population_size: Number of individuals
+    :return: Float32 tensor of shape ``(population_size, n_params)``
+    """
+    rows = []
+    for _ in range(population_size):
+        actor = copy.deepcopy(template)
+        for module in actor.modules():
+            if module is not actor and hasattr(module, "reset_parameters"):
+                module.reset_parameters()
+        rows.append(actor_to_vector(actor))
+    return th.stack(rows)
+
+
+class StackedActor:
+    """
+    Forward pass of many actors of one architecture at once.
+
+    For the MlpPolicy actor (flatten extractor, then Linear layers with elementwise activations) the weights of
+    all individuals are stacked and each layer is one batched matrix product over the population, so the cost
+    per environment step does not grow with a Python loop over individuals. For any other architecture it falls
+    back to loading each individual into a copy of the actor in turn (correct, slower) and says so once.
+
+    :param template: Actor whose architecture every individual has; it is copied to the CPU, never modified
+    """
+
+    def __init__(self, template: Actor) -> None:
+        self.actor = copy.deepcopy(template).to("cpu").eval()
+        self.n_params = sum(p.numel() for p in self.actor.parameters())
+        self.layers = self._linear_layout()
+        self.stackable = self.layers is not None
+        if not self.stackable:
+            logger.warning(
+                "StackedActor: the actor architecture (%s) cannot be stacked; "
+                "the population is evaluated one individual at a time (slower, same results).",
+                type(self.actor.mu).__name__,
+            )
+
+    def _linear_layout(self) -> list[tuple[nn.Module | tuple[int, int, int, int]]] | None:
+        """
+        :return: For each module of ``actor.mu``: either ``(weight_offset, out, in, bias_offset)`` for a Linear
+            layer or the elementwise module itself; ``None`` if the architecture cannot be stacked.
+        """
+        actor = self.actor
+        if not isinstance(actor.features_extractor, FlattenExtractor) or not isinstance(actor.mu, nn.Sequential):
+            return None
+        ordered = list(actor.parameters())
+        layout: list = []
+        position, offset = 0, 0
+        for module in actor.mu:
+            if isinstance(module, nn.Linear) and module.bias is not None:
+                # The flat layout must be exactly weight then bias, in actor.parameters() order.
+                if (
+                    position + 1 >= len(ordered)
+                    or ordered[position] is not module.weight
+                    or ordered[position + 1] is not module.bias
+                ):
+                    return None
+                n_out, n_in = module.weight.shape
+                layout.append((offset, n_out, n_in, offset + n_out * n_in))
+                offset += n_out * n_in + n_out
+                position += 2
+            elif isinstance(module, ELEMENTWISE_MODULES):
+                layout.append(module)
+            else:
+                return None
+        if position != len(ordered):
+            return None
+        return layout
+
+    def block_ids(self) -> th.Tensor:
+        """
+        :return: For each parameter, the index of the neuron it feeds (incoming weights and bias of one output
+            unit form one block), used by neuron-level crossover; one block per parameter when not stackable.
+        """
+        if not self.stackable:
+            return th.arange(self.n_params)
+        ids = []
+        first_block = 0
+        for entry in self.layers:
+            if isinstance(entry, tuple):
+                _, n_out, n_in, _ = entry
+                neurons = th.arange(first_block, first_block + n_out)
+                ids.append(neurons.repeat_interleave(n_in))
+                ids.append(neurons)
+                first_block += n_out
+        return th.cat(ids)
+
+    def stack(self, population: th.Tensor) -> list:
+        """
+        Split the population into per-layer stacked weights; do it once per evaluation, not per step.
+
+        :param population: ``(population_size, n_params)``
+        :return: The argument to pass to :meth:`forward`
+        """
+        population = population.detach().to("cpu", th.float32)
+        if not self.stackable:
+            return [population]
+        n = len(population)
+        stacked: list = []
+        for entry in self.layers:
+            if isinstance(entry, tuple):
+                w_off, n_out, n_in, b_off = entry
+                weight_t = population[:, w_off:b_off].reshape(n, n_out, n_in).transpose(1, 2).contiguous()
+                bias = population[:, b_off : b_off + n_out].reshape(n, 1, n_out).contiguous()
+                stacked.append((weight_t, bias))
+            else:
+                stacked.append(entry)
+        return stacked
+
+    @th.no_grad()
+    def forward(self, stacked: list, observations: np.ndarray) -> np.ndarray:
+        """
+        Actions of every individual, in [-1, 1] (the actor's squashed output).
+
+        :param stacked: Result of :meth:`stack`
+        :param observations: Already normalized observations, shape ``(population_size, batch, *obs_shape)``
+        :return: Float32 array of shape ``(population_size, batch, action_dim)``
+        """
+        n, batch = observations.shape[:2]
+        if not self.stackable:
+            population = stacked[0]
+            out = []
+            for i in range(n):
+                vector_to_actor(population[i], self.actor)
+                out.append(self.actor(th.as_tensor(observations[i], dtype=th.float32)))
+            return th.stack(out).numpy()
+        x = th.as_tensor(observations, dtype=th.float32).reshape(n, batch, -1)
+        for entry in stacked:
+            if isinstance(entry, tuple):
+                weight_t, bias = entry
+                x = th.baddbmm(bias, x, weight_t)
+            else:
+                x = entry(x)
+        return x.numpy()

@@ -1,0 +1,4 @@
+from sb3_xddpg.ga.ga import GA
+from sb3_xddpg.ga.policies import GAPolicy, MlpPolicy
+
+__all__ = ["GA", "GAPolicy", "MlpPolicy"]

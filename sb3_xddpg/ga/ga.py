@@ -1,0 +1,195 @@
+import sys
+import time
+from typing import Any, ClassVar, TypeVar
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+
+from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.evolution import POPULATION_VARIABLES, EvolutionMixin, check_evolution_args, find_progress_bar
+from sb3_xddpg.common.population import vector_to_actor
+from sb3_xddpg.ga.policies import GAPolicy, MlpPolicy
+
+SelfGA = TypeVar("SelfGA", bound="GA")
+
+
+def check_box_action_space(env: GymEnv | str | None, verbose: int) -> GymEnv | str | None:
+    """
+    :return: ``env``, made if it was an id, after checking that its action space is a Box
+    :raises ValueError: if it is not
+    """
+    if env is None:
+        return None
+    env = maybe_make_env(env, verbose)
+    if not isinstance(env.action_space, spaces.Box):
+        raise ValueError(f"The action space must be a gymnasium.spaces.Box (continuous actions), got {env.action_space}")
+    return env
+
+
+class GA(EvolutionMixin, BaseAlgorithm):
+    """
+    Genetic Algorithm over DDPG-architecture actors, without gradients: the baseline of Section 3 of
+    "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
+    Reinforcement Learning".
+
+    Each generation every individual plays ``n_eval_episodes`` episodes without noise; its scalar fitness is
+    the mean return. The ``round(elite_fraction * population_size)`` fittest survive unchanged, the others are
+    replaced by offspring of tournament winners (uniform crossover of whole neurons with probability
+    ``crossover_prob``, then Gaussian mutation). A NaN or infinite fitness ranks below every finite one and is
+    never the champion. ``predict`` acts with the champion: the individual with the highest scalar fitness
+    seen so far (also ``model.champion``).
+
+    ``num_timesteps`` counts every environment step of the evaluations; callbacks' ``on_step`` is called once
+    per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs whole
+    generations while ``num_timesteps < total_timesteps``, so the last one may go past the budget.
+
+    :param policy: The policy model to use (MlpPolicy, or a :class:`GAPolicy` subclass)
+    :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
+    :param population_size: Number of individuals (>= 2)
+    :param n_eval_episodes: Episodes per individual per generation; scalar fitness is their mean return (>= 1)
+    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
+    :param tournament_size: Contestants per selection tournament, in [1, population_size]
+    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
+    :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
+    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
+    :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
+        None to rebuild the training env from its spec
+    :param stats_window_size: Window size for the rollout logging (SB3)
+    :param tensorboard_log: The log location for tensorboard (if None, no logging)
+    :param policy_kwargs: Additional arguments to be passed to the policy on creation (e.g. ``net_arch``)
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) the policy lives on; the population is always evaluated on the CPU
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: GAPolicy
+
+    def __init__(
+        self,
+        policy: str | type[GAPolicy],
+        env: GymEnv | str,
+        population_size: int = 10,
+        n_eval_episodes: int = 5,
+        elite_fraction: float = 0.2,
+        tournament_size: int = 3,
+        crossover_prob: float = 0.5,
+        mutation_sigma: float = 0.02,
+        mutation_rate: float = 0.1,
+        population_env: str | EnvFactory | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        check_evolution_args(
+            population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
+        )
+        env = check_box_action_space(env, verbose)
+        super().__init__(
+            policy,
+            env,
+            learning_rate=0.0,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+            supported_action_spaces=(spaces.Box,),
+        )
+        self.population_size = population_size
+        self.n_eval_episodes = n_eval_episodes
+        self.elite_fraction = elite_fraction
+        self.tournament_size = tournament_size
+        self.crossover_prob = crossover_prob
+        self.mutation_sigma = mutation_sigma
+        self.mutation_rate = mutation_rate
+        self.population_env = population_env
+        self.ga_rng = None
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
+        self.policy = self.policy.to(self.device)
+        self._setup_population()
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + self._excluded_population_params()
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy"], list(POPULATION_VARIABLES)
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        if reset_num_timesteps:
+            self.eval_timesteps = 0
+        total_timesteps, callback = super()._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._progress_bar = find_progress_bar(callback)
+        return total_timesteps, callback
+
+    def learn(
+        self: SelfGA,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "GA",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfGA:
+        """
+        Evolve the population for ``total_timesteps`` environment steps (all evaluation steps).
+
+        :param total_timesteps: Budget of environment steps
+        :param callback: Callback(s) called once per generation
+        :param log_interval: Dump the logs every ``log_interval`` generations
+        :param tb_log_name: Name of the run for TensorBoard logging
+        :param reset_num_timesteps: Whether or not to reset the current timestep number (used in logging)
+        :param progress_bar: Display a progress bar using tqdm and rich
+        :return: The trained model
+        """
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        while self.num_timesteps < total_timesteps:
+            result = self.run_generation()
+            vector_to_actor(self.champion_params, self.policy.actor)
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            # The progress bar's own on_step adds num_envs: count the rest of the generation's steps here.
+            self._advance_progress_bar(result.rollout.n_steps - self.n_envs)
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            if log_interval is not None and self.generation % log_interval == 0:
+                self.dump_logs()
+        callback.on_training_end()
+        return self
+
+    def dump_logs(self) -> None:
+        """Write the generation's log, with SB3's time keys."""
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        self.logger.record("time/fps", int((self.num_timesteps - self._num_timesteps_at_start) / elapsed))
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)

@@ -1,0 +1,84 @@
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs
+from stable_baselines3.td3.policies import Actor
+from torch import nn
+
+
+class GAPolicy(BasePolicy):
+    """
+    Policy of the GA: one deterministic actor with the architecture of DDPG's (SB3's TD3 ``Actor``), no critic.
+    ``GA.predict`` acts with ``actor``, which holds the champion after each generation.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (Box)
+    :param lr_schedule: Unused (the GA takes no gradient steps); accepted for SB3's policy interface
+    :param net_arch: Hidden layer sizes of the actor; None means DDPG's [400, 300]
+    :param activation_fn: Activation function
+    :param features_extractor_class: Features extractor to use
+    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    """
+
+    actor: Actor
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Any = None,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        self.net_arch = [400, 300] if net_arch is None else list(net_arch)
+        self.activation_fn = activation_fn
+        self.actor = self.make_actor()
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+            )
+        )
+        return data
+
+    def make_actor(self) -> Actor:
+        """:return: A new actor of the policy's architecture, freshly initialised."""
+        features_extractor = self.make_features_extractor()
+        return Actor(
+            self.observation_space,
+            self.action_space,  # type: ignore[arg-type]
+            net_arch=self.net_arch,
+            features_extractor=features_extractor,
+            features_dim=features_extractor.features_dim,
+            activation_fn=self.activation_fn,
+            normalize_images=self.normalize_images,
+        ).to(self.device)
+
+    def forward(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self._predict(observation, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self.actor(observation)
+
+
+MlpPolicy = GAPolicy

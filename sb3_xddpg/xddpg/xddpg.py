@@ -1,0 +1,274 @@
+from collections.abc import Sequence
+from typing import Any, TypeVar
+
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.td3.policies import TD3Policy
+
+from sb3_xddpg.aeddpg.aeddpg import AEDDPG
+from sb3_xddpg.common.buffers import check_memory_settings
+from sb3_xddpg.common.callbacks import GenerationCallback
+from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.evolution import (
+    POPULATION_VARIABLES,
+    EvolutionMixin,
+    GenerationResult,
+    check_evolution_args,
+    find_progress_bar,
+)
+from sb3_xddpg.common.population import actor_to_vector
+
+SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
+
+
+class XDDPG(EvolutionMixin, AEDDPG):
+    """
+    Explorative DDPG: a Genetic Algorithm over DDPG-architecture actors run beside an AE-DDPG learner, from
+    "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
+    Reinforcement Learning".
+
+    Every ``generation_freq`` explorer steps (a :class:`~sb3_xddpg.common.callbacks.GenerationCallback` added
+    to the user's callbacks) one generation runs:
+
+    1. **Gradient Bias**: a copy of the current DDPG actor replaces the last row of the population (the
+       offspring of the weakest selected parent; elites are never replaced);
+    2. every individual plays ``n_eval_episodes`` episodes without noise, with observations normalized as the
+       learner's (VecNormalize statistics, not updated by evaluations); scalar fitness = mean return. A NaN or
+       infinite fitness ranks below every finite one and is never the champion;
+    3. the ``round(elite_fraction * population_size)`` fittest survive unchanged; the others are replaced by
+       offspring of tournament winners (neuron-wise uniform crossover with probability ``crossover_prob``,
+       Gaussian mutation);
+    4. the evaluation transitions go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`, from
+       which ``genetic_fraction`` of each batch is drawn (explorers' transitions go to the explorer memory).
+
+    Accounting: ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)``
+    means T environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
+    ``eval_timesteps`` hold the two parts. A generation is skipped when the budget left is smaller than the
+    previous generation's cost, so ``learn`` overshoots ``T`` by at most the variation of that cost.
+
+    ``predict`` acts with the DDPG actor, as in SB3; ``model.champion`` is the best individual found so far
+    (highest scalar fitness) as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``.
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
+    :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
+    :param learning_rate: learning rate for adam optimizer, constant or a function of the remaining progress
+    :param buffer_size: size of the explorer memory
+    :param learning_starts: how many transitions (explorers' and evaluations') to collect before learning
+    :param batch_size: Minibatch size for each gradient update
+    :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
+    :param gamma: the discount factor
+    :param train_freq: Update the model every ``train_freq`` explorer steps (int or tuple ``(n, "step")``)
+    :param gradient_steps: How many gradient steps to do after each rollout (-1: as many as env steps)
+    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
+    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
+        0.5 to 2 (1 for a single explorer)
+    :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
+    :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
+    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
+        episodic memory, in [0, 1]
+    :param population_size: Number of individuals (>= 2)
+    :param n_eval_episodes: Episodes per individual per generation; scalar fitness is their mean return (>= 1)
+    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
+    :param tournament_size: Contestants per selection tournament, in [1, population_size]
+    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
+    :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
+    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
+    :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
+    :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
+    :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
+    :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
+        None to rebuild the training env from its spec
+    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
+    :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
+    :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
+    :param n_steps: Must be 1 (SplitReplayBuffer stores one-step transitions)
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) of the learner; the population is always evaluated on the CPU
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    def __init__(
+        self,
+        policy: str | type[TD3Policy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        explorer_noise_scales: Sequence[float] | None = None,
+        episodic_buffer_size: int = 100_000,
+        episodic_fraction: float = 0.1,
+        episodic_return_quantile: float = 0.8,
+        population_size: int = 10,
+        n_eval_episodes: int = 5,
+        elite_fraction: float = 0.2,
+        tournament_size: int = 3,
+        crossover_prob: float = 0.5,
+        mutation_sigma: float = 0.02,
+        mutation_rate: float = 0.1,
+        generation_freq: int = 5_000,
+        genetic_buffer_size: int | None = None,
+        genetic_fraction: float = 0.3,
+        population_env: str | EnvFactory | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        check_evolution_args(
+            population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
+        )
+        if generation_freq < 1:
+            raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
+        check_memory_settings(
+            buffer_size if genetic_buffer_size is None else genetic_buffer_size,
+            genetic_fraction,
+            episodic_buffer_size,
+            episodic_fraction,
+        )
+        super().__init__(
+            policy=policy,
+            env=env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            explorer_noise_scales=explorer_noise_scales,
+            episodic_buffer_size=episodic_buffer_size,
+            episodic_fraction=episodic_fraction,
+            episodic_return_quantile=episodic_return_quantile,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.population_size = population_size
+        self.n_eval_episodes = n_eval_episodes
+        self.elite_fraction = elite_fraction
+        self.tournament_size = tournament_size
+        self.crossover_prob = crossover_prob
+        self.mutation_sigma = mutation_sigma
+        self.mutation_rate = mutation_rate
+        self.generation_freq = generation_freq
+        self.genetic_buffer_size = genetic_buffer_size
+        self.genetic_fraction = genetic_fraction
+        self.population_env = population_env
+        self.explorer_timesteps = 0
+        self.last_generation_explorer_timesteps = 0
+        self.ga_rng = None
+        if _init_setup_model:
+            self._setup_model()
+
+    def _memory_kwargs(self) -> dict[str, Any]:
+        kwargs = super()._memory_kwargs()
+        kwargs.update(
+            genetic_buffer_size=self.buffer_size if self.genetic_buffer_size is None else self.genetic_buffer_size,
+            genetic_fraction=self.genetic_fraction,
+        )
+        return kwargs
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._setup_population()
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + self._excluded_population_params()
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        return state_dicts, variables + POPULATION_VARIABLES
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        if reset_num_timesteps:
+            self.eval_timesteps = 0
+            self.explorer_timesteps = 0
+            self.last_generation_explorer_timesteps = 0
+        if callback is None:
+            callbacks = []
+        elif isinstance(callback, list):
+            callbacks = list(callback)
+        else:
+            callbacks = [callback if isinstance(callback, BaseCallback) else ConvertCallback(callback)]
+        # Last, so that user callbacks see each step before a generation runs on it.
+        callbacks.append(GenerationCallback(self.generation_freq))
+        total_timesteps, callback = super()._setup_learn(
+            total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._progress_bar = find_progress_bar(callback)
+        return total_timesteps, callback
+
+    def run_scheduled_generation(self) -> GenerationResult | None:
+        """
+        Run one generation with the current DDPG actor injected, and store its transitions in the genetic
+        memory; called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`. Skipped (returns None) when
+        the budget left is smaller than the previous generation's cost.
+
+        :return: What happened, or None if skipped
+        """
+        last = getattr(self, "last_generation", None)
+        if last is not None and last.rollout.n_steps > self._total_timesteps - self.num_timesteps:
+            self.logger.record("ga/skipped_for_budget", 1)
+            return None
+        collect = self.replay_buffer.genetic is not None
+        result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect)
+        if collect:
+            self.replay_buffer.add_genetic(result.rollout.transitions)  # type: ignore[arg-type]
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+        self._advance_progress_bar(result.rollout.n_steps)
+        self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
+        self._record_memory_sizes()
+        self.logger.dump(step=self.num_timesteps)
+        return result
+
+    def learn(
+        self: SelfXDDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "XDDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfXDDPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

@@ -1,0 +1,23 @@
+import pytest
+import torch as th
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    # The CI machine has 2 cores; one thread per test process keeps small-network tests fast and deterministic.
+    th.set_num_threads(1)
+
+
+def tiny_kwargs(model_class, **overrides):
+    """Smallest settings that exercise every part of a model class on Pendulum-v1 (200-step episodes)."""
+    from sb3_xddpg import GA, XDDPG
+
+    kwargs = dict(policy_kwargs=dict(net_arch=[16, 16]), seed=0)
+    if model_class is not GA:
+        kwargs.update(learning_starts=50, buffer_size=5_000, batch_size=32, episodic_buffer_size=2_000)
+    if model_class in (GA, XDDPG):
+        kwargs.update(population_size=4, n_eval_episodes=1)
+    if model_class is XDDPG:
+        kwargs.update(generation_freq=200)
+    kwargs.update(overrides)
+    return kwargs

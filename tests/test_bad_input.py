@@ -1,0 +1,100 @@
+import gymnasium as gym
+import pytest
+from conftest import tiny_kwargs
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg.common.callbacks import GenerationCallback
+from sb3_xddpg.common.noise import RandomWalkActionNoise, ScaledActionNoise
+
+GENETIC_CASES = [
+    (dict(population_size=1), "population_size"),
+    (dict(n_eval_episodes=0), "n_eval_episodes"),
+    (dict(elite_fraction=1.0), "elite_fraction"),
+    (dict(elite_fraction=-0.1), "elite_fraction"),
+    (dict(population_size=4, elite_fraction=0.9), "elite_fraction"),  # round(3.6) = 4 elites: no offspring
+    (dict(population_size=4, tournament_size=5), "tournament_size"),
+    (dict(tournament_size=0), "tournament_size"),
+    (dict(mutation_sigma=-0.01), "mutation_sigma"),
+    (dict(mutation_rate=1.5), "mutation_rate"),
+    (dict(crossover_prob=-0.5), "crossover_prob"),
+]
+
+MEMORY_CASES = [
+    (dict(episodic_fraction=1.2), "episodic_fraction"),
+    (dict(episodic_buffer_size=0, episodic_fraction=0.1), "episodic_fraction"),
+    (dict(episodic_buffer_size=-5), "episodic_buffer_size"),
+    (dict(episodic_return_quantile=-0.1), "episodic_return_quantile"),
+    (dict(replay_buffer_class=ReplayBuffer), "replay_buffer_class"),
+    (dict(replay_buffer_kwargs=dict(episodic_fraction=0.2)), "replay_buffer_kwargs"),
+    (dict(n_steps=3), "n_steps"),
+    (dict(explorer_noise_scales=[1.0, 2.0]), "explorer_noise_scales"),
+    (dict(explorer_noise_scales=[-1.0]), "explorer_noise_scales"),
+]
+
+XDDPG_CASES = [
+    (dict(genetic_fraction=1.1), "genetic_fraction"),
+    (dict(genetic_fraction=-0.2), "genetic_fraction"),
+    (dict(genetic_fraction=0.6, episodic_fraction=0.5), "genetic_fraction \\+ episodic_fraction"),
+    (dict(genetic_buffer_size=0, genetic_fraction=0.3), "genetic_fraction"),
+    (dict(generation_freq=0), "generation_freq"),
+]
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+@pytest.mark.parametrize("kwargs, parameter", GENETIC_CASES)
+def test_bad_genetic_settings(model_class, kwargs, parameter):
+    with pytest.raises(ValueError, match=parameter):
+        model_class("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(model_class), **kwargs})
+
+
+@pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
+@pytest.mark.parametrize("kwargs, parameter", MEMORY_CASES)
+def test_bad_memory_settings(model_class, kwargs, parameter):
+    with pytest.raises(ValueError, match=parameter):
+        model_class("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(model_class), **kwargs})
+
+
+@pytest.mark.parametrize("kwargs, parameter", XDDPG_CASES)
+def test_bad_xddpg_settings(kwargs, parameter):
+    with pytest.raises(ValueError, match=parameter):
+        XDDPG("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(XDDPG), **kwargs})
+
+
+@pytest.mark.parametrize("model_class", [GA, AEDDPG, XDDPG])
+def test_non_box_action_space(model_class):
+    with pytest.raises(ValueError, match="action space must be a gymnasium.spaces.Box"):
+        model_class("MlpPolicy", "CartPole-v1")
+
+
+def test_unrebuildable_env_needs_population_env():
+    class Unregistered(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (2,))
+        action_space = gym.spaces.Box(-1, 1, (1,))
+
+        def reset(self, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, False, True, {}
+
+    model = GA("MlpPolicy", Unregistered(), **tiny_kwargs(GA))
+    with pytest.raises(ValueError, match="population_env"):
+        model.learn(100)
+    with pytest.raises(ValueError, match="population_env"):
+        GA("MlpPolicy", "Pendulum-v1", population_env=42, **tiny_kwargs(GA)).learn(100)
+    model = GA("MlpPolicy", Unregistered(), population_env=Unregistered, **tiny_kwargs(GA))
+    model.learn(10)
+    assert model.generation == 3  # one-step episodes: 4 steps per generation
+
+
+def test_bad_noise_and_callback_settings():
+    with pytest.raises(ValueError, match="sigma"):
+        RandomWalkActionNoise([0.0], [-1.0])
+    with pytest.raises(ValueError, match="bound"):
+        RandomWalkActionNoise([0.0], [0.1], bound=0.0)
+    with pytest.raises(ValueError, match="scale"):
+        ScaledActionNoise(RandomWalkActionNoise([0.0], [0.1]), -2.0)
+    with pytest.raises(ValueError, match="generation_freq"):
+        GenerationCallback(0)

@@ -1,0 +1,132 @@
+import pickle
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_xddpg import SplitReplayBuffer
+from sb3_xddpg.common.evaluation import Transitions
+
+OBS = spaces.Box(-10, 10, (3,), np.float32)
+ACT = spaces.Box(-1, 1, (2,), np.float32)
+
+
+def transitions(n, reward):
+    return Transitions(
+        np.full((n, 3), reward, np.float32),
+        np.full((n, 3), reward, np.float32),
+        np.zeros((n, 2), np.float32),
+        np.full(n, reward, np.float32),
+        np.zeros(n, np.float32),
+        np.zeros(n, np.float32),
+        np.zeros(n, np.int64),
+    )
+
+
+def explorer_step(buffer, reward, done):
+    n = buffer.n_envs
+    obs = np.zeros((n, 3), np.float32)
+    buffer.add(obs, obs, np.zeros((n, 2), np.float32), np.full(n, reward, np.float32), np.full(n, done), [{}] * n)
+
+
+def filled_buffer(genetic_fraction=0.3, episodic_fraction=0.2, n_envs=2):
+    buffer = SplitReplayBuffer(
+        1_000,
+        OBS,
+        ACT,
+        device="cpu",
+        n_envs=n_envs,
+        genetic_buffer_size=500,
+        genetic_fraction=genetic_fraction,
+        episodic_buffer_size=500,
+        episodic_fraction=episodic_fraction,
+        episodic_return_quantile=0.0,
+    )
+    for _ in range(20):
+        explorer_step(buffer, 1.0, done=False)
+    explorer_step(buffer, 1.0, done=True)  # closes one episode per explorer: both kept (quantile 0)
+    buffer.add_genetic(transitions(50, 7.0))
+    return buffer
+
+
+def test_memories_receive_their_own_transitions():
+    buffer = filled_buffer()
+    sizes = buffer.memory_sizes()
+    assert sizes == {"explorer": 42, "episodic": 42, "genetic": 50}
+    assert np.all(buffer.genetic.rewards[:50] == 7.0)
+    assert np.all(buffer.rewards[:21] == 1.0)
+
+
+@pytest.mark.parametrize("genetic_fraction, episodic_fraction", [(0.3, 0.2), (0.5, 0.0), (0.0, 0.25), (1.0, 0.0)])
+def test_sampled_batch_respects_the_fractions(genetic_fraction, episodic_fraction):
+    buffer = filled_buffer(genetic_fraction, episodic_fraction)
+    # Tag the episodic memory so its rows are recognisable in the batch.
+    buffer.episodic.rewards[:] = 3.0
+    batch = buffer.sample(200)
+    rewards = batch.rewards.flatten()
+    assert len(rewards) == 200
+    assert int((rewards == 7.0).sum()) == round(200 * genetic_fraction)
+    assert int((rewards == 3.0).sum()) == round(200 * episodic_fraction)
+    assert int((rewards == 1.0).sum()) == 200 - round(200 * genetic_fraction) - round(200 * episodic_fraction)
+
+
+def test_empty_memories_give_their_share_to_the_others():
+    buffer = SplitReplayBuffer(100, OBS, ACT, device="cpu", genetic_fraction=0.5, episodic_buffer_size=10, episodic_fraction=0.2)
+    with pytest.raises(ValueError, match="empty"):
+        buffer.sample(10)
+    explorer_step(buffer, 1.0, done=False)
+    assert buffer.batch_composition(10) == {"explorer": 10, "episodic": 0, "genetic": 0}
+    buffer.add_genetic(transitions(5, 7.0))
+    assert buffer.batch_composition(10) == {"explorer": 4, "episodic": 0, "genetic": 6}
+    batch = buffer.sample(64)
+    assert batch.observations.shape == (64, 3)
+
+
+def test_episodic_memory_keeps_high_return_episodes_only():
+    buffer = SplitReplayBuffer(1_000, OBS, ACT, device="cpu", episodic_buffer_size=500, episodic_fraction=0.1, episodic_return_quantile=0.5)
+    for episode_return in [5.0, 1.0, 10.0, 2.0]:
+        for step in range(5):
+            explorer_step(buffer, episode_return / 5, done=step == 4)
+    # Kept: the first (no history), 10 (>= median of [5, 1]); dropped: 1 (< 5) and 2 (< median of [5, 1, 10]).
+    assert buffer.memory_sizes()["episodic"] == 10
+    kept = buffer.episodic.rewards[:10, 0] * 5
+    assert np.allclose(sorted(set(kept.round(4))), [5.0, 10.0])
+
+
+def test_genetic_memory_wraps_around():
+    buffer = SplitReplayBuffer(100, OBS, ACT, device="cpu", genetic_buffer_size=30)
+    buffer.add_genetic(transitions(25, 1.0))
+    buffer.add_genetic(transitions(10, 2.0))
+    assert buffer.genetic.full and buffer.genetic.pos == 5
+    assert np.all(buffer.genetic.rewards[:5, 0] == 2.0) and np.all(buffer.genetic.rewards[25:30, 0] == 2.0)
+    buffer.add_genetic(transitions(40, 3.0))  # more than the capacity: the newest 30 are kept
+    assert np.all(buffer.genetic.rewards == 3.0)
+
+
+def test_pickle_and_device_move(tmp_path):
+    buffer = filled_buffer()
+    restored = pickle.loads(pickle.dumps(buffer))
+    assert restored.memory_sizes() == buffer.memory_sizes()
+    restored.device = "cpu"
+    assert restored.genetic.device == th.device("cpu") and restored.episodic.device == th.device("cpu")
+    assert restored.sample(16).observations.device == th.device("cpu")
+
+
+@pytest.mark.parametrize(
+    "kwargs, parameter",
+    [
+        (dict(genetic_fraction=1.5), "genetic_fraction"),
+        (dict(genetic_fraction=-0.1), "genetic_fraction"),
+        (dict(episodic_buffer_size=10, episodic_fraction=2.0), "episodic_fraction"),
+        (dict(genetic_fraction=0.7, episodic_buffer_size=10, episodic_fraction=0.5), "genetic_fraction \\+ episodic_fraction"),
+        (dict(genetic_buffer_size=0, genetic_fraction=0.2), "genetic_fraction"),
+        (dict(episodic_fraction=0.2), "episodic_fraction"),
+        (dict(genetic_buffer_size=-1), "genetic_buffer_size"),
+        (dict(optimize_memory_usage=True), "optimize_memory_usage"),
+        (dict(episodic_return_quantile=1.2), "episodic_return_quantile"),
+    ],
+)
+def test_bad_buffer_settings(kwargs, parameter):
+    with pytest.raises(ValueError, match=parameter):
+        SplitReplayBuffer(100, OBS, ACT, device="cpu", **kwargs)

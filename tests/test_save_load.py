@@ -1,0 +1,103 @@
+import zipfile
+
+import numpy as np
+import pytest
+import torch as th
+from conftest import tiny_kwargs
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg.common.population import actor_to_vector
+
+MODEL_CLASSES = [GA, AEDDPG, XDDPG]
+
+
+def learned(model_class, steps=1_700):
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    model.learn(steps)
+    return model
+
+
+@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+def test_save_load_restores_everything(tmp_path, model_class):
+    model = learned(model_class)
+    # Randomize the parameters so that a load that silently re-initialised something would be caught.
+    with th.no_grad():
+        for param in model.policy.parameters():
+            param.add_(th.randn_like(param))
+    has_population = model_class is not AEDDPG
+    if has_population:
+        model.population = th.randn_like(model.population)
+        model.champion_params = th.randn_like(model.champion_params)
+    obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    actions, _ = model.predict(obs, deterministic=True)
+    params = model.get_parameters()
+
+    model.save(tmp_path / "model.zip")
+    loaded = model_class.load(tmp_path / "model.zip", env=make_vec_env("Pendulum-v1", n_envs=1))
+
+    new_params = loaded.get_parameters()
+    assert params.keys() == new_params.keys()
+    for name, state in params.items():
+        if name.endswith("optimizer"):
+            assert state["param_groups"] == new_params[name]["param_groups"]
+            for key, value in state["state"].items():
+                for sub, tensor in value.items():
+                    assert th.equal(th.as_tensor(tensor), th.as_tensor(new_params[name]["state"][key][sub]))
+        else:
+            for key, tensor in state.items():
+                assert th.equal(tensor, new_params[name][key]), f"{name}.{key}"
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], actions, rtol=1e-6)
+    assert loaded.num_timesteps == model.num_timesteps
+
+    if has_population:
+        assert th.equal(loaded.population, model.population)
+        np.testing.assert_array_equal(loaded.population_fitness.numpy(), model.population_fitness.numpy())
+        assert th.equal(loaded.champion_params, model.champion_params)
+        assert float(loaded.champion_fitness) == float(model.champion_fitness)
+        assert loaded.generation == model.generation and loaded.champion_generation == model.champion_generation
+        assert loaded.ga_rng.bit_generator.state == model.ga_rng.bit_generator.state
+        assert np.allclose(loaded.champion.predict(obs)[0], model.champion.predict(obs)[0])
+        # The population is stored as plain tensors, readable with weights_only=True.
+        with zipfile.ZipFile(tmp_path / "model.zip") as archive, archive.open("pytorch_variables.pth") as f:
+            variables = th.load(f, weights_only=True)
+        assert th.equal(variables["population"], model.population)
+
+    # Keep learning where it stopped.
+    generation = getattr(loaded, "generation", None)
+    loaded.learn(1_700, reset_num_timesteps=False)
+    assert loaded.num_timesteps >= model.num_timesteps + 1_700
+    if has_population:
+        assert loaded.generation > generation
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+def test_load_without_env_predicts(tmp_path, model_class):
+    model = learned(model_class)
+    model.save(tmp_path / "model.zip")
+    loaded = model_class.load(tmp_path / "model.zip")
+    obs = np.zeros(3, np.float32)
+    assert np.allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert th.equal(actor_to_vector(loaded.champion), model.champion_params)
+
+
+def test_continued_run_equals_uninterrupted_population_sequence(tmp_path):
+    """The GA's random generator is saved: a saved-and-loaded GA evolves exactly as one that never stopped."""
+    straight = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    straight.learn(1_600)
+    straight.save(tmp_path / "ga.zip")
+    resumed = GA.load(tmp_path / "ga.zip", env=make_vec_env("Pendulum-v1"))
+    straight.learn(1_600, reset_num_timesteps=False)
+    resumed.learn(1_600, reset_num_timesteps=False)
+    assert th.equal(straight.population, resumed.population)
+
+
+@pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
+def test_replay_buffer_save_load(tmp_path, model_class):
+    model = learned(model_class)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    sizes = model.replay_buffer.memory_sizes()
+    model.replay_buffer = None
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert model.replay_buffer.memory_sizes() == sizes
+    assert model.replay_buffer.sample(16).observations.shape == (16, 3)

@@ -1,0 +1,277 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from conftest import tiny_kwargs
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback, StopTrainingOnRewardThreshold
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+
+from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg.common.noise import ExplorerActionNoise
+from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
+
+
+def spy_generations(model):
+    """Record, for every generation, the DDPG actor's parameters at its start and its result."""
+    calls = []
+    run_generation = model.run_generation
+
+    def spy(injected=None, **kwargs):
+        actor_before = actor_to_vector(model.actor)
+        result = run_generation(injected, **kwargs)
+        calls.append((actor_before, result))
+        return result
+
+    model.run_generation = spy
+    return calls
+
+
+def test_injected_individual_is_the_current_ddpg_actor():
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, generation_freq=300))
+    calls = spy_generations(model)
+    model.learn(4_000)
+    assert len(calls) >= 2
+    for actor_before, result in calls:
+        assert result.injected_index == model.population_size - 1
+        assert th.equal(result.population[result.injected_index], actor_before)
+    # The actor learned between generations, so the check above is not comparing a constant.
+    assert not th.equal(calls[0][0], calls[1][0])
+
+
+def test_elites_survive_into_the_next_generation_unchanged():
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, generation_freq=300, elite_fraction=0.5))
+    calls = spy_generations(model)
+    model.learn(4_000)
+    (_, first), (_, second) = calls[0], calls[1]
+    assert len(first.elites) == 2
+    # The next generation starts with the elites, best first; the injection only replaces the last row.
+    assert th.equal(second.population[:2], first.population[first.elites])
+    assert np.allclose(first.fitness[first.elites.numpy()], np.sort(first.fitness)[::-1][:2])
+
+
+def test_transitions_go_to_their_memories_and_timesteps_add_up():
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, generation_freq=300))
+    calls = spy_generations(model)
+    model.learn(4_000)
+    sizes = model.replay_buffer.memory_sizes()
+    eval_steps = sum(result.rollout.n_steps for _, result in calls)
+    assert model.eval_timesteps == eval_steps == sizes["genetic"]
+    assert model.explorer_timesteps == sizes["explorer"]
+    assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+    assert 4_000 <= model.num_timesteps < 4_000 + 800  # one generation is 4 x 200 steps
+    # The genetic memory holds exactly the evaluation transitions, in order.
+    stored = model.replay_buffer.genetic.observations[:eval_steps, 0]
+    evaluated = np.concatenate([result.rollout.transitions.observations for _, result in calls])
+    np.testing.assert_array_equal(stored, evaluated)
+
+
+def test_learn_counts_every_env_step_with_several_explorers():
+    env = make_vec_env("Pendulum-v1", n_envs=3, seed=0)
+    model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, generation_freq=600))
+    model.learn(3_000)
+    assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+    assert model.explorer_timesteps % 3 == 0 and model.eval_timesteps % 200 == 0
+    assert model.generation >= 1
+    assert isinstance(model.action_noise, ExplorerActionNoise) and len(model.action_noise.noises) == 3
+    scales = model.action_noise.scales
+    assert scales[0] < scales[1] < scales[2]
+
+
+class CountingCallback(BaseCallback):
+    def __init__(self, stop_at=None):
+        super().__init__()
+        self.stop_at = stop_at
+
+    def _on_step(self):
+        return self.stop_at is None or self.n_calls < self.stop_at
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, AEDDPG])
+def test_callbacks_see_every_explorer_step_and_can_stop(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    counter = CountingCallback()
+    model.learn(1_500, callback=counter)
+    explorer_steps = model.explorer_timesteps if model_class is XDDPG else model.num_timesteps
+    assert counter.n_calls == explorer_steps
+
+    stopper = CountingCallback(stop_at=120)
+    model.learn(10_000, callback=[stopper])
+    assert stopper.n_calls == 120
+    assert model.num_timesteps < 10_000
+
+
+def test_ga_callbacks_run_once_per_generation():
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    counter = CountingCallback()
+    model.learn(3_000, callback=counter)
+    assert counter.n_calls == model.generation == 4  # 800 steps per generation
+    stopper = CountingCallback(stop_at=2)
+    model.learn(10_000, callback=stopper)
+    assert model.generation == 4 + 2  # the generation counter belongs to the population: it never resets
+
+
+def test_sb3_callbacks_work(tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    eval_env = make_vec_env("Pendulum-v1", n_envs=1, seed=1)
+    stop = StopTrainingOnRewardThreshold(reward_threshold=-1e9)  # any return beats it: stop at the first evaluation
+    evaluation = EvalCallback(eval_env, callback_on_new_best=stop, eval_freq=400, n_eval_episodes=1, log_path=str(tmp_path))
+    checkpoint = CheckpointCallback(save_freq=200, save_path=str(tmp_path / "ckpt"), name_prefix="xddpg")
+    model.learn(5_000, callback=[checkpoint, evaluation])
+    assert evaluation.n_calls == 400
+    assert (tmp_path / "evaluations.npz").exists()
+    saved = sorted(p.name for p in (tmp_path / "ckpt").iterdir())
+    assert saved == ["xddpg_200_steps.zip", "xddpg_400_steps.zip"] or len(saved) == 2
+    XDDPG.load(tmp_path / "ckpt" / saved[-1])
+
+
+def test_same_seed_same_run():
+    runs = []
+    for _ in range(2):
+        model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, seed=3))
+        model.learn(2_000)
+        runs.append(model)
+    a, b = runs
+    assert th.equal(a.population, b.population)
+    assert th.equal(actor_to_vector(a.actor), actor_to_vector(b.actor))
+    assert a.num_timesteps == b.num_timesteps and float(a.champion_fitness) == float(b.champion_fitness)
+
+
+def test_subproc_explorers():
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
+    try:
+        model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, generation_freq=400))
+        model.learn(2_500)
+        assert model.generation >= 1
+        assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+    finally:
+        env.close()
+
+
+def test_population_sees_observations_normalized_like_the_learner():
+    env = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1, seed=0), norm_reward=False)
+    model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, generation_freq=500))
+    calls = spy_generations(model)
+    evaluator = model.population_evaluator
+    evaluate = evaluator.evaluate
+    learner_stats = []
+
+    def spy(population, seeds, normalizer=None, collect_transitions=True):
+        learner_stats.append((env.obs_rms.mean.copy(), env.obs_rms.var.copy()))
+        return evaluate(population, seeds, normalizer, collect_transitions)
+
+    evaluator.evaluate = spy
+    model.learn(2_000)
+    _, result = calls[-1]
+    mean, var = learner_stats[-1]
+    transitions = result.rollout.transitions
+    injected = transitions.individuals == result.injected_index
+    raw = transitions.observations[injected]
+    # The genetic memory stores raw observations (as SB3 stores the explorers' ones)...
+    assert np.abs(raw[:, 2]).max() > 1.5  # angular velocity, unnormalized
+    # ...and the actions are the injected actor's response to observations normalized with the learner's
+    # statistics at the time of the generation.
+    actor = model.individual(result.population[result.injected_index])
+    with th.no_grad():
+        normalized = np.clip((raw - mean) / np.sqrt(var + env.epsilon), -env.clip_obs, env.clip_obs)
+        on_normalized = actor(th.as_tensor(normalized, dtype=th.float32)).numpy()
+        on_raw = actor(th.as_tensor(raw)).numpy()
+    np.testing.assert_allclose(transitions.actions[injected], on_normalized, atol=1e-5)
+    assert np.abs(transitions.actions[injected] - on_raw).max() > 0.05
+
+
+def test_champion_is_a_usable_sb3_policy(tmp_path):
+    from stable_baselines3.td3.policies import Actor
+
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    with pytest.raises(ValueError, match="no champion"):
+        _ = model.champion
+    model.learn(1_500)
+    champion = model.champion
+    assert th.equal(actor_to_vector(champion), model.champion_params)
+    mean_return, _ = evaluate_policy(champion, gym.make("Pendulum-v1"), n_eval_episodes=2)
+    assert np.isfinite(mean_return)
+    champion.save(tmp_path / "champion.pth")
+    restored = Actor.load(tmp_path / "champion.pth")
+    obs = np.zeros(3, np.float32)
+    assert np.allclose(restored.predict(obs, deterministic=True)[0], champion.predict(obs, deterministic=True)[0])
+    # model.predict keeps SB3's meaning: the DDPG actor.
+    assert np.allclose(model.predict(obs, deterministic=True)[0], model.actor.predict(obs, deterministic=True)[0])
+
+
+def test_ga_predicts_with_its_champion():
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    model.learn(1_600)
+    assert model.champion_generation >= 0
+    assert th.equal(actor_to_vector(model.policy.actor), model.champion_params)
+    obs = np.ones(3, np.float32)
+    assert np.allclose(model.predict(obs)[0], model.champion.predict(obs)[0])
+
+
+def test_nan_returns_do_not_poison_selection():
+    class NaNReward(gym.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = super().step(action)
+            return obs, (float("nan") if action[0] > 0 else reward), terminated, truncated, info
+
+    model = GA("MlpPolicy", "Pendulum-v1", population_env=lambda: NaNReward(gym.make("Pendulum-v1")), **tiny_kwargs(GA))
+    model.learn(2_000)
+    result = model.last_generation
+    assert np.isfinite(float(model.champion_fitness)) or np.isnan(result.fitness).all()
+    invalid = np.isnan(result.fitness)
+    if invalid.any() and not invalid.all():
+        assert not np.isin(result.elites.numpy(), np.flatnonzero(invalid)).any() or result.elites.numel() > (~invalid).sum()
+
+
+def test_tensorboard_log(tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", tensorboard_log=str(tmp_path), **tiny_kwargs(XDDPG))
+    model.learn(1_500)
+    runs = list(tmp_path.iterdir())
+    assert len(runs) == 1 and runs[0].name.startswith("XDDPG")
+    assert any(f.name.startswith("events.out") for f in runs[0].iterdir())
+
+
+def test_logged_generation_keys():
+    from stable_baselines3.common.logger import KVWriter, configure
+
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    logged = {}
+
+    class Recorder(KVWriter):
+        def write(self, key_values, key_excluded, step=0):
+            logged.update(key_values)
+
+        def close(self):
+            pass
+
+    logger = configure(None, [])
+    logger.output_formats = [Recorder()]
+    model.set_logger(logger)
+    model.learn(1_500)
+    for key in [
+        "ga/generation",
+        "ga/best_fitness",
+        "ga/mean_fitness",
+        "ga/std_fitness",
+        "ga/champion_fitness",
+        "ga/injected_fitness",
+        "ga/injected_rank",
+        "ga/injected_survived",
+        "ga/eval_time_s",
+        "ga/eval_timesteps",
+        "ga/explorer_timesteps",
+        "memory/genetic_size",
+        "memory/explorer_size",
+        "memory/episodic_size",
+    ]:
+        assert key in logged, key
+    assert 1 <= logged["ga/injected_rank"] <= 4
+
+
+def test_individual_loads_a_population_row():
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    actor = model.individual(model.population[2])
+    assert th.equal(actor_to_vector(actor), model.population[2])
+    vector_to_actor(model.population[1], actor)
+    assert th.equal(actor_to_vector(actor), model.population[1])

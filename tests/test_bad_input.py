@@ -63,7 +63,7 @@ def test_bad_xddpg_settings(kwargs, parameter):
 
 @pytest.mark.parametrize("model_class", [GA, AEDDPG, XDDPG])
 def test_non_box_action_space(model_class):
-    with pytest.raises(ValueError, match="action space must be a gymnasium.spaces.Box"):
+    with pytest.raises(ValueError, match=r"action space must be a gymnasium\.spaces\.Box"):
         model_class("MlpPolicy", "CartPole-v1")
 
 

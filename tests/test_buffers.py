@@ -72,7 +72,9 @@ def test_sampled_batch_respects_the_fractions(genetic_fraction, episodic_fractio
 
 
 def test_empty_memories_give_their_share_to_the_others():
-    buffer = SplitReplayBuffer(100, OBS, ACT, device="cpu", genetic_fraction=0.5, episodic_buffer_size=10, episodic_fraction=0.2)
+    buffer = SplitReplayBuffer(
+        100, OBS, ACT, device="cpu", genetic_fraction=0.5, episodic_buffer_size=10, episodic_fraction=0.2
+    )
     with pytest.raises(ValueError, match="empty"):
         buffer.sample(10)
     explorer_step(buffer, 1.0, done=False)
@@ -84,7 +86,9 @@ def test_empty_memories_give_their_share_to_the_others():
 
 
 def test_episodic_memory_keeps_high_return_episodes_only():
-    buffer = SplitReplayBuffer(1_000, OBS, ACT, device="cpu", episodic_buffer_size=500, episodic_fraction=0.1, episodic_return_quantile=0.5)
+    buffer = SplitReplayBuffer(
+        1_000, OBS, ACT, device="cpu", episodic_buffer_size=500, episodic_fraction=0.1, episodic_return_quantile=0.5
+    )
     for episode_return in [5.0, 1.0, 10.0, 2.0]:
         for step in range(5):
             explorer_step(buffer, episode_return / 5, done=step == 4)

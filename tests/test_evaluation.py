@@ -77,7 +77,9 @@ def test_fallback_path_for_unstackable_architectures(caplog):
 def test_transitions_are_consistent_with_the_episodes():
     actor = make_actor("LunarLanderContinuous-v3", net_arch=(16,))
     population = initial_population(actor, 2)
-    rollout = InProcessEvaluator(lambda: gym.make("LunarLanderContinuous-v3"), actor).evaluate(population, np.array([[1, 2], [3, 4]]))
+    rollout = InProcessEvaluator(lambda: gym.make("LunarLanderContinuous-v3"), actor).evaluate(
+        population, np.array([[1, 2], [3, 4]])
+    )
     t = rollout.transitions
     assert t.observations.dtype == np.float32 and t.actions.dtype == np.float32
     assert np.all(np.abs(t.actions) <= 1.0)

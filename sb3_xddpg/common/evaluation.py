@@ -306,3 +306,33 @@ class InProcessEvaluator(PopulationEvaluator):
         for env in self.envs:
             env.close()
         self.envs = []
+
+
+# Where a population can be evaluated; "auto" picks the best available for the machine.
+EVALUATOR_KINDS = ("auto", "in_process")
+
+
+def check_evaluator_args(evaluator: str, n_eval_workers: int | None) -> None:
+    """
+    Validate the evaluator settings of an algorithm.
+
+    :raises ValueError: naming the offending parameter and the allowed values
+    """
+    if evaluator not in EVALUATOR_KINDS:
+        raise ValueError(f"evaluator must be one of {EVALUATOR_KINDS}, got {evaluator!r}")
+    if n_eval_workers is not None and n_eval_workers < 1:
+        raise ValueError(f"n_eval_workers must be >= 1 or None (one per CPU core), got {n_eval_workers}")
+
+
+def make_evaluator(evaluator: str, env_fn: EnvFactory, actor: Actor, n_eval_workers: int | None = None) -> PopulationEvaluator:
+    """
+    Build the population evaluator an algorithm asked for.
+
+    :param evaluator: One of :data:`EVALUATOR_KINDS`
+    :param env_fn: Returns a new environment
+    :param actor: Actor with the population's architecture
+    :param n_eval_workers: Number of worker processes / Ray workers (None: one per CPU core)
+    :return: The evaluator
+    """
+    check_evaluator_args(evaluator, n_eval_workers)
+    return InProcessEvaluator(env_fn, actor)

@@ -12,10 +12,10 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.evaluation import (
-    InProcessEvaluator,
     ObservationNormalizer,
     PopulationEvaluator,
     PopulationRollout,
+    make_evaluator,
     population_env_factory,
 )
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
@@ -126,7 +126,7 @@ class EvolutionMixin:
     """
     Population state and the generation loop; mixed into an SB3 algorithm that defines the hyperparameters
     ``population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma,
-    mutation_rate, population_env`` and a ``policy`` with ``make_actor()``.
+    mutation_rate, population_env, evaluator, n_eval_workers`` and a ``policy`` with ``make_actor()``.
 
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
@@ -142,6 +142,8 @@ class EvolutionMixin:
     mutation_sigma: float
     mutation_rate: float
     population_env: Any
+    evaluator: str
+    n_eval_workers: int | None
     population: th.Tensor
     population_fitness: th.Tensor
     champion_params: th.Tensor
@@ -178,6 +180,12 @@ class EvolutionMixin:
         self._progress_bar = None
         self._block_ids = StackedActor(template).block_ids()
 
+    def close_population_evaluator(self) -> None:
+        """Release the evaluation environments and workers (a later generation builds them again)."""
+        if self._population_evaluator is not None:
+            self._population_evaluator.close()
+            self._population_evaluator = None
+
     def _excluded_population_params(self) -> list[str]:
         return ["_population_evaluator", "_progress_bar", "_block_ids", "last_generation"]
 
@@ -186,7 +194,7 @@ class EvolutionMixin:
         """The evaluator of the population, built on first use from ``population_env``."""
         if self._population_evaluator is None:
             env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
-            self._population_evaluator = InProcessEvaluator(env_fn, self._new_actor())
+            self._population_evaluator = make_evaluator(self.evaluator, env_fn, self._new_actor(), self.n_eval_workers)
         return self._population_evaluator
 
     def _observation_normalizer(self) -> ObservationNormalizer | None:

@@ -9,7 +9,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.evaluation import EnvFactory, check_evaluator_args
 from sb3_xddpg.common.evolution import POPULATION_VARIABLES, EvolutionMixin, check_evolution_args, find_progress_bar
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import GAPolicy, MlpPolicy
@@ -58,6 +58,9 @@ class GA(EvolutionMixin, BaseAlgorithm):
     :param mutation_rate: Probability that a gene is mutated, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None to rebuild the training env from its spec
+    :param evaluator: Where the population is evaluated: ``"auto"`` (the fastest available) or
+        ``"in_process"`` (batched rollouts in this process)
+    :param n_eval_workers: Number of evaluation workers where the evaluator uses workers (None: one per core)
     :param stats_window_size: Window size for the rollout logging (SB3)
     :param tensorboard_log: The log location for tensorboard (if None, no logging)
     :param policy_kwargs: Additional arguments to be passed to the policy on creation (e.g. ``net_arch``)
@@ -82,6 +85,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
         mutation_sigma: float = 0.02,
         mutation_rate: float = 0.1,
         population_env: str | EnvFactory | None = None,
+        evaluator: str = "auto",
+        n_eval_workers: int | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -93,6 +98,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
         check_evolution_args(
             population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
         )
+        check_evaluator_args(evaluator, n_eval_workers)
         env = check_box_action_space(env, verbose)
         super().__init__(
             policy,
@@ -115,6 +121,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
         self.mutation_sigma = mutation_sigma
         self.mutation_rate = mutation_rate
         self.population_env = population_env
+        self.evaluator = evaluator
+        self.n_eval_workers = n_eval_workers
         self.ga_rng = None
         if _init_setup_model:
             self._setup_model()

@@ -11,7 +11,7 @@ from stable_baselines3.td3.policies import TD3Policy
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.buffers import check_memory_settings
 from sb3_xddpg.common.callbacks import GenerationCallback
-from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.evaluation import EnvFactory, check_evaluator_args
 from sb3_xddpg.common.evolution import (
     POPULATION_VARIABLES,
     EvolutionMixin,
@@ -81,6 +81,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None to rebuild the training env from its spec
+    :param evaluator: Where the population is evaluated: ``"auto"`` (the fastest available) or
+        ``"in_process"`` (batched rollouts in this process)
+    :param n_eval_workers: Number of evaluation workers where the evaluator uses workers (None: one per core)
     :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
     :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
@@ -121,6 +124,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         genetic_buffer_size: int | None = None,
         genetic_fraction: float = 0.3,
         population_env: str | EnvFactory | None = None,
+        evaluator: str = "auto",
+        n_eval_workers: int | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -135,6 +140,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         check_evolution_args(
             population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
         )
+        check_evaluator_args(evaluator, n_eval_workers)
         if generation_freq < 1:
             raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
         check_memory_settings(
@@ -181,6 +187,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
         self.population_env = population_env
+        self.evaluator = evaluator
+        self.n_eval_workers = n_eval_workers
         self.explorer_timesteps = 0
         self.last_generation_explorer_timesteps = 0
         self.ga_rng = None

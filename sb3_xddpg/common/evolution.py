@@ -15,6 +15,7 @@ from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
     PopulationRollout,
+    check_evaluator_args,
     make_evaluator,
     population_env_factory,
 )
@@ -158,6 +159,36 @@ class EvolutionMixin:
     def _new_actor(self) -> Actor:
         """:return: A new actor of the architecture every individual has (both SB3's TD3Policy and GAPolicy make one)."""
         return self.policy.make_actor()  # type: ignore[attr-defined]
+
+    def _init_evolution(
+        self,
+        population_size: int,
+        n_eval_episodes: int,
+        elite_fraction: float,
+        tournament_size: int,
+        crossover_prob: float,
+        mutation_sigma: float,
+        mutation_rate: float,
+        population_env: Any,
+        evaluator: str,
+        n_eval_workers: int | None,
+    ) -> None:
+        """Validate and store the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
+        check_evolution_args(
+            population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
+        )
+        check_evaluator_args(evaluator, n_eval_workers)
+        self.population_size = population_size
+        self.n_eval_episodes = n_eval_episodes
+        self.elite_fraction = elite_fraction
+        self.tournament_size = tournament_size
+        self.crossover_prob = crossover_prob
+        self.mutation_sigma = mutation_sigma
+        self.mutation_rate = mutation_rate
+        self.population_env = population_env
+        self.evaluator = evaluator
+        self.n_eval_workers = n_eval_workers
+        self.ga_rng = None
 
     @property
     def n_elites(self) -> int:

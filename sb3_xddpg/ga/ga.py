@@ -9,8 +9,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_xddpg.common.evaluation import EnvFactory, check_evaluator_args
-from sb3_xddpg.common.evolution import POPULATION_VARIABLES, EvolutionMixin, check_evolution_args, find_progress_bar
+from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.evolution import POPULATION_VARIABLES, EvolutionMixin, find_progress_bar
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import GAPolicy, MlpPolicy
 
@@ -95,10 +95,6 @@ class GA(EvolutionMixin, BaseAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_evolution_args(
-            population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
-        )
-        check_evaluator_args(evaluator, n_eval_workers)
         env = check_box_action_space(env, verbose)
         super().__init__(
             policy,
@@ -113,17 +109,18 @@ class GA(EvolutionMixin, BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(spaces.Box,),
         )
-        self.population_size = population_size
-        self.n_eval_episodes = n_eval_episodes
-        self.elite_fraction = elite_fraction
-        self.tournament_size = tournament_size
-        self.crossover_prob = crossover_prob
-        self.mutation_sigma = mutation_sigma
-        self.mutation_rate = mutation_rate
-        self.population_env = population_env
-        self.evaluator = evaluator
-        self.n_eval_workers = n_eval_workers
-        self.ga_rng = None
+        self._init_evolution(
+            population_size,
+            n_eval_episodes,
+            elite_fraction,
+            tournament_size,
+            crossover_prob,
+            mutation_sigma,
+            mutation_rate,
+            population_env,
+            evaluator,
+            n_eval_workers,
+        )
         if _init_setup_model:
             self._setup_model()
 

@@ -11,12 +11,11 @@ from stable_baselines3.td3.policies import TD3Policy
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.buffers import check_memory_settings
 from sb3_xddpg.common.callbacks import GenerationCallback
-from sb3_xddpg.common.evaluation import EnvFactory, check_evaluator_args
+from sb3_xddpg.common.evaluation import EnvFactory
 from sb3_xddpg.common.evolution import (
     POPULATION_VARIABLES,
     EvolutionMixin,
     GenerationResult,
-    check_evolution_args,
     find_progress_bar,
 )
 from sb3_xddpg.common.population import actor_to_vector
@@ -137,10 +136,6 @@ class XDDPG(EvolutionMixin, AEDDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_evolution_args(
-            population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
-        )
-        check_evaluator_args(evaluator, n_eval_workers)
         if generation_freq < 1:
             raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
         check_memory_settings(
@@ -176,22 +171,23 @@ class XDDPG(EvolutionMixin, AEDDPG):
             device=device,
             _init_setup_model=False,
         )
-        self.population_size = population_size
-        self.n_eval_episodes = n_eval_episodes
-        self.elite_fraction = elite_fraction
-        self.tournament_size = tournament_size
-        self.crossover_prob = crossover_prob
-        self.mutation_sigma = mutation_sigma
-        self.mutation_rate = mutation_rate
+        self._init_evolution(
+            population_size,
+            n_eval_episodes,
+            elite_fraction,
+            tournament_size,
+            crossover_prob,
+            mutation_sigma,
+            mutation_rate,
+            population_env,
+            evaluator,
+            n_eval_workers,
+        )
         self.generation_freq = generation_freq
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
-        self.population_env = population_env
-        self.evaluator = evaluator
-        self.n_eval_workers = n_eval_workers
         self.explorer_timesteps = 0
         self.last_generation_explorer_timesteps = 0
-        self.ga_rng = None
         if _init_setup_model:
             self._setup_model()
 

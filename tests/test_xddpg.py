@@ -121,9 +121,10 @@ def test_sb3_callbacks_work(tmp_path):
     model.learn(5_000, callback=[checkpoint, evaluation])
     assert evaluation.n_calls == 400
     assert (tmp_path / "evaluations.npz").exists()
-    saved = sorted(p.name for p in (tmp_path / "ckpt").iterdir())
-    assert saved == ["xddpg_200_steps.zip", "xddpg_400_steps.zip"] or len(saved) == 2
-    XDDPG.load(tmp_path / "ckpt" / saved[-1])
+    # One checkpoint every 200 explorer steps, named after num_timesteps (which includes evaluation steps).
+    saved = sorted((tmp_path / "ckpt").iterdir(), key=lambda p: int(p.name.split("_")[1]))
+    assert [p.name.startswith("xddpg_") for p in saved] == [True, True]
+    assert XDDPG.load(saved[-1]).num_timesteps == model.num_timesteps
 
 
 def test_same_seed_same_run():

@@ -8,23 +8,52 @@ class GenerationCallback(BaseCallback):
     Drives X-DDPG's genetic search from inside SB3's training loop: after every ``generation_freq`` explorer
     steps it asks the model to run one generation (``model.run_scheduled_generation()``).
 
-    :class:`~sb3_xddpg.XDDPG` adds it after the user's callbacks in ``_setup_learn``, so user callbacks see
-    every explorer step and can stop training as usual. It never stops training itself.
+    :class:`~sb3_xddpg.XDDPG` wraps the user's callback(s) in it in ``_setup_learn``: on every explorer step
+    the user's callbacks run first, and a generation runs only if none of them asked to stop training. The
+    wrapped callback receives every event (training start and end, rollout start and end, locals).
 
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
+    :param callback: The user's callback, called before the generation logic on every step
     :param verbose: Verbosity level
     """
 
-    def __init__(self, generation_freq: int, verbose: int = 0) -> None:
+    def __init__(self, generation_freq: int, callback: BaseCallback | None = None, verbose: int = 0) -> None:
         super().__init__(verbose)
         if generation_freq < 1:
             raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
         self.generation_freq = generation_freq
+        self.callback = callback
+
+    def _init_callback(self) -> None:
+        if self.callback is not None:
+            self.callback.init_callback(self.model)
+
+    def _on_training_start(self) -> None:
+        if self.callback is not None:
+            self.callback.on_training_start(self.locals, self.globals)
+
+    def _on_rollout_start(self) -> None:
+        if self.callback is not None:
+            self.callback.on_rollout_start()
 
     def _on_step(self) -> bool:
+        if self.callback is not None and not self.callback.on_step():
+            return False
         model: Any = self.model
         model.explorer_timesteps += self.training_env.num_envs
         if model.explorer_timesteps - model.last_generation_explorer_timesteps >= self.generation_freq:
             model.last_generation_explorer_timesteps = model.explorer_timesteps
             model.run_scheduled_generation()
         return True
+
+    def _on_rollout_end(self) -> None:
+        if self.callback is not None:
+            self.callback.on_rollout_end()
+
+    def _on_training_end(self) -> None:
+        if self.callback is not None:
+            self.callback.on_training_end()
+
+    def update_child_locals(self, locals_: dict[str, Any]) -> None:
+        if self.callback is not None:
+            self.callback.update_locals(locals_)

@@ -3,7 +3,7 @@ from typing import Any, TypeVar
 
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
@@ -29,8 +29,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
     "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
     Reinforcement Learning".
 
-    Every ``generation_freq`` explorer steps (a :class:`~sb3_xddpg.common.callbacks.GenerationCallback` added
-    to the user's callbacks) one generation runs:
+    Every ``generation_freq`` explorer steps (a :class:`~sb3_xddpg.common.callbacks.GenerationCallback` that
+    wraps the user's callbacks: they see every explorer step first, and no generation runs on a step where one
+    of them stopped training) one generation runs:
 
     1. **Gradient Bias**: a copy of the current DDPG actor replaces the last row of the population (the
        offspring of the weakest selected parent; elites are never replaced);
@@ -222,16 +223,14 @@ class XDDPG(EvolutionMixin, AEDDPG):
             self.eval_timesteps = 0
             self.explorer_timesteps = 0
             self.last_generation_explorer_timesteps = 0
-        if callback is None:
-            callbacks = []
-        elif isinstance(callback, list):
-            callbacks = list(callback)
-        else:
-            callbacks = [callback if isinstance(callback, BaseCallback) else ConvertCallback(callback)]
-        # Last, so that user callbacks see each step before a generation runs on it.
-        callbacks.append(GenerationCallback(self.generation_freq))
+        if isinstance(callback, list):
+            callback = CallbackList(callback)
+        elif callback is not None and not isinstance(callback, BaseCallback):
+            callback = ConvertCallback(callback)
+        # The user's callbacks run first on each step; a generation only runs if none of them stopped training.
+        generations = GenerationCallback(self.generation_freq, callback)
         total_timesteps, callback = super()._setup_learn(
-            total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
+            total_timesteps, generations, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._progress_bar = find_progress_bar(callback)
         return total_timesteps, callback

@@ -1,0 +1,87 @@
+"""
+Command line of the study::
+
+    python -m sb3_xddpg.study run --env LunarLanderContinuous-v3 --budget 60000 --seeds 0 1 2 --out results
+    python -m sb3_xddpg.study report --out results --figures docs/figures --table docs/results_table.md
+
+``run`` trains every algorithm for every seed (skipping completed runs, so the same command resumes a study
+cut short); ``report`` draws the four figures and writes the table from whatever runs the folder holds.
+"""
+
+import argparse
+import sys
+
+from sb3_xddpg.study.runner import ALGORITHMS, StudyConfig, run_study
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_xddpg.study", description=__doc__.split("::")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="train the algorithms on one env (resumable)")
+    defaults = StudyConfig(env_id="", budget=1, seeds=[0])
+    run.add_argument("--env", required=True, help="Gymnasium env id")
+    run.add_argument("--budget", type=int, required=True, help="environment steps per run, all steps counted")
+    run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    run.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS)
+    run.add_argument("--out", default=defaults.out, help="results folder")
+    run.add_argument("--label", default=None, help="name of the env's folder (default: env id [+ gamma])")
+    run.add_argument("--net-arch", type=int, nargs="+", default=defaults.net_arch, help="hidden layers of every net")
+    run.add_argument("--gamma", type=float, default=defaults.gamma)
+    run.add_argument("--population-size", type=int, default=defaults.population_size)
+    run.add_argument("--n-eval-episodes", type=int, default=defaults.n_eval_episodes, help="episodes per scalar fitness")
+    run.add_argument(
+        "--generation-freq", type=int, default=defaults.generation_freq, help="X-DDPG explorer steps per generation"
+    )
+    run.add_argument("--n-explorers", type=int, default=defaults.n_explorers, help="envs of AE-DDPG and X-DDPG")
+    run.add_argument("--learning-starts", type=int, default=defaults.learning_starts)
+    run.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    run.add_argument("--buffer-size", type=int, default=defaults.buffer_size)
+    run.add_argument("--ars-n-delta", type=int, default=defaults.ars_n_delta)
+    run.add_argument("--eval-freq", type=int, default=defaults.eval_freq, help="env steps between learning-curve points")
+    run.add_argument("--n-curve-episodes", type=int, default=defaults.n_curve_episodes)
+    run.add_argument("--n-distribution-episodes", type=int, default=defaults.n_distribution_episodes)
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--report", action="store_true", help="write the figures and table into --out afterwards")
+    report = commands.add_parser("report", help="figures and table from a results folder")
+    report.add_argument("--out", default=defaults.out, help="results folder")
+    report.add_argument("--figures", default=None, help="folder of the PNG figures (default: <out>/figures)")
+    report.add_argument("--table", default=None, help="markdown table file (default: <out>/table.md)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "run":
+        config = StudyConfig(
+            env_id=args.env,
+            budget=args.budget,
+            seeds=args.seeds,
+            algorithms=args.algorithms,
+            out=args.out,
+            label=args.label,
+            net_arch=args.net_arch,
+            gamma=args.gamma,
+            population_size=args.population_size,
+            n_eval_episodes=args.n_eval_episodes,
+            generation_freq=args.generation_freq,
+            n_explorers=args.n_explorers,
+            learning_starts=args.learning_starts,
+            batch_size=args.batch_size,
+            buffer_size=args.buffer_size,
+            ars_n_delta=args.ars_n_delta,
+            eval_freq=args.eval_freq,
+            n_curve_episodes=args.n_curve_episodes,
+            n_distribution_episodes=args.n_distribution_episodes,
+            verbose=0 if args.quiet else 1,
+        )
+        run_study(config)
+        if not args.report:
+            return 0
+    from sb3_xddpg.study.plots import write_report  # matplotlib only when a report is asked for
+
+    write_report(args.out, figures_dir=getattr(args, "figures", None), table_path=getattr(args, "table", None))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

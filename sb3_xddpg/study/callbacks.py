@@ -1,0 +1,421 @@
+"""
+Callbacks that measure what the paper measures, without touching the training: the fitness distributions of a
+GA's / X-DDPG's individuals (:class:`FitnessDistributionCallback`) and learning curves of any SB3 algorithm
+(:class:`LearningCurveCallback`). Their episodes are measurement: they are not added to ``num_timesteps``, and
+the time they take is kept out of the training wall-clock they report (:class:`StudyClock`).
+"""
+
+import csv
+import os
+import time
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.td3.policies import Actor
+
+from sb3_xddpg.common.evaluation import EnvFactory, InProcessEvaluator
+from sb3_xddpg.common.population import actor_to_vector
+from sb3_xddpg.study.distribution import (
+    QUANTILES,
+    FitnessDistribution,
+    _env_factory,
+    distribution_seeds,
+    estimate_population_distributions,
+    rollout_policy,
+)
+
+DISTRIBUTION_COLUMNS = [
+    "kind",
+    "generation",
+    "timesteps",
+    "wall_s",
+    "individual",
+    "injected",
+    "scalar_fitness",
+    "n_episodes",
+    "mean",
+    "std",
+    *(f"q{round(q * 100):02d}" for q in QUANTILES),
+    "gap",
+    "returns",
+]
+GENERATION_COLUMNS = [
+    "generation",
+    "timesteps",
+    "wall_s",
+    "mean_fitness",
+    "best_fitness",
+    "std_fitness",
+    "champion_fitness",
+    "injected_fitness",
+    "injected_rank",
+]
+CURVE_COLUMNS = ["timesteps", "wall_s", "member", "generation", "n_episodes", "mean", "std", "returns"]
+
+
+class StudyClock:
+    """
+    Training wall-clock without measurement: the time since ``start()`` minus the time spent inside
+    ``measuring()`` blocks, so evaluation callbacks do not slow down the curves they draw.
+    """
+
+    def __init__(self) -> None:
+        self.start_time = time.perf_counter()
+        self.measured = 0.0
+        self._since: float | None = None
+
+    def start(self) -> None:
+        self.start_time = time.perf_counter()
+        self.measured = 0.0
+
+    def __enter__(self) -> "StudyClock":
+        self._since = time.perf_counter()
+        return self
+
+    def __exit__(self, *args: Any) -> None:
+        assert self._since is not None
+        self.measured += time.perf_counter() - self._since
+        self._since = None
+
+    def training_seconds(self) -> float:
+        """:return: Seconds since ``start()``, minus the measurement time"""
+        return time.perf_counter() - self.start_time - self.measured
+
+
+class CsvWriter:
+    """
+    Appends rows to a CSV file and flushes each one, so a run cut short leaves every row written so far.
+
+    :param path: File to write (its folder is created); None writes nothing
+    :param columns: Column names, written as a header when the file is new
+    """
+
+    def __init__(self, path: str | None, columns: list[str]) -> None:
+        self.path = path
+        self.columns = columns
+        if path is not None:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+            if not os.path.exists(path) or os.path.getsize(path) == 0:
+                with open(path, "w", newline="") as file:
+                    csv.writer(file).writerow(columns)
+
+    def write(self, row: dict[str, Any]) -> None:
+        if self.path is None:
+            return
+        with open(self.path, "a", newline="") as file:
+            csv.writer(file).writerow([_format(row.get(c, "")) for c in self.columns])
+
+
+def _format(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return " ".join(f"{v:.6g}" for v in value)
+    if isinstance(value, float | np.floating):
+        return f"{float(value):.6g}"
+    return value
+
+
+def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, int]]:
+    """
+    The paper's "best individuals in evolution history": a generation's fittest individual is recorded when its
+    scalar fitness is strictly above every scalar fitness seen in earlier generations (NaN / infinite fitness
+    never counts).
+
+    :param fitness_history: Scalar fitness of each generation's individuals, in generation order
+    :return: ``(generation index, individual row)`` of each record
+    """
+    records = []
+    best = -np.inf
+    for generation, fitness in enumerate(fitness_history):
+        fitness = np.asarray(fitness, dtype=np.float64)
+        finite = np.where(np.isfinite(fitness), fitness, -np.inf)
+        row = int(np.argmax(finite))
+        if np.isfinite(finite[row]) and finite[row] > best:
+            best = float(finite[row])
+            records.append((generation, row))
+    return records
+
+
+class FitnessDistributionCallback(BaseCallback):
+    """
+    Tracks a :class:`~sb3_xddpg.GA` or :class:`~sb3_xddpg.XDDPG` run as the paper does: after each generation
+
+    - **best in history**: if the generation's fittest individual has a scalar fitness strictly above every
+      earlier one (:func:`best_in_history`), its ``n_episodes`` distribution is estimated;
+    - **population**: at the generations in ``population_generations`` and, if ``final_population``, for the
+      last generation evaluated when training ends, every individual's distribution is estimated.
+
+    Each record's overestimation gap (scalar fitness minus the distribution's mean) goes to the SB3 logger
+    (``study/best_gap``, ``study/best_true_mean``, ``study/best_true_std``, ``study/population_gap_mean``) and
+    every record (kind, generation, timesteps, individual, scalar fitness, statistics, the returns) to
+    ``csv_path``; one row per generation (mean / best scalar fitness) goes to ``generations_path``. Rows are
+    written as they come. Measurement episodes use the model's population evaluator and are not counted in
+    ``num_timesteps``.
+
+    Works with ``GA`` (``on_step`` once per generation) and ``XDDPG`` (``on_step`` once per explorer step; a
+    new generation is seen from ``model.generation`` changing).
+
+    :param n_episodes: Episodes per distribution (the paper: 50)
+    :param csv_path: CSV file of the distribution records (None: none written)
+    :param generations_path: CSV file of the per-generation scalar fitness (None: none written)
+    :param track_best: Whether to estimate the best-in-history individuals
+    :param final_population: Whether to estimate the last generation's population when training ends
+    :param population_generations: Generation indices at which to estimate the whole population too
+    :param seed: Seed of the measurement episodes
+    :param clock: Clock whose training time is reported (measurement time is taken out of it); None: own one
+    :param verbose: Verbosity level (1: one line per record)
+    """
+
+    def __init__(
+        self,
+        n_episodes: int = 50,
+        csv_path: str | None = None,
+        generations_path: str | None = None,
+        track_best: bool = True,
+        final_population: bool = True,
+        population_generations: Iterable[int] = (),
+        seed: int = 0,
+        clock: StudyClock | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if n_episodes < 1:
+            raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+        self.n_episodes = n_episodes
+        self.track_best = track_best
+        self.final_population = final_population
+        self.population_generations = set(population_generations)
+        self.seed = seed
+        self.clock = clock if clock is not None else StudyClock()
+        self._owns_clock = clock is None
+        self.records = CsvWriter(csv_path, DISTRIBUTION_COLUMNS)
+        self.generation_rows = CsvWriter(generations_path, GENERATION_COLUMNS)
+        self.best_fitness = -np.inf
+        self.history: list[dict[str, Any]] = []  # every record, also kept in memory
+        self._seen_generation: int | None = None
+        self._population_done: set[int] = set()
+
+    def _init_callback(self) -> None:
+        if not hasattr(self.model, "run_generation"):
+            raise TypeError(f"FitnessDistributionCallback needs a GA or XDDPG, got {type(self.model).__name__}")
+        self._rng = np.random.default_rng(self.seed)
+        if self._owns_clock:
+            self.clock.start()
+
+    def _on_training_start(self) -> None:
+        self._seen_generation = self.model.generation  # type: ignore[attr-defined]
+
+    def _on_step(self) -> bool:
+        self._check_generation()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._check_generation()
+        result = getattr(self.model, "last_generation", None)
+        if self.final_population and result is not None and result.generation not in self._population_done:
+            self._record_population(result)
+
+    def _check_generation(self) -> None:
+        model: Any = self.model
+        if model.generation == self._seen_generation:
+            return
+        self._seen_generation = model.generation
+        result = model.last_generation
+        self.generation_rows.write(
+            dict(
+                generation=result.generation,
+                timesteps=model.num_timesteps,
+                wall_s=self.clock.training_seconds(),
+                mean_fitness=float(np.nanmean(result.fitness)),
+                best_fitness=float(np.nanmax(result.fitness)),
+                std_fitness=float(np.nanstd(result.fitness)),
+                champion_fitness=float(model.champion_fitness),
+                injected_fitness=float(result.fitness[result.injected_index]) if result.injected_index is not None else "",
+                injected_rank=result.injected_rank if result.injected_index is not None else "",
+            )
+        )
+        if self.track_best:
+            fitness = np.where(np.isfinite(result.fitness), result.fitness, -np.inf)
+            row = int(np.argmax(fitness))
+            if np.isfinite(fitness[row]) and fitness[row] > self.best_fitness:
+                self.best_fitness = float(fitness[row])
+                distribution = self._estimate(result.population[row : row + 1])[0]
+                record = self._write("best", result, row, distribution)
+                self.logger.record("study/best_gap", record["gap"])
+                self.logger.record("study/best_true_mean", distribution.mean)
+                self.logger.record("study/best_true_std", distribution.std)
+        if result.generation in self.population_generations:
+            self._record_population(result)
+
+    def _record_population(self, result: Any) -> None:
+        self._population_done.add(result.generation)
+        distributions = self._estimate(result.population)
+        gaps = [self._write("population", result, i, d)["gap"] for i, d in enumerate(distributions)]
+        self.logger.record("study/population_gap_mean", float(np.nanmean(gaps)))
+
+    def _estimate(self, population: th.Tensor) -> list[FitnessDistribution]:
+        model: Any = self.model
+        with self.clock:
+            return estimate_population_distributions(
+                population, model.population_evaluator, self.n_episodes, self._rng, model._observation_normalizer()
+            )
+
+    def _write(self, kind: str, result: Any, row: int, distribution: FitnessDistribution) -> dict[str, Any]:
+        scalar = float(result.fitness[row])
+        record = dict(
+            kind=kind,
+            generation=result.generation,
+            timesteps=self.model.num_timesteps,
+            wall_s=self.clock.training_seconds(),
+            individual=row,
+            injected=int(result.injected_index == row),
+            scalar_fitness=scalar,
+            gap=distribution.gap(scalar),
+            returns=distribution.returns,
+            **distribution.summary(),
+        )
+        self.records.write(record)
+        self.history.append(record)
+        if self.verbose >= 1:
+            print(
+                f"[distribution] {kind} gen {result.generation} row {row}: scalar {scalar:.1f}, "
+                f"{self.n_episodes}-episode mean {distribution.mean:.1f} +- {distribution.std:.1f}"
+            )
+        return record
+
+
+class LearningCurveCallback(BaseCallback):
+    """
+    Learning curves for any SB3 algorithm: every ``eval_freq`` environment steps (``num_timesteps``, all steps
+    counted), plus at the start and the end of training, the model's members play ``n_eval_episodes``
+    noise-free episodes (the same start states every time) and one row per member is written to ``csv_path``
+    with the env steps and the training wall-clock (measurement time excluded).
+
+    Members: ``agent`` (the learner's actor for DDPG / TD3 / AE-DDPG / X-DDPG, the policy for other algorithms
+    such as ARS; none for the GA) and ``champion`` (GA / X-DDPG: the best individual so far). Actors are
+    evaluated together in one batched rollout. The episodes are not counted in ``num_timesteps``.
+
+    :param env: Env id or a function returning a new environment to evaluate in
+    :param eval_freq: Environment steps between two evaluations
+    :param n_eval_episodes: Episodes per member per evaluation
+    :param csv_path: CSV file of the curve (None: none written)
+    :param seed: Seed of the evaluation episodes
+    :param clock: Clock whose training time is reported (measurement time is taken out of it); None: own one
+    :param verbose: Verbosity level (1: one progress line per evaluation)
+    """
+
+    def __init__(
+        self,
+        env: str | EnvFactory,
+        eval_freq: int,
+        n_eval_episodes: int = 5,
+        csv_path: str | None = None,
+        seed: int = 0,
+        clock: StudyClock | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if eval_freq < 1:
+            raise ValueError(f"eval_freq must be >= 1, got {eval_freq}")
+        if n_eval_episodes < 1:
+            raise ValueError(f"n_eval_episodes must be >= 1, got {n_eval_episodes}")
+        self.env_fn = _env_factory(env)
+        self.eval_freq = eval_freq
+        self.n_eval_episodes = n_eval_episodes
+        self.seed = seed
+        self.clock = clock if clock is not None else StudyClock()
+        self._owns_clock = clock is None
+        self.rows = CsvWriter(csv_path, CURVE_COLUMNS)
+        self.history: list[dict[str, Any]] = []
+        self.next_eval = 0
+        self._evaluator: InProcessEvaluator | None = None
+        self._last_timesteps = -1
+
+    def _init_callback(self) -> None:
+        self.seeds = distribution_seeds(1, self.n_eval_episodes, self.seed)[0]
+        if self._owns_clock:
+            self.clock.start()
+        template = self._template()
+        if template is not None:
+            self._evaluator = InProcessEvaluator(self.env_fn, template)
+
+    def _template(self) -> Actor | None:
+        model: Any = self.model
+        if hasattr(model, "_new_actor"):
+            return model._new_actor()
+        actor = getattr(model, "actor", None)
+        return actor if isinstance(actor, Actor) else None
+
+    def _members(self) -> dict[str, Any]:
+        """:return: ``{name: flat parameters (tensor) or SB3 policy}`` of what to evaluate now"""
+        model: Any = self.model
+        members: dict[str, Any] = {}
+        if hasattr(model, "population"):
+            if hasattr(model, "critic"):  # X-DDPG: its DDPG actor; the GA has no learner
+                members["agent"] = actor_to_vector(model.actor)
+        elif isinstance(getattr(model, "actor", None), Actor):
+            members["agent"] = actor_to_vector(model.actor)
+        else:  # any other SB3 policy (ARS, ...), evaluated through predict()
+            members["agent"] = model.policy
+        if getattr(model, "champion_generation", -1) >= 0:
+            members["champion"] = model.champion_params.detach().cpu()
+        return members
+
+    def evaluate(self) -> None:
+        """Evaluate every member now and write their rows."""
+        model: BaseAlgorithm = self.model
+        if model.num_timesteps == self._last_timesteps:
+            return
+        self._last_timesteps = model.num_timesteps
+        members = self._members()
+        if not members:  # a GA before its first generation
+            return
+        normalizer = model._observation_normalizer() if hasattr(model, "_observation_normalizer") else None  # type: ignore[attr-defined]
+        results: dict[str, np.ndarray] = {}
+        with self.clock:
+            rows = {k: v for k, v in members.items() if isinstance(v, th.Tensor)}
+            if rows:
+                assert self._evaluator is not None
+                seeds = np.tile(self.seeds, (len(rows), 1))
+                rollout = self._evaluator.evaluate(th.stack(list(rows.values())), seeds, normalizer, False)
+                results.update({k: rollout.returns[i] for i, k in enumerate(rows)})
+            for name, policy in members.items():
+                if name not in results:
+                    results[name] = rollout_policy(policy, self.env_fn, self.seeds, normalizer)[0]
+        wall = self.clock.training_seconds()
+        for name, returns in results.items():
+            row = dict(
+                timesteps=model.num_timesteps,
+                wall_s=wall,
+                member=name,
+                generation=getattr(model, "generation", ""),
+                n_episodes=len(returns),
+                mean=float(np.mean(returns)),
+                std=float(np.std(returns)),
+                returns=returns,
+            )
+            self.rows.write(row)
+            self.history.append(row)
+            self.logger.record(f"study/eval_{name}_mean", row["mean"])
+        if self.verbose >= 1:
+            text = ", ".join(f"{k} {np.mean(v):.1f}" for k, v in results.items())
+            print(f"[curve] {type(model).__name__} {model.num_timesteps} steps, {wall:.0f} s: {text}", flush=True)
+
+    def _on_training_start(self) -> None:
+        self.next_eval = self.model.num_timesteps
+        self._on_step()
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps >= self.next_eval:
+            self.evaluate()
+            while self.next_eval <= self.model.num_timesteps:
+                self.next_eval += self.eval_freq
+        return True
+
+    def _on_training_end(self) -> None:
+        self.evaluate()
+        if self._evaluator is not None:
+            self._evaluator.close()

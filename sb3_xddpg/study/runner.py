@@ -1,0 +1,280 @@
+"""
+The Generalization Limit study: GA, X-DDPG, AE-DDPG, SB3's DDPG and sb3-contrib's ARS trained on one env with the
+same budget of environment steps (every step counted, GA evaluations included), with learning curves, fitness
+distributions and a final 50-episode estimate of each run's champion / agent, written as the runs go.
+
+Layout of the results folder: ``<out>/<env label>/<algorithm>/seed_<seed>/`` holds ``config.json``,
+``curve.csv`` (:class:`~sb3_xddpg.study.callbacks.LearningCurveCallback`), ``distributions.csv`` and
+``generations.csv`` (GA / X-DDPG, :class:`~sb3_xddpg.study.callbacks.FitnessDistributionCallback`) and, once the
+run is complete, ``final.json``. A run whose ``final.json`` exists is skipped, so an interrupted study resumes
+by running the same command again (an incomplete run is restarted from scratch).
+"""
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch as th
+from sb3_contrib import ARS
+from stable_baselines3 import DDPG
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.noise import NormalActionNoise
+
+from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock
+from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution
+
+ALGORITHMS = ("GA", "XDDPG", "AEDDPG", "DDPG", "ARS")
+
+
+@dataclass
+class StudyConfig:
+    """
+    Settings of a study on one environment.
+
+    :param env_id: Gymnasium env id
+    :param budget: Environment steps per run (``learn(budget)``; all steps counted)
+    :param seeds: One run per seed and algorithm
+    :param algorithms: Subset of :data:`ALGORITHMS`
+    :param out: Results folder
+    :param label: Name of the env's folder (default: the env id, with the gamma when it is not 0.99)
+    :param net_arch: Hidden layers of every actor and critic (the paper: DDPG's [400, 300])
+    :param gamma: Discount factor of the gradient methods
+    :param population_size: GA / X-DDPG population size
+    :param n_eval_episodes: Episodes per scalar fitness (the paper: 5)
+    :param generation_freq: X-DDPG explorer steps between generations
+    :param n_explorers: Explorers (envs) of AE-DDPG and X-DDPG
+    :param learning_starts: Steps before the gradient methods learn
+    :param batch_size: Minibatch size of the gradient methods
+    :param buffer_size: Replay capacity of the gradient methods
+    :param ddpg_noise: Std of DDPG's Gaussian action noise (as in rl-baselines3-zoo)
+    :param ars_n_delta: ARS perturbations per update
+    :param ars_delta_std: ARS perturbation std
+    :param ars_learning_rate: ARS step size
+    :param eval_freq: Env steps between two learning-curve evaluations
+    :param n_curve_episodes: Episodes per learning-curve evaluation
+    :param n_distribution_episodes: Episodes per fitness distribution (the paper: 50)
+    :param verbose: 1 prints progress lines
+    """
+
+    env_id: str
+    budget: int
+    seeds: list[int]
+    algorithms: list[str] = field(default_factory=lambda: list(ALGORITHMS))
+    out: str = "study_results"
+    label: str | None = None
+    net_arch: list[int] = field(default_factory=lambda: [400, 300])
+    gamma: float = 0.99
+    population_size: int = 10
+    n_eval_episodes: int = 5
+    generation_freq: int = 5_000
+    n_explorers: int = 4
+    learning_starts: int = 1_000
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    ddpg_noise: float = 0.1
+    ars_n_delta: int = 8
+    ars_delta_std: float = 0.05
+    ars_learning_rate: float = 0.02
+    eval_freq: int = 5_000
+    n_curve_episodes: int = 5
+    n_distribution_episodes: int = 50
+    verbose: int = 1
+
+    def __post_init__(self) -> None:
+        unknown = set(self.algorithms) - set(ALGORITHMS)
+        if unknown:
+            raise ValueError(f"Unknown algorithms {sorted(unknown)}; choose from {ALGORITHMS}")
+        if self.budget < 1:
+            raise ValueError(f"budget must be >= 1, got {self.budget}")
+        if not self.seeds:
+            raise ValueError("seeds must hold at least one seed")
+
+    @property
+    def env_label(self) -> str:
+        if self.label:
+            return self.label
+        return self.env_id if self.gamma == 0.99 else f"{self.env_id}_gamma{self.gamma:g}"
+
+    def run_dir(self, algorithm: str, seed: int) -> str:
+        return os.path.join(self.out, self.env_label, algorithm, f"seed_{seed}")
+
+
+def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
+    """
+    :param config: The study settings
+    :param algorithm: One of :data:`ALGORITHMS`
+    :param seed: Seed of the run
+    :return: The untrained model, single-threaded
+    """
+    policy_kwargs = dict(net_arch=list(config.net_arch))
+    gradient = dict(
+        gamma=config.gamma,
+        learning_starts=config.learning_starts,
+        batch_size=config.batch_size,
+        buffer_size=config.buffer_size,
+        policy_kwargs=policy_kwargs,
+        seed=seed,
+        device="cpu",
+    )
+    genetic = dict(population_size=config.population_size, n_eval_episodes=config.n_eval_episodes)
+    if algorithm == "GA":
+        return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)  # type: ignore[arg-type]
+    if algorithm in ("XDDPG", "AEDDPG"):
+        # Explorers step one after the other (DummyVecEnv): the study's processes are one core each.
+        env = make_vec_env(config.env_id, n_envs=config.n_explorers, seed=seed)
+        if algorithm == "AEDDPG":
+            return AEDDPG("MlpPolicy", env, **gradient)  # type: ignore[arg-type]
+        return XDDPG(
+            "MlpPolicy", env, generation_freq=config.generation_freq, population_env=config.env_id, **gradient, **genetic
+        )  # type: ignore[arg-type]
+    if algorithm == "DDPG":
+        env = make_vec_env(config.env_id, n_envs=1, seed=seed)
+        n_actions = env.action_space.shape[0]  # type: ignore[index]
+        noise = NormalActionNoise(np.zeros(n_actions), config.ddpg_noise * np.ones(n_actions))
+        return DDPG("MlpPolicy", env, action_noise=noise, **gradient)  # type: ignore[arg-type]
+    if algorithm == "ARS":
+        env = make_vec_env(config.env_id, n_envs=1, seed=seed)
+        return ARS(
+            "LinearPolicy",
+            env,
+            n_delta=config.ars_n_delta,
+            delta_std=config.ars_delta_std,
+            learning_rate=config.ars_learning_rate,
+            seed=seed,
+            device="cpu",
+        )
+    raise ValueError(f"Unknown algorithm {algorithm!r}; choose from {ALGORITHMS}")
+
+
+def final_members(model: BaseAlgorithm) -> dict[str, Any]:
+    """:return: ``{"agent": ..., "champion": ...}``: what a user of the trained model would deploy"""
+    members: dict[str, Any] = {}
+    if hasattr(model, "critic") or not hasattr(model, "population"):
+        members["agent"] = model.actor if hasattr(model, "actor") else model  # type: ignore[attr-defined]
+    if getattr(model, "champion_generation", -1) >= 0:
+        members["champion"] = model.champion  # type: ignore[attr-defined]
+    return members
+
+
+def _distribution_json(distribution: FitnessDistribution) -> dict[str, Any]:
+    return dict(distribution.summary(), returns=[float(r) for r in distribution.returns])
+
+
+def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
+    """
+    Train one algorithm with one seed, writing its files as it goes; then estimate the final champion's /
+    agent's distribution and write ``final.json``.
+
+    :param config: The study settings
+    :param algorithm: One of :data:`ALGORITHMS`
+    :param seed: Seed of the run
+    :return: The content of ``final.json``
+    """
+    run_dir = config.run_dir(algorithm, seed)
+    if os.path.isdir(run_dir):
+        shutil.rmtree(run_dir)  # an incomplete earlier try: its model is lost, restart it
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "config.json"), "w") as file:
+        json.dump(dict(dataclasses.asdict(config), algorithm=algorithm, seed=seed), file, indent=1)
+
+    th.manual_seed(seed)
+    model = make_model(config, algorithm, seed)
+    clock = StudyClock()
+    # Measurement seeds differ from the training seeds, so that no measured episode was seen in training.
+    measure_seed = 1_000_003 + seed
+    callbacks: list = [
+        LearningCurveCallback(
+            config.env_id,
+            config.eval_freq,
+            config.n_curve_episodes,
+            os.path.join(run_dir, "curve.csv"),
+            seed=measure_seed,
+            clock=clock,
+            verbose=config.verbose,
+        )
+    ]
+    if algorithm in ("GA", "XDDPG"):
+        callbacks.insert(
+            0,
+            FitnessDistributionCallback(
+                config.n_distribution_episodes,
+                os.path.join(run_dir, "distributions.csv"),
+                os.path.join(run_dir, "generations.csv"),
+                seed=measure_seed,
+                clock=clock,
+                verbose=config.verbose,
+            ),
+        )
+    start = time.perf_counter()
+    clock.start()
+    model.learn(config.budget, callback=callbacks)
+    train_wall_s = clock.training_seconds()
+
+    final: dict[str, Any] = dict(
+        env=config.env_label,
+        env_id=config.env_id,
+        algorithm=algorithm,
+        seed=seed,
+        budget=config.budget,
+        env_steps=int(model.num_timesteps),
+        eval_steps=int(getattr(model, "eval_timesteps", 0)),
+        explorer_steps=int(getattr(model, "explorer_timesteps", model.num_timesteps if algorithm != "GA" else 0)),
+        generations=int(getattr(model, "generation", 0)),
+        train_wall_s=train_wall_s,
+        distributions={},
+    )
+    for name, member in final_members(model).items():
+        distribution = estimate_fitness_distribution(member, config.env_id, config.n_distribution_episodes, seed=measure_seed)
+        final["distributions"][name] = _distribution_json(distribution)
+    if hasattr(model, "champion_fitness") and "champion" in final["distributions"]:
+        final["champion_scalar_fitness"] = float(model.champion_fitness)  # type: ignore[attr-defined]
+    final["total_wall_s"] = time.perf_counter() - start
+    if hasattr(model, "close_population_evaluator"):
+        model.close_population_evaluator()  # type: ignore[attr-defined]
+    if model.env is not None:
+        model.env.close()
+    # Written last: its presence marks the run complete.
+    with open(os.path.join(run_dir, "final.json"), "w") as file:
+        json.dump(final, file, indent=1)
+    return final
+
+
+def run_study(config: StudyConfig) -> list[dict[str, Any]]:
+    """
+    Every (seed, algorithm) run of the study not completed yet, seed by seed (so a study cut short has whole
+    seeds of every algorithm), then the figures and the table.
+
+    :param config: The study settings
+    :return: The ``final.json`` content of every run done now
+    """
+    th.set_num_threads(1)
+    done = []
+    runs = [(seed, algorithm) for seed in config.seeds for algorithm in config.algorithms]
+    for i, (seed, algorithm) in enumerate(runs):
+        if os.path.exists(os.path.join(config.run_dir(algorithm, seed), "final.json")):
+            if config.verbose:
+                print(f"[study] {i + 1}/{len(runs)} {config.env_label} {algorithm} seed {seed}: done before, skipped")
+            continue
+        if config.verbose:
+            print(
+                f"[study] {i + 1}/{len(runs)} {config.env_label} {algorithm} seed {seed}: {config.budget} env steps",
+                flush=True,
+            )
+        final = run_one(config, algorithm, seed)
+        done.append(final)
+        if config.verbose:
+            means = ", ".join(f"{k} {v['mean']:.1f}" for k, v in final["distributions"].items())
+            print(
+                f"[study] {algorithm} seed {seed} done: {final['env_steps']} env steps, "
+                f"{final['train_wall_s']:.0f} s training ({final['total_wall_s']:.0f} s with measurement); "
+                f"final {config.n_distribution_episodes}-episode means: {means}",
+                flush=True,
+            )
+    return done

@@ -85,6 +85,26 @@ class Transitions:
         return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls)))
 
 
+class IndividualEvaluationError(RuntimeError):
+    """
+    An environment raised while it played an episode of one individual.
+
+    :param individual: Row of the evaluated population whose episode failed
+    :param seed: Reset seed of that episode
+    :param error: What the environment raised (also the ``__cause__``)
+    """
+
+    def __init__(self, individual: int, seed: int, error: BaseException) -> None:
+        super().__init__(f"individual {individual} (episode reset with seed {seed}): {type(error).__name__}: {error}")
+        self.individual = individual
+        self.seed = seed
+        self.error = error
+
+    def __reduce__(self):
+        # Picklable with its fields, so that a worker can send it back as it is.
+        return type(self), (self.individual, self.seed, self.error)
+
+
 @dataclass
 class PopulationRollout:
     """
@@ -134,6 +154,7 @@ def rollout_population(
     :param normalizer: Applied to observations before the forward pass (None: raw observations)
     :param collect_transitions: Whether to return the transitions
     :return: Returns, lengths and transitions
+    :raises IndividualEvaluationError: when an environment raises, naming the individual and the seed
     """
     start = time.perf_counter()
     population_size, n_episodes = seeds.shape
@@ -145,7 +166,13 @@ def rollout_population(
     low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
     stacked = actor.stack(population)
 
-    first = [envs[k].reset(seed=int(seed))[0] for k, seed in enumerate(seeds.reshape(-1))]
+    flat_seeds = seeds.reshape(-1)
+    first = []
+    for k, seed in enumerate(flat_seeds):
+        try:
+            first.append(envs[k].reset(seed=int(seed))[0])
+        except Exception as error:
+            raise IndividualEvaluationError(k // n_episodes, int(seed), error) from error
     observations = np.asarray(first, dtype=np.float32)
     next_observations = observations.copy()
     rewards = np.zeros(n_envs, dtype=np.float32)
@@ -157,14 +184,25 @@ def rollout_population(
     individual_of_env = np.repeat(np.arange(population_size), n_episodes)
     parts: list[Transitions] = []
 
+    # Individuals with an episode still running; the forward pass covers only them, so the tail of a generation
+    # (a few long episodes) does not pay for the whole population. Re-stacked only when the set shrinks.
+    alive = np.arange(population_size)
+    scaled = np.zeros((n_envs, low.shape[0]), dtype=np.float32)
     while active.any():
+        alive_now = np.flatnonzero(active.reshape(population_size, n_episodes).any(axis=1))
+        if len(alive_now) < len(alive):
+            stacked = actor.stack(population[th.as_tensor(alive_now)])
+            alive = alive_now
         inputs = observations if normalizer is None else normalizer(observations)
-        scaled = actor.forward(stacked, inputs.reshape(population_size, n_episodes, *inputs.shape[1:]))
-        scaled = scaled.reshape(n_envs, -1)
+        inputs = inputs.reshape(population_size, n_episodes, *inputs.shape[1:])[alive]
+        scaled.reshape(population_size, n_episodes, -1)[alive] = actor.forward(stacked, inputs)
         env_actions = low + 0.5 * (scaled + 1.0) * (high - low)
         running = np.flatnonzero(active)
         for k in running:
-            obs, reward, term, trunc, _ = envs[k].step(env_actions[k])
+            try:
+                obs, reward, term, trunc, _ = envs[k].step(env_actions[k])
+            except Exception as error:
+                raise IndividualEvaluationError(k // n_episodes, int(flat_seeds[k]), error) from error
             next_observations[k] = obs
             rewards[k] = reward
             terminated[k] = term
@@ -255,6 +293,37 @@ class PopulationEvaluator(ABC):
         """Release the evaluator's environments and workers."""
 
 
+def wave_width(population_size: int, n_episodes: int, max_envs: int) -> int:
+    """
+    :return: How many episodes of every individual :class:`InProcessEvaluator` plays in one wave (the episodes
+        of wave ``w`` are ``w * width ... (w + 1) * width - 1``)
+    """
+    return max(1, min(n_episodes, max_envs // population_size))
+
+
+def transition_layout(lengths: np.ndarray, max_envs: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Which episode and step each row of :meth:`InProcessEvaluator.evaluate`'s transitions comes from, computed
+    from the episode lengths alone (rows are wave by wave, then step by step, then environment by environment).
+
+    :param lengths: Episode lengths of the evaluation, ``(population_size, n_episodes)``
+    :param max_envs: The evaluator's ``max_envs``
+    :return: Episode index and step index (0 for an episode's first transition) of every row
+    """
+    population_size, n_episodes = lengths.shape
+    width = wave_width(population_size, n_episodes, max_envs)
+    episodes, steps = [], []
+    for first in range(0, n_episodes, width):
+        wave = lengths[:, first : first + width]
+        flat = wave.reshape(-1)
+        env_of_row = np.repeat(np.arange(len(flat)), flat)
+        step_of_row = np.arange(len(env_of_row)) - np.repeat(np.cumsum(flat) - flat, flat)
+        order = np.lexsort((env_of_row, step_of_row))  # the rollout emits, at each step, the running envs in order
+        episodes.append(first + env_of_row[order] % wave.shape[1])
+        steps.append(step_of_row[order])
+    return np.concatenate(episodes), np.concatenate(steps)
+
+
 class InProcessEvaluator(PopulationEvaluator):
     """
     Evaluates the population in this process with one batched forward pass per step.
@@ -288,7 +357,7 @@ class InProcessEvaluator(PopulationEvaluator):
     ) -> PopulationRollout:
         start = time.perf_counter()
         population_size, n_episodes = seeds.shape
-        per_wave = max(1, min(n_episodes, self.max_envs // population_size))
+        per_wave = wave_width(population_size, n_episodes, self.max_envs)
         self._ensure_envs(population_size * per_wave)
         waves = [
             rollout_population(self.envs, self.actor, population, seeds[:, j : j + per_wave], normalizer, collect_transitions)
@@ -308,31 +377,72 @@ class InProcessEvaluator(PopulationEvaluator):
         self.envs = []
 
 
-# Where a population can be evaluated; "auto" picks the best available for the machine.
-EVALUATOR_KINDS = ("auto", "in_process")
+# Where a population can be evaluated: "in_process" (batched rollouts in the learner's process), "processes"
+# (local worker processes), "ray" (Ray actors on the cluster ray.init reaches); "auto" picks one, see
+# resolve_evaluator.
+EVALUATOR_KINDS = ("auto", "in_process", "processes", "ray")
+
+# "auto" uses worker processes from this many usable cores on. Measured (docs/performance.md): with 2 cores, two
+# workers barely beat the in-process evaluator once the learner, the explorers and the pipe traffic are counted,
+# and a worker pool costs a process start and a second copy of every environment.
+AUTO_PROCESSES_MIN_CORES = 4
 
 
 def check_evaluator_args(evaluator: str, n_eval_workers: int | None) -> None:
     """
     Validate the evaluator settings of an algorithm.
 
+    :param evaluator: One of :data:`EVALUATOR_KINDS`
+    :param n_eval_workers: Number of workers, or None
     :raises ValueError: naming the offending parameter and the allowed values
+    :raises ImportError: for ``evaluator="ray"`` when Ray is not installed
     """
     if evaluator not in EVALUATOR_KINDS:
         raise ValueError(f"evaluator must be one of {EVALUATOR_KINDS}, got {evaluator!r}")
     if n_eval_workers is not None and n_eval_workers < 1:
         raise ValueError(f"n_eval_workers must be >= 1 or None (one per CPU core), got {n_eval_workers}")
+    if evaluator == "ray":
+        from sb3_xddpg.common.parallel import ray_is_installed
+
+        if not ray_is_installed():
+            raise ImportError("evaluator='ray' needs Ray: pip install sb3-xddpg[ray]")
+
+
+def resolve_evaluator(evaluator: str, n_eval_workers: int | None) -> str:
+    """
+    What ``"auto"`` means here: ``"processes"`` when ``n_eval_workers`` asks for more than one worker, or when it
+    is None and this process may use at least :data:`AUTO_PROCESSES_MIN_CORES` cores; ``"in_process"``
+    otherwise. Never ``"ray"``: a cluster is something the user chooses. Other kinds are returned unchanged.
+
+    :param evaluator: One of :data:`EVALUATOR_KINDS`
+    :param n_eval_workers: Number of workers, or None
+    :return: The concrete kind
+    """
+    if evaluator != "auto":
+        return evaluator
+    from sb3_xddpg.common.parallel import usable_cores
+
+    if n_eval_workers is not None:
+        return "processes" if n_eval_workers > 1 else "in_process"
+    return "processes" if usable_cores() >= AUTO_PROCESSES_MIN_CORES else "in_process"
 
 
 def make_evaluator(evaluator: str, env_fn: EnvFactory, actor: Actor, n_eval_workers: int | None = None) -> PopulationEvaluator:
     """
     Build the population evaluator an algorithm asked for.
 
-    :param evaluator: One of :data:`EVALUATOR_KINDS`
-    :param env_fn: Returns a new environment
+    :param evaluator: One of :data:`EVALUATOR_KINDS` (``"auto"``: see :func:`resolve_evaluator`)
+    :param env_fn: Returns a new environment (picklable by cloudpickle for ``"processes"`` and ``"ray"``)
     :param actor: Actor with the population's architecture
-    :param n_eval_workers: Number of worker processes / Ray workers (None: one per CPU core)
+    :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
     :return: The evaluator
     """
     check_evaluator_args(evaluator, n_eval_workers)
-    return InProcessEvaluator(env_fn, actor)
+    kind = resolve_evaluator(evaluator, n_eval_workers)
+    if kind == "in_process":
+        return InProcessEvaluator(env_fn, actor)
+    from sb3_xddpg.common.parallel import ProcessEvaluator, RayEvaluator
+
+    if kind == "processes":
+        return ProcessEvaluator(env_fn, actor, n_eval_workers)
+    return RayEvaluator(env_fn, actor, n_eval_workers)

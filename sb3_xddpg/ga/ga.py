@@ -58,9 +58,12 @@ class GA(EvolutionMixin, BaseAlgorithm):
     :param mutation_rate: Probability that a gene is mutated, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None to rebuild the training env from its spec
-    :param evaluator: Where the population is evaluated: ``"auto"`` (the fastest available) or
-        ``"in_process"`` (batched rollouts in this process)
-    :param n_eval_workers: Number of evaluation workers where the evaluator uses workers (None: one per core)
+    :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
+        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
+        (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
+        ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
+        usable cores, else in-process (measured in docs/performance.md). All give the same results.
+    :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
     :param stats_window_size: Window size for the rollout logging (SB3)
     :param tensorboard_log: The log location for tensorboard (if None, no logging)
     :param policy_kwargs: Additional arguments to be passed to the policy on creation (e.g. ``net_arch``)

@@ -81,9 +81,12 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None to rebuild the training env from its spec
-    :param evaluator: Where the population is evaluated: ``"auto"`` (the fastest available) or
-        ``"in_process"`` (batched rollouts in this process)
-    :param n_eval_workers: Number of evaluation workers where the evaluator uses workers (None: one per core)
+    :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
+        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
+        (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
+        ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
+        usable cores, else in-process (measured in docs/performance.md). All give the same results.
+    :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
     :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
     :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)

@@ -1,0 +1,479 @@
+"""
+Population evaluation outside the learner's process: in local worker processes (:class:`ProcessEvaluator`) or
+as Ray actors on whatever cluster ``ray.init`` reaches (:class:`RayEvaluator`).
+
+Both split the population's ``(individual, episode)`` pairs into rectangular blocks (a range of individuals x a
+range of episodes), one per worker. Each worker keeps its environments between generations and evaluates its
+block with the same batched rollout as :class:`~sb3_xddpg.common.evaluation.InProcessEvaluator`; parameters go
+in and returns, lengths and transitions come back as numpy arrays. Since every episode is reset with its own
+seed from the ``seeds`` array, results equal the in-process ones, and the transitions are put back in the
+in-process order, so X-DDPG's genetic memory receives the same rows in the same order.
+
+A worker that raises or dies makes :meth:`evaluate` raise :class:`EvaluationWorkerError` naming the worker and
+the individual(s) it was evaluating; no fitness is returned for that generation.
+"""
+
+import copy
+import dataclasses
+import importlib.util
+import multiprocessing as mp
+import os
+import time
+import traceback
+from abc import abstractmethod
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+import cloudpickle
+import numpy as np
+import torch as th
+from stable_baselines3.td3.policies import Actor
+
+from sb3_xddpg.common.evaluation import (
+    EnvFactory,
+    IndividualEvaluationError,
+    InProcessEvaluator,
+    ObservationNormalizer,
+    PopulationEvaluator,
+    PopulationRollout,
+    Transitions,
+    transition_layout,
+    wave_width,
+)
+
+
+def usable_cores() -> int:
+    """:return: CPU cores this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def split_population(population_size: int, n_episodes: int, n_blocks: int) -> list[tuple[slice, slice]]:
+    """
+    Split the ``(population_size, n_episodes)`` grid of episodes into at most ``n_blocks`` rectangles of nearly
+    equal size: ranges of whole individuals first (so each block stacks few weights), then ranges of episodes
+    when there are more blocks than individuals.
+
+    :param population_size: Number of individuals
+    :param n_episodes: Episodes per individual
+    :param n_blocks: Number of workers
+    :return: ``(individuals, episodes)`` slices, one pair per block, none empty
+    """
+    n_row_blocks = min(population_size, n_blocks)
+    n_col_blocks = max(1, min(n_episodes, n_blocks // n_row_blocks))
+    rows = np.array_split(np.arange(population_size), n_row_blocks)
+    cols = np.array_split(np.arange(n_episodes), n_col_blocks)
+    return [(slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)) for r in rows for c in cols]
+
+
+def _describe(rows: slice, cols: slice) -> str:
+    individuals = f"individual {rows.start}" if rows.stop - rows.start == 1 else f"individuals {rows.start}-{rows.stop - 1}"
+    return f"{individuals} (episodes {cols.start}-{cols.stop - 1})"
+
+
+class EvaluationWorkerError(RuntimeError):
+    """
+    A worker raised or died while evaluating part of the population; the generation has no valid fitness.
+
+    :param message: What happened, naming the worker(s) and individual(s)
+    :param workers: Index of each failed worker
+    :param individuals: Rows of the population whose evaluation failed
+    """
+
+    def __init__(self, message: str, workers: list[int], individuals: list[int]) -> None:
+        super().__init__(message)
+        self.workers = workers
+        self.individuals = individuals
+
+
+@dataclass
+class _Failure:
+    """A block that produced no result: the worker's name, what it raised (or why it died) and its traceback."""
+
+    index: int
+    worker: str
+    error: BaseException | str
+    died: bool
+    trace: str = ""
+
+
+class BlockWorker:
+    """
+    What runs inside a worker: an :class:`InProcessEvaluator` kept alive between generations.
+
+    :param env_fn: Returns a new environment
+    :param actor: Actor with the population's architecture
+    :param max_envs: Upper bound on the environments the worker keeps alive at once
+    """
+
+    def __init__(self, env_fn: EnvFactory, actor: Actor, max_envs: int) -> None:
+        # One worker per core: more torch threads per worker would only compete with the other workers.
+        th.set_num_threads(1)
+        self.evaluator = InProcessEvaluator(env_fn, actor, max_envs)
+
+    def where(self) -> tuple[str, int]:
+        """:return: Host name and process id, to name the worker in errors."""
+        return os.uname().nodename, os.getpid()
+
+    def evaluate(
+        self, population: np.ndarray, seeds: np.ndarray, normalizer: ObservationNormalizer | None, collect_transitions: bool
+    ) -> PopulationRollout:
+        """Evaluate one block (its individuals' rows and their seeds), as :meth:`InProcessEvaluator.evaluate`."""
+        return self.evaluator.evaluate(th.from_numpy(population), seeds, normalizer, collect_transitions)
+
+    def close(self) -> None:
+        self.evaluator.close()
+
+
+class BlockParallelEvaluator(PopulationEvaluator):
+    """
+    The work shared by the process and Ray evaluators: split the population into blocks, hand block ``w`` to
+    worker ``w``, report failures by individual and worker, and merge the blocks into one result equal to the
+    in-process one (returns, lengths, and transitions in the same order).
+
+    :param env_fn: Returns a new environment (must be picklable by cloudpickle: an env id lambda, a function)
+    :param actor: Actor with the population's architecture
+    :param n_workers: Number of workers
+    :param max_envs: Upper bound on the environments alive at once in each worker
+    """
+
+    def __init__(self, env_fn: EnvFactory, actor: Actor, n_workers: int, max_envs: int = 128) -> None:
+        if n_workers < 1:
+            raise ValueError(f"n_workers must be >= 1, got {n_workers}")
+        if max_envs < 1:
+            raise ValueError(f"max_envs must be >= 1, got {max_envs}")
+        self.env_fn = env_fn
+        # A CPU copy, so that a learner on a GPU sends no CUDA tensors to the workers.
+        self.actor = copy.deepcopy(actor).to("cpu")
+        self.n_workers = n_workers
+        self.max_envs = max_envs
+
+    @abstractmethod
+    def _run_blocks(
+        self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
+    ) -> list[PopulationRollout | _Failure]:
+        """
+        :param tasks: For block ``w``: the parameter rows of its individuals and their seeds
+        :param normalizer: Observation normalization
+        :param collect_transitions: Whether the workers return transitions
+        :return: For each block, its result or its failure
+        """
+
+    def evaluate(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None = None,
+        collect_transitions: bool = True,
+    ) -> PopulationRollout:
+        start = time.perf_counter()
+        population_size, n_episodes = seeds.shape
+        params = population.detach().to("cpu", th.float32).numpy()
+        blocks = split_population(population_size, n_episodes, self.n_workers)
+        tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
+        outcomes = self._run_blocks(tasks, normalizer, collect_transitions)
+
+        failures = [(block, o) for block, o in zip(blocks, outcomes, strict=True) if isinstance(o, _Failure)]
+        if failures:
+            messages, individuals = [], []
+            for (rows, cols), failure in failures:
+                message, rows_concerned = self._describe_failure(failure, rows, cols)
+                messages.append(message)
+                individuals.extend(rows_concerned)
+            raise EvaluationWorkerError(
+                "Population evaluation failed, no fitness was assigned: " + "; ".join(messages),
+                [f.index for _, f in failures],
+                sorted(set(individuals)),
+            )
+        rollouts: list[PopulationRollout] = outcomes  # type: ignore[assignment]
+        returns = np.empty((population_size, n_episodes), dtype=np.float64)
+        lengths = np.empty((population_size, n_episodes), dtype=np.int64)
+        for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
+            returns[rows, cols] = rollout.returns
+            lengths[rows, cols] = rollout.lengths
+        transitions = self._merge_transitions(blocks, rollouts, population_size, n_episodes) if collect_transitions else None
+        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - start)
+
+    @staticmethod
+    def _describe_failure(failure: _Failure, rows: slice, cols: slice) -> tuple[str, list[int]]:
+        """:return: The message naming the worker and the individual(s), and the rows concerned."""
+        error = failure.error
+        if isinstance(error, IndividualEvaluationError):
+            # The environment of one known episode raised: name exactly that individual.
+            individual = rows.start + error.individual
+            message = (
+                f"{failure.worker} raised while evaluating individual {individual} "
+                f"(episode reset with seed {error.seed}): {type(error.error).__name__}: {error.error}"
+            )
+            concerned = [individual]
+        else:
+            detail = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+            what = "died" if failure.died else "raised"
+            message = f"{failure.worker} {what} while evaluating {_describe(rows, cols)}: {detail}"
+            concerned = list(range(rows.start, rows.stop))
+        if failure.trace:
+            message += f"\n--- traceback in {failure.worker} ---\n{failure.trace}"
+        return message, concerned
+
+    def _merge_transitions(
+        self, blocks: list[tuple[slice, slice]], rollouts: list[PopulationRollout], population_size: int, n_episodes: int
+    ) -> Transitions:
+        """Concatenate the blocks' transitions and sort them into the order InProcessEvaluator emits them in."""
+        individuals, episodes, steps = [], [], []
+        for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
+            episode, step = transition_layout(rollout.lengths, self.max_envs)
+            individuals.append(rollout.transitions.individuals + rows.start)  # type: ignore[union-attr]
+            episodes.append(episode + cols.start)
+            steps.append(step)
+        merged = Transitions.concatenate([r.transitions for r in rollouts])  # type: ignore[misc]
+        merged.individuals = np.concatenate(individuals)
+        episode, step = np.concatenate(episodes), np.concatenate(steps)
+        # In process the rows come wave by wave, then step by step, then by individual and episode.
+        wave = episode // wave_width(population_size, n_episodes, self.max_envs)
+        order = np.lexsort((episode, merged.individuals, step, wave))
+        return Transitions(*(getattr(merged, f.name)[order] for f in dataclasses.fields(Transitions)))
+
+
+def _picklable(error: BaseException) -> BaseException | str:
+    """:return: ``error`` if it survives pickling, else its text (a worker must always be able to answer)."""
+    try:
+        cloudpickle.loads(cloudpickle.dumps(error))
+        return error
+    except Exception:
+        return f"{type(error).__name__}: {error}"
+
+
+def _process_worker(remote: Connection, parent_remote: Connection, payload: bytes) -> None:
+    """Main loop of a worker process: build a BlockWorker, then answer ("evaluate", task) until ("close", None)."""
+    parent_remote.close()
+    worker = None
+    try:
+        worker = BlockWorker(*cloudpickle.loads(payload))
+        remote.send(("ready", worker.where()))
+        while True:
+            command, data = remote.recv()
+            if command == "close":
+                break
+            try:
+                remote.send(("ok", worker.evaluate(*data)))
+            except Exception as error:
+                remote.send(("error", (_picklable(error), traceback.format_exc())))
+    except (EOFError, KeyboardInterrupt, BrokenPipeError):
+        pass  # the parent went away: nobody to answer
+    except Exception as error:
+        remote.send(("error", (_picklable(error), traceback.format_exc())))
+    finally:
+        if worker is not None:
+            worker.close()
+        remote.close()
+
+
+class ProcessEvaluator(BlockParallelEvaluator):
+    """
+    Evaluates the population in ``n_workers`` local worker processes, each stepping its block of episodes with
+    one batched forward pass per step. Workers start on the first :meth:`evaluate` and keep their environments
+    until :meth:`close`; after a worker died, the pool is closed and the next :meth:`evaluate` starts a new one.
+
+    :param env_fn: Returns a new environment (cloudpickled to the workers)
+    :param actor: Actor with the population's architecture
+    :param n_workers: Number of worker processes (None: one per usable core)
+    :param max_envs: Upper bound on the environments alive at once in each worker
+    :param start_method: multiprocessing start method (None: ``forkserver`` where available, else ``spawn``,
+        as SB3's SubprocVecEnv; ``fork`` is unsafe once torch has started its threads)
+    """
+
+    def __init__(
+        self,
+        env_fn: EnvFactory,
+        actor: Actor,
+        n_workers: int | None = None,
+        max_envs: int = 128,
+        start_method: str | None = None,
+    ) -> None:
+        super().__init__(env_fn, actor, usable_cores() if n_workers is None else n_workers, max_envs)
+        if start_method is None:
+            start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        self.start_method = start_method
+        self.processes: list[Any] = []
+        self.remotes: list[Connection] = []
+
+    def _name(self, worker: int) -> str:
+        return f"worker {worker} (pid {self.processes[worker].pid})"
+
+    def _start(self) -> None:
+        context = mp.get_context(self.start_method)
+        payload = cloudpickle.dumps((self.env_fn, self.actor, self.max_envs))
+        for _ in range(self.n_workers):
+            remote, work_remote = context.Pipe()
+            process = context.Process(target=_process_worker, args=(work_remote, remote, payload), daemon=True)
+            process.start()
+            work_remote.close()
+            self.processes.append(process)
+            self.remotes.append(remote)
+        answers = self._collect(list(range(self.n_workers)))
+        failed = {w: answer for w, answer in answers.items() if answer[0] != "ready"}
+        if failed:
+            details = "; ".join(
+                f"{self._name(w)}: {data[1] if kind == 'error' else kind + ', ' + data}" for w, (kind, data) in failed.items()
+            )
+            self.close()
+            raise EvaluationWorkerError(f"Evaluation workers failed to start: {details}", sorted(failed), [])
+
+    def _collect(self, workers: list[int]) -> dict[int, tuple[str, Any]]:
+        """
+        Wait for one message from each of ``workers``; a worker that exits without answering gives
+        ``("died", "exit code N")``.
+        """
+        answers: dict[int, tuple[str, Any]] = {}
+        pending = set(workers)
+        while pending:
+            wait([self.remotes[w] for w in pending] + [self.processes[w].sentinel for w in pending])
+            for w in list(pending):
+                remote, process = self.remotes[w], self.processes[w]
+                try:
+                    if remote.poll():
+                        answers[w] = remote.recv()
+                    elif process.is_alive():
+                        continue
+                    else:
+                        raise EOFError
+                except (EOFError, OSError):
+                    process.join(timeout=1.0)
+                    answers[w] = ("died", f"exit code {process.exitcode}")
+                pending.discard(w)
+        return answers
+
+    def _run_blocks(
+        self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
+    ) -> list[PopulationRollout | _Failure]:
+        if not self.processes:
+            self._start()
+        answers: dict[int, tuple[str, Any]] = {}
+        sent = []
+        for w, (params, seeds) in enumerate(tasks):
+            try:
+                self.remotes[w].send(("evaluate", (params, seeds, normalizer, collect_transitions)))
+                sent.append(w)
+            except (BrokenPipeError, OSError):
+                self.processes[w].join(timeout=1.0)
+                answers[w] = ("died", f"exit code {self.processes[w].exitcode}")
+        answers.update(self._collect(sent))
+        outcomes: list[PopulationRollout | _Failure] = []
+        for w in range(len(tasks)):
+            kind, data = answers[w]
+            if kind == "ok":
+                outcomes.append(data)
+            elif kind == "error":
+                outcomes.append(_Failure(w, self._name(w), data[0], died=False, trace=data[1]))
+            else:
+                outcomes.append(_Failure(w, self._name(w), data, died=True))
+        if any(isinstance(o, _Failure) and o.died for o in outcomes):
+            # The pool lost a worker: close it whole and start a new one on the next evaluate().
+            self.close()
+        return outcomes
+
+    def close(self) -> None:
+        for remote in self.remotes:
+            try:
+                remote.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for process in self.processes:
+            process.join(timeout=5.0)
+            if process.is_alive():
+                process.terminate()
+                process.join(timeout=1.0)
+        for remote in self.remotes:
+            remote.close()
+        self.processes, self.remotes = [], []
+
+
+def ray_is_installed() -> bool:
+    """:return: Whether Ray can be imported (``pip install sb3-xddpg[ray]``)."""
+    return importlib.util.find_spec("ray") is not None
+
+
+class RayEvaluator(BlockParallelEvaluator):
+    """
+    Evaluates the population as ``n_workers`` Ray actors (one CPU each), on the cluster this process is
+    connected to: the one of an earlier ``ray.init(address=...)``, else ``ray.init(address=address)`` (None:
+    ``RAY_ADDRESS`` if set, otherwise a new local cluster, which :meth:`close` shuts down again). Every node
+    needs sb3-xddpg and the environment's packages installed. Actors keep their environments between
+    generations; an actor that died is replaced on the next :meth:`evaluate`.
+
+    :param env_fn: Returns a new environment (cloudpickled by Ray)
+    :param actor: Actor with the population's architecture
+    :param n_workers: Number of Ray actors (None: one per CPU of the cluster)
+    :param max_envs: Upper bound on the environments alive at once in each actor
+    :param address: Passed to ``ray.init`` when Ray is not initialized yet
+    """
+
+    def __init__(
+        self,
+        env_fn: EnvFactory,
+        actor: Actor,
+        n_workers: int | None = None,
+        max_envs: int = 128,
+        address: str | None = None,
+    ) -> None:
+        if not ray_is_installed():
+            raise ImportError("evaluator='ray' needs Ray: pip install sb3-xddpg[ray]")
+        import ray
+
+        self.started_ray = not ray.is_initialized()
+        if self.started_ray:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        if n_workers is None:
+            n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        super().__init__(env_fn, actor, n_workers, max_envs)
+        self.remote_class = ray.remote(num_cpus=1)(BlockWorker)
+        self.workers: list[Any] = [None] * n_workers
+        self.names = [f"Ray worker {w}" for w in range(n_workers)]
+
+    def _ensure_workers(self) -> None:
+        import ray
+
+        missing = [w for w, worker in enumerate(self.workers) if worker is None]
+        if not missing:
+            return
+        for w in missing:
+            self.workers[w] = self.remote_class.remote(self.env_fn, self.actor, self.max_envs)
+        places = ray.get([self.workers[w].where.remote() for w in missing])
+        for w, (host, pid) in zip(missing, places, strict=True):
+            self.names[w] = f"Ray worker {w} (pid {pid} on {host})"
+
+    def _run_blocks(
+        self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
+    ) -> list[PopulationRollout | _Failure]:
+        import ray
+        from ray.exceptions import RayActorError, RayTaskError
+
+        self._ensure_workers()
+        refs = [
+            self.workers[w].evaluate.remote(params, seeds, normalizer, collect_transitions)
+            for w, (params, seeds) in enumerate(tasks)
+        ]
+        outcomes: list[PopulationRollout | _Failure] = []
+        for w, ref in enumerate(refs):
+            try:
+                outcomes.append(ray.get(ref))
+            except RayActorError as error:
+                outcomes.append(_Failure(w, self.names[w], f"{type(error).__name__}: {error}", died=True))
+                self.workers[w] = None  # replaced on the next evaluate()
+            except RayTaskError as error:
+                cause = error.cause if isinstance(error.cause, BaseException) else str(error)
+                outcomes.append(_Failure(w, self.names[w], cause, died=False, trace=str(error)))
+        return outcomes
+
+    def close(self) -> None:
+        import ray
+
+        if ray.is_initialized():
+            for worker in self.workers:
+                if worker is not None:
+                    ray.kill(worker)
+            if self.started_ray:
+                ray.shutdown()
+        self.workers = [None] * self.n_workers

@@ -1,0 +1,188 @@
+"""
+The worker-process and Ray evaluators give the in-process results (returns, lengths, transitions in the same
+order), keep NaN fitness as NaN, and name the worker and the individual when a worker raises or dies.
+
+Worker pools are started once per module (starting processes that import torch costs seconds on 2 cores).
+"""
+
+import os
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import DDPG
+
+from sb3_xddpg.common.evaluation import (
+    InProcessEvaluator,
+    check_evaluator_args,
+    make_evaluator,
+    resolve_evaluator,
+)
+from sb3_xddpg.common.parallel import EvaluationWorkerError, ProcessEvaluator, split_population
+from sb3_xddpg.common.population import initial_population
+
+ENV_ID = "LunarLanderContinuous-v3"  # deterministic for a reset seed, and episodes of different lengths
+NAN_SEED, RAISE_SEED, EXIT_SEED = 1_000, 2_000, 3_000
+
+
+def faulty_env_fn():
+    """LunarLander, except for three reset seeds: NaN rewards, an exception, or the process exiting."""
+
+    # Defined inside the function so that cloudpickle sends it by value to the workers.
+    class Faulty(gym.Wrapper):
+        def reset(self, *, seed=None, options=None):
+            self.fault_seed = seed
+            return self.env.reset(seed=seed, options=options)
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if self.fault_seed == NAN_SEED:
+                reward = float("nan")
+            elif self.fault_seed == RAISE_SEED:
+                raise ValueError("boom from the environment")
+            elif self.fault_seed == EXIT_SEED:
+                os._exit(7)
+            return obs, reward, terminated, truncated, info
+
+    return Faulty(gym.make(ENV_ID))
+
+
+def make_actor(net_arch=(16,)):
+    return DDPG("MlpPolicy", ENV_ID, policy_kwargs=dict(net_arch=list(net_arch)), seed=0).policy.make_actor().to("cpu")
+
+
+def assert_same_rollout(rollout, expected):
+    np.testing.assert_array_equal(rollout.lengths, expected.lengths)
+    np.testing.assert_allclose(rollout.returns, expected.returns, rtol=1e-6)
+    for name in expected.transitions.__dataclass_fields__:
+        np.testing.assert_allclose(getattr(rollout.transitions, name), getattr(expected.transitions, name), rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def actor():
+    return make_actor()
+
+
+@pytest.fixture(scope="module")
+def population(actor):
+    import torch as th
+
+    th.manual_seed(0)
+    return initial_population(actor, 3)
+
+
+@pytest.fixture(scope="module")
+def processes(actor):
+    # max_envs=3 makes every evaluator play in waves, so the transition order across waves is checked too.
+    evaluator = ProcessEvaluator(faulty_env_fn, actor, n_workers=2, max_envs=3)
+    yield evaluator
+    evaluator.close()
+    assert evaluator.processes == []
+
+
+@pytest.mark.parametrize("shape", [(10, 5, 2), (10, 5, 3), (3, 5, 8), (2, 1, 4), (1, 7, 3), (4, 4, 1)])
+def test_split_population_covers_every_episode_once(shape):
+    population_size, n_episodes, n_workers = shape
+    blocks = split_population(population_size, n_episodes, n_workers)
+    assert 1 <= len(blocks) <= n_workers
+    count = np.zeros((population_size, n_episodes), dtype=int)
+    for rows, cols in blocks:
+        count[rows, cols] += 1
+    assert (count == 1).all()
+    sizes = [(r.stop - r.start) * (c.stop - c.start) for r, c in blocks]
+    assert max(sizes) - min(sizes) <= max(n_episodes, population_size)
+
+
+def test_processes_equal_in_process(processes, actor, population):
+    seeds = np.arange(9).reshape(3, 3) + 10
+    expected = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds)
+    assert len(set(expected.lengths.reshape(-1))) > 1  # episodes of different lengths: the order is not trivial
+    rollout = processes.evaluate(population, seeds)
+    assert_same_rollout(rollout, expected)
+    # Without transitions, and with a wave layout the workers see differently: same returns.
+    single_wave = InProcessEvaluator(faulty_env_fn, actor).evaluate(population, seeds, collect_transitions=False)
+    again = processes.evaluate(population, seeds, collect_transitions=False)
+    assert again.transitions is None
+    np.testing.assert_allclose(again.returns, single_wave.returns, rtol=1e-6)
+
+
+def test_nan_fitness_is_kept(processes, population):
+    seeds = np.array([[1, 2], [NAN_SEED, 3], [4, 5]])
+    fitness = processes.evaluate(population, seeds, collect_transitions=False).fitness
+    assert np.isnan(fitness[1]) and np.isfinite(fitness[[0, 2]]).all()
+
+
+def test_worker_that_raises_is_named(processes, population):
+    seeds = np.array([[1, 2], [3, 4], [RAISE_SEED, 5]])
+    with pytest.raises(EvaluationWorkerError, match=r"worker 1 \(pid \d+\) raised while evaluating individual 2 ") as info:
+        processes.evaluate(population, seeds)
+    assert "seed 2000" in str(info.value) and "ValueError: boom from the environment" in str(info.value)
+    assert info.value.workers == [1] and info.value.individuals == [2]
+    # The pool is intact and still gives the in-process results.
+    seeds[2, 0] = 6
+    expected = InProcessEvaluator(faulty_env_fn, processes.actor, max_envs=3).evaluate(population, seeds)
+    assert_same_rollout(processes.evaluate(population, seeds), expected)
+
+
+def test_worker_that_dies_is_named_and_replaced(processes, population):
+    seeds = np.array([[EXIT_SEED, 1], [2, 3], [4, 5]])
+    with pytest.raises(
+        EvaluationWorkerError, match=r"worker 0 \(pid \d+\) died while evaluating individuals 0-1 .*exit code 7"
+    ):
+        processes.evaluate(population, seeds)
+    assert processes.processes == []  # the broken pool was closed
+    seeds[0, 0] = 6
+    rollout = processes.evaluate(population, seeds, collect_transitions=False)
+    assert np.isfinite(rollout.fitness).all() and len(processes.processes) == 2
+
+
+def test_evaluator_kinds():
+    check_evaluator_args("processes", 2)
+    with pytest.raises(ValueError, match="evaluator must be one of"):
+        check_evaluator_args("threads", None)
+    with pytest.raises(ValueError, match="n_eval_workers"):
+        check_evaluator_args("processes", 0)
+    assert resolve_evaluator("auto", 1) == "in_process"
+    assert resolve_evaluator("auto", 3) == "processes"
+    assert resolve_evaluator("ray", None) == "ray"
+    assert isinstance(make_evaluator("in_process", faulty_env_fn, make_actor()), InProcessEvaluator)
+    evaluator = make_evaluator("processes", faulty_env_fn, make_actor(), 2)
+    assert isinstance(evaluator, ProcessEvaluator) and evaluator.n_workers == 2 and evaluator.processes == []  # lazy
+
+
+def test_ga_with_worker_processes_equals_in_process():
+    from sb3_xddpg import GA
+
+    kwargs = dict(population_size=4, n_eval_episodes=2, policy_kwargs=dict(net_arch=[16]), seed=3)
+    reference = GA("MlpPolicy", "Pendulum-v1", evaluator="in_process", **kwargs).learn(1)
+    model = GA("MlpPolicy", "Pendulum-v1", evaluator="processes", n_eval_workers=2, **kwargs)
+    try:
+        model.learn(1)
+        assert isinstance(model.population_evaluator, ProcessEvaluator)
+        np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, rtol=1e-6)
+    finally:
+        model.close_population_evaluator()
+
+
+def test_ray_evaluator_equals_in_process(actor, population):
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install sb3-xddpg[ray])")
+    from sb3_xddpg.common.parallel import RayEvaluator
+
+    # Ray's workers cannot import this test module: send its functions by value.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    evaluator = RayEvaluator(faulty_env_fn, actor, max_envs=3)
+    try:
+        assert evaluator.n_workers == 2 and not evaluator.started_ray
+        seeds = np.arange(6).reshape(3, 2) + 20
+        expected = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds)
+        assert_same_rollout(evaluator.evaluate(population, seeds), expected)
+        seeds[1, 1] = RAISE_SEED
+        with pytest.raises(
+            EvaluationWorkerError, match=r"Ray worker 0 \(pid \d+ on .*\) raised while evaluating individual 1 "
+        ):
+            evaluator.evaluate(population, seeds)
+    finally:
+        evaluator.close()
+        ray.shutdown()

@@ -1,0 +1,219 @@
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch as th
+from gymnasium import spaces
+from sb3_contrib import ARS
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_xddpg import GA
+from sb3_xddpg.study import (
+    FitnessDistributionCallback,
+    StudyConfig,
+    best_in_history,
+    estimate_fitness_distribution,
+    estimate_population_distributions,
+    run_study,
+)
+from sb3_xddpg.study.plots import load_runs, write_report
+
+
+class ConstantRewardEnv(gym.Env):
+    """Same 10-step episode whatever the seed and the action: every policy has a zero-spread distribution."""
+
+    observation_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(2, dtype=np.float32), 1.0, self.t >= 10, False, {}
+
+
+class NoisyRewardEnv(gym.Env):
+    """One-step episodes whose return is N(3, SIGMA) drawn from the env's seeded generator, whatever the action."""
+
+    SIGMA = 2.0
+    observation_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, dtype=np.float32), float(self.np_random.normal(3.0, self.SIGMA)), True, False, {}
+
+
+def _ga(env_fn, **kwargs):
+    return GA("MlpPolicy", env_fn(), population_size=4, n_eval_episodes=1, policy_kwargs=dict(net_arch=[8]), seed=0, **kwargs)
+
+
+@pytest.mark.parametrize("kind", ["row", "champion_actor", "sb3_policy"])
+def test_deterministic_env_gives_zero_spread(kind):
+    model = _ga(ConstantRewardEnv, population_env=ConstantRewardEnv)
+    if kind == "row":
+        dist = estimate_fitness_distribution(model.population[1], ConstantRewardEnv, n_episodes=50, model=model)
+    elif kind == "champion_actor":
+        dist = estimate_fitness_distribution(model.individual(model.population[2]), ConstantRewardEnv, n_episodes=50)
+    else:  # not a DDPG actor: the generic predict() rollout
+        dist = estimate_fitness_distribution(ARS("LinearPolicy", ConstantRewardEnv(), seed=0), ConstantRewardEnv, 50)
+    assert dist.n_episodes == 50
+    np.testing.assert_array_equal(dist.returns, np.full(50, 10.0))
+    assert dist.std == 0.0
+    assert dist.mean == 10.0
+    assert set(dist.quantiles.values()) == {10.0}
+    assert dist.n_steps == 500
+
+
+@pytest.mark.parametrize("generic", [False, True])
+def test_known_noise_env_gives_expected_spread(generic):
+    model = _ga(NoisyRewardEnv, population_env=NoisyRewardEnv)
+    individual = ARS("LinearPolicy", NoisyRewardEnv(), seed=0) if generic else model.champion_params
+    n = 400
+    dist = estimate_fitness_distribution(individual, NoisyRewardEnv, n_episodes=n, seed=1, model=model)
+    assert dist.n_episodes == n
+    # The std of n normal samples has relative standard error ~ 1/sqrt(2n) (3.5% here): 5 standard errors.
+    assert dist.std == pytest.approx(NoisyRewardEnv.SIGMA, rel=5 / np.sqrt(2 * n))
+    assert dist.mean == pytest.approx(3.0, abs=5 * NoisyRewardEnv.SIGMA / np.sqrt(n))
+    q = dist.quantiles
+    assert q[0.05] < q[0.25] < q[0.5] < q[0.75] < q[0.95]
+    assert dist.gap(dist.mean + 1.5) == pytest.approx(1.5)
+    # Same seed, same episodes: the estimate is reproducible.
+    again = estimate_fitness_distribution(individual, NoisyRewardEnv, n_episodes=n, seed=1, model=model)
+    np.testing.assert_array_equal(dist.returns, again.returns)
+
+
+def test_population_distributions_share_episodes():
+    model = _ga(NoisyRewardEnv, population_env=NoisyRewardEnv)
+    dists = estimate_population_distributions(model.population, model.population_evaluator, n_episodes=20, seed=3)
+    assert len(dists) == model.population_size
+    # The return does not depend on the action, and every individual plays the same seeds.
+    for dist in dists[1:]:
+        np.testing.assert_array_equal(dist.returns, dists[0].returns)
+    assert dists[0].std > 0
+
+
+def test_best_in_history_rule():
+    history = [
+        np.array([1.0, 3.0, 2.0]),  # first generation: its best is a record
+        np.array([2.0, 3.0, 2.0]),  # ties the best so far: not a record
+        np.array([5.0, np.nan, 1.0]),  # NaN is ignored
+        np.array([4.0, 4.5, 0.0]),  # below the best so far
+        np.array([np.inf, -1.0, 6.0]),  # inf never counts, 6 beats 5
+    ]
+    assert best_in_history(history) == [(0, 1), (2, 0), (4, 2)]
+    assert best_in_history([np.array([np.nan, np.nan])]) == []
+
+
+class _FitnessHistory(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.history = []
+
+    def _on_step(self) -> bool:
+        self.history.append(self.model.last_generation.fitness.copy())
+        return True
+
+
+def test_callback_records_best_in_history_and_last_population(tmp_path):
+    model = GA("MlpPolicy", "Pendulum-v1", population_size=4, n_eval_episodes=1, policy_kwargs=dict(net_arch=[8]), seed=2)
+    history = _FitnessHistory()
+    path = str(tmp_path / "dist.csv")
+    tracker = FitnessDistributionCallback(n_episodes=3, csv_path=path, generations_path=str(tmp_path / "gen.csv"))
+    model.learn(4 * 200 * 6, callback=[tracker, history])
+    expected = best_in_history(history.history)
+    best = [r for r in tracker.history if r["kind"] == "best"]
+    assert [(r["generation"], r["individual"]) for r in best] == expected
+    for record in best:
+        assert record["scalar_fitness"] == history.history[record["generation"]][record["individual"]]
+        assert record["gap"] == pytest.approx(record["scalar_fitness"] - record["mean"])
+    population = [r for r in tracker.history if r["kind"] == "population"]
+    assert [r["individual"] for r in population] == list(range(4))
+    assert {r["generation"] for r in population} == {len(history.history) - 1}
+    frame = pd.read_csv(path)
+    assert len(frame) == len(tracker.history)
+    assert all(len(r.split()) == 3 for r in frame["returns"])
+    generations = pd.read_csv(tmp_path / "gen.csv")
+    np.testing.assert_allclose(generations["best_fitness"], [h.max() for h in history.history], rtol=1e-5)
+    # Measurement is not training: the GA's step count holds its own evaluations only.
+    assert model.num_timesteps == model.eval_timesteps
+
+
+def test_study_smoke(tmp_path):
+    th.set_num_threads(1)
+    budget = 1600
+    config = StudyConfig(
+        env_id="Pendulum-v1",
+        budget=budget,
+        seeds=[0],
+        out=str(tmp_path / "results"),
+        net_arch=[16, 16],
+        population_size=4,
+        n_eval_episodes=1,
+        generation_freq=400,
+        n_explorers=2,
+        learning_starts=1_200,  # few gradient steps: the test checks the plumbing, not the learning
+        batch_size=16,
+        buffer_size=5_000,
+        ars_n_delta=2,
+        eval_freq=800,
+        n_curve_episodes=2,
+        n_distribution_episodes=6,
+        verbose=0,
+    )
+    finals = run_study(config)
+    assert {f["algorithm"] for f in finals} == {"GA", "XDDPG", "AEDDPG", "DDPG", "ARS"}
+    paths = write_report(config.out)
+    for name in ("fig1", "fig2", "fig3", "fig4a", "fig4b"):
+        assert os.path.getsize(paths[name]) > 10_000, name
+
+    # Every table row comes from a run's final.json.
+    with open(paths["table"]) as file:
+        rows = [line.split("|")[1:-1] for line in file.read().splitlines()[2:]]
+    table = {(r[1].strip(), r[2].strip()): [c.strip() for c in r] for r in rows}
+    assert set(table) == {
+        ("GA", "champion"),
+        ("XDDPG", "agent"),
+        ("XDDPG", "champion"),
+        ("AEDDPG", "agent"),
+        ("DDPG", "agent"),
+        ("ARS", "agent"),
+    }
+    for final in finals:
+        for member, dist in final["distributions"].items():
+            row = table[(final["algorithm"], member)]
+            assert int(row[8]) == final["env_steps"]
+            assert row[4] == f"{dist['mean']:.1f} +- 0.0"
+            assert dist["n_episodes"] == len(dist["returns"]) == 6
+        assert final["env_steps"] >= budget
+    assert int(table[("DDPG", "agent")][8]) == budget
+    assert int(table[("AEDDPG", "agent")][8]) == budget
+
+    data = load_runs(config.out)
+    dist = data["distributions"]
+    assert set(dist["algorithm"]) == {"GA", "XDDPG"}
+    assert all(len(r.split()) == 6 for r in dist["returns"])
+    assert (dist["n_episodes"] == 6).all()
+    # The best-in-history gap in the table is the mean of the GA's recorded gaps.
+    ga_best = dist[(dist["algorithm"] == "GA") & (dist["kind"] == "best")]
+    assert table[("GA", "champion")][6] == f"{ga_best['gap'].mean():+.1f} ({len(ga_best)})"
+    curves = data["curves"]
+    assert set(zip(curves["algorithm"], curves["member"], strict=True)) == set(table)
+    assert curves.groupby(["algorithm", "member"])["timesteps"].max().min() >= budget
+
+    # Completed runs are skipped when the same study runs again (resume).
+    final_path = os.path.join(config.run_dir("DDPG", 0), "final.json")
+    with open(final_path) as file:
+        before = json.load(file)
+    assert run_study(config) == []
+    with open(final_path) as file:
+        assert json.load(file) == before

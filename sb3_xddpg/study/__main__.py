@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--batch-size", type=int, default=defaults.batch_size)
     run.add_argument("--buffer-size", type=int, default=defaults.buffer_size)
     run.add_argument("--ars-n-delta", type=int, default=defaults.ars_n_delta)
+    run.add_argument("--evaluator", default=defaults.evaluator, help="GA / X-DDPG population evaluator")
     run.add_argument("--eval-freq", type=int, default=defaults.eval_freq, help="env steps between learning-curve points")
     run.add_argument("--n-curve-episodes", type=int, default=defaults.n_curve_episodes)
     run.add_argument("--n-distribution-episodes", type=int, default=defaults.n_distribution_episodes)
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
             batch_size=args.batch_size,
             buffer_size=args.buffer_size,
             ars_n_delta=args.ars_n_delta,
+            evaluator=args.evaluator,
             eval_freq=args.eval_freq,
             n_curve_episodes=args.n_curve_episodes,
             n_distribution_episodes=args.n_distribution_episodes,

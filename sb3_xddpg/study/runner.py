@@ -57,6 +57,8 @@ class StudyConfig:
     :param ars_n_delta: ARS perturbations per update
     :param ars_delta_std: ARS perturbation std
     :param ars_learning_rate: ARS step size
+    :param evaluator: Population evaluator of GA / X-DDPG (``"in_process"`` keeps each run on one core, so
+        that two runs side by side on two cores do not compete with worker processes)
     :param eval_freq: Env steps between two learning-curve evaluations
     :param n_curve_episodes: Episodes per learning-curve evaluation
     :param n_distribution_episodes: Episodes per fitness distribution (the paper: 50)
@@ -82,6 +84,7 @@ class StudyConfig:
     ars_n_delta: int = 8
     ars_delta_std: float = 0.05
     ars_learning_rate: float = 0.02
+    evaluator: str = "in_process"
     eval_freq: int = 5_000
     n_curve_episodes: int = 5
     n_distribution_episodes: int = 50
@@ -123,7 +126,7 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         seed=seed,
         device="cpu",
     )
-    genetic = dict(population_size=config.population_size, n_eval_episodes=config.n_eval_episodes)
+    genetic = dict(population_size=config.population_size, n_eval_episodes=config.n_eval_episodes, evaluator=config.evaluator)
     if algorithm == "GA":
         return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)  # type: ignore[arg-type]
     if algorithm in ("XDDPG", "AEDDPG"):

@@ -1,0 +1,131 @@
+"""
+``xddpg`` / ``python -m sb3_xddpg``: rl-baselines3-zoo's train, enjoy and tune with X-DDPG registered.
+
+    xddpg train [rl_zoo3 train flags]     # e.g. --algo xddpg --env Pendulum-v1 -n 5000 --seed 0
+    xddpg enjoy [rl_zoo3 enjoy flags] [--champion] [--record]
+    xddpg tune  [rl_zoo3 train flags]     # train with -optimize: --n-trials, --sampler, --pruner, ...
+
+Every rl_zoo3 flag passes through unchanged; the defaults that differ from the zoo's: ``--algo`` is ``xddpg``,
+``-conf`` is this package's ``zoo_configs/<algo>.yml`` when there is one (xddpg, aeddpg, ga, ddpg), and
+enjoy's ``-f`` is ``logs`` (where train writes). ``enjoy --champion`` acts with the population's best
+individual instead of the DDPG agent; ``enjoy --record`` records a video with the zoo's ``record_video``
+(its flags: ``-o`` output folder, ``-n`` video length, ...).
+"""
+
+import argparse
+import runpy
+import sys
+from collections.abc import Callable, Sequence
+
+from sb3_xddpg import zoo
+
+COMMANDS = ("train", "enjoy", "tune")
+DEFAULT_ALGO = "xddpg"
+
+
+def _find_flag(argv: Sequence[str], *names: str) -> str | None:
+    """
+    :param argv: Command-line arguments
+    :param names: Spellings of one option (``--algo``, ``-conf`` ...)
+    :return: The option's last value in ``argv`` (``--x v`` or ``--x=v``), or None if absent
+    """
+    value = None
+    for i, arg in enumerate(argv):
+        for name in names:
+            if arg == name and i + 1 < len(argv):
+                value = argv[i + 1]
+            elif arg.startswith(name + "="):
+                value = arg[len(name) + 1 :]
+    return value
+
+
+def zoo_arguments(command: str, argv: Sequence[str]) -> list[str]:
+    """
+    The arguments rl_zoo3 receives for one of our commands: the user's, plus our defaults for what is missing.
+
+    :param command: One of :data:`COMMANDS`
+    :param argv: The user's arguments after the command
+    :return: Arguments for rl_zoo3's parser
+    """
+    args = list(argv)
+    algo = _find_flag(args, "--algo")
+    if algo is None:
+        algo = DEFAULT_ALGO
+        args = ["--algo", algo, *args]
+    if command in ("train", "tune"):
+        if _find_flag(args, "-conf", "--conf-file") is None and zoo.config_path(algo).is_file():
+            args += ["-conf", str(zoo.config_path(algo))]
+        if command == "tune" and "-optimize" not in args and "--optimize-hyperparameters" not in args:
+            args.append("--optimize-hyperparameters")
+    elif _find_flag(args, "-f", "--folder") is None:
+        args += ["-f", "logs"]
+    return args
+
+
+def _run_with_argv(prog: str, argv: list[str], function: Callable[[], None]) -> None:
+    # rl_zoo3's scripts parse sys.argv themselves.
+    saved = sys.argv
+    sys.argv = [prog, *argv]
+    try:
+        function()
+    finally:
+        sys.argv = saved
+
+
+def train(argv: Sequence[str], command: str = "train") -> None:
+    """
+    Run rl_zoo3's ``train`` (``command="tune"``: with ``--optimize-hyperparameters``).
+
+    :param argv: rl_zoo3 train flags
+    :param command: ``"train"`` or ``"tune"``
+    """
+    from rl_zoo3.train import train as zoo_train
+
+    _run_with_argv(f"xddpg {command}", zoo_arguments(command, argv), zoo_train)
+
+
+def enjoy(argv: Sequence[str]) -> None:
+    """
+    Run rl_zoo3's ``enjoy`` (or ``record_video`` with ``--record``) on a trained agent or its champion.
+
+    :param argv: rl_zoo3 enjoy (or record_video) flags, plus ``--champion`` and ``--record``
+    """
+    parser = argparse.ArgumentParser(prog="xddpg enjoy", add_help=False)
+    parser.add_argument("--champion", action="store_true", help="Act with the population's champion (xddpg, ga)")
+    parser.add_argument("--record", action="store_true", help="Record a video with rl_zoo3's record_video")
+    ours, rest = parser.parse_known_args(argv)
+    args = zoo_arguments("enjoy", rest)
+    algo = _find_flag(args, "--algo")
+    assert algo is not None  # zoo_arguments always sets it
+    with zoo.enjoy_loader(algo, ours.champion):
+        if ours.record:
+            # record_video is a script (its code runs under __main__): run it in this process, where
+            # the registration and the loader are in place.
+            _run_with_argv("xddpg enjoy --record", args, lambda: runpy.run_module("rl_zoo3.record_video", run_name="__main__"))
+        else:
+            from rl_zoo3.enjoy import enjoy as zoo_enjoy
+
+            _run_with_argv("xddpg enjoy", args, zoo_enjoy)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """
+    Entry point of ``xddpg`` and ``python -m sb3_xddpg``.
+
+    :param argv: Arguments (None: ``sys.argv[1:]``)
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return
+    command, rest = argv[0], argv[1:]
+    if command not in COMMANDS:
+        raise SystemExit(f"xddpg: unknown command {command!r}; choose one of {list(COMMANDS)} (xddpg --help)")
+    if command == "enjoy":
+        enjoy(rest)
+    else:
+        train(rest, command)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,316 @@
+"""
+rl-baselines3-zoo (``rl_zoo3``) integration: the one place that registers ``xddpg``, ``aeddpg`` and ``ga``.
+
+Importing this module registers them (:func:`register`, idempotent), so rl_zoo3's own entry points work once a
+process has imported it before they build their argument parsers::
+
+    python -c "import sb3_xddpg.zoo, rl_zoo3.train as t; t.train()" --algo xddpg --env Pendulum-v1 \\
+        -conf zoo_configs/xddpg.yml
+
+or, in a script, ``import sb3_xddpg.zoo`` then ``rl_zoo3.train.train()`` / ``rl_zoo3.enjoy.enjoy()``. The
+``xddpg`` console script (:mod:`sb3_xddpg.cli`) does this for you.
+
+rl_zoo3 reads its algorithm table from one dict object, ``rl_zoo3.utils.ALGOS``, which ``rl_zoo3.train``,
+``rl_zoo3.exp_manager``, ``rl_zoo3.enjoy``, ``rl_zoo3.record_video`` and the hub scripts import by reference;
+its optuna samplers and converters live in ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` and
+``HYPERPARAMS_CONVERTER``. :func:`register` adds entries to those dicts in place, so every module sees them and
+no rl_zoo3 file is changed.
+"""
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+from sb3_xddpg.aeddpg import AEDDPG
+from sb3_xddpg.ga import GA
+from sb3_xddpg.xddpg import XDDPG
+
+if TYPE_CHECKING:
+    import optuna
+
+SelfZooGA = TypeVar("SelfZooGA", bound="ZooGA")
+
+# The YAML files of zoo_configs/ sit at the repository root, next to the package (an editable install, which is
+# what the README uses, keeps them there).
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs"
+
+
+class EnvStepCallback(BaseCallback):
+    """
+    Calls ``callback.on_step()`` once per ``n_envs`` environment steps the model took since the last call,
+    for algorithms that call their callbacks less often than once per step (the GA calls them once per
+    generation). rl_zoo3's ``EvalCallback``, ``CheckpointCallback``, ``TrialEvalCallback`` and progress bar
+    count calls and convert ``--eval-freq`` / ``--save-freq`` into calls as ``freq // n_envs``, so with this
+    wrapper those flags mean environment steps, as for every other zoo algorithm. When one generation spans
+    several evaluation periods, the evaluation runs once per period (on the same champion).
+
+    :param callback: The callback(s) to forward to
+    """
+
+    def __init__(self, callback: BaseCallback) -> None:
+        super().__init__()
+        self.callback = callback
+        self._forwarded_timesteps = 0
+
+    def _init_callback(self) -> None:
+        self.callback.init_callback(self.model)
+
+    def _on_training_start(self) -> None:
+        self._forwarded_timesteps = self.model.num_timesteps
+        self.callback.on_training_start(self.locals, self.globals)
+
+    def _on_step(self) -> bool:
+        n_envs = self.model.n_envs
+        n_calls = (self.model.num_timesteps - self._forwarded_timesteps) // n_envs
+        self._forwarded_timesteps += n_calls * n_envs
+        for _ in range(n_calls):
+            if not self.callback.on_step():
+                return False
+        return True
+
+    def _on_training_end(self) -> None:
+        self.callback.on_training_end()
+
+    def update_child_locals(self, locals_: dict[str, Any]) -> None:
+        self.callback.update_locals(locals_)
+
+
+class ZooGA(GA):
+    """
+    :class:`~sb3_xddpg.GA` as registered in rl_zoo3 under ``ga``: the same algorithm (same saved files, loadable
+    with ``GA.load``), whose ``learn`` wraps the callbacks in an :class:`EnvStepCallback` so that the zoo's
+    step-counted callbacks (evaluation, checkpoints, optuna pruning, progress bar) see environment steps instead
+    of generations. See :class:`~sb3_xddpg.GA` for the parameters.
+    """
+
+    def learn(
+        self: SelfZooGA,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "GA",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfZooGA:
+        if isinstance(callback, list):
+            callback = CallbackList(callback)
+        elif callback is not None and not isinstance(callback, BaseCallback):
+            callback = ConvertCallback(callback)
+        if callback is not None:
+            callback = EnvStepCallback(callback)
+        return super().learn(
+            total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+
+ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"xddpg": XDDPG, "aeddpg": AEDDPG, "ga": ZooGA}
+"""The names this package registers in rl_zoo3 and the classes behind them."""
+
+POPULATION_ALGOS = ("xddpg", "ga")
+"""The registered algorithms that have a population, hence a champion."""
+
+# Search spaces of the genetic part. Population of 10 and elite fractions of 0.1-0.3 are ERL's and CEM-RL's
+# practice; 1 to 5 fitness episodes spans ERL's choices (1 on Swimmer, 3-5 on Hopper) up to the paper's 5;
+# mutation strength and rate are searched on a log scale around the defaults (0.02 and 0.1).
+POPULATION_SIZES = [5, 10, 20]
+GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
+
+
+def config_path(algo: str) -> Path:
+    """
+    :param algo: An algorithm name of the zoo (``xddpg``, ``aeddpg``, ``ga``, ``ddpg``, ...)
+    :return: This package's YAML for it in ``zoo_configs/`` (may not exist: only ours and ``ddpg`` do)
+    """
+    return CONFIG_DIR / f"{algo}.yml"
+
+
+def sample_ga_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of the GA's hyperparameters (the zoo's sampler signature).
+
+    :param trial: The optuna trial
+    :param n_actions: Dimension of the action space (unused: the GA has no action noise)
+    :param n_envs: Number of environments (unused)
+    :param additional_args: The zoo's extra arguments (unused)
+    :return: Constructor arguments of :class:`~sb3_xddpg.GA`
+    """
+    return convert_ga_params(
+        {
+            "population_size": trial.suggest_categorical("population_size", POPULATION_SIZES),
+            "n_eval_episodes": trial.suggest_int("n_eval_episodes", 1, 5),
+            "elite_fraction": trial.suggest_float("elite_fraction", 0.1, 0.3),
+            "mutation_sigma": trial.suggest_float("mutation_sigma", 0.002, 0.2, log=True),
+            "mutation_rate": trial.suggest_float("mutation_rate", 0.01, 0.5, log=True),
+        }
+    )
+
+
+def convert_ga_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    Turn sampled (or stored, with ``--trial-id``) GA parameters into constructor arguments.
+
+    :param sampled_params: Parameters as optuna stores them
+    :return: Constructor arguments (every GA parameter is sampled under its own name, so only the types change)
+    """
+    params = dict(sampled_params)
+    for name in ("population_size", "n_eval_episodes", "generation_freq"):
+        if name in params:
+            params[name] = int(params[name])
+    return params
+
+
+def _sample_memory_params(trial: "optuna.Trial", genetic: bool) -> dict[str, Any]:
+    # AE-DDPG's rho: 0.05-0.25 is the recommended range; 0 (no episodic replay) is kept as the ablation.
+    params = {"episodic_fraction": trial.suggest_float("episodic_fraction", 0.0, 0.25)}
+    if genetic:
+        params["genetic_fraction"] = trial.suggest_float("genetic_fraction", 0.0, 0.5)
+    return params
+
+
+def _sample_ddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    # The zoo's own DDPG sampler (rl_zoo3 maps "ddpg" to its TD3 sampler), looked up at call time.
+    return HYPERPARAMS_SAMPLER["ddpg"](trial, n_actions, n_envs, additional_args)
+
+
+def sample_aeddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of AE-DDPG: the zoo's DDPG sampler plus the episodic memory fraction. The zoo's noise choice
+    becomes the explorers' base noise (no noise: the random walk).
+
+    :param trial: The optuna trial
+    :param n_actions: Dimension of the action space
+    :param n_envs: Number of explorers
+    :param additional_args: The zoo's extra arguments (HER settings)
+    :return: Constructor arguments of :class:`~sb3_xddpg.AEDDPG`
+    """
+    params = _sample_ddpg_params(trial, n_actions, n_envs, additional_args)
+    params.update(_sample_memory_params(trial, genetic=False))
+    return params
+
+
+def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, the generation frequency and both
+    memory fractions.
+
+    :param trial: The optuna trial
+    :param n_actions: Dimension of the action space
+    :param n_envs: Number of explorers
+    :param additional_args: The zoo's extra arguments (HER settings)
+    :return: Constructor arguments of :class:`~sb3_xddpg.XDDPG`
+    """
+    params = _sample_ddpg_params(trial, n_actions, n_envs, additional_args)
+    params.update(sample_ga_params(trial, n_actions, n_envs, additional_args))
+    params["generation_freq"] = trial.suggest_categorical("generation_freq", GENERATION_FREQS)
+    params.update(_sample_memory_params(trial, genetic=True))
+    return params
+
+
+def convert_aeddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    :param sampled_params: Parameters of a stored trial of :func:`sample_aeddpg_params`
+    :return: Constructor arguments (the DDPG part converted by the zoo's off-policy converter)
+    """
+    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+    return convert_offpolicy_params(sampled_params)
+
+
+def convert_xddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    :param sampled_params: Parameters of a stored trial of :func:`sample_xddpg_params`
+    :return: Constructor arguments (DDPG part by the zoo's off-policy converter, GA part by :func:`convert_ga_params`)
+    """
+    return convert_ga_params(convert_aeddpg_params(sampled_params))
+
+
+SAMPLERS = {"xddpg": sample_xddpg_params, "aeddpg": sample_aeddpg_params, "ga": sample_ga_params}
+CONVERTERS = {"xddpg": convert_xddpg_params, "aeddpg": convert_aeddpg_params, "ga": convert_ga_params}
+
+
+def register() -> None:
+    """
+    Add ``xddpg``, ``aeddpg`` and ``ga`` to rl_zoo3's algorithm table and to its optuna sampler and converter
+    tables, in place (every rl_zoo3 module holds references to these same dicts). Idempotent; call it (or import
+    this module) before rl_zoo3 builds an argument parser, since ``--algo`` choices are read from the table then.
+
+    :raises ImportError: if rl_zoo3 is not installed
+    """
+    try:
+        from rl_zoo3 import hyperparams_opt, utils
+    except ImportError as error:
+        raise ImportError("The zoo integration needs rl_zoo3: pip install 'sb3-xddpg[zoo]'") from error
+    utils.ALGOS.update(ZOO_ALGOS)
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
+    hyperparams_opt.HYPERPARAMS_CONVERTER.update(CONVERTERS)
+
+
+class EnjoyLoader:
+    """
+    Stands in for an algorithm class in rl_zoo3's table while its ``enjoy`` / ``record_video`` scripts run: their
+    ``ALGOS[algo].load(path, **kwargs)`` then loads the model with tiny replay memories (nothing is trained) and
+    returns either the model (its DDPG agent, or the GA's champion for ``ga``) or the population's champion.
+
+    :param algo_class: The registered class
+    :param champion: Whether to return ``model.champion`` instead of the model
+    """
+
+    def __init__(self, algo_class: type[BaseAlgorithm], champion: bool) -> None:
+        self.algo_class = algo_class
+        self.champion = champion
+        self.__name__ = algo_class.__name__
+
+    def load(self, path: str, **kwargs: Any) -> Any:
+        """
+        :param path: The saved model
+        :param kwargs: What the zoo passes to ``load`` (seed, device, env, custom_objects, ...)
+        :return: The model, or its champion (an SB3 ``Actor`` with ``predict``)
+        """
+        if issubclass(self.algo_class, AEDDPG):
+            # Watching a policy needs no replay: keep the memories (up to three of buffer_size) from being allocated.
+            kwargs.update(buffer_size=1, episodic_buffer_size=1)
+            if issubclass(self.algo_class, XDDPG):
+                kwargs.update(genetic_buffer_size=1)
+        model = self.algo_class.load(path, **kwargs)
+        return model.champion if self.champion else model
+
+
+@contextmanager
+def enjoy_loader(algo: str, champion: bool) -> Iterator[None]:
+    """
+    Within this context, rl_zoo3 loads ``algo`` through an :class:`EnjoyLoader` (restored on exit).
+
+    :param algo: A registered algorithm name
+    :param champion: Whether the zoo should act with the population's champion
+    :raises ValueError: if ``champion`` is asked of an algorithm without a population
+    """
+    register()
+    from rl_zoo3.utils import ALGOS
+
+    if champion and algo not in POPULATION_ALGOS:
+        raise ValueError(f"--champion needs an algorithm with a population, one of {list(POPULATION_ALGOS)}; got {algo!r}")
+    if algo not in ZOO_ALGOS:
+        # Any other zoo algorithm: the zoo's own loading, unchanged.
+        yield
+        return
+    original = ALGOS[algo]
+    ALGOS[algo] = EnjoyLoader(ZOO_ALGOS[algo], champion)  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        ALGOS[algo] = original
+
+
+register()

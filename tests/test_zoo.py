@@ -1,0 +1,252 @@
+"""rl-baselines3-zoo integration: configs, the xddpg command line (train / enjoy / tune), registration."""
+
+import argparse
+import copy
+import sys
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import rl_zoo3.enjoy
+import rl_zoo3.exp_manager
+import rl_zoo3.hyperparams_opt
+import rl_zoo3.train
+import rl_zoo3.utils
+import torch as th
+import yaml
+from rl_zoo3.exp_manager import ExperimentManager
+from stable_baselines3 import DDPG
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.td3.policies import Actor
+
+from sb3_xddpg import AEDDPG, GA, XDDPG, cli, zoo
+from sb3_xddpg.common.noise import ExplorerActionNoise
+
+REQUIRED_ENVS = ["LunarLanderContinuous-v3", "Swimmer-v5", "Pendulum-v1", "HalfCheetah-v5", "Hopper-v5"]
+CONFIG_FILES = sorted(zoo.CONFIG_DIR.glob("*.yml"))
+CONFIG_CLASSES = {"xddpg": XDDPG, "aeddpg": AEDDPG, "ga": zoo.ZooGA, "ddpg": DDPG}
+# Small enough for a few seconds of training on 2 loaded cores; -params overrides the config's values.
+TINY = ["policy_kwargs:dict(net_arch=[16, 16])", "learning_starts:300", "batch_size:32", "buffer_size:5000"]
+TINY_GA = ["population_size:4", "n_eval_episodes:1", "tournament_size:2"]
+TINY_XDDPG = [*TINY, *TINY_GA, "generation_freq:300", "episodic_buffer_size:2000"]
+
+
+def run_cli(*argv: str) -> None:
+    cli.main([str(arg) for arg in argv])
+
+
+def run_dir(log_folder: Path, algo: str, run: int = 1) -> Path:
+    return log_folder / algo / f"Pendulum-v1_{run}"
+
+
+def mean_rewards(output: str) -> list[float]:
+    """:return: The "Mean reward: m +/- s" values the zoo's enjoy printed."""
+    return [float(line.split()[2]) for line in output.splitlines() if line.startswith("Mean reward:")]
+
+
+def test_register_is_idempotent_and_reaches_every_table():
+    before = dict(rl_zoo3.utils.ALGOS)
+    zoo.register()
+    zoo.register()
+    assert dict(rl_zoo3.utils.ALGOS) == before  # already registered at import: registering again changes nothing
+    # rl_zoo3's modules hold the same dict objects, so all of them see the entries.
+    for module in (rl_zoo3.train, rl_zoo3.exp_manager, rl_zoo3.enjoy):
+        assert module.ALGOS is rl_zoo3.utils.ALGOS
+    assert {name: rl_zoo3.utils.ALGOS[name] for name in ("xddpg", "aeddpg", "ga")} == zoo.ZOO_ALGOS
+    assert rl_zoo3.exp_manager.HYPERPARAMS_SAMPLER["xddpg"] is zoo.sample_xddpg_params
+    assert rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER["ga"] is zoo.convert_ga_params
+    assert issubclass(zoo.ZooGA, GA)
+
+
+@pytest.mark.parametrize("config_file", CONFIG_FILES, ids=lambda path: path.name)
+def test_configs_name_the_envs_and_say_where_values_come_from(config_file):
+    assert config_file.stem in CONFIG_CLASSES, f"{config_file.name}: no algorithm of that name"
+    hyperparams = yaml.safe_load(config_file.read_text())
+    assert set(REQUIRED_ENVS) <= set(hyperparams)
+    lines = config_file.read_text().splitlines()
+    for i, line in enumerate(lines):
+        if line and not line[0].isspace() and not line.startswith("#"):
+            assert lines[i - 1].startswith("#"), f"{config_file.name}: entry {line!r} has no comment on its source"
+    assert {"xddpg.yml", "aeddpg.yml", "ga.yml", "ddpg.yml"} <= {path.name for path in CONFIG_FILES}
+
+
+@pytest.mark.parametrize("config_file", CONFIG_FILES, ids=lambda path: path.name)
+def test_every_config_entry_builds_a_model(tmp_path, config_file):
+    algo = config_file.stem
+    hyperparams = yaml.safe_load(config_file.read_text())
+    # "default" is the zoo's entry for unlisted envs: build it on one.
+    env_ids = [env_id if env_id != "default" else "MountainCarContinuous-v0" for env_id in hyperparams]
+    for env_id in env_ids:
+        args = argparse.Namespace(env_kwargs=None)
+        manager = ExperimentManager(
+            args, algo, env_id, str(tmp_path), eval_freq=-1, config=str(config_file), seed=0, device="cpu", verbose=0
+        )
+        model, _ = manager.setup_experiment()
+        entry = hyperparams.get(env_id, hyperparams.get("default"))
+        assert type(model) is CONFIG_CLASSES[algo]
+        assert model.n_envs == entry.get("n_envs", 1)
+        for key in ("gamma", "population_size", "generation_freq", "episodic_fraction", "learning_starts"):
+            if key in entry:
+                assert getattr(model, key) == entry[key], f"{algo} {env_id}: {key}"
+        if "noise_type" in entry:
+            assert isinstance(model.action_noise, NormalActionNoise)
+            assert np.allclose(model.action_noise._sigma, entry["noise_std"])
+        model.env.close()
+
+
+def test_train_enjoy_record_and_continue(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    logs = tmp_path / "logs"
+    # 2 explorers, a generation every 300 explorer steps (each costs 4 individuals x 1 episode x 200 steps).
+    run_cli(
+        "train", "--env", "Pendulum-v1", "-n", 1_600, "--seed", 0, "--eval-freq", 800, "--eval-episodes", 1,
+        "--save-freq", 800, "-f", logs, "--num-threads", 1, "-params", "n_envs:2", *TINY_XDDPG,
+    )  # fmt: skip
+    run = run_dir(logs, "xddpg")
+    for produced in ("Pendulum-v1.zip", "Pendulum-v1/config.yml", "Pendulum-v1/args.yml", "evaluations.npz", "best_model.zip"):
+        assert (run / produced).is_file(), produced
+    assert list(run.glob("rl_model_*_steps.zip")), "no checkpoint"
+    # The zoo writes the used hyperparameters as an OrderedDict.
+    config = dict(yaml.load((run / "Pendulum-v1/config.yml").read_text(), Loader=yaml.UnsafeLoader))
+    assert config["population_size"] == 4 and config["gamma"] == 0.98  # -params over our xddpg.yml
+    model = XDDPG.load(run / "Pendulum-v1.zip")
+    assert model.num_timesteps >= 1_600 and model.generation >= 1 and model.n_envs == 2
+    capsys.readouterr()
+
+    enjoy = ["enjoy", "--env", "Pendulum-v1", "--no-render", "-n", 400, "--deterministic", "--num-threads", 1]
+    run_cli(*enjoy)
+    agent_rewards = mean_rewards(capsys.readouterr().out)
+    run_cli(*enjoy, "--champion")
+    champion_rewards = mean_rewards(capsys.readouterr().out)
+    assert len(agent_rewards) == len(champion_rewards) == 1  # two 200-step episodes each, summarized
+
+    # The loader the zoo calls inside enjoy: the agent, or the champion as an SB3 Actor.
+    with zoo.enjoy_loader("xddpg", champion=True):
+        champion = rl_zoo3.utils.ALGOS["xddpg"].load(str(run / "Pendulum-v1.zip"), seed=0)
+    assert rl_zoo3.utils.ALGOS["xddpg"] is XDDPG  # restored
+    assert isinstance(champion, Actor)
+    assert th.equal(th.nn.utils.parameters_to_vector(champion.parameters()), model.champion_params)
+
+    run_cli("enjoy", "--env", "Pendulum-v1", "-n", 30, "--champion", "--record", "-o", tmp_path / "videos")
+    assert len(list((tmp_path / "videos").glob("*.mp4"))) == 1
+
+    # Continue training from the saved model: population, champion and generation counter carry over.
+    run_cli(
+        "train", "--env", "Pendulum-v1", "-n", 1_000, "--seed", 1, "--eval-freq", -1, "-f", logs, "--num-threads", 1,
+        "-i", run / "Pendulum-v1.zip", "-params", "n_envs:2", *TINY_XDDPG,
+    )  # fmt: skip
+    continued = XDDPG.load(run_dir(logs, "xddpg", 2) / "Pendulum-v1.zip")
+    assert continued.generation > model.generation
+    assert float(continued.champion_fitness) >= float(model.champion_fitness)
+    assert isinstance(continued.action_noise, ExplorerActionNoise)  # the zoo's noise became the explorers' base
+
+
+def test_ga_callbacks_count_environment_steps(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # Each generation is 4 x 1 x 200 = 800 steps; --eval-freq 1000 must give an evaluation in steps, not generations.
+    run_cli(
+        "train", "--algo", "ga", "--env", "Pendulum-v1", "-n", 3_200, "--seed", 0, "--eval-freq", 1_000,
+        "--eval-episodes", 1, "-f", tmp_path / "logs", "-params", "policy_kwargs:dict(net_arch=[16, 16])", *TINY_GA,
+    )  # fmt: skip
+    evaluations = np.load(run_dir(tmp_path / "logs", "ga") / "evaluations.npz")
+    # Evaluations are due at 1000, 2000 and 3000 steps: after generations 2, 3 and 4 (1600, 2400, 3200 steps).
+    assert list(evaluations["timesteps"]) == [1_600, 2_400, 3_200]
+    assert GA.load(run_dir(tmp_path / "logs", "ga") / "Pendulum-v1.zip").generation == 4
+
+
+def test_rl_zoo3_entry_points_after_import(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    # The README's way for rl_zoo3's own scripts: import sb3_xddpg.zoo (done above), then run them.
+    argv = ["--algo", "aeddpg", "--env", "Pendulum-v1", "-n", 500, "--seed", 0, "--eval-freq", -1, "--num-threads", 1]
+    conf = ["-conf", zoo.config_path("aeddpg"), "-params", "n_envs:1", *TINY, "episodic_buffer_size:2000"]
+    monkeypatch.setattr(sys, "argv", ["train.py", *map(str, argv + conf)])
+    rl_zoo3.train.train()
+    assert (run_dir(tmp_path / "logs", "aeddpg") / "Pendulum-v1.zip").is_file()
+    monkeypatch.setattr(sys, "argv", ["enjoy.py", "--algo", "aeddpg", "--env", "Pendulum-v1", "-f", "logs", "--no-render"])
+    capsys.readouterr()
+    rl_zoo3.enjoy.enjoy()
+    assert len(mean_rewards(capsys.readouterr().out)) == 1
+
+
+def test_samplers_give_valid_models_and_convert_back():
+    rng = np.random.default_rng(0)
+    for algo, model_class in (("xddpg", XDDPG), ("aeddpg", AEDDPG), ("ga", GA)):
+        for _ in range(3):
+            study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=int(rng.integers(1 << 30))))
+            trial = study.ask()
+            params = rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER[algo](trial, 1, 1, {"using_her_replay_buffer": False})
+            if algo != "ga":
+                assert {"gamma", "learning_rate", "tau", "batch_size", "policy_kwargs"} <= set(params)  # zoo's DDPG part
+                assert 0.0 <= params["episodic_fraction"] <= 0.25
+            if algo != "aeddpg":
+                assert params["population_size"] in zoo.POPULATION_SIZES and 1 <= params["n_eval_episodes"] <= 5
+                assert {"elite_fraction", "mutation_sigma", "mutation_rate"} <= set(params)
+            if algo == "xddpg":
+                assert params["generation_freq"] in zoo.GENERATION_FREQS and 0.0 <= params["genetic_fraction"] <= 0.5
+            # A copy: SB3's DDPG adds n_critics to the policy_kwargs dict it is given.
+            small_buffer = {"buffer_size": 10} if algo != "ga" else {}
+            model = model_class("MlpPolicy", "Pendulum-v1", **copy.deepcopy(params), **small_buffer)
+            for key, value in params.items():
+                if key not in ("action_noise", "policy_kwargs", "train_freq"):  # SB3 wraps these
+                    assert getattr(model, key) == value, key
+            # What --trial-id loads: the converter turns the stored trial params into the same arguments.
+            converted = rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER[algo](trial.params)
+            expected = {k: v for k, v in params.items() if k != "action_noise"}
+            assert {k: v for k, v in converted.items() if k not in ("noise_type", "noise_std")} == expected
+
+
+def test_tune_two_trials_complete_and_report(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    run_cli(
+        "tune", "--env", "Pendulum-v1", "-n", 400, "--seed", 0, "--n-trials", 2, "--n-startup-trials", 1,
+        "--n-evaluations", 1, "--eval-episodes", 1, "--sampler", "random", "--pruner", "median", "--no-optim-plots",
+        "-f", tmp_path / "logs", "--num-threads", 1, "-params", "n_envs:1", *TINY_XDDPG, "learning_starts:350",
+    )  # fmt: skip
+    output = capsys.readouterr().out
+    assert "Number of finished trials:  2" in output
+    reports = list((tmp_path / "logs" / "xddpg").glob("report_Pendulum-v1_2-trials-400-random-median_*.csv"))
+    assert len(reports) == 1
+    report = pd.read_csv(reports[0])
+    assert list(report["state"]) == ["COMPLETE", "COMPLETE"]
+    assert np.isfinite(report["value"]).all()
+    assert {"params_population_size", "params_mutation_sigma", "params_generation_freq", "params_genetic_fraction"} <= set(
+        report.columns
+    )
+
+
+def test_bad_algorithm_name_gives_the_zoos_error(capsys):
+    with pytest.raises(SystemExit):
+        run_cli("train", "--algo", "xdpg", "--env", "Pendulum-v1")
+    assert "invalid choice: 'xdpg'" in capsys.readouterr().err
+
+
+def test_bad_config_key_names_the_key(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(TypeError, match="populaton_size"):
+        run_cli("train", "--env", "Pendulum-v1", "-n", 100, "--eval-freq", -1, "-params", "populaton_size:4", *TINY)
+
+
+def test_env_missing_from_config_gives_the_zoos_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    conf = tmp_path / "only_pendulum.yml"
+    conf.write_text("Pendulum-v1:\n  n_timesteps: 100\n  policy: 'MlpPolicy'\n")
+    with pytest.raises(ValueError, match="Hyperparameters not found for xddpg-MountainCarContinuous-v0"):
+        run_cli("train", "--env", "MountainCarContinuous-v0", "-conf", conf, "--eval-freq", -1)
+
+
+def test_bad_command_line_of_ours(capsys):
+    with pytest.raises(SystemExit, match=r"unknown command 'fit'; choose one of \['train', 'enjoy', 'tune'\]"):
+        run_cli("fit")
+    with pytest.raises(ValueError, match=r"--champion needs an algorithm with a population, one of \['xddpg', 'ga'\]"):
+        run_cli("enjoy", "--algo", "aeddpg", "--env", "Pendulum-v1", "--champion")
+
+
+def test_zoo_arguments_defaults():
+    args = cli.zoo_arguments("train", ["--env", "Pendulum-v1"])
+    assert args[:2] == ["--algo", "xddpg"] and args[-2:] == ["-conf", str(zoo.config_path("xddpg"))]
+    assert "-conf" not in cli.zoo_arguments("train", ["--algo", "sac"])  # the zoo's own config for its algorithms
+    assert cli.zoo_arguments("train", ["--algo=ga", "-conf", "mine.yml"]) == ["--algo=ga", "-conf", "mine.yml"]
+    assert cli.zoo_arguments("tune", ["--algo", "ga"])[-1] == "--optimize-hyperparameters"
+    assert cli.zoo_arguments("enjoy", ["--algo", "ga"]) == ["--algo", "ga", "-f", "logs"]

@@ -46,6 +46,7 @@ def zoo_arguments(command: str, argv: Sequence[str]) -> list[str]:
     :param command: One of :data:`COMMANDS`
     :param argv: The user's arguments after the command
     :return: Arguments for rl_zoo3's parser
+    :raises FileNotFoundError: if ``--algo`` is one of ours, no ``-conf`` is given and ``zoo_configs/`` is missing
     """
     args = list(argv)
     algo = _find_flag(args, "--algo")
@@ -53,8 +54,15 @@ def zoo_arguments(command: str, argv: Sequence[str]) -> list[str]:
         algo = DEFAULT_ALGO
         args = ["--algo", algo, *args]
     if command in ("train", "tune"):
-        if _find_flag(args, "-conf", "--conf-file") is None and zoo.config_path(algo).is_file():
-            args += ["-conf", str(zoo.config_path(algo))]
+        if _find_flag(args, "-conf", "--conf-file") is None:
+            if zoo.config_path(algo).is_file():
+                args += ["-conf", str(zoo.config_path(algo))]
+            elif algo in zoo.ZOO_ALGOS:
+                # Otherwise the zoo would look for rl_zoo3/hyperparams/<algo>.yml, which does not exist.
+                raise FileNotFoundError(
+                    f"No config for --algo {algo}: {zoo.config_path(algo)} is missing (zoo_configs/ ships with the "
+                    "source tree; install with pip install -e <repo>) or pass -conf FILE"
+                )
         if command == "tune" and "-optimize" not in args and "--optimize-hyperparameters" not in args:
             args.append("--optimize-hyperparameters")
     elif _find_flag(args, "-f", "--folder") is None:

@@ -2,6 +2,9 @@
 
 import argparse
 import copy
+import importlib.metadata
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -250,3 +253,18 @@ def test_zoo_arguments_defaults():
     assert cli.zoo_arguments("train", ["--algo=ga", "-conf", "mine.yml"]) == ["--algo=ga", "-conf", "mine.yml"]
     assert cli.zoo_arguments("tune", ["--algo", "ga"])[-1] == "--optimize-hyperparameters"
     assert cli.zoo_arguments("enjoy", ["--algo", "ga"]) == ["--algo", "ga", "-f", "logs"]
+
+
+def test_missing_config_dir_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(zoo, "CONFIG_DIR", tmp_path / "nowhere")
+    with pytest.raises(FileNotFoundError, match=r"No config for --algo aeddpg.*pass -conf FILE"):
+        cli.zoo_arguments("train", ["--algo", "aeddpg"])
+    assert cli.zoo_arguments("train", ["--algo", "aeddpg", "-conf", "mine.yml"])[-1] == "mine.yml"
+
+
+def test_module_and_console_script_run():
+    # The two spellings of the command line users type: python -m sb3_xddpg, and the installed xddpg script.
+    result = subprocess.run([sys.executable, "-m", "sb3_xddpg", "--help"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and "xddpg train [rl_zoo3 train flags]" in result.stdout
+    (script,) = [entry for entry in importlib.metadata.entry_points(group="console_scripts") if entry.name == "xddpg"]
+    assert script.load() is cli.main and shutil.which("xddpg") is not None

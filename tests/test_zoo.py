@@ -105,11 +105,12 @@ def test_train_enjoy_record_and_continue(tmp_path, monkeypatch, capsys):
     # 2 explorers, a generation every 300 explorer steps (each costs 4 individuals x 1 episode x 200 steps).
     run_cli(
         "train", "--env", "Pendulum-v1", "-n", 1_600, "--seed", 0, "--eval-freq", 800, "--eval-episodes", 1,
-        "--save-freq", 800, "-f", logs, "--num-threads", 1, "-params", "n_envs:2", *TINY_XDDPG,
+        "--save-freq", 800, "--save-replay-buffer", "-f", logs, "--num-threads", 1, "-params", "n_envs:2", *TINY_XDDPG,
     )  # fmt: skip
     run = run_dir(logs, "xddpg")
-    for produced in ("Pendulum-v1.zip", "Pendulum-v1/config.yml", "Pendulum-v1/args.yml", "evaluations.npz", "best_model.zip"):
-        assert (run / produced).is_file(), produced
+    produced = ["Pendulum-v1.zip", "Pendulum-v1/config.yml", "Pendulum-v1/args.yml", "evaluations.npz", "best_model.zip"]
+    for name in [*produced, "replay_buffer.pkl", "0.monitor.csv", "1.monitor.csv"]:
+        assert (run / name).is_file(), name
     assert list(run.glob("rl_model_*_steps.zip")), "no checkpoint"
     # The zoo writes the used hyperparameters as an OrderedDict.
     config = dict(yaml.load((run / "Pendulum-v1/config.yml").read_text(), Loader=yaml.UnsafeLoader))
@@ -140,6 +141,7 @@ def test_train_enjoy_record_and_continue(tmp_path, monkeypatch, capsys):
         "train", "--env", "Pendulum-v1", "-n", 1_000, "--seed", 1, "--eval-freq", -1, "-f", logs, "--num-threads", 1,
         "-i", run / "Pendulum-v1.zip", "-params", "n_envs:2", *TINY_XDDPG,
     )  # fmt: skip
+    assert "Loading replay buffer" in capsys.readouterr().out  # all three memories, saved next to the model
     continued = XDDPG.load(run_dir(logs, "xddpg", 2) / "Pendulum-v1.zip")
     assert continued.generation > model.generation
     assert float(continued.champion_fitness) >= float(model.champion_fitness)

@@ -17,6 +17,7 @@ matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import MaxNLocator
 
 # One colour per curve, fixed so that every figure uses the same for the same method.
 COLORS = {
@@ -142,6 +143,7 @@ def figure_1(data: dict[str, pd.DataFrame], path: str) -> str:
                 table.index, table.min(axis=1), table.max(axis=1), color=color, alpha=0.2, label=f"{label}: seed range"
             )
         ax.set(title=env, xlabel="generation", ylabel="scalar fitness (episode return)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return _save(fig, path)

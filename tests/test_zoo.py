@@ -221,6 +221,27 @@ def test_tune_two_trials_complete_and_report(tmp_path, monkeypatch, capsys):
     )
 
 
+def test_tune_ga_reports_to_the_pruner(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run_cli(
+        "tune", "--algo", "ga", "--env", "Pendulum-v1", "-n", 2_000, "--seed", 0, "--n-trials", 2, "--n-startup-trials",
+        1, "--n-evaluations", 2, "--eval-episodes", 1, "--sampler", "random", "--pruner", "median", "--no-optim-plots",
+        "-f", tmp_path / "logs", "-params", "policy_kwargs:dict(net_arch=[16, 16])",
+    )  # fmt: skip
+    (study_file,) = (tmp_path / "logs" / "ga").glob("report_Pendulum-v1_2-trials-2000-random-median_*.pkl")
+    study = pd.read_pickle(study_file)
+    assert len(study.trials) == 2
+    # The median pruner never prunes its startup trial; the second one may be pruned (the GA is not seeded).
+    assert study.trials[0].state == optuna.trial.TrialState.COMPLETE and np.isfinite(study.trials[0].value)
+    for trial in study.trials:
+        assert trial.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+        assert {"population_size", "n_eval_episodes", "elite_fraction", "mutation_sigma", "mutation_rate"} == set(trial.params)
+        # The zoo's TrialEvalCallback reported to the pruner, in environment steps (not once per 1000 generations).
+        assert trial.intermediate_values and np.isfinite(list(trial.intermediate_values.values())).all()
+        if trial.state == optuna.trial.TrialState.COMPLETE:
+            assert trial.value == trial.intermediate_values[max(trial.intermediate_values)]
+
+
 def test_bad_algorithm_name_gives_the_zoos_error(capsys):
     with pytest.raises(SystemExit):
         run_cli("train", "--algo", "xdpg", "--env", "Pendulum-v1")

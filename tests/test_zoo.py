@@ -76,7 +76,8 @@ def test_configs_name_the_envs_and_say_where_values_come_from(config_file):
 
 
 @pytest.mark.parametrize("config_file", CONFIG_FILES, ids=lambda path: path.name)
-def test_every_config_entry_builds_a_model(tmp_path, config_file):
+def test_every_config_entry_builds_a_model(tmp_path, monkeypatch, config_file):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to ./MUJOCO_LOG.TXT
     algo = config_file.stem
     hyperparams = yaml.safe_load(config_file.read_text())
     # "default" is the zoo's entry for unlisted envs: build it on one.

@@ -105,6 +105,14 @@ def test_processes_equal_in_process(processes, actor, population):
     again = processes.evaluate(population, seeds, collect_transitions=False)
     assert again.transitions is None
     np.testing.assert_allclose(again.returns, single_wave.returns, rtol=1e-6)
+    # submit() returns at once; result() gives the same evaluation; one evaluation at a time.
+    processes.submit(population, seeds)
+    with pytest.raises(RuntimeError, match="already running"):
+        processes.submit(population, seeds)
+    assert_same_rollout(processes.result(), expected)
+    assert processes.ready()
+    with pytest.raises(RuntimeError, match="No evaluation was submitted"):
+        processes.result()
 
 
 def test_nan_fitness_is_kept(processes, population):

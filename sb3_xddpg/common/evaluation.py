@@ -10,6 +10,7 @@ import dataclasses
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -215,7 +216,7 @@ def rollout_population(
                 Transitions(
                     observations[running].copy(),
                     next_observations[running].copy(),
-                    scaled[running].astype(np.float32),
+                    scaled[running],
                     rewards[running].copy(),
                     done.astype(np.float32),
                     (truncated[running] & ~terminated[running]).astype(np.float32),
@@ -288,6 +289,40 @@ class PopulationEvaluator(ABC):
         :param collect_transitions: Whether to return the transitions
         :return: The evaluation result
         """
+
+    # What submit() started and result() has not returned yet (evaluators without workers: the finished result).
+    _pending: Any = None
+
+    def submit(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None = None,
+        collect_transitions: bool = True,
+    ) -> None:
+        """
+        Start an evaluation and return without waiting for it where the evaluator has workers (an evaluator without
+        workers evaluates here, at once); :meth:`result` returns it. One evaluation at a time.
+
+        :param population: ``(population_size, n_params)``, copied before this returns
+        :param seeds: Reset seed of each episode, integer array of shape ``(population_size, n_episodes)``
+        :param normalizer: Observation normalization to apply before the forward pass
+        :param collect_transitions: Whether to return the transitions
+        """
+        if self._pending is not None:
+            raise RuntimeError("An evaluation is already running: call result() before submitting another one")
+        self._pending = self.evaluate(population, seeds, normalizer, collect_transitions)
+
+    def ready(self) -> bool:
+        """:return: Whether :meth:`result` would return without waiting."""
+        return True
+
+    def result(self) -> PopulationRollout:
+        """:return: The evaluation :meth:`submit` started (waits for it)."""
+        if self._pending is None:
+            raise RuntimeError("No evaluation was submitted")
+        rollout, self._pending = self._pending, None
+        return rollout
 
     def close(self) -> None:
         """Release the evaluator's environments and workers."""

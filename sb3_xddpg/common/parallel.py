@@ -151,15 +151,44 @@ class BlockParallelEvaluator(PopulationEvaluator):
         self.max_envs = max_envs
 
     @abstractmethod
-    def _run_blocks(
+    def _send(
         self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
-    ) -> list[PopulationRollout | _Failure]:
+    ) -> None:
         """
+        Hand block ``w`` to worker ``w`` without waiting.
+
         :param tasks: For block ``w``: the parameter rows of its individuals and their seeds
         :param normalizer: Observation normalization
         :param collect_transitions: Whether the workers return transitions
-        :return: For each block, its result or its failure
         """
+
+    @abstractmethod
+    def _ready(self) -> bool:
+        """:return: Whether every worker of the sent blocks has answered (or died)."""
+
+    @abstractmethod
+    def _receive(self) -> list[PopulationRollout | _Failure]:
+        """:return: For each sent block, its result or its failure (waits for them)."""
+
+    def submit(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None = None,
+        collect_transitions: bool = True,
+    ) -> None:
+        if self._pending is not None:
+            raise RuntimeError("An evaluation is already running: call result() before submitting another one")
+        start = time.perf_counter()
+        population_size, n_episodes = seeds.shape
+        params = population.detach().to("cpu", th.float32).numpy()
+        blocks = split_population(population_size, n_episodes, self.n_workers)
+        tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
+        self._send(tasks, normalizer, collect_transitions)
+        self._pending = (start, blocks, seeds.shape, collect_transitions)
+
+    def ready(self) -> bool:
+        return self._pending is None or self._ready()
 
     def evaluate(
         self,
@@ -168,13 +197,17 @@ class BlockParallelEvaluator(PopulationEvaluator):
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
     ) -> PopulationRollout:
-        start = time.perf_counter()
-        population_size, n_episodes = seeds.shape
-        params = population.detach().to("cpu", th.float32).numpy()
-        blocks = split_population(population_size, n_episodes, self.n_workers)
-        tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
-        outcomes = self._run_blocks(tasks, normalizer, collect_transitions)
+        self.submit(population, seeds, normalizer, collect_transitions)
+        return self.result()
 
+    def result(self) -> PopulationRollout:
+        if self._pending is None:
+            raise RuntimeError("No evaluation was submitted")
+        start, blocks, (population_size, n_episodes), collect_transitions = self._pending
+        try:
+            outcomes = self._receive()
+        finally:
+            self._pending = None
         failures = [(block, o) for block, o in zip(blocks, outcomes, strict=True) if isinstance(o, _Failure)]
         if failures:
             messages, individuals = [], []
@@ -298,6 +331,9 @@ class ProcessEvaluator(BlockParallelEvaluator):
         self.start_method = start_method
         self.processes: list[Any] = []
         self.remotes: list[Connection] = []
+        # Workers that received a block of the running evaluation, and those that could not receive theirs.
+        self.sent: list[int] = []
+        self.early: dict[int, tuple[str, Any]] = {}
 
     def _name(self, worker: int) -> str:
         return f"worker {worker} (pid {self.processes[worker].pid})"
@@ -345,23 +381,27 @@ class ProcessEvaluator(BlockParallelEvaluator):
                 pending.discard(w)
         return answers
 
-    def _run_blocks(
+    def _send(
         self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
-    ) -> list[PopulationRollout | _Failure]:
+    ) -> None:
         if not self.processes:
             self._start()
-        answers: dict[int, tuple[str, Any]] = {}
-        sent = []
+        self.sent, self.early = [], {}
         for w, (params, seeds) in enumerate(tasks):
             try:
                 self.remotes[w].send(("evaluate", (params, seeds, normalizer, collect_transitions)))
-                sent.append(w)
+                self.sent.append(w)
             except (BrokenPipeError, OSError):
                 self.processes[w].join(timeout=1.0)
-                answers[w] = ("died", f"exit code {self.processes[w].exitcode}")
-        answers.update(self._collect(sent))
+                self.early[w] = ("died", f"exit code {self.processes[w].exitcode}")
+
+    def _ready(self) -> bool:
+        return all(self.remotes[w].poll() or not self.processes[w].is_alive() for w in self.sent)
+
+    def _receive(self) -> list[PopulationRollout | _Failure]:
+        answers = {**self._collect(self.sent), **self.early}
         outcomes: list[PopulationRollout | _Failure] = []
-        for w in range(len(tasks)):
+        for w in sorted(answers):
             kind, data = answers[w]
             if kind == "ok":
                 outcomes.append(data)
@@ -370,7 +410,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
             else:
                 outcomes.append(_Failure(w, self._name(w), data, died=True))
         if any(isinstance(o, _Failure) and o.died for o in outcomes):
-            # The pool lost a worker: close it whole and start a new one on the next evaluate().
+            # The pool lost a worker: close it whole and start a new one on the next evaluation.
             self.close()
         return outcomes
 
@@ -431,6 +471,7 @@ class RayEvaluator(BlockParallelEvaluator):
         self.remote_class = ray.remote(num_cpus=1)(BlockWorker)
         self.workers: list[Any] = [None] * n_workers
         self.names = [f"Ray worker {w}" for w in range(n_workers)]
+        self.refs: list[Any] = []  # results of the running evaluation, one per block
 
     def _ensure_workers(self) -> None:
         import ray
@@ -444,27 +485,36 @@ class RayEvaluator(BlockParallelEvaluator):
         for w, (host, pid) in zip(missing, places, strict=True):
             self.names[w] = f"Ray worker {w} (pid {pid} on {host})"
 
-    def _run_blocks(
+    def _send(
         self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
-    ) -> list[PopulationRollout | _Failure]:
-        import ray
-        from ray.exceptions import RayActorError, RayTaskError
-
+    ) -> None:
         self._ensure_workers()
-        refs = [
+        self.refs = [
             self.workers[w].evaluate.remote(params, seeds, normalizer, collect_transitions)
             for w, (params, seeds) in enumerate(tasks)
         ]
+
+    def _ready(self) -> bool:
+        import ray
+
+        done, _ = ray.wait(self.refs, num_returns=len(self.refs), timeout=0)
+        return len(done) == len(self.refs)
+
+    def _receive(self) -> list[PopulationRollout | _Failure]:
+        import ray
+        from ray.exceptions import RayActorError, RayTaskError
+
         outcomes: list[PopulationRollout | _Failure] = []
-        for w, ref in enumerate(refs):
+        for w, ref in enumerate(self.refs):
             try:
                 outcomes.append(ray.get(ref))
             except RayActorError as error:
                 outcomes.append(_Failure(w, self.names[w], f"{type(error).__name__}: {error}", died=True))
-                self.workers[w] = None  # replaced on the next evaluate()
+                self.workers[w] = None  # replaced on the next evaluation
             except RayTaskError as error:
                 cause = error.cause if isinstance(error.cause, BaseException) else str(error)
                 outcomes.append(_Failure(w, self.names[w], cause, died=False, trace=str(error)))
+        self.refs = []
         return outcomes
 
     def close(self) -> None:

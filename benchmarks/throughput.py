@@ -1,0 +1,286 @@
+"""
+Throughput of the population evaluation, and what the GA costs inside X-DDPG.
+
+For LunarLanderContinuous-v3 and Swimmer-v5 it prints, in steps per second and as a ratio to the limit measured
+in the same run:
+
+- the limit: the same environments stepped with random actions in one process (no policy at all);
+- the per-individual ``actor.predict`` loop (one individual, one episode, one step at a time);
+- the batched in-process evaluator (one stacked forward pass of the population per step);
+- the worker-process evaluator with 1 .. ``--max-workers`` workers (efficiency = throughput / (N x in-process));
+- the Ray evaluator on a local Ray cluster.
+
+Each figure is the best of several measurements; the single-process ones are also given per CPU-second of the
+process (steps / ``time.process_time()``), which other programs on a shared machine do not change.
+
+Then, on LunarLanderContinuous-v3 with the default hyperparameters, the wall-time ratios X-DDPG / DDPG (i) at
+the same explorer steps and gradient steps, (ii) at the same ``learn(total_timesteps)`` budget, and the peak
+resident memory of a default X-DDPG run.
+
+Every process uses one torch thread (evaluation workers do too), so the figures compare like with like. The
+machine load is printed before each section: on a shared machine, read the ratios, not the absolute numbers.
+
+    python benchmarks/throughput.py           # 3 rounds, learn(30,000), memory after learn(30,000)
+    python benchmarks/throughput.py --quick   # 2 rounds, learn(15,000), memory after learn(10,000)
+
+(``--quick`` took 25 minutes on the loaded 2-core machine of docs/performance.md, most of it gradient steps.)
+"""
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+ENV_IDS = ("LunarLanderContinuous-v3", "Swimmer-v5")
+
+
+def load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} cores"
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            model = next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    import ray
+    import stable_baselines3
+
+    return (
+        f"{model}, nproc {os.cpu_count()}, {platform.system()} {platform.release()}; python {platform.python_version()}, "
+        f"torch {th.__version__}, stable-baselines3 {stable_baselines3.__version__}, gymnasium {gym.__version__}, "
+        f"numpy {np.__version__}, ray {ray.__version__}"
+    )
+
+
+def env_factory(env_id: str):
+    return lambda: gym.make(env_id)
+
+
+def make_population(env_id: str, population_size: int, seed: int = 0):
+    from stable_baselines3 import DDPG
+
+    from sb3_xddpg.common.population import initial_population
+
+    th.manual_seed(seed)
+    actor = DDPG("MlpPolicy", env_id, policy_kwargs=dict(net_arch=[400, 300]), seed=seed).policy.make_actor().to("cpu")
+    return actor, initial_population(actor, population_size)
+
+
+class Rate:
+    """Best steps/s over several measurements, by wall clock and by this process's CPU time."""
+
+    def __init__(self) -> None:
+        self.wall = 0.0
+        self.cpu = 0.0
+
+    def add(self, steps: int, wall: float, cpu: float) -> None:
+        self.wall = max(self.wall, steps / wall)
+        self.cpu = max(self.cpu, steps / max(cpu, 1e-9))
+
+
+def timed(function, *args) -> tuple[int, float, float]:
+    """:return: What ``function`` returns (a step count), its wall time and its CPU time in this process."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    steps = function(*args)
+    return steps, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def limit_steps(envs: list[gym.Env], seconds: float) -> int:
+    """Step the environments with uniform random actions (drawn in one numpy call per step) for ``seconds``."""
+    space = envs[0].action_space
+    rng = np.random.default_rng(0)
+    for k, env in enumerate(envs):
+        env.reset(seed=k)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        actions = rng.uniform(space.low, space.high, size=(len(envs), *space.shape)).astype(np.float32)
+        for env, action in zip(envs, actions, strict=True):
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        n += len(envs)
+    return n
+
+
+def predict_loop_steps(env: gym.Env, actor, population, seeds: np.ndarray, seconds: float) -> int:
+    """The naive evaluation: each individual loaded into an SB3 actor, each episode stepped with predict()."""
+    from sb3_xddpg.common.population import vector_to_actor
+
+    n, start = 0, time.perf_counter()
+    for i, params in enumerate(population):
+        vector_to_actor(params, actor)
+        for seed in seeds[i]:
+            obs, _ = env.reset(seed=int(seed))
+            done = False
+            while not done:
+                action, _ = actor.predict(obs, deterministic=True)
+                obs, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+                n += 1
+            if time.perf_counter() - start > seconds:
+                return n
+    return n
+
+
+def evaluator_rate(evaluator, population, seeds: np.ndarray, repeats: int, rate: Rate | None = None) -> Rate:
+    """Best of ``repeats`` evaluations, after one to start workers and create environments."""
+    rate = Rate() if rate is None else rate
+    evaluator.evaluate(population, seeds)
+    for _ in range(repeats):
+        rate.add(*timed(lambda: evaluator.evaluate(population, seeds).n_steps))
+    return rate
+
+
+def print_row(name: str, rate: Rate, limit: Rate, note: str = "", cpu: bool = False) -> None:
+    ratio = f"{rate.wall / limit.wall:.2f}"
+    cpu_columns = f"{rate.cpu:>11,.0f} | {rate.cpu / limit.cpu:>5.2f}" if cpu else f"{'':>11} | {'':>5}"
+    print(f"| {name:<32} | {rate.wall:>10,.0f} | {ratio:>5} | {cpu_columns} | {note:<17} |", flush=True)
+
+
+def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
+    from sb3_xddpg.common.evaluation import InProcessEvaluator
+    from sb3_xddpg.common.parallel import ProcessEvaluator, RayEvaluator
+
+    actor, population = make_population(env_id, args.population)
+    seeds = np.arange(args.population * args.episodes).reshape(args.population, args.episodes)
+    print(f"\n### {env_id}: population {args.population} x {args.episodes} episodes, actor [400, 300]; {load()}\n")
+    print(f"| {'measure':<32} | {'steps/s':>10} | {'ratio':>5} | {'steps/cpu-s':>11} | {'ratio':>5} | {'note':<17} |")
+    print(f"|{'-' * 34}|{'-' * 11}:|{'-' * 6}:|{'-' * 12}:|{'-' * 6}:|{'-' * 19}|")
+    # The single-process measures alternate, round after round, and each keeps its best round: on a shared
+    # machine the load changes from second to second, and the ratios must compare like with like.
+    limit, predict, single = Rate(), Rate(), Rate()
+    limit_envs = [gym.make(env_id) for _ in range(args.population)]
+    predict_env = gym.make(env_id)
+    in_process = InProcessEvaluator(env_factory(env_id), actor)
+    for _ in range(args.rounds):
+        limit.add(*timed(limit_steps, limit_envs, args.seconds))
+        predict.add(*timed(predict_loop_steps, predict_env, actor, population, seeds, args.seconds))
+        evaluator_rate(in_process, population, seeds, args.repeats, single)
+    in_process.close()
+    print_row(f"limit: {args.population} envs, random actions", limit, limit, cpu=True)
+    print_row("per-individual predict loop", predict, limit, cpu=True)
+    print_row("batched in-process evaluator", single, limit, cpu=True)
+    for n_workers in range(1, args.max_workers + 1):
+        evaluator = ProcessEvaluator(env_factory(env_id), actor, n_workers)
+        try:
+            rate = evaluator_rate(evaluator, population, seeds, args.repeats)
+        finally:
+            evaluator.close()
+        print_row(f"worker processes: {n_workers}", rate, limit, f"efficiency {rate.wall / (n_workers * single.wall):.2f}")
+    if not args.skip_ray:
+        import ray
+
+        ray.init(num_cpus=args.max_workers, include_dashboard=False, log_to_driver=False)
+        evaluator = RayEvaluator(env_factory(env_id), actor, args.max_workers)
+        try:
+            rate = evaluator_rate(evaluator, population, seeds, args.repeats)
+        finally:
+            evaluator.close()
+            ray.shutdown()
+        efficiency = rate.wall / (args.max_workers * single.wall)
+        print_row(f"Ray local: {args.max_workers} actors", rate, limit, f"efficiency {efficiency:.2f}")
+
+
+def timed_learn(model, total_timesteps: int) -> float:
+    start = time.perf_counter()
+    model.learn(total_timesteps)
+    return time.perf_counter() - start
+
+
+def training_section(args: argparse.Namespace) -> None:
+    from stable_baselines3 import DDPG
+
+    from sb3_xddpg import XDDPG
+
+    env_id = "LunarLanderContinuous-v3"
+    budget = args.train_steps
+    print(f"\n### X-DDPG / DDPG wall time on {env_id}, default hyperparameters, learn({budget:,}); {load()}\n")
+    xddpg = XDDPG("MlpPolicy", env_id, seed=0)
+    x_time = timed_learn(xddpg, budget)
+    xddpg.close_population_evaluator()
+    explorer_steps, x_updates = xddpg.explorer_timesteps, xddpg._n_updates
+    same_steps = DDPG("MlpPolicy", env_id, seed=0)
+    same_time = timed_learn(same_steps, explorer_steps)
+    same_budget = DDPG("MlpPolicy", env_id, seed=0)
+    budget_time = timed_learn(same_budget, budget)
+    print("| run | explorer steps | evaluation steps | gradient steps | wall time (s) |")
+    print("|---|---:|---:|---:|---:|")
+    print(
+        f"| X-DDPG learn({budget:,}), {xddpg.generation} generations | {explorer_steps:,} | {xddpg.eval_timesteps:,} "
+        f"| {x_updates:,} | {x_time:.1f} |"
+    )
+    print(f"| DDPG learn({explorer_steps:,}) | {explorer_steps:,} | 0 | {same_steps._n_updates:,} | {same_time:.1f} |")
+    print(f"| DDPG learn({budget:,}) | {budget:,} | 0 | {same_budget._n_updates:,} | {budget_time:.1f} |")
+    print(f"\nX-DDPG / DDPG at the same explorer and gradient steps: {x_time / same_time:.3f} (target <= 1.10)")
+    print(f"X-DDPG / DDPG at the same learn() budget: {x_time / budget_time:.3f} (X-DDPG faster when < 1)")
+    print(f"{load()}", flush=True)
+
+
+MEMORY_SCRIPT = """
+import resource, sys, torch as th
+th.set_num_threads(1)
+from sb3_xddpg import XDDPG
+model = XDDPG("MlpPolicy", "LunarLanderContinuous-v3", seed=0)
+model.learn(int(sys.argv[1]))
+memories = {name: getattr(model.replay_buffer, name, None) for name in ("genetic", "episodic")}
+nbytes = lambda buffer: sum(v.nbytes for v in vars(buffer).values() if hasattr(v, "nbytes"))
+print("explorer memory allocated: %.0f MiB" % (nbytes(model.replay_buffer) / 2**20))
+for name, memory in memories.items():
+    if memory is not None:
+        print("%s memory allocated: %.0f MiB (dtype %s)" % (name, nbytes(memory) / 2**20, memory.observations.dtype))
+print("explorer memory dtype:", model.replay_buffer.observations.dtype)
+print("peak RSS: %.0f MiB" % (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+"""
+
+
+def memory_section(args: argparse.Namespace) -> None:
+    print(f"\n### Peak memory of a default X-DDPG run on LunarLanderContinuous-v3, learn({args.memory_steps:,}); {load()}\n")
+    output = subprocess.run(
+        [sys.executable, "-c", MEMORY_SCRIPT, str(args.memory_steps)], capture_output=True, text=True, check=True
+    ).stdout
+    print(output.strip())
+    print(
+        "(numpy allocates the memories' pages as they fill: 'allocated' is what full memories would occupy, "
+        "the peak RSS is what this run touched)"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="short run: fewer repeats and training steps")
+    parser.add_argument("--envs", nargs="+", default=list(ENV_IDS), help="environments of the evaluation section")
+    parser.add_argument("--population", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--max-workers", type=int, default=os.cpu_count() or 1, help="largest worker count tried")
+    parser.add_argument("--skip-ray", action="store_true")
+    parser.add_argument("--skip-training", action="store_true")
+    parser.add_argument("--skip-memory", action="store_true")
+    args = parser.parse_args()
+    args.seconds = 1.0 if args.quick else 2.0
+    args.rounds = 2 if args.quick else 3
+    args.repeats = 2 if args.quick else 3
+    args.train_steps = 15_000 if args.quick else 30_000
+    args.memory_steps = 10_000 if args.quick else 30_000
+
+    th.set_num_threads(1)
+    print(f"# benchmarks/throughput.py{' --quick' if args.quick else ''}\n\n{machine()}\n{load()}")
+    for env_id in args.envs:
+        evaluation_section(env_id, args)
+    if not args.skip_training:
+        training_section(args)
+    if not args.skip_memory:
+        memory_section(args)
+
+
+if __name__ == "__main__":
+    main()

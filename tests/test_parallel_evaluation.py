@@ -194,3 +194,42 @@ def test_ray_evaluator_equals_in_process(actor, population):
     finally:
         evaluator.close()
         ray.shutdown()
+
+
+def learn_recording_generations(model, total_timesteps):
+    """:return: Every generation ``model`` runs or folds in during ``learn(total_timesteps)``."""
+    results, store = [], model._store_generation
+    model._store_generation = lambda result: (results.append(result), store(result))
+    try:
+        model.learn(total_timesteps)
+    finally:
+        model.close_population_evaluator()
+    return results
+
+
+def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
+    from conftest import tiny_kwargs
+
+    from sb3_xddpg import XDDPG
+
+    with pytest.raises(ValueError, match="async_generations=True needs an evaluator with workers"):
+        XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, async_generations=True, evaluator="in_process"))
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, async_generations=True, n_eval_workers=1))
+    assert model._evaluator_settings() == ("processes", 1)  # "auto" means workers here
+    generations = learn_recording_generations(model, 2_500)
+    reference = learn_recording_generations(XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)), 2_500)
+
+    assert len(generations) == len(reference) == model.generation == 2
+    assert model._pending_generation is None  # learn() folded the last generation in
+    # Folded in at the earliest after the next explorer step, hence after at least one more gradient step.
+    assert all(g.gradient_steps_during_evaluation >= 1 for g in generations)
+    assert all(g.gradient_steps_during_evaluation == 0 for g in reference)
+    assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+    assert model.eval_timesteps == 2 * 4 * 200  # 2 generations x 4 individuals x 1 episode of 200 steps
+    assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps
+    # Until the first submission both runs are the same; the GA draws its randomness in the same order, so the
+    # second generation differs only by the injected actor (trained on different transitions meanwhile).
+    np.testing.assert_allclose(generations[0].fitness, reference[0].fitness, rtol=1e-6)
+    assert (generations[0].population == reference[0].population).all()
+    assert (generations[1].population[:-1] == reference[1].population[:-1]).all()
+    assert not (generations[1].population[-1] == reference[1].population[-1]).all()

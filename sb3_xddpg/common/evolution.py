@@ -38,6 +38,8 @@ class GenerationResult:
     :param injected_index: Row of the injected DDPG actor in ``population``, or None
     :param elites: Rows of ``population`` kept unchanged in the next generation
     :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
+    :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
+        (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     """
 
     generation: int
@@ -47,6 +49,7 @@ class GenerationResult:
     injected_index: int | None
     elites: th.Tensor
     parents: th.Tensor
+    gradient_steps_during_evaluation: int = 0
 
     @property
     def ranking_fitness(self) -> th.Tensor:
@@ -154,6 +157,7 @@ class EvolutionMixin:
     eval_timesteps: int
     ga_rng: np.random.Generator | None
     _population_evaluator: PopulationEvaluator | None
+    _pending_generation: tuple[int | None, int] | None
     _progress_bar: ProgressBarCallback | None
 
     def _new_actor(self) -> Actor:
@@ -208,6 +212,7 @@ class EvolutionMixin:
         if getattr(self, "ga_rng", None) is None:
             self.ga_rng = np.random.default_rng(self.seed)  # type: ignore[attr-defined]
         self._population_evaluator = None
+        self._pending_generation = None
         self._progress_bar = None
         self._block_ids = StackedActor(template).block_ids()
 
@@ -216,16 +221,22 @@ class EvolutionMixin:
         if self._population_evaluator is not None:
             self._population_evaluator.close()
             self._population_evaluator = None
+        self._pending_generation = None  # an evaluation still running in the closed workers is dropped
 
     def _excluded_population_params(self) -> list[str]:
-        return ["_population_evaluator", "_progress_bar", "_block_ids", "last_generation"]
+        return ["_population_evaluator", "_pending_generation", "_progress_bar", "_block_ids", "last_generation"]
+
+    def _evaluator_settings(self) -> tuple[str, int | None]:
+        """:return: The evaluator kind and worker count to build the population evaluator with."""
+        return self.evaluator, self.n_eval_workers
 
     @property
     def population_evaluator(self) -> PopulationEvaluator:
         """The evaluator of the population, built on first use from ``population_env``."""
         if self._population_evaluator is None:
             env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
-            self._population_evaluator = make_evaluator(self.evaluator, env_fn, self._new_actor(), self.n_eval_workers)
+            kind, n_workers = self._evaluator_settings()
+            self._population_evaluator = make_evaluator(kind, env_fn, self._new_actor(), n_workers)
         return self._population_evaluator
 
     def _observation_normalizer(self) -> ObservationNormalizer | None:
@@ -248,15 +259,38 @@ class EvolutionMixin:
         :param collect_transitions: Whether the result should hold the evaluation transitions
         :return: What happened; also kept as ``self.last_generation``
         """
+        injected_index, seeds = self.start_generation(injected)
+        rollout = self.population_evaluator.evaluate(
+            self.population, seeds, self._observation_normalizer(), collect_transitions
+        )
+        return self.finish_generation(rollout, injected_index)
+
+    def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
+        """
+        Step (i) of :meth:`run_generation`: inject ``injected`` and draw the evaluation seeds. The population must
+        not change until :meth:`finish_generation` receives its evaluation.
+
+        :param injected: Flat parameters of an actor to inject, or None
+        :return: The row of the injected actor (None if none) and the seeds, ``(population_size, n_eval_episodes)``
+        """
         injected_index = None
         if injected is not None:
             injected_index = self.population_size - 1
             self.population[injected_index] = injected.detach().to("cpu", th.float32)
-
         seeds = self.ga_rng.integers(0, 2**31 - 1, size=(self.population_size, self.n_eval_episodes))  # type: ignore[union-attr]
-        rollout = self.population_evaluator.evaluate(
-            self.population, seeds, self._observation_normalizer(), collect_transitions
-        )
+        return injected_index, seeds
+
+    def finish_generation(
+        self, rollout: PopulationRollout, injected_index: int | None, gradient_steps_during_evaluation: int = 0
+    ) -> GenerationResult:
+        """
+        Step (iii) of :meth:`run_generation`, given the evaluation of the population :meth:`start_generation` left.
+
+        :param rollout: The evaluation of ``self.population``
+        :param injected_index: What :meth:`start_generation` returned
+        :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation
+        :return: What happened; also kept as ``self.last_generation``
+        """
         fitness = rollout.fitness
         ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float32))
 
@@ -278,7 +312,16 @@ class EvolutionMixin:
             self.ga_rng,  # type: ignore[arg-type]
             self._block_ids,
         )
-        result = GenerationResult(self.generation, evaluated.clone(), fitness, rollout, injected_index, elites, parents)
+        result = GenerationResult(
+            self.generation,
+            evaluated.clone(),
+            fitness,
+            rollout,
+            injected_index,
+            elites,
+            parents,
+            gradient_steps_during_evaluation,
+        )
         self.population = next_population
         self.population_fitness = th.cat(
             [th.as_tensor(fitness, dtype=th.float32)[elites], th.full((self.population_size - self.n_elites,), th.nan)]

@@ -49,6 +49,26 @@ class XDDPG(EvolutionMixin, AEDDPG):
     ``eval_timesteps`` hold the two parts. A generation is skipped when the budget left is smaller than the
     previous generation's cost, so ``learn`` overshoots ``T`` by at most the variation of that cost.
 
+    **Asynchronous generations** (``async_generations=True``): the evaluation of a generation runs in the workers
+    of the evaluator while the learner keeps collecting explorer steps and taking gradient steps. The order of
+    events changes from the synchronous loop (which stays the default and the reference) as follows:
+
+    - synchronous: at a generation point the learner stops; inject the current actor, evaluate, select and
+      reproduce, add the transitions to the genetic memory, count the evaluation steps; then training resumes;
+    - asynchronous: at a generation point the current actor is injected and the evaluation is submitted, and
+      training resumes at once. The first explorer step after the evaluation has finished folds it in: fitness,
+      champion, selection and reproduction, genetic memory and ``num_timesteps``. If it has not finished by the
+      next generation point, the learner waits for it there (never more than one generation in flight), and
+      ``learn`` waits for the last one before it returns. So the gradient steps taken meanwhile do not see that
+      generation's transitions yet, the injected actor is the one of the submission (older than the learner by
+      the time the generation is folded in), and ``num_timesteps`` (hence the budget, ``learning_starts`` and
+      the progress) counts the evaluation steps when they are folded in. The GA's random draws come in the same
+      order as in the synchronous loop. ``GenerationResult.gradient_steps_during_evaluation`` (logged as
+      ``ga/gradient_steps_during_eval``) says how many gradient steps overlapped the evaluation. It needs
+      workers: ``evaluator="auto"`` then means worker processes, one per usable core but one (at least one),
+      leaving a core to the learner; ``evaluator="in_process"`` is refused. A model saved while an
+      evaluation is running saves the population with the injected actor; that evaluation is not saved.
+
     ``predict`` acts with the DDPG actor, as in SB3; ``model.champion`` is the best individual found so far
     (highest scalar fitness) as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``.
 
@@ -87,6 +107,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
         usable cores, else in-process (measured in docs/performance.md). All give the same results.
     :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
+    :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
+        its fitness and transitions in when they arrive (see above); False: the synchronous loop
     :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
     :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
@@ -129,6 +151,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
+        async_generations: bool = False,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -142,6 +165,11 @@ class XDDPG(EvolutionMixin, AEDDPG):
     ) -> None:
         if generation_freq < 1:
             raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
+        if async_generations and evaluator == "in_process":
+            raise ValueError(
+                "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
+                "(worker processes), got evaluator='in_process'"
+            )
         check_memory_settings(
             buffer_size if genetic_buffer_size is None else genetic_buffer_size,
             genetic_fraction,
@@ -188,6 +216,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             n_eval_workers,
         )
         self.generation_freq = generation_freq
+        self.async_generations = async_generations
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
         self.explorer_timesteps = 0
@@ -222,6 +251,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        if self._pending_generation is not None:
+            # Left by a learn() that was interrupted: fold it in before counters are reset.
+            self._fold_in_generation()
         if reset_num_timesteps:
             self.eval_timesteps = 0
             self.explorer_timesteps = 0
@@ -238,28 +270,66 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._progress_bar = find_progress_bar(callback)
         return total_timesteps, callback
 
+    def _evaluator_settings(self) -> tuple[str, int | None]:
+        if self.async_generations and self.evaluator == "auto":
+            # The learner keeps training during the evaluation: leave it a core.
+            from sb3_xddpg.common.parallel import usable_cores
+
+            return "processes", self.n_eval_workers or max(1, usable_cores() - 1)
+        return self.evaluator, self.n_eval_workers
+
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
         Run one generation with the current DDPG actor injected, and store its transitions in the genetic
         memory; called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`. Skipped (returns None) when
         the budget left is smaller than the previous generation's cost.
 
-        :return: What happened, or None if skipped
+        With ``async_generations``: first fold in the generation still running, if any (waiting for it), then
+        submit the next one and return without waiting for it.
+
+        :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
         """
+        folded = self._fold_in_generation() if self._pending_generation is not None else None
         last = getattr(self, "last_generation", None)
         if last is not None and last.rollout.n_steps > self._total_timesteps - self.num_timesteps:
             self.logger.record("ga/skipped_for_budget", 1)
-            return None
+            return folded
         collect = self.replay_buffer.genetic is not None
+        if self.async_generations:
+            injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
+            self.population_evaluator.submit(self.population, seeds, self._observation_normalizer(), collect)
+            self._pending_generation = (injected_index, self._n_updates)
+            return folded
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect)
-        if collect:
+        self._store_generation(result)
+        return result
+
+    def _fold_in_generation(self) -> GenerationResult:
+        """Wait for the submitted generation's evaluation and apply it as the synchronous loop would have."""
+        assert self._pending_generation is not None
+        injected_index, n_updates_at_submission = self._pending_generation
+        self._pending_generation = None
+        rollout = self.population_evaluator.result()
+        result = self.finish_generation(rollout, injected_index, self._n_updates - n_updates_at_submission)
+        self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
+        self._store_generation(result)
+        return result
+
+    def _store_generation(self, result: GenerationResult) -> None:
+        """Genetic memory, progress and log of a generation that has been run or folded in."""
+        if self.replay_buffer.genetic is not None:
             self.replay_buffer.add_genetic(result.rollout.transitions)  # type: ignore[arg-type]
         self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
         self._advance_progress_bar(result.rollout.n_steps)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()
         self.logger.dump(step=self.num_timesteps)
-        return result
+
+    def _on_step(self) -> None:
+        super()._on_step()
+        # Asynchronous generations: fold a finished evaluation in as soon as it is there (a poll, no waiting).
+        if self._pending_generation is not None and self.population_evaluator.ready():
+            self._fold_in_generation()
 
     def learn(
         self: SelfXDDPG,
@@ -270,7 +340,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfXDDPG:
-        return super().learn(
+        super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
             log_interval=log_interval,
@@ -278,3 +348,6 @@ class XDDPG(EvolutionMixin, AEDDPG):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+        if self._pending_generation is not None:
+            self._fold_in_generation()  # learn() returns with every submitted generation applied
+        return self

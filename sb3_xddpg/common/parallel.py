@@ -352,7 +352,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
         failed = {w: answer for w, answer in answers.items() if answer[0] != "ready"}
         if failed:
             details = "; ".join(
-                f"{self._name(w)}: {data[1] if kind == 'error' else kind + ', ' + data}" for w, (kind, data) in failed.items()
+                f"{self._name(w)}: {data[0] if kind == 'error' else kind + ', ' + data}" for w, (kind, data) in failed.items()
             )
             self.close()
             raise EvaluationWorkerError(f"Evaluation workers failed to start: {details}", sorted(failed), [])

@@ -105,7 +105,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
         (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
         ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
-        usable cores, else in-process (measured in docs/performance.md). All give the same results.
+        usable cores, else in-process (measured in docs/performance.md); with ``async_generations``, worker
+        processes. All give the same results.
     :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop

@@ -285,6 +285,8 @@ def figure_4a(data: dict[str, pd.DataFrame], path: str) -> str:
                 ax.fill_between(grid, low, high, color=COLORS[key], alpha=0.15)
             n = int(frame["n_episodes"].iloc[0]) if len(frame) else 0
             ax.set(title=env, xlabel=xlabel, ylabel=f"mean return of {n} noise-free episodes")
+            if x == "wall_s":  # runs differ in speed by 10-100x: linear near 0, logarithmic beyond 10 s
+                ax.set_xscale("symlog", linthresh=10)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
     return _save(fig, path)

@@ -14,8 +14,8 @@ Each figure is the best of several measurements; the single-process ones are als
 process (steps / ``time.process_time()``), which other programs on a shared machine do not change.
 
 Then, on LunarLanderContinuous-v3 with the default hyperparameters, the wall-time ratios X-DDPG / DDPG (i) at
-the same explorer steps and gradient steps, (ii) at the same ``learn(total_timesteps)`` budget, and the peak
-resident memory of a default X-DDPG run.
+the same explorer steps and gradient steps, (ii) at the same ``learn(total_timesteps)`` budget, the same X-DDPG
+with ``async_generations=True``, and the peak resident memory of a default X-DDPG run.
 
 Every process uses one torch thread (evaluation workers do too), so the figures compare like with like. The
 machine load is printed before each section: on a shared machine, read the ratios, not the absolute numbers.
@@ -213,6 +213,10 @@ def training_section(args: argparse.Namespace) -> None:
     same_time = timed_learn(same_steps, explorer_steps)
     same_budget = DDPG("MlpPolicy", env_id, seed=0)
     budget_time = timed_learn(same_budget, budget)
+    # The same X-DDPG with asynchronous generations: evaluation in one worker process while the learner trains.
+    overlapped = XDDPG("MlpPolicy", env_id, seed=0, async_generations=True)
+    overlapped_time = timed_learn(overlapped, budget)
+    overlapped.close_population_evaluator()
     print("| run | explorer steps | evaluation steps | gradient steps | wall time (s) |")
     print("|---|---:|---:|---:|---:|")
     print(
@@ -221,8 +225,14 @@ def training_section(args: argparse.Namespace) -> None:
     )
     print(f"| DDPG learn({explorer_steps:,}) | {explorer_steps:,} | 0 | {same_steps._n_updates:,} | {same_time:.1f} |")
     print(f"| DDPG learn({budget:,}) | {budget:,} | 0 | {same_budget._n_updates:,} | {budget_time:.1f} |")
+    print(
+        f"| X-DDPG async_generations learn({budget:,}), {overlapped.generation} generations "
+        f"| {overlapped.explorer_timesteps:,} | {overlapped.eval_timesteps:,} | {overlapped._n_updates:,} "
+        f"| {overlapped_time:.1f} |"
+    )
     print(f"\nX-DDPG / DDPG at the same explorer and gradient steps: {x_time / same_time:.3f} (target <= 1.10)")
     print(f"X-DDPG / DDPG at the same learn() budget: {x_time / budget_time:.3f} (X-DDPG faster when < 1)")
+    print(f"X-DDPG asynchronous / synchronous generations at the same learn() budget: {overlapped_time / x_time:.3f}")
     print(f"{load()}", flush=True)
 
 
@@ -262,6 +272,7 @@ def main() -> None:
     parser.add_argument("--population", type=int, default=10)
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--max-workers", type=int, default=os.cpu_count() or 1, help="largest worker count tried")
+    parser.add_argument("--skip-evaluation", action="store_true", help="skip the evaluation throughput section")
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--skip-training", action="store_true")
     parser.add_argument("--skip-memory", action="store_true")
@@ -274,7 +285,7 @@ def main() -> None:
 
     th.set_num_threads(1)
     print(f"# benchmarks/throughput.py{' --quick' if args.quick else ''}\n\n{machine()}\n{load()}")
-    for env_id in args.envs:
+    for env_id in [] if args.skip_evaluation else args.envs:
         evaluation_section(env_id, args)
     if not args.skip_training:
         training_section(args)

@@ -428,6 +428,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
         for remote in self.remotes:
             remote.close()
         self.processes, self.remotes = [], []
+        self._pending = None  # an evaluation still running is dropped with its workers
 
 
 def ray_is_installed() -> bool:
@@ -527,3 +528,4 @@ class RayEvaluator(BlockParallelEvaluator):
             if self.started_ray:
                 ray.shutdown()
         self.workers = [None] * self.n_workers
+        self._pending, self.refs = None, []  # an evaluation still running is dropped with its workers

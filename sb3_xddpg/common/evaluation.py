@@ -10,8 +10,8 @@ import dataclasses
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Any
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -330,6 +330,9 @@ class PopulationEvaluator(ABC):
 
 def wave_width(population_size: int, n_episodes: int, max_envs: int) -> int:
     """
+    :param population_size: Number of individuals
+    :param n_episodes: Episodes per individual
+    :param max_envs: The evaluator's ``max_envs``
     :return: How many episodes of every individual :class:`InProcessEvaluator` plays in one wave (the episodes
         of wave ``w`` are ``w * width ... (w + 1) * width - 1``)
     """

@@ -89,10 +89,13 @@ def load_runs(out: str) -> dict[str, pd.DataFrame]:
     return result
 
 
-def _envs(data: dict[str, pd.DataFrame]) -> list[str]:
+def _envs(data: dict[str, pd.DataFrame], algorithms: list[str] | None = None) -> list[str]:
+    """:return: The envs with data (of one of ``algorithms`` if given), sorted"""
     envs: set[str] = set()
     for frame in data.values():
         if len(frame):
+            if algorithms is not None:
+                frame = frame[frame["algorithm"].isin(algorithms)]
             envs.update(frame["env"].unique())
     return sorted(envs)
 
@@ -123,7 +126,7 @@ def figure_1(data: dict[str, pd.DataFrame], path: str) -> str:
     :param path: PNG file to write
     :return: ``path``
     """
-    envs = _envs(data)
+    envs = _envs(data, ["GA"])
     fig, axes = _subplots(1, max(1, len(envs)), "Fig. 1 - GA: scalar fitness (mean of the evaluation episodes) per generation")
     generations = data["generations"]
     for ax, env in zip(axes[0][: len(envs)], envs, strict=True):
@@ -145,7 +148,8 @@ def figure_1(data: dict[str, pd.DataFrame], path: str) -> str:
         ax.set(title=env, xlabel="generation", ylabel="scalar fitness (episode return)")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if len(frame):
+            ax.legend(fontsize=8)
     return _save(fig, path)
 
 
@@ -189,7 +193,7 @@ def _scatter_panel(ax: Any, frame: pd.DataFrame, color_by: str, title: str) -> N
 
 
 def _distribution_figure(data: dict[str, pd.DataFrame], algorithms: list[str], title: str, path: str) -> str:
-    envs = _envs(data)
+    envs = _envs(data, algorithms)
     dist = data["distributions"]
     fig, axes = _subplots(max(1, len(envs)), 2, title)
     for row, env in enumerate(envs):
@@ -301,7 +305,7 @@ def figure_4b(data: dict[str, pd.DataFrame], path: str) -> str:
     :param path: PNG file to write
     :return: ``path``
     """
-    envs = _envs(data)
+    envs = _envs(data, ["XDDPG"])
     dist, curves = data["distributions"], data["curves"]
     fig, axes = _subplots(1, max(1, len(envs)), "Fig. 4b - X-DDPG: best individuals in history vs its DDPG agent")
     for ax, env in zip(axes[0][: len(envs)], envs, strict=True):

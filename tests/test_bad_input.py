@@ -86,7 +86,7 @@ def test_unrebuildable_env_needs_population_env():
         GA("MlpPolicy", "Pendulum-v1", population_env=42, **tiny_kwargs(GA)).learn(100)
     model = GA("MlpPolicy", Unregistered(), population_env=Unregistered, **tiny_kwargs(GA))
     model.learn(10)
-    assert model.generation == 3  # one-step episodes: 4 steps per generation
+    assert model.generation == 2  # one-step episodes: 4 steps per generation, a third would pass 10
 
 
 def test_bad_noise_and_callback_settings():

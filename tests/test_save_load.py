@@ -66,7 +66,9 @@ def test_save_load_restores_everything(tmp_path, model_class):
     # Keep learning where it stopped.
     generation = getattr(loaded, "generation", None)
     loaded.learn(1_700, reset_num_timesteps=False)
-    assert loaded.num_timesteps >= model.num_timesteps + 1_700
+    # The GA stops short of the budget rather than start a generation it cannot pay for.
+    assert loaded.num_timesteps >= model.num_timesteps + 1_700 - getattr(loaded, "last_generation_timesteps", 0)
+    assert loaded.num_timesteps > model.num_timesteps
     if has_population:
         assert loaded.generation > generation
 

@@ -137,9 +137,11 @@ def test_train_enjoy_record_and_continue(tmp_path, monkeypatch, capsys):
     run_cli("enjoy", "--env", "Pendulum-v1", "-n", 30, "--champion", "--record", "-o", tmp_path / "videos")
     assert len(list((tmp_path / "videos").glob("*.mp4"))) == 1
 
-    # Continue training from the saved model: population, champion and generation counter carry over.
+    # Continue training from the saved model: population, champion and generation counter carry over. The budget
+    # must cover a generation (800 steps) at the first generation point (300 explorer steps): the budget rule
+    # uses the saved cost of the last generation.
     run_cli(
-        "train", "--env", "Pendulum-v1", "-n", 1_000, "--seed", 1, "--eval-freq", -1, "-f", logs, "--num-threads", 1,
+        "train", "--env", "Pendulum-v1", "-n", 1_500, "--seed", 1, "--eval-freq", -1, "-f", logs, "--num-threads", 1,
         "-i", run / "Pendulum-v1.zip", "-params", "n_envs:2", *TINY_XDDPG,
     )  # fmt: skip
     assert "Loading replay buffer" in capsys.readouterr().out  # all three memories, saved next to the model

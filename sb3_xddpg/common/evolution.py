@@ -135,7 +135,8 @@ class EvolutionMixin:
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
     offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_generation``,
-    ``generation``, ``eval_timesteps`` and ``ga_rng`` (the generator all genetic randomness comes from).
+    ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the generator all
+    genetic randomness comes from).
     """
 
     population_size: int
@@ -155,6 +156,7 @@ class EvolutionMixin:
     champion_generation: int
     generation: int
     eval_timesteps: int
+    last_generation_timesteps: int
     ga_rng: np.random.Generator | None
     _population_evaluator: PopulationEvaluator | None
     _pending_generation: tuple[int | None, int] | None
@@ -208,6 +210,7 @@ class EvolutionMixin:
         self.champion_generation = getattr(self, "champion_generation", -1)
         self.generation = getattr(self, "generation", 0)
         self.eval_timesteps = getattr(self, "eval_timesteps", 0)
+        self.last_generation_timesteps = getattr(self, "last_generation_timesteps", 0)
         # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
         if getattr(self, "ga_rng", None) is None:
             self.ga_rng = np.random.default_rng(self.seed)  # type: ignore[attr-defined]
@@ -238,6 +241,18 @@ class EvolutionMixin:
             kind, n_workers = self._evaluator_settings()
             self._population_evaluator = make_evaluator(kind, env_fn, self._new_actor(), n_workers)
         return self._population_evaluator
+
+    def generation_fits_budget(self, total_timesteps: int) -> bool:
+        """
+        The budget rule of GA and XDDPG: a generation starts only if the steps left in ``learn``'s budget cover
+        the previous generation's cost (``last_generation_timesteps``, saved with the model; the first
+        generation always may start). So ``num_timesteps`` ends within the variation of that cost around the
+        budget instead of up to a whole generation past it.
+
+        :param total_timesteps: The budget ``learn`` works to (SB3's ``_total_timesteps``)
+        :return: Whether a generation may start now
+        """
+        return self.last_generation_timesteps <= total_timesteps - self.num_timesteps  # type: ignore[attr-defined]
 
     def _observation_normalizer(self) -> ObservationNormalizer | None:
         return ObservationNormalizer.from_vec_normalize(self._vec_normalize_env)  # type: ignore[attr-defined]
@@ -330,6 +345,7 @@ class EvolutionMixin:
         self.eval_timesteps += rollout.n_steps
         self.num_timesteps += rollout.n_steps  # type: ignore[attr-defined]
         self.last_generation = result
+        self.last_generation_timesteps = rollout.n_steps
         self._record_generation(result)
         return result
 

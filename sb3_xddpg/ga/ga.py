@@ -45,7 +45,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
 
     ``num_timesteps`` counts every environment step of the evaluations; callbacks' ``on_step`` is called once
     per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs whole
-    generations while ``num_timesteps < total_timesteps``, so the last one may go past the budget.
+    generations while the budget left covers the previous generation's cost (the rule XDDPG uses too), so it
+    ends within the variation of that cost around ``total_timesteps``.
 
     :param policy: The policy model to use (MlpPolicy, or a :class:`GAPolicy` subclass)
     :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
@@ -180,7 +181,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
-        while self.num_timesteps < total_timesteps:
+        while self.num_timesteps < total_timesteps and self.generation_fits_budget(total_timesteps):
             result = self.run_generation()
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)

@@ -291,8 +291,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
         """
         folded = self._fold_in_generation() if self._pending_generation is not None else None
-        last = getattr(self, "last_generation", None)
-        if last is not None and last.rollout.n_steps > self._total_timesteps - self.num_timesteps:
+        if not self.generation_fits_budget(self._total_timesteps):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
         collect = self.replay_buffer.genetic is not None

@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
 
+from sb3_xddpg.common.callbacks import as_callback
 from sb3_xddpg.aeddpg import AEDDPG
 from sb3_xddpg.ga import GA
 from sb3_xddpg.xddpg import XDDPG
@@ -97,10 +98,7 @@ class ZooGA(GA):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfZooGA:
-        if isinstance(callback, list):
-            callback = CallbackList(callback)
-        elif callback is not None and not isinstance(callback, BaseCallback):
-            callback = ConvertCallback(callback)
+        callback = as_callback(callback)
         if callback is not None:
             callback = EnvStepCallback(callback)
         return super().learn(

@@ -1,6 +1,22 @@
 from typing import Any
 
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+
+def as_callback(callback: MaybeCallback) -> BaseCallback | None:
+    """
+    One callback object for what ``learn`` accepts (None, a callback, a list of them, or a function), as SB3's
+    ``_init_callback`` would build it, so that it can be wrapped before SB3 sees it.
+
+    :param callback: What the user passed to ``learn``
+    :return: The equivalent single callback, or None
+    """
+    if isinstance(callback, list):
+        return CallbackList(callback)
+    if callback is not None and not isinstance(callback, BaseCallback):
+        return ConvertCallback(callback)
+    return callback
 
 
 class GenerationCallback(BaseCallback):

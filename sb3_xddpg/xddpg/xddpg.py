@@ -3,14 +3,14 @@ from typing import Any, TypeVar
 
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.buffers import check_memory_settings
-from sb3_xddpg.common.callbacks import GenerationCallback
+from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.evaluation import EnvFactory
 from sb3_xddpg.common.evolution import (
     POPULATION_VARIABLES,
@@ -259,10 +259,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             self.eval_timesteps = 0
             self.explorer_timesteps = 0
             self.last_generation_explorer_timesteps = 0
-        if isinstance(callback, list):
-            callback = CallbackList(callback)
-        elif callback is not None and not isinstance(callback, BaseCallback):
-            callback = ConvertCallback(callback)
+        callback = as_callback(callback)
         # The user's callbacks run first on each step; a generation only runs if none of them stopped training.
         generations = GenerationCallback(self.generation_freq, callback)
         total_timesteps, callback = super()._setup_learn(

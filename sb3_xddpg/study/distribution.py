@@ -12,7 +12,6 @@ its episodes in lockstep with one batched ``predict`` per step.
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -20,7 +19,13 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.evaluation import EnvFactory, InProcessEvaluator, ObservationNormalizer, PopulationEvaluator
+from sb3_xddpg.common.evaluation import (
+    EnvFactory,
+    InProcessEvaluator,
+    ObservationNormalizer,
+    PopulationEvaluator,
+    population_env_factory,
+)
 from sb3_xddpg.common.population import actor_to_vector
 
 # Quantiles reported with every distribution (as columns q05 ... q95 in the study's files).
@@ -123,12 +128,10 @@ def estimate_population_distributions(
 
 
 def _env_factory(env: str | EnvFactory) -> EnvFactory:
-    if isinstance(env, str):
-        env_id = env
-        return lambda: gym.make(env_id)
-    if callable(env):
-        return env
-    raise ValueError(f"env must be an env id or a function returning a new gymnasium.Env, got {env!r}")
+    # The study's own parameter is called env, so the check is here; building the factory is the algorithms' code.
+    if not (isinstance(env, str) or callable(env)):
+        raise ValueError(f"env must be an env id or a function returning a new gymnasium.Env, got {env!r}")
+    return population_env_factory(env, None)
 
 
 def _as_actor(individual: th.Tensor | Actor | BasePolicy | BaseAlgorithm, template: Actor | None) -> Actor | None:

@@ -5,7 +5,7 @@ import torch as th
 from stable_baselines3 import DDPG
 from torch import nn
 
-from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, rollout_population
+from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, rollout_population, transition_layout
 from sb3_xddpg.common.population import StackedActor, actor_to_vector, initial_population, vector_to_actor
 
 
@@ -87,6 +87,28 @@ def test_transitions_are_consistent_with_the_episodes():
     assert t.dones.sum() == 4
     for i in range(2):
         assert np.isclose(t.rewards[t.individuals == i].sum(), rollout.returns[i].sum(), rtol=1e-4)
+
+
+def test_transitions_chain_into_whole_episodes():
+    """Each episode's rows, in step order, start at its reset observation and chain next_obs -> obs."""
+    env_id = "LunarLanderContinuous-v3"  # episodes of different lengths: the lockstep batch thins as they end
+    actor = make_actor(env_id, net_arch=(16,))
+    population = initial_population(actor, 3)
+    seeds = np.arange(6).reshape(3, 2) + 7
+    rollout = InProcessEvaluator(lambda: gym.make(env_id), actor).evaluate(population, seeds)
+    t = rollout.transitions
+    episode, step = transition_layout(rollout.lengths, max_envs=128)
+    assert len(set(rollout.lengths.reshape(-1).tolist())) > 1
+    for i in range(3):
+        for j in range(2):
+            rows = np.flatnonzero((t.individuals == i) & (episode == j))
+            rows = rows[np.argsort(step[rows])]
+            assert step[rows].tolist() == list(range(rollout.lengths[i, j]))
+            reset_obs, _ = gym.make(env_id).reset(seed=int(seeds[i, j]))
+            np.testing.assert_array_equal(t.observations[rows[0]], reset_obs.astype(np.float32))
+            np.testing.assert_array_equal(t.observations[rows[1:]], t.next_observations[rows[:-1]])
+            assert t.dones[rows].tolist() == [0.0] * (len(rows) - 1) + [1.0]
+            assert np.isclose(t.rewards[rows].astype(np.float64).sum(), rollout.returns[i, j])
 
 
 def test_observation_normalizer_matches_vec_normalize():

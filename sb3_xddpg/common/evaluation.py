@@ -133,6 +133,33 @@ class PopulationRollout:
         return int(self.lengths.sum())
 
 
+class _StepRecord:
+    """
+    What every environment saw at every step of a lockstep rollout, in arrays with a leading time axis that
+    double in length when full (the number of steps is not known in advance). Rows of environments that are
+    not running stay zero; ``running[t, k]`` says which rows are real.
+    """
+
+    def __init__(self, n_envs: int, obs_shape: tuple[int, ...], action_dim: int, capacity: int = 256) -> None:
+        self.observations = np.zeros((capacity + 1, n_envs, *obs_shape), dtype=np.float32)  # row t + 1: after step t
+        self.actions = np.zeros((capacity, n_envs, action_dim), dtype=np.float32)
+        self.rewards = np.zeros((capacity, n_envs), dtype=np.float32)
+        self.terminated = np.zeros((capacity, n_envs), dtype=bool)
+        self.truncated = np.zeros((capacity, n_envs), dtype=bool)
+        self.running = np.zeros((capacity, n_envs), dtype=bool)
+
+    def ensure(self, n_steps: int) -> None:
+        """Make room for ``n_steps`` steps."""
+        capacity = len(self.rewards)
+        if n_steps <= capacity:
+            return
+        for name in ("observations", "actions", "rewards", "terminated", "truncated", "running"):
+            old = getattr(self, name)
+            new = np.zeros((len(old) + capacity, *old.shape[1:]), dtype=old.dtype)
+            new[: len(old)] = old
+            setattr(self, name, new)
+
+
 def rollout_population(
     envs: list[gym.Env],
     actor: StackedActor,
@@ -146,7 +173,7 @@ def rollout_population(
 
     Environment ``i * n_episodes + j`` plays episode ``j`` of individual ``i``, reset with ``seeds[i, j]``; an
     environment that finished its episode is not stepped again. The actions of all individuals come from one
-    forward pass per step.
+    forward pass per step. Transitions come step by step, and within a step environment by environment.
 
     :param envs: At least ``population_size * n_episodes`` environments with the population's spaces
     :param actor: Stacked forward pass of the population's architecture
@@ -165,7 +192,6 @@ def rollout_population(
     action_space = envs[0].action_space
     assert isinstance(action_space, spaces.Box)
     low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
-    stacked = actor.stack(population)
 
     flat_seeds = seeds.reshape(-1)
     first = []
@@ -174,31 +200,35 @@ def rollout_population(
             first.append(envs[k].reset(seed=int(seed))[0])
         except Exception as error:
             raise IndividualEvaluationError(k // n_episodes, int(seed), error) from error
-    observations = np.asarray(first, dtype=np.float32)
-    next_observations = observations.copy()
-    rewards = np.zeros(n_envs, dtype=np.float32)
-    terminated = np.zeros(n_envs, dtype=bool)
-    truncated = np.zeros(n_envs, dtype=bool)
-    returns = np.zeros(n_envs, dtype=np.float64)
-    lengths = np.zeros(n_envs, dtype=np.int64)
-    active = np.ones(n_envs, dtype=bool)
-    individual_of_env = np.repeat(np.arange(population_size), n_episodes)
-    parts: list[Transitions] = []
+    first_observations = np.asarray(first, dtype=np.float32)
+    record = _StepRecord(n_envs, first_observations.shape[1:], low.shape[0])
+    record.observations[0] = first_observations
 
-    # Individuals with an episode still running; the forward pass covers only them, so the tail of a generation
-    # (a few long episodes) does not pay for the whole population. Re-stacked only when the set shrinks.
+    # The forward pass covers only the individuals with an episode still running, so the tail of a generation
+    # (a few long episodes) does not pay for the whole population; their weights are re-stacked when one ends.
+    stacked = actor.stack(population)
     alive = np.arange(population_size)
-    scaled = np.zeros((n_envs, low.shape[0]), dtype=np.float32)
-    while active.any():
-        alive_now = np.flatnonzero(active.reshape(population_size, n_episodes).any(axis=1))
-        if len(alive_now) < len(alive):
-            stacked = actor.stack(population[th.as_tensor(alive_now)])
-            alive = alive_now
-        inputs = observations if normalizer is None else normalizer(observations)
-        inputs = inputs.reshape(population_size, n_episodes, *inputs.shape[1:])[alive]
-        scaled.reshape(population_size, n_episodes, -1)[alive] = actor.forward(stacked, inputs)
-        env_actions = low + 0.5 * (scaled + 1.0) * (high - low)
-        running = np.flatnonzero(active)
+    episodes_left = np.full(population_size, n_episodes)
+    running = list(range(n_envs))
+    step = 0
+    while running:
+        record.ensure(step + 1)
+        record.running[step, running] = True
+        inputs = record.observations[step]
+        if normalizer is not None:
+            inputs = normalizer(inputs)
+        inputs = inputs.reshape(population_size, n_episodes, *inputs.shape[1:])
+        actions = record.actions[step]
+        if len(alive) == population_size:
+            actions[:] = actor.forward(stacked, inputs).reshape(n_envs, -1)
+        else:
+            actions.reshape(population_size, n_episodes, -1)[alive] = actor.forward(stacked, inputs[alive])
+        # SB3's unscale_action, to the bit (even on [-1, 1], where it rounds): the same actions as predict().
+        env_actions = low + 0.5 * (actions + 1.0) * (high - low)
+        next_observations, rewards = record.observations[step + 1], record.rewards[step]
+        terminated, truncated = record.terminated[step], record.truncated[step]
+        still_running = []
+        restack = False
         for k in running:
             try:
                 obs, reward, term, trunc, _ = envs[k].step(env_actions[k])
@@ -206,27 +236,35 @@ def rollout_population(
                 raise IndividualEvaluationError(k // n_episodes, int(flat_seeds[k]), error) from error
             next_observations[k] = obs
             rewards[k] = reward
-            terminated[k] = term
-            truncated[k] = trunc
-        returns[running] += rewards[running]
-        lengths[running] += 1
-        done = terminated[running] | truncated[running]
-        if collect_transitions:
-            parts.append(
-                Transitions(
-                    observations[running].copy(),
-                    next_observations[running].copy(),
-                    scaled[running],
-                    rewards[running].copy(),
-                    done.astype(np.float32),
-                    (truncated[running] & ~terminated[running]).astype(np.float32),
-                    individual_of_env[running],
-                )
-            )
-        observations[running] = next_observations[running]
-        active[running[done]] = False
+            if term or trunc:
+                terminated[k], truncated[k] = term, trunc
+                individual = k // n_episodes
+                episodes_left[individual] -= 1
+                restack = restack or episodes_left[individual] == 0
+            else:
+                still_running.append(k)
+        running = still_running
+        step += 1
+        if restack and running:
+            alive = np.flatnonzero(episodes_left)
+            stacked = actor.stack(population[th.as_tensor(alive)])
 
-    transitions = Transitions.concatenate(parts) if collect_transitions else None
+    mask = record.running[:step]
+    # Summed in time order in float64 (numpy reduces axis 0 row by row), as an episode loop would.
+    returns = record.rewards[:step].astype(np.float64).sum(axis=0)
+    lengths = mask.sum(axis=0)
+    transitions = None
+    if collect_transitions:
+        terminated, truncated = record.terminated[:step][mask], record.truncated[:step][mask]
+        transitions = Transitions(
+            record.observations[:step][mask],
+            record.observations[1 : step + 1][mask],
+            record.actions[:step][mask],
+            record.rewards[:step][mask],
+            (terminated | truncated).astype(np.float32),
+            (truncated & ~terminated).astype(np.float32),
+            np.broadcast_to(np.repeat(np.arange(population_size), n_episodes), mask.shape)[mask],
+        )
     return PopulationRollout(
         returns.reshape(population_size, n_episodes),
         lengths.reshape(population_size, n_episodes),

@@ -189,5 +189,5 @@ class StackedActor:
                 weight_t, bias = entry
                 x = th.baddbmm(bias, x, weight_t)
             else:
-                x = entry(x)
+                x = entry.forward(x)  # a private copy without hooks: skip nn.Module.__call__'s overhead
         return x.numpy()

@@ -5,13 +5,17 @@ For LunarLanderContinuous-v3 and Swimmer-v5 it prints, in steps per second and a
 in the same run:
 
 - the limit: the same environments stepped with random actions in one process (no policy at all);
+- the replay: the environments of the batched evaluation stepped with the actions it took, in the same lockstep
+  order, with no policy: the environment cost of that very work (an env step's cost depends on the actions);
+- the evaluation's forward passes alone, with no environment (same stacks, same batch shapes);
 - the per-individual ``actor.predict`` loop (one individual, one episode, one step at a time);
 - the batched in-process evaluator (one stacked forward pass of the population per step);
 - the worker-process evaluator with 1 .. ``--max-workers`` workers (efficiency = throughput / (N x in-process));
 - the Ray evaluator on a local Ray cluster.
 
-Each figure is the best of several measurements; the single-process ones are also given per CPU-second of the
-process (steps / ``time.process_time()``), which other programs on a shared machine do not change.
+Each figure is the best of several rounds in which all measures alternate (worker pools stay up between rounds);
+the single-process ones are also given per CPU-second of the process (steps / ``time.process_time()``), which
+other programs on a shared machine change less.
 
 Then, on LunarLanderContinuous-v3 with the default hyperparameters, the wall-time ratios X-DDPG / DDPG (i) at
 the same explorer steps and gradient steps, (ii) at the same ``learn(total_timesteps)`` budget, the same X-DDPG
@@ -133,62 +137,129 @@ def predict_loop_steps(env: gym.Env, actor, population, seeds: np.ndarray, secon
 
 
 def evaluator_rate(evaluator, population, seeds: np.ndarray, repeats: int, rate: Rate | None = None) -> Rate:
-    """Best of ``repeats`` evaluations, after one to start workers and create environments."""
+    """Best of ``repeats`` evaluations (the caller has run one already, to start workers and create environments)."""
     rate = Rate() if rate is None else rate
-    evaluator.evaluate(population, seeds)
     for _ in range(repeats):
         rate.add(*timed(lambda: evaluator.evaluate(population, seeds).n_steps))
     return rate
 
 
-def print_row(name: str, rate: Rate, limit: Rate, note: str = "", cpu: bool = False) -> None:
+class Replay:
+    """
+    The environment cost of one evaluation: the same environments, reset with the same seeds, stepped in the same
+    lockstep order with the actions the population took (read from the evaluation's transitions), no policy at all.
+    Environment steps do not all cost the same: on Swimmer-v5 a policy's steadier actions bend the joints to
+    their limits and make the simulator's steps dearer than with random actions; this is the limit of that work.
+
+    :param rollout: An evaluation of the in-process evaluator (one wave, so that its rows are in lockstep order)
+    :param seeds: Its seeds
+    :param action_space: The environments' action space
+    """
+
+    def __init__(self, rollout, seeds: np.ndarray, action_space) -> None:
+        from sb3_xddpg.common.evaluation import transition_layout
+
+        n_episodes = seeds.shape[1]
+        episode, step = transition_layout(rollout.lengths, max_envs=seeds.size)
+        env = rollout.transitions.individuals * n_episodes + episode
+        lengths = rollout.lengths.reshape(-1)
+        actions = np.zeros((lengths.max(), seeds.size, action_space.shape[0]), dtype=np.float32)
+        actions[step, env] = rollout.transitions.actions
+        low, high = action_space.low, action_space.high
+        self.env_actions = low + 0.5 * (actions + 1.0) * (high - low)
+        self.running = [np.flatnonzero(lengths > t).tolist() for t in range(len(actions))]
+        self.seeds = seeds.reshape(-1)
+        self.n_steps = int(lengths.sum())
+        # Individuals with an episode still running at each step: the forward passes the evaluation made.
+        self.alive = [np.flatnonzero((rollout.lengths > t).any(axis=1)) for t in range(len(actions))]
+
+    def env_steps(self, envs: list[gym.Env]) -> int:
+        for env, seed in zip(envs, self.seeds, strict=False):
+            env.reset(seed=int(seed))
+        for actions, running in zip(self.env_actions, self.running, strict=True):
+            for k in running:
+                envs[k].step(actions[k])
+        return self.n_steps
+
+    def forward_passes(self, actor, population, obs_dim: int) -> int:
+        """The evaluation's forward passes alone (same stacks, same batch shapes), with no environment."""
+        observations = np.zeros((len(population), len(self.seeds) // len(population), obs_dim), dtype=np.float32)
+        alive = None
+        for alive_now in self.alive:
+            if alive is None or len(alive_now) != len(alive):
+                stacked, alive = actor.stack(population[th.as_tensor(alive_now)]), alive_now
+            actor.forward(stacked, observations[alive])
+        return self.n_steps
+
+
+def print_row(name: str, rate: Rate, limit: Rate, replay: Rate | None = None, note: str = "", cpu: bool = False) -> None:
     ratio = f"{rate.wall / limit.wall:.2f}"
+    to_replay = f"{rate.wall / replay.wall:.2f}" if replay is not None else ""
     cpu_columns = f"{rate.cpu:>11,.0f} | {rate.cpu / limit.cpu:>5.2f}" if cpu else f"{'':>11} | {'':>5}"
-    print(f"| {name:<32} | {rate.wall:>10,.0f} | {ratio:>5} | {cpu_columns} | {note:<17} |", flush=True)
+    print(f"| {name:<34} | {rate.wall:>10,.0f} | {ratio:>5} | {to_replay:>6} | {cpu_columns} | {note:<17} |", flush=True)
 
 
 def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     from sb3_xddpg.common.evaluation import InProcessEvaluator
     from sb3_xddpg.common.parallel import ProcessEvaluator, RayEvaluator
+    from sb3_xddpg.common.population import StackedActor
 
     actor, population = make_population(env_id, args.population)
     seeds = np.arange(args.population * args.episodes).reshape(args.population, args.episodes)
     print(f"\n### {env_id}: population {args.population} x {args.episodes} episodes, actor [400, 300]; {load()}\n")
-    print(f"| {'measure':<32} | {'steps/s':>10} | {'ratio':>5} | {'steps/cpu-s':>11} | {'ratio':>5} | {'note':<17} |")
-    print(f"|{'-' * 34}|{'-' * 11}:|{'-' * 6}:|{'-' * 12}:|{'-' * 6}:|{'-' * 19}|")
-    # The single-process measures alternate, round after round, and each keeps its best round: on a shared
-    # machine the load changes from second to second, and the ratios must compare like with like.
-    limit, predict, single = Rate(), Rate(), Rate()
+    columns = f"{'steps/s':>10} | {'ratio':>5} | {'replay':>6} | {'steps/cpu-s':>11} | {'ratio':>5}"
+    print(f"| {'measure':<34} | {columns} | {'note':<17} |")
+    print(f"|{'-' * 36}|{'-' * 11}:|{'-' * 6}:|{'-' * 7}:|{'-' * 12}:|{'-' * 6}:|{'-' * 19}|")
     limit_envs = [gym.make(env_id) for _ in range(args.population)]
+    replay_envs = [gym.make(env_id) for _ in range(seeds.size)]
     predict_env = gym.make(env_id)
     in_process = InProcessEvaluator(env_factory(env_id), actor)
-    for _ in range(args.rounds):
-        limit.add(*timed(limit_steps, limit_envs, args.seconds))
-        predict.add(*timed(predict_loop_steps, predict_env, actor, population, seeds, args.seconds))
-        evaluator_rate(in_process, population, seeds, args.repeats, single)
-    in_process.close()
-    print_row(f"limit: {args.population} envs, random actions", limit, limit, cpu=True)
-    print_row("per-individual predict loop", predict, limit, cpu=True)
-    print_row("batched in-process evaluator", single, limit, cpu=True)
-    for n_workers in range(1, args.max_workers + 1):
-        evaluator = ProcessEvaluator(env_factory(env_id), actor, n_workers)
-        try:
-            rate = evaluator_rate(evaluator, population, seeds, args.repeats)
-        finally:
-            evaluator.close()
-        print_row(f"worker processes: {n_workers}", rate, limit, f"efficiency {rate.wall / (n_workers * single.wall):.2f}")
+    replay = Replay(in_process.evaluate(population, seeds), seeds, predict_env.action_space)
+    stacked_actor, obs_dim = StackedActor(actor), predict_env.observation_space.shape[0]
+    pools = {n: ProcessEvaluator(env_factory(env_id), actor, n) for n in range(1, args.max_workers + 1)}
+    for pool in pools.values():
+        pool.evaluate(population, seeds)  # start the workers and create their environments
+    # Every measure alternates with the others, round after round, and keeps its best round: on a shared machine
+    # the load changes from second to second, and the ratios must compare like with like.
+    limit, replayed, forward, predict, single = Rate(), Rate(), Rate(), Rate(), Rate()
+    workers = {n: Rate() for n in pools}
+    try:
+        for _ in range(args.rounds):
+            limit.add(*timed(limit_steps, limit_envs, args.seconds))
+            replayed.add(*timed(replay.env_steps, replay_envs))
+            forward.add(*timed(replay.forward_passes, stacked_actor, population, obs_dim))
+            predict.add(*timed(predict_loop_steps, predict_env, actor, population, seeds, args.seconds))
+            evaluator_rate(in_process, population, seeds, args.repeats, single)
+            for n, pool in pools.items():
+                evaluator_rate(pool, population, seeds, args.repeats, workers[n])
+    finally:
+        in_process.close()
+        for pool in pools.values():
+            pool.close()
+    print_row(f"limit: {args.population} envs, random actions", limit, limit, replayed, cpu=True)
+    print_row("replay: the evaluation's actions", replayed, limit, replayed, "no policy", cpu=True)
+    print_row("its forward passes alone", forward, limit, replayed, "no environment", cpu=True)
+    print_row("per-individual predict loop", predict, limit, replayed, cpu=True)
+    print_row("batched in-process evaluator", single, limit, replayed, cpu=True)
+    for n, rate in workers.items():
+        print_row(f"worker processes: {n}", rate, limit, None, f"efficiency {rate.wall / (n * single.wall):.2f}")
     if not args.skip_ray:
         import ray
 
         ray.init(num_cpus=args.max_workers, include_dashboard=False, log_to_driver=False)
         evaluator = RayEvaluator(env_factory(env_id), actor, args.max_workers)
         try:
-            rate = evaluator_rate(evaluator, population, seeds, args.repeats)
+            evaluator.evaluate(population, seeds)
+            rate = evaluator_rate(evaluator, population, seeds, args.rounds * args.repeats)
         finally:
             evaluator.close()
             ray.shutdown()
         efficiency = rate.wall / (args.max_workers * single.wall)
-        print_row(f"Ray local: {args.max_workers} actors", rate, limit, f"efficiency {efficiency:.2f}")
+        print_row(f"Ray local: {args.max_workers} actors", rate, limit, None, f"efficiency {efficiency:.2f}")
+    print(
+        "\nratio: to the limit; replay: to the replay (the same episodes' environment steps); efficiency: "
+        "throughput / (workers x in-process)"
+    )
 
 
 def timed_learn(model, total_timesteps: int) -> float:

@@ -46,6 +46,21 @@ def test_batched_forward_equals_each_actor(net_arch):
         np.testing.assert_allclose(batched[i], expected, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("stackable", [True, False])
+def test_selecting_from_a_stack_equals_stacking_the_rows(stackable):
+    actor = make_actor(net_arch=(16, 16))
+    if not stackable:
+        actor.mu = nn.Sequential(nn.Linear(3, 8), nn.LayerNorm(8), nn.ReLU(), nn.Linear(8, 1), nn.Tanh())
+    stacked_actor = StackedActor(actor)
+    assert stacked_actor.stackable == stackable
+    population = initial_population(actor, 5)
+    rows = np.array([4, 1, 3])
+    obs = np.random.default_rng(1).normal(size=(3, 2, 3)).astype(np.float32)
+    selected = stacked_actor.select(stacked_actor.stack(population), rows)
+    expected = stacked_actor.forward(stacked_actor.stack(population[th.as_tensor(rows)]), obs)
+    np.testing.assert_array_equal(stacked_actor.forward(selected, obs), expected)
+
+
 def test_batched_rollouts_equal_the_predict_loop():
     actor = make_actor()
     population = initial_population(actor, 3)

@@ -205,7 +205,7 @@ def rollout_population(
     record.observations[0] = first_observations
 
     # The forward pass covers only the individuals with an episode still running, so the tail of a generation
-    # (a few long episodes) does not pay for the whole population; their weights are re-stacked when one ends.
+    # (a few long episodes) does not pay for the whole population; the stack shrinks when one is done.
     stacked = actor.stack(population)
     alive = np.arange(population_size)
     episodes_left = np.full(population_size, n_episodes)
@@ -246,8 +246,8 @@ def rollout_population(
         running = still_running
         step += 1
         if restack and running:
-            alive = np.flatnonzero(episodes_left)
-            stacked = actor.stack(population[th.as_tensor(alive)])
+            keep = np.flatnonzero(episodes_left[alive])
+            stacked, alive = actor.select(stacked, keep), alive[keep]
 
     mask = record.running[:step]
     # Summed in time order in float64 (numpy reduces axis 0 row by row), as an episode loop would.

@@ -166,6 +166,20 @@ class StackedActor:
                 stacked.append(entry)
         return stacked
 
+    def select(self, stacked: list, rows: np.ndarray) -> list:
+        """
+        Keep some individuals of a stack: a copy of their already stacked weights, cheaper than :meth:`stack`
+        (which transposes every weight matrix).
+
+        :param stacked: Result of :meth:`stack` (or of this method)
+        :param rows: Positions, in ``stacked``, of the individuals to keep
+        :return: The argument to pass to :meth:`forward` for those individuals, in that order
+        """
+        index = th.as_tensor(rows, dtype=th.long)
+        if not self.stackable:
+            return [stacked[0].index_select(0, index)]
+        return [tuple(t.index_select(0, index) for t in entry) if isinstance(entry, tuple) else entry for entry in stacked]
+
     @th.no_grad()
     def forward(self, stacked: list, observations: np.ndarray) -> np.ndarray:
         """

@@ -241,6 +241,10 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     print_row("its forward passes alone", forward, limit, replayed, "no environment", cpu=True)
     print_row("per-individual predict loop", predict, limit, replayed, cpu=True)
     print_row("batched in-process evaluator", single, limit, replayed, cpu=True)
+    # A lockstep evaluator in one thread does the environment steps and the forward passes one after the other:
+    # their two times add up even if nothing else cost anything.
+    ceiling = 1.0 / (1.0 / replayed.wall + 1.0 / forward.wall)
+    ceiling_row = f"ceiling: replay + forward passes, no other cost: {ceiling:,.0f} steps/s"
     for n, rate in workers.items():
         print_row(f"worker processes: {n}", rate, limit, None, f"efficiency {rate.wall / (n * single.wall):.2f}")
     if not args.skip_ray:
@@ -256,8 +260,9 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
             ray.shutdown()
         efficiency = rate.wall / (args.max_workers * single.wall)
         print_row(f"Ray local: {args.max_workers} actors", rate, limit, None, f"efficiency {efficiency:.2f}")
+    print(f"\n{ceiling_row} = {ceiling / limit.wall:.2f} of the limit, {ceiling / replayed.wall:.2f} of the replay")
     print(
-        "\nratio: to the limit; replay: to the replay (the same episodes' environment steps); efficiency: "
+        "ratio: to the limit; replay: to the replay (the same episodes' environment steps); efficiency: "
         "throughput / (workers x in-process)"
     )
 

@@ -313,7 +313,7 @@ def training_section(args: argparse.Namespace) -> None:
 
 
 MEMORY_SCRIPT = """
-import resource, sys, torch as th
+import sys, torch as th
 th.set_num_threads(1)
 from sb3_xddpg import XDDPG
 model = XDDPG("MlpPolicy", "LunarLanderContinuous-v3", seed=0)
@@ -325,7 +325,11 @@ for name, memory in memories.items():
     if memory is not None:
         print("%s memory allocated: %.0f MiB (dtype %s)" % (name, nbytes(memory) / 2**20, memory.observations.dtype))
 print("explorer memory dtype:", model.replay_buffer.observations.dtype)
-print("peak RSS: %.0f MiB" % (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+# VmHWM, not getrusage's ru_maxrss: Linux carries ru_maxrss over an exec from the process that forked this one,
+# so it would report the benchmark's own (larger) memory instead of this run's.
+with open("/proc/self/status") as status:
+    peak = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+print("peak RSS: %.0f MiB" % (peak / 1024))
 """
 
 

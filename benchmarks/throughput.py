@@ -27,7 +27,8 @@ machine load is printed before each section: on a shared machine, read the ratio
     python benchmarks/throughput.py           # 3 rounds, learn(30,000), memory after learn(30,000)
     python benchmarks/throughput.py --quick   # 2 rounds, learn(15,000), memory after learn(10,000)
 
-(``--quick`` took 25 minutes on the loaded 2-core machine of docs/performance.md, most of it gradient steps.)
+(``--quick`` took 15 minutes on the quiet 2-core machine of docs/performance.md and 25 under load, most of it
+gradient steps; the evaluation sections alone, without ``--quick``, about 6 minutes.)
 """
 
 import argparse

@@ -9,6 +9,8 @@ in the same run:
   order, with no policy: the environment cost of that very work (an env step's cost depends on the actions);
 - the evaluation's forward passes alone, with no environment (same stacks, same batch shapes);
 - the per-individual ``actor.predict`` loop (one individual, one episode, one step at a time);
+- the issue's reference design: one environment per individual, resetting like the limit, and one batched
+  forward pass of the population per step (the issue quotes 0.86 of the limit for it);
 - the batched in-process evaluator (one stacked forward pass of the population per step);
 - the worker-process evaluator with 1 .. ``--max-workers`` workers (efficiency = throughput / (N x in-process));
 - the Ray evaluator on a local Ray cluster.
@@ -113,6 +115,25 @@ def limit_steps(envs: list[gym.Env], seconds: float) -> int:
             _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 env.reset()
+        n += len(envs)
+    return n
+
+
+def reference_design_steps(envs: list[gym.Env], actor, population, seconds: float) -> int:
+    """
+    The issue's reference figure: one environment per individual, each resetting as its episodes end (like the
+    limit), and one batched forward pass of the whole population per step.
+    """
+    stacked = actor.stack(population)
+    space = envs[0].action_space
+    observations = np.array([env.reset(seed=k)[0] for k, env in enumerate(envs)], dtype=np.float32)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        actions = actor.forward(stacked, observations[:, None])[:, 0]
+        actions = space.low + 0.5 * (actions + 1.0) * (space.high - space.low)
+        for k, (env, action) in enumerate(zip(envs, actions, strict=True)):
+            obs, _, terminated, truncated, _ = env.step(action)
+            observations[k] = env.reset()[0] if terminated or truncated else obs
         n += len(envs)
     return n
 
@@ -222,7 +243,7 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
         pool.evaluate(population, seeds)  # start the workers and create their environments
     # Every measure alternates with the others, round after round, and keeps its best round: on a shared machine
     # the load changes from second to second, and the ratios must compare like with like.
-    limit, replayed, forward, predict, single = Rate(), Rate(), Rate(), Rate(), Rate()
+    limit, replayed, forward, predict, reference, single = Rate(), Rate(), Rate(), Rate(), Rate(), Rate()
     workers = {n: Rate() for n in pools}
     try:
         for _ in range(args.rounds):
@@ -230,6 +251,7 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
             replayed.add(*timed(replay.env_steps, replay_envs))
             forward.add(*timed(replay.forward_passes, stacked_actor, population, obs_dim))
             predict.add(*timed(predict_loop_steps, predict_env, actor, population, seeds, args.seconds))
+            reference.add(*timed(reference_design_steps, limit_envs, stacked_actor, population, args.seconds))
             evaluator_rate(in_process, population, seeds, args.repeats, single)
             for n, pool in pools.items():
                 evaluator_rate(pool, population, seeds, args.repeats, workers[n])
@@ -241,6 +263,7 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     print_row("replay: the evaluation's actions", replayed, limit, replayed, "no policy", cpu=True)
     print_row("its forward passes alone", forward, limit, replayed, "no environment", cpu=True)
     print_row("per-individual predict loop", predict, limit, replayed, cpu=True)
+    print_row("issue's reference design", reference, limit, None, f"{args.population} envs, batched", cpu=True)
     print_row("batched in-process evaluator", single, limit, replayed, cpu=True)
     # A lockstep evaluator in one thread does the environment steps and the forward passes one after the other:
     # their two times add up even if nothing else cost anything.

@@ -153,8 +153,7 @@ class _StepRecord:
         capacity = len(self.rewards)
         if n_steps <= capacity:
             return
-        for name in ("observations", "actions", "rewards", "terminated", "truncated", "running"):
-            old = getattr(self, name)
+        for name, old in list(vars(self).items()):
             new = np.zeros((len(old) + capacity, *old.shape[1:]), dtype=old.dtype)
             new[: len(old)] = old
             setattr(self, name, new)
@@ -228,7 +227,7 @@ def rollout_population(
         next_observations, rewards = record.observations[step + 1], record.rewards[step]
         terminated, truncated = record.terminated[step], record.truncated[step]
         still_running = []
-        restack = False
+        shrink = False  # whether an individual played its last episode this step
         for k in running:
             try:
                 obs, reward, term, trunc, _ = envs[k].step(env_actions[k])
@@ -240,12 +239,12 @@ def rollout_population(
                 terminated[k], truncated[k] = term, trunc
                 individual = k // n_episodes
                 episodes_left[individual] -= 1
-                restack = restack or episodes_left[individual] == 0
+                shrink = shrink or episodes_left[individual] == 0
             else:
                 still_running.append(k)
         running = still_running
         step += 1
-        if restack and running:
+        if shrink and running:
             keep = np.flatnonzero(episodes_left[alive])
             stacked, alive = actor.select(stacked, keep), alive[keep]
 

@@ -194,6 +194,7 @@ class Replay:
         self.n_steps = int(lengths.sum())
         # Individuals with an episode still running at each step: the forward passes the evaluation made.
         self.alive = [np.flatnonzero((rollout.lengths > t).any(axis=1)) for t in range(len(actions))]
+        self.obs_dim = rollout.transitions.observations.shape[1]
 
     def env_steps(self, envs: list[gym.Env]) -> int:
         for env, seed in zip(envs, self.seeds, strict=False):
@@ -203,13 +204,16 @@ class Replay:
                 envs[k].step(actions[k])
         return self.n_steps
 
-    def forward_passes(self, actor, population, obs_dim: int) -> int:
-        """The evaluation's forward passes alone (same stacks, same batch shapes), with no environment."""
-        observations = np.zeros((len(population), len(self.seeds) // len(population), obs_dim), dtype=np.float32)
-        alive = None
+    def forward_passes(self, actor, population) -> int:
+        """
+        The evaluation's forward passes alone, with no environment: the same stack, shrunk with the same
+        ``select`` when an individual is done, and the same batch shapes.
+        """
+        observations = np.zeros((len(population), len(self.seeds) // len(population), self.obs_dim), dtype=np.float32)
+        stacked, alive = actor.stack(population), self.alive[0]
         for alive_now in self.alive:
-            if alive is None or len(alive_now) != len(alive):
-                stacked, alive = actor.stack(population[th.as_tensor(alive_now)]), alive_now
+            if len(alive_now) != len(alive):
+                stacked, alive = actor.select(stacked, np.flatnonzero(np.isin(alive, alive_now))), alive_now
             actor.forward(stacked, observations[alive])
         return self.n_steps
 
@@ -237,7 +241,7 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     predict_env = gym.make(env_id)
     in_process = InProcessEvaluator(env_factory(env_id), actor)
     replay = Replay(in_process.evaluate(population, seeds), seeds, predict_env.action_space)
-    stacked_actor, obs_dim = StackedActor(actor), predict_env.observation_space.shape[0]
+    stacked_actor = StackedActor(actor)
     pools = {n: ProcessEvaluator(env_factory(env_id), actor, n) for n in range(1, args.max_workers + 1)}
     for pool in pools.values():
         pool.evaluate(population, seeds)  # start the workers and create their environments
@@ -249,7 +253,7 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
         for _ in range(args.rounds):
             limit.add(*timed(limit_steps, limit_envs, args.seconds))
             replayed.add(*timed(replay.env_steps, replay_envs))
-            forward.add(*timed(replay.forward_passes, stacked_actor, population, obs_dim))
+            forward.add(*timed(replay.forward_passes, stacked_actor, population))
             predict.add(*timed(predict_loop_steps, predict_env, actor, population, seeds, args.seconds))
             reference.add(*timed(reference_design_steps, limit_envs, stacked_actor, population, args.seconds))
             evaluator_rate(in_process, population, seeds, args.repeats, single)
@@ -265,10 +269,6 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     print_row("per-individual predict loop", predict, limit, replayed, cpu=True)
     print_row("issue's reference design", reference, limit, None, f"{args.population} envs, batched", cpu=True)
     print_row("batched in-process evaluator", single, limit, replayed, cpu=True)
-    # A lockstep evaluator in one thread does the environment steps and the forward passes one after the other:
-    # their two times add up even if nothing else cost anything.
-    ceiling = 1.0 / (1.0 / replayed.wall + 1.0 / forward.wall)
-    ceiling_row = f"ceiling: replay + forward passes, no other cost: {ceiling:,.0f} steps/s"
     for n, rate in workers.items():
         print_row(f"worker processes: {n}", rate, limit, None, f"efficiency {rate.wall / (n * single.wall):.2f}")
     if not args.skip_ray:
@@ -284,7 +284,13 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
             ray.shutdown()
         efficiency = rate.wall / (args.max_workers * single.wall)
         print_row(f"Ray local: {args.max_workers} actors", rate, limit, None, f"efficiency {efficiency:.2f}")
-    print(f"\n{ceiling_row} = {ceiling / limit.wall:.2f} of the limit, {ceiling / replayed.wall:.2f} of the replay")
+    # A lockstep evaluator in one thread does the environment steps and the forward passes one after the other:
+    # their two times add up even if nothing else cost anything.
+    ceiling = 1.0 / (1.0 / replayed.wall + 1.0 / forward.wall)
+    print(
+        f"\nceiling: replay + forward passes, no other cost: {ceiling:,.0f} steps/s = {ceiling / limit.wall:.2f} of "
+        f"the limit, {ceiling / replayed.wall:.2f} of the replay"
+    )
     print(
         "ratio: to the limit; replay: to the replay (the same episodes' environment steps); efficiency: "
         "throughput / (workers x in-process)"

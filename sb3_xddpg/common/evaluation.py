@@ -115,12 +115,14 @@ class PopulationRollout:
     :param lengths: Episode lengths, same shape
     :param transitions: Every transition, or None if they were not collected
     :param seconds: Wall-clock time the evaluation took
+    :param n_cut: Episodes the evaluation's ``max_episode_steps`` truncated (the environment had not ended them)
     """
 
     returns: np.ndarray
     lengths: np.ndarray
     transitions: Transitions | None
     seconds: float = 0.0
+    n_cut: int = 0
 
     @property
     def fitness(self) -> np.ndarray:
@@ -166,6 +168,7 @@ def rollout_population(
     seeds: np.ndarray,
     normalizer: ObservationNormalizer | None = None,
     collect_transitions: bool = True,
+    max_episode_steps: int | None = None,
 ) -> PopulationRollout:
     """
     Play one episode per ``(individual, episode)`` pair, all in lockstep, with deterministic actions.
@@ -180,6 +183,8 @@ def rollout_population(
     :param seeds: Reset seeds, integer array of shape ``(population_size, n_episodes)``
     :param normalizer: Applied to observations before the forward pass (None: raw observations)
     :param collect_transitions: Whether to return the transitions
+    :param max_episode_steps: Truncate every episode after this many steps, as a ``TimeLimit`` would (None: only
+        the environment ends episodes); the budget rule of GA and X-DDPG uses it
     :return: Returns, lengths and transitions
     :raises IndividualEvaluationError: when an environment raises, naming the individual and the seed
     """
@@ -188,6 +193,9 @@ def rollout_population(
     n_envs = population_size * n_episodes
     if len(envs) < n_envs:
         raise ValueError(f"rollout_population needs {n_envs} environments, got {len(envs)}")
+    check_max_episode_steps(max_episode_steps)
+    # Every episode of the rollout starts at step 0, so the lockstep step is each episode's own step count.
+    last_step = max_episode_steps - 1 if max_episode_steps is not None else -1
     action_space = envs[0].action_space
     assert isinstance(action_space, spaces.Box)
     low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
@@ -210,6 +218,7 @@ def rollout_population(
     episodes_left = np.full(population_size, n_episodes)
     running = list(range(n_envs))
     step = 0
+    n_cut = 0
     while running:
         record.ensure(step + 1)
         record.running[step, running] = True
@@ -235,6 +244,9 @@ def rollout_population(
                 raise IndividualEvaluationError(k // n_episodes, int(flat_seeds[k]), error) from error
             next_observations[k] = obs
             rewards[k] = reward
+            if step == last_step and not (term or trunc):
+                trunc = True
+                n_cut += 1
             if term or trunc:
                 terminated[k], truncated[k] = term, trunc
                 individual = k // n_episodes
@@ -269,7 +281,14 @@ def rollout_population(
         lengths.reshape(population_size, n_episodes),
         transitions,
         time.perf_counter() - start,
+        n_cut,
     )
+
+
+def check_max_episode_steps(max_episode_steps: int | None) -> None:
+    """:raises ValueError: unless ``max_episode_steps`` is None or >= 1"""
+    if max_episode_steps is not None and max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
 
 
 def population_env_factory(population_env: str | EnvFactory | None, training_env: VecEnv | None) -> EnvFactory:
@@ -318,12 +337,14 @@ class PopulationEvaluator(ABC):
         seeds: np.ndarray,
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
     ) -> PopulationRollout:
         """
         :param population: ``(population_size, n_params)``
         :param seeds: Reset seed of each episode, integer array of shape ``(population_size, n_episodes)``
         :param normalizer: Observation normalization to apply before the forward pass
         :param collect_transitions: Whether to return the transitions
+        :param max_episode_steps: Truncate every episode after this many steps (None: no limit of our own)
         :return: The evaluation result
         """
 
@@ -336,6 +357,7 @@ class PopulationEvaluator(ABC):
         seeds: np.ndarray,
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
     ) -> None:
         """
         Start an evaluation and return without waiting for it where the evaluator has workers (an evaluator without
@@ -345,10 +367,11 @@ class PopulationEvaluator(ABC):
         :param seeds: Reset seed of each episode, integer array of shape ``(population_size, n_episodes)``
         :param normalizer: Observation normalization to apply before the forward pass
         :param collect_transitions: Whether to return the transitions
+        :param max_episode_steps: Truncate every episode after this many steps (None: no limit of our own)
         """
         if self._pending is not None:
             raise RuntimeError("An evaluation is already running: call result() before submitting another one")
-        self._pending = self.evaluate(population, seeds, normalizer, collect_transitions)
+        self._pending = self.evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
 
     def ready(self) -> bool:
         """:return: Whether :meth:`result` would return without waiting."""
@@ -429,13 +452,22 @@ class InProcessEvaluator(PopulationEvaluator):
         seeds: np.ndarray,
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
     ) -> PopulationRollout:
         start = time.perf_counter()
         population_size, n_episodes = seeds.shape
         per_wave = wave_width(population_size, n_episodes, self.max_envs)
         self._ensure_envs(population_size * per_wave)
         waves = [
-            rollout_population(self.envs, self.actor, population, seeds[:, j : j + per_wave], normalizer, collect_transitions)
+            rollout_population(
+                self.envs,
+                self.actor,
+                population,
+                seeds[:, j : j + per_wave],
+                normalizer,
+                collect_transitions,
+                max_episode_steps,
+            )
             for j in range(0, n_episodes, per_wave)
         ]
         transitions = Transitions.concatenate([w.transitions for w in waves]) if collect_transitions else None  # type: ignore[misc]
@@ -444,6 +476,7 @@ class InProcessEvaluator(PopulationEvaluator):
             np.concatenate([w.lengths for w in waves], axis=1),
             transitions,
             time.perf_counter() - start,
+            sum(w.n_cut for w in waves),
         )
 
     def close(self) -> None:

@@ -118,10 +118,15 @@ class BlockWorker:
         return os.uname().nodename, os.getpid()
 
     def evaluate(
-        self, population: np.ndarray, seeds: np.ndarray, normalizer: ObservationNormalizer | None, collect_transitions: bool
+        self,
+        population: np.ndarray,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_episode_steps: int | None,
     ) -> PopulationRollout:
         """Evaluate one block (its individuals' rows and their seeds), as :meth:`InProcessEvaluator.evaluate`."""
-        return self.evaluator.evaluate(th.from_numpy(population), seeds, normalizer, collect_transitions)
+        return self.evaluator.evaluate(th.from_numpy(population), seeds, normalizer, collect_transitions, max_episode_steps)
 
     def close(self) -> None:
         self.evaluator.close()
@@ -151,15 +156,13 @@ class BlockParallelEvaluator(PopulationEvaluator):
         self.max_envs = max_envs
 
     @abstractmethod
-    def _send(
-        self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
-    ) -> None:
+    def _send(self, tasks: list[tuple[np.ndarray, np.ndarray]], options: tuple[Any, ...]) -> None:
         """
         Hand block ``w`` to worker ``w`` without waiting.
 
         :param tasks: For block ``w``: the parameter rows of its individuals and their seeds
-        :param normalizer: Observation normalization
-        :param collect_transitions: Whether the workers return transitions
+        :param options: The rest of :meth:`BlockWorker.evaluate`'s arguments (normalizer, collect_transitions,
+            max_episode_steps), the same for every block
         """
 
     @abstractmethod
@@ -176,6 +179,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
         seeds: np.ndarray,
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
     ) -> None:
         if self._pending is not None:
             raise RuntimeError("An evaluation is already running: call result() before submitting another one")
@@ -184,7 +188,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
         params = population.detach().to("cpu", th.float32).numpy()
         blocks = split_population(population_size, n_episodes, self.n_workers)
         tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
-        self._send(tasks, normalizer, collect_transitions)
+        self._send(tasks, (normalizer, collect_transitions, max_episode_steps))
         self._pending = (start, blocks, seeds.shape, collect_transitions)
 
     def ready(self) -> bool:
@@ -196,8 +200,9 @@ class BlockParallelEvaluator(PopulationEvaluator):
         seeds: np.ndarray,
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
     ) -> PopulationRollout:
-        self.submit(population, seeds, normalizer, collect_transitions)
+        self.submit(population, seeds, normalizer, collect_transitions, max_episode_steps)
         return self.result()
 
     def result(self) -> PopulationRollout:
@@ -227,7 +232,8 @@ class BlockParallelEvaluator(PopulationEvaluator):
             returns[rows, cols] = rollout.returns
             lengths[rows, cols] = rollout.lengths
         transitions = self._merge_transitions(blocks, rollouts, population_size, n_episodes) if collect_transitions else None
-        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - start)
+        n_cut = sum(rollout.n_cut for rollout in rollouts)
+        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - start, n_cut)
 
     @staticmethod
     def _describe_failure(failure: _Failure, rows: slice, cols: slice) -> tuple[str, list[int]]:
@@ -381,15 +387,13 @@ class ProcessEvaluator(BlockParallelEvaluator):
                 pending.discard(w)
         return answers
 
-    def _send(
-        self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
-    ) -> None:
+    def _send(self, tasks: list[tuple[np.ndarray, np.ndarray]], options: tuple[Any, ...]) -> None:
         if not self.processes:
             self._start()
         self.sent, self.early = [], {}
         for w, (params, seeds) in enumerate(tasks):
             try:
-                self.remotes[w].send(("evaluate", (params, seeds, normalizer, collect_transitions)))
+                self.remotes[w].send(("evaluate", (params, seeds, *options)))
                 self.sent.append(w)
             except (BrokenPipeError, OSError):
                 self.processes[w].join(timeout=1.0)
@@ -486,14 +490,9 @@ class RayEvaluator(BlockParallelEvaluator):
         for w, (host, pid) in zip(missing, places, strict=True):
             self.names[w] = f"Ray worker {w} (pid {pid} on {host})"
 
-    def _send(
-        self, tasks: list[tuple[np.ndarray, np.ndarray]], normalizer: ObservationNormalizer | None, collect_transitions: bool
-    ) -> None:
+    def _send(self, tasks: list[tuple[np.ndarray, np.ndarray]], options: tuple[Any, ...]) -> None:
         self._ensure_workers()
-        self.refs = [
-            self.workers[w].evaluate.remote(params, seeds, normalizer, collect_transitions)
-            for w, (params, seeds) in enumerate(tasks)
-        ]
+        self.refs = [self.workers[w].evaluate.remote(params, seeds, *options) for w, (params, seeds) in enumerate(tasks)]
 
     def _ready(self) -> bool:
         import ray

@@ -16,7 +16,8 @@ def tiny_kwargs(model_class, **overrides):
     if model_class is not GA:
         kwargs.update(learning_starts=50, buffer_size=5_000, batch_size=32, episodic_buffer_size=2_000)
     if model_class in (GA, XDDPG):
-        kwargs.update(population_size=4, n_eval_episodes=1)
+        # One challenger and one held-out episode each: a generation costs 4 + 2 (+ 1 when the champion changes) episodes.
+        kwargs.update(population_size=4, n_eval_episodes=1, n_champion_candidates=1, champion_eval_episodes=1)
     if model_class is XDDPG:
         kwargs.update(generation_freq=200)
     kwargs.update(overrides)

@@ -41,3 +41,23 @@ def test_aeddpg_explorers_and_episodic_memory():
     # 10 episodes of 200 steps: the first is kept, then only those at or above the running median.
     assert sizes["episodic"] % 200 == 0 and 200 <= sizes["episodic"] < 2_000
     assert model.replay_buffer.batch_composition(100) == {"explorer": 90, "episodic": 10, "genetic": 0}
+
+
+def test_episodes_stay_intact_across_learn_calls():
+    model = AEDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(AEDDPG))
+    model.learn(150)  # stops in the middle of the first 200-step episode
+    model.learn(200, reset_num_timesteps=True)  # SB3 resets the env: that episode ends unfinished
+    episodic = model.replay_buffer.episodic
+    # The one complete episode is the second learn's: 200 transitions from its reset, not 150 + 200 spliced.
+    assert episodic.size() == 200
+    assert model.replay_buffer.recent_episode_returns.maxlen and len(model.replay_buffer.recent_episode_returns) == 1
+    first = episodic.observations[0, 0]
+    np.testing.assert_array_equal(episodic.next_observations[:199, 0], episodic.observations[1:200, 0])
+    assert not np.array_equal(first, model.replay_buffer.observations[0, 0])  # not the first learn's first step
+
+
+def test_episode_continues_when_learn_continues():
+    model = AEDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(AEDDPG))
+    model.learn(150)
+    model.learn(100, reset_num_timesteps=False)  # no reset: the episode goes on and ends at step 200
+    assert model.replay_buffer.episodic.size() == 200

@@ -84,7 +84,7 @@ def test_unrebuildable_env_needs_population_env():
         model.learn(100)
     with pytest.raises(ValueError, match="population_env"):
         GA("MlpPolicy", "Pendulum-v1", population_env=42, **tiny_kwargs(GA)).learn(100)
-    model = GA("MlpPolicy", Unregistered(), population_env=Unregistered, **tiny_kwargs(GA))
+    model = GA("MlpPolicy", Unregistered(), population_env=Unregistered, **tiny_kwargs(GA, champion_eval_episodes=0))
     model.learn(10)
     assert model.generation == 2  # one-step episodes: 4 steps per generation, a third would pass 10
 

@@ -216,8 +216,8 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
         XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, async_generations=True, evaluator="in_process"))
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, async_generations=True, n_eval_workers=1))
     assert model._evaluator_settings() == ("processes", 1)  # "auto" means workers here
-    generations = learn_recording_generations(model, 2_500)
-    reference = learn_recording_generations(XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)), 2_500)
+    generations = learn_recording_generations(model, 4_000)
+    reference = learn_recording_generations(XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)), 4_000)
 
     assert len(generations) == len(reference) == model.generation == 2
     assert model._pending_generation is None  # learn() folded the last generation in
@@ -225,7 +225,9 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     assert all(g.gradient_steps_during_evaluation >= 1 for g in generations)
     assert all(g.gradient_steps_during_evaluation == 0 for g in reference)
     assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
-    assert model.eval_timesteps == 2 * 4 * 200  # 2 generations x 4 individuals x 1 episode of 200 steps
+    assert sum(g.rollout.n_steps for g in generations) == 2 * 4 * 200  # 2 generations x 4 individuals x 1 episode
+    assert model.eval_timesteps == sum(g.n_steps for g in generations)  # held-out episodes included
+    assert all(g.held_out for g in generations)
     assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps
     # Until the first submission both runs are the same; the GA draws its randomness in the same order, so the
     # second generation differs only by the injected actor (trained on different transitions meanwhile).

@@ -56,14 +56,15 @@ def test_transitions_go_to_their_memories_and_timesteps_add_up():
     calls = spy_generations(model)
     model.learn(4_000)
     sizes = model.replay_buffer.memory_sizes()
-    eval_steps = sum(result.rollout.n_steps for _, result in calls)
+    eval_steps = sum(result.n_steps for _, result in calls)  # evaluations and held-out episodes
+    assert sum(len(result.held_out) for _, result in calls) > 0
     assert model.eval_timesteps == eval_steps == sizes["genetic"]
     assert model.explorer_timesteps == sizes["explorer"]
     assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
-    assert 4_000 <= model.num_timesteps < 4_000 + 800  # one generation is 4 x 200 steps
+    assert model.num_timesteps == 4_000  # generations never pass the budget; one explorer fills it exactly
     # The genetic memory holds exactly the evaluation transitions, in order.
     stored = model.replay_buffer.genetic.observations[:eval_steps, 0]
-    evaluated = np.concatenate([result.rollout.transitions.observations for _, result in calls])
+    evaluated = np.concatenate([result.transitions().observations for _, result in calls])
     np.testing.assert_array_equal(stored, evaluated)
 
 
@@ -103,7 +104,7 @@ def test_callbacks_see_every_explorer_step_and_can_stop(model_class):
 
 
 def test_ga_callbacks_run_once_per_generation():
-    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, champion_eval_episodes=0))  # no held-out episodes
     counter = CountingCallback()
     model.learn(3_000, callback=counter)
     # 800 steps per generation: a fourth would end at 3,200, past the budget, so the GA stops at 2,400.
@@ -160,9 +161,9 @@ def test_population_sees_observations_normalized_like_the_learner():
     evaluate = evaluator.evaluate
     learner_stats = []
 
-    def spy(population, seeds, normalizer=None, collect_transitions=True):
+    def spy(population, seeds, normalizer=None, collect_transitions=True, max_episode_steps=None):
         learner_stats.append((env.obs_rms.mean.copy(), env.obs_rms.var.copy()))
-        return evaluate(population, seeds, normalizer, collect_transitions)
+        return evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
 
     evaluator.evaluate = spy
     model.learn(2_000)
@@ -278,3 +279,39 @@ def test_individual_loads_a_population_row():
     assert th.equal(actor_to_vector(actor), model.population[2])
     vector_to_actor(model.population[1], actor)
     assert th.equal(actor_to_vector(actor), model.population[1])
+
+
+def updates_per_step(model, budget):
+    model.learn(budget)
+    return model._n_updates / (model.num_timesteps - model.learning_starts)
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_updates_per_env_step_match_ddpg(n_envs):
+    from stable_baselines3 import DDPG
+
+    settings = dict(policy_kwargs=dict(net_arch=[16, 16]), seed=0, learning_starts=300, buffer_size=5_000, batch_size=32)
+    ddpg = updates_per_step(DDPG("MlpPolicy", "Pendulum-v1", **settings), 3_000)
+    assert ddpg == pytest.approx(1.0, abs=0.01)
+    genetic = dict(population_size=4, n_eval_episodes=1, generation_freq=300, champion_eval_episodes=1)
+    env = make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0)
+    erl = XDDPG("MlpPolicy", env, genetic_updates_per_step=1.0, **settings, **genetic)
+    assert updates_per_step(erl, 3_000) == pytest.approx(ddpg, rel=0.1)
+    assert erl.genetic_updates > 0 and erl._n_updates - erl.genetic_updates > 0
+    # The default (0): one update per explorer transition, none for the generations', whatever n_envs is.
+    env = make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0)
+    default = XDDPG("MlpPolicy", env, **settings, **genetic)
+    default.learn(3_000)
+    assert default.genetic_updates == 0
+    # Explorer transitions collected before num_timesteps (evaluation steps included) passed learning_starts earn none.
+    assert default.explorer_timesteps - default.learning_starts - n_envs <= default._n_updates <= default.explorer_timesteps
+    assert default.logger.name_to_value["train/genetic_updates"] == 0
+    # AE-DDPG's default keeps DDPG's one update per transition with several explorers too.
+    aeddpg = AEDDPG("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0), **settings)
+    assert updates_per_step(aeddpg, 3_000) == pytest.approx(ddpg, rel=0.01)
+
+
+def test_genetic_updates_per_step_is_validated():
+    for bad in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="genetic_updates_per_step"):
+            XDDPG("MlpPolicy", "Pendulum-v1", genetic_updates_per_step=bad)

@@ -32,7 +32,8 @@ CONFIG_FILES = sorted(zoo.CONFIG_DIR.glob("*.yml"))
 CONFIG_CLASSES = {"xddpg": XDDPG, "aeddpg": AEDDPG, "ga": zoo.ZooGA, "ddpg": DDPG}
 # Small enough for a few seconds of training on 2 loaded cores; -params overrides the config's values.
 TINY = ["policy_kwargs:dict(net_arch=[16, 16])", "learning_starts:300", "batch_size:32", "buffer_size:5000"]
-TINY_GA = ["population_size:4", "n_eval_episodes:1", "tournament_size:2"]
+# No held-out champion episodes: a generation costs exactly 4 x 1 x 200 steps, which the step counts below rely on.
+TINY_GA = ["population_size:4", "n_eval_episodes:1", "tournament_size:2", "champion_eval_episodes:0"]
 TINY_XDDPG = [*TINY, *TINY_GA, "generation_freq:300", "episodic_buffer_size:2000"]
 
 

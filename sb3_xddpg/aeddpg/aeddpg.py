@@ -39,7 +39,9 @@ class AEDDPG(DDPG):
     quantile of the recent ones), and a fraction ``episodic_fraction`` (AE-DDPG's rho) of each batch comes
     from it.
 
-    All other parameters are DDPG's, with its defaults.
+    All other parameters are DDPG's, with its defaults, but ``gradient_steps=-1``: one gradient step per explorer
+    transition whatever the number of explorers (DDPG's ``gradient_steps=1`` is one step per VecEnv step, i.e. per
+    ``n_envs`` transitions).
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -50,7 +52,8 @@ class AEDDPG(DDPG):
     :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
     :param gamma: the discount factor
     :param train_freq: Update the model every ``train_freq`` steps (int or tuple ``(n, "step")``)
-    :param gradient_steps: How many gradient steps to do after each rollout (-1: as many as env steps)
+    :param gradient_steps: How many gradient steps to do after each rollout (-1, the default: one per explorer
+        transition, as DDPG's 1 with one env)
     :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
     :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
         0.5 to 2 (1 for a single explorer)
@@ -84,7 +87,7 @@ class AEDDPG(DDPG):
         tau: float = 0.005,
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
-        gradient_steps: int = 1,
+        gradient_steps: int = -1,
         action_noise: ActionNoise | None = None,
         explorer_noise_scales: Sequence[float] | None = None,
         episodic_buffer_size: int = 100_000,
@@ -210,6 +213,9 @@ class AEDDPG(DDPG):
     ) -> tuple[int, BaseCallback]:
         assert self.env is not None, "You must set the environment before calling learn()"
         self.action_noise = self._explorer_noise()
+        if reset_num_timesteps or self._last_obs is None:
+            # SB3 resets the envs: the episodes the episodic memory was following end here, unfinished.
+            self.replay_buffer.drop_open_episodes()
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def _record_memory_sizes(self) -> None:

@@ -176,6 +176,10 @@ class SplitReplayBuffer(ReplayBuffer):
             if done[i]:
                 self._close_episode(i)
 
+    def drop_open_episodes(self) -> None:
+        """Forget the explorers' unfinished episodes (their envs were reset): none of them enters the episodic memory."""
+        self._open_episodes = [[] for _ in range(self.n_envs)]
+
     def _close_episode(self, env_index: int) -> None:
         assert self.episodic is not None
         steps = self._open_episodes[env_index]

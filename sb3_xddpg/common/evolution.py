@@ -3,7 +3,7 @@ The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG
 algorithm (so SB3's save / load handle it), one generation at a time, the champion, and their logging.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -15,6 +15,7 @@ from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
     PopulationRollout,
+    Transitions,
     check_evaluator_args,
     make_evaluator,
     population_env_factory,
@@ -23,7 +24,12 @@ from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
-POPULATION_VARIABLES = ["population", "population_fitness", "champion_params", "champion_fitness"]
+POPULATION_VARIABLES = ["population", "population_fitness", "champion_params", "champion_fitness", "champion_returns"]
+
+# Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
+# the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
+SELECTION_SEEDS = (0, 2**31 - 1)
+HELD_OUT_SEEDS = (2**31, 2**32 - 1)
 
 
 @dataclass
@@ -40,6 +46,10 @@ class GenerationResult:
     :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
+    :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
+        :meth:`EvolutionMixin.challenge_champion`), empty with ``champion_eval_episodes=0``
+    :param cut_by_budget: Whether the budget truncated some of the generation's episodes (the population and
+        the champion then stay as they were)
     """
 
     generation: int
@@ -50,6 +60,18 @@ class GenerationResult:
     elites: th.Tensor
     parents: th.Tensor
     gradient_steps_during_evaluation: int = 0
+    held_out: list[PopulationRollout] = field(default_factory=list)
+    cut_by_budget: bool = False
+
+    @property
+    def n_steps(self) -> int:
+        """Environment steps of the generation: its evaluation and its held-out episodes."""
+        return self.rollout.n_steps + sum(r.n_steps for r in self.held_out)
+
+    def transitions(self) -> Transitions | None:
+        """:return: Every transition of the generation (evaluation, then held-out), or None if none was collected"""
+        parts = [r.transitions for r in (self.rollout, *self.held_out) if r.transitions is not None]
+        return Transitions.concatenate(parts) if parts else None
 
     @property
     def ranking_fitness(self) -> th.Tensor:
@@ -86,6 +108,8 @@ def check_evolution_args(
     crossover_prob: float,
     mutation_sigma: float,
     mutation_rate: float,
+    n_champion_candidates: int = 1,
+    champion_eval_episodes: int = 0,
 ) -> None:
     """
     Validate the GA's hyperparameters.
@@ -112,6 +136,12 @@ def check_evolution_args(
         raise ValueError(f"mutation_sigma must be >= 0, got {mutation_sigma}")
     if not 0.0 <= mutation_rate <= 1.0:
         raise ValueError(f"mutation_rate must be in [0, 1], got {mutation_rate}")
+    if not 1 <= n_champion_candidates <= population_size:
+        raise ValueError(
+            f"n_champion_candidates must be in [1, population_size={population_size}], got {n_champion_candidates}"
+        )
+    if champion_eval_episodes < 0:
+        raise ValueError(f"champion_eval_episodes must be >= 0 (0: best scalar fitness ever), got {champion_eval_episodes}")
 
 
 def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
@@ -130,13 +160,19 @@ class EvolutionMixin:
     """
     Population state and the generation loop; mixed into an SB3 algorithm that defines the hyperparameters
     ``population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma,
-    mutation_rate, population_env, evaluator, n_eval_workers`` and a ``policy`` with ``make_actor()``.
+    mutation_rate, n_champion_candidates, champion_eval_episodes, population_env, evaluator, n_eval_workers``
+    and a ``policy`` with ``make_actor()``.
 
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
-    offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_generation``,
-    ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the generator all
-    genetic randomness comes from).
+    offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_returns`` (the held-out
+    returns its fitness is the mean of), ``champion_generation``, ``generation``, ``eval_timesteps``,
+    ``last_generation_timesteps`` and ``ga_rng`` (the generator all genetic randomness comes from).
+
+    **The champion** (``model.champion``, what a user deploys) is chosen on held-out episodes, never by the
+    scalar fitness selection used (see :meth:`challenge_champion`); with ``champion_eval_episodes=0`` it is
+    instead the individual with the highest scalar fitness ever seen (the paper's "best in history", an
+    overestimate: its fitness is the largest of many noisy means).
     """
 
     population_size: int
@@ -146,6 +182,8 @@ class EvolutionMixin:
     crossover_prob: float
     mutation_sigma: float
     mutation_rate: float
+    n_champion_candidates: int
+    champion_eval_episodes: int
     population_env: Any
     evaluator: str
     n_eval_workers: int | None
@@ -153,13 +191,14 @@ class EvolutionMixin:
     population_fitness: th.Tensor
     champion_params: th.Tensor
     champion_fitness: th.Tensor
+    champion_returns: th.Tensor
     champion_generation: int
     generation: int
     eval_timesteps: int
     last_generation_timesteps: int
     ga_rng: np.random.Generator | None
     _population_evaluator: PopulationEvaluator | None
-    _pending_generation: tuple[int | None, int] | None
+    _pending_generation: tuple[int | None, int, int | None] | None
     _progress_bar: ProgressBarCallback | None
 
     def _new_actor(self) -> Actor:
@@ -175,13 +214,23 @@ class EvolutionMixin:
         crossover_prob: float,
         mutation_sigma: float,
         mutation_rate: float,
+        n_champion_candidates: int,
+        champion_eval_episodes: int,
         population_env: Any,
         evaluator: str,
         n_eval_workers: int | None,
     ) -> None:
         """Validate and store the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
         check_evolution_args(
-            population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma, mutation_rate
+            population_size,
+            n_eval_episodes,
+            elite_fraction,
+            tournament_size,
+            crossover_prob,
+            mutation_sigma,
+            mutation_rate,
+            n_champion_candidates,
+            champion_eval_episodes,
         )
         check_evaluator_args(evaluator, n_eval_workers)
         self.population_size = population_size
@@ -191,6 +240,8 @@ class EvolutionMixin:
         self.crossover_prob = crossover_prob
         self.mutation_sigma = mutation_sigma
         self.mutation_rate = mutation_rate
+        self.n_champion_candidates = n_champion_candidates
+        self.champion_eval_episodes = champion_eval_episodes
         self.population_env = population_env
         self.evaluator = evaluator
         self.n_eval_workers = n_eval_workers
@@ -207,6 +258,7 @@ class EvolutionMixin:
         self.population_fitness = th.full((self.population_size,), th.nan)
         self.champion_params = self.population[0].clone()
         self.champion_fitness = th.tensor(-th.inf)
+        self.champion_returns = th.zeros(0, dtype=th.float64)
         self.champion_generation = getattr(self, "champion_generation", -1)
         self.generation = getattr(self, "generation", 0)
         self.eval_timesteps = getattr(self, "eval_timesteps", 0)
@@ -244,41 +296,59 @@ class EvolutionMixin:
 
     def generation_fits_budget(self, total_timesteps: int) -> bool:
         """
-        The budget rule of GA and XDDPG: a generation starts only if the steps left in ``learn``'s budget cover
-        the previous generation's cost (``last_generation_timesteps``, saved with the model; the first
-        generation always may start). So ``num_timesteps`` ends within the variation of that cost around the
-        budget instead of up to a whole generation past it.
+        The budget rule of GA and XDDPG, part 1: a generation starts only if the steps left in ``learn``'s budget
+        cover the previous generation's cost (``last_generation_timesteps``, saved with the model; the first
+        generation always may start). Part 2 is :meth:`generation_step_limit`.
 
         :param total_timesteps: The budget ``learn`` works to (SB3's ``_total_timesteps``)
         :return: Whether a generation may start now
         """
         return self.last_generation_timesteps <= total_timesteps - self.num_timesteps  # type: ignore[attr-defined]
 
+    def generation_step_limit(self, total_timesteps: int) -> int | None:
+        """
+        The budget rule of GA and XDDPG, part 2: a generation that starts may take the steps left in the budget and
+        no more (``max_steps`` of :meth:`run_generation`). When its episodes run longer than the previous
+        generation's, they are truncated so that ``num_timesteps`` does not pass ``total_timesteps``, and a
+        generation truncated that way changes neither the population nor the champion. The first generation of a
+        model has no limit (its cost is not known yet, and a champion needs one whole generation).
+
+        :param total_timesteps: The budget ``learn`` works to
+        :return: The generation's ``max_steps`` (None: no limit)
+        """
+        if self.last_generation_timesteps == 0:
+            return None
+        return total_timesteps - self.num_timesteps  # type: ignore[attr-defined]
+
     def _observation_normalizer(self) -> ObservationNormalizer | None:
         return ObservationNormalizer.from_vec_normalize(self._vec_normalize_env)  # type: ignore[attr-defined]
 
-    def run_generation(self, injected: th.Tensor | None = None, collect_transitions: bool = False) -> GenerationResult:
+    def run_generation(
+        self, injected: th.Tensor | None = None, collect_transitions: bool = False, max_steps: int | None = None
+    ) -> GenerationResult:
         """
         One generation: (i) ``injected`` (if given) replaces the last row of the population, which holds the
         offspring of the weakest selected parent and is never an elite; (ii) every individual plays
         ``n_eval_episodes`` episodes without noise and its scalar fitness is the mean return; (iii) the champion
-        is updated, then elites survive unchanged and the rest is replaced by offspring (tournament selection,
-        crossover, Gaussian mutation).
+        is challenged (:meth:`challenge_champion`), then elites survive unchanged and the rest is replaced by
+        offspring (tournament selection, crossover, Gaussian mutation).
 
         A NaN or infinite fitness ranks below every finite one (see :func:`~sb3_xddpg.common.genetic.rank_fitness`),
         is never the champion, and is counted in the log (``ga/n_invalid_fitness``).
 
-        Every evaluation step counts in ``num_timesteps``.
+        Every evaluation step, held-out episodes included, counts in ``num_timesteps``.
 
         :param injected: Flat parameters of an actor to inject (the DDPG actor in X-DDPG), or None
         :param collect_transitions: Whether the result should hold the evaluation transitions
+        :param max_steps: Environment steps the generation may take at most (None: no limit); episodes are
+            truncated to fit it (see :meth:`generation_fits_budget`)
         :return: What happened; also kept as ``self.last_generation``
         """
         injected_index, seeds = self.start_generation(injected)
         rollout = self.population_evaluator.evaluate(
-            self.population, seeds, self._observation_normalizer(), collect_transitions
+            self.population, seeds, self._observation_normalizer(), collect_transitions, episode_limit(max_steps, seeds.size)
         )
-        return self.finish_generation(rollout, injected_index)
+        return self.finish_generation(rollout, injected_index, max_steps=max_steps, collect_transitions=collect_transitions)
 
     def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
         """
@@ -292,11 +362,16 @@ class EvolutionMixin:
         if injected is not None:
             injected_index = self.population_size - 1
             self.population[injected_index] = injected.detach().to("cpu", th.float32)
-        seeds = self.ga_rng.integers(0, 2**31 - 1, size=(self.population_size, self.n_eval_episodes))  # type: ignore[union-attr]
+        seeds = self.ga_rng.integers(*SELECTION_SEEDS, size=(self.population_size, self.n_eval_episodes))  # type: ignore[union-attr]
         return injected_index, seeds
 
     def finish_generation(
-        self, rollout: PopulationRollout, injected_index: int | None, gradient_steps_during_evaluation: int = 0
+        self,
+        rollout: PopulationRollout,
+        injected_index: int | None,
+        gradient_steps_during_evaluation: int = 0,
+        max_steps: int | None = None,
+        collect_transitions: bool = False,
     ) -> GenerationResult:
         """
         Step (iii) of :meth:`run_generation`, given the evaluation of the population :meth:`start_generation` left.
@@ -304,29 +379,36 @@ class EvolutionMixin:
         :param rollout: The evaluation of ``self.population``
         :param injected_index: What :meth:`start_generation` returned
         :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation
+        :param max_steps: The generation's step budget given to :meth:`run_generation` (None: no limit)
+        :param collect_transitions: Whether the held-out episodes' transitions are kept too
         :return: What happened; also kept as ``self.last_generation``
         """
         fitness = rollout.fitness
         ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float32))
-
-        best = int(th.argmax(ranking))
-        if ranking[best] > self.champion_fitness:
-            self.champion_params = self.population[best].clone()
-            self.champion_fitness = ranking[best].clone()
-            self.champion_generation = self.generation
-
         evaluated = self.population
-        next_population, elites, parents = reproduce(
-            evaluated,
-            ranking,
-            self.n_elites,
-            self.tournament_size,
-            self.crossover_prob,
-            self.mutation_sigma,
-            self.mutation_rate,
-            self.ga_rng,  # type: ignore[arg-type]
-            self._block_ids,
-        )
+        cut = rollout.n_cut > 0
+        held_out: list[PopulationRollout] = []
+        if cut:
+            # Truncated episodes say little about an individual: keep the population and the champion as they are.
+            elites, parents = th.arange(self.population_size), th.zeros((0, 2), dtype=th.long)
+        else:
+            left = None if max_steps is None else max_steps - rollout.n_steps
+            held_out = self.challenge_champion(rollout, injected_index, left, collect_transitions)
+            next_population, elites, parents = reproduce(
+                evaluated,
+                ranking,
+                self.n_elites,
+                self.tournament_size,
+                self.crossover_prob,
+                self.mutation_sigma,
+                self.mutation_rate,
+                self.ga_rng,  # type: ignore[arg-type]
+                self._block_ids,
+            )
+            self.population = next_population
+            self.population_fitness = th.cat(
+                [th.as_tensor(fitness, dtype=th.float32)[elites], th.full((self.population_size - self.n_elites,), th.nan)]
+            )
         result = GenerationResult(
             self.generation,
             evaluated.clone(),
@@ -336,18 +418,115 @@ class EvolutionMixin:
             elites,
             parents,
             gradient_steps_during_evaluation,
-        )
-        self.population = next_population
-        self.population_fitness = th.cat(
-            [th.as_tensor(fitness, dtype=th.float32)[elites], th.full((self.population_size - self.n_elites,), th.nan)]
+            held_out,
+            cut,
         )
         self.generation += 1
-        self.eval_timesteps += rollout.n_steps
-        self.num_timesteps += rollout.n_steps  # type: ignore[attr-defined]
+        self.eval_timesteps += result.n_steps
+        self.num_timesteps += result.n_steps  # type: ignore[attr-defined]
         self.last_generation = result
-        self.last_generation_timesteps = rollout.n_steps
+        self.last_generation_timesteps = result.n_steps
         self._record_generation(result)
         return result
+
+    def champion_candidates(self, ranking: th.Tensor, injected_index: int | None) -> list[int]:
+        """
+        :param ranking: Ranking fitness of the evaluated population (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :param injected_index: Row of the injected DDPG actor, or None
+        :return: The rows that challenge the champion: the injected actor (if its fitness is finite), then the
+            fittest others, ``n_champion_candidates`` rows in all, none with a non-finite fitness
+        """
+        order = [int(i) for i in th.sort(ranking, descending=True, stable=True).indices if th.isfinite(ranking[i])]
+        if injected_index is not None and injected_index in order:
+            order.remove(injected_index)
+            order.insert(0, injected_index)
+        return order[: self.n_champion_candidates]
+
+    def challenge_champion(
+        self, rollout: PopulationRollout, injected_index: int | None, max_steps: int | None, collect_transitions: bool
+    ) -> list[PopulationRollout]:
+        """
+        Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
+        fitness ever seen (``champion_eval_episodes == 0``, no extra episode).
+
+        With held-out episodes, every generation: the :meth:`champion_candidates` and the champion play
+        ``champion_eval_episodes`` episodes each, from seeds selection never uses. The champion's returns are
+        pooled with its earlier ones (``champion_returns``). The candidate with the best held-out mean takes the
+        champion's place if that mean beats the champion's pooled mean; it then plays ``champion_eval_episodes``
+        fresh episodes, and those alone start its ``champion_returns``: the episodes that chose a champion never
+        enter its fitness, so ``champion_fitness`` (their mean) is not the overestimate a maximum of noisy means
+        is. Held-out episodes count as environment steps; truncated by the budget, they decide nothing.
+
+        :param rollout: The generation's evaluation of ``self.population``
+        :param injected_index: Row of the injected DDPG actor, or None
+        :param max_steps: Steps the held-out episodes may take (None: no limit)
+        :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :return: The held-out rollouts played
+        """
+        ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float32))
+        if self.champion_eval_episodes == 0:
+            best = int(th.argmax(ranking))
+            if ranking[best] > self.champion_fitness:
+                self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+            return []
+        has_champion = self.champion_generation >= 0
+        candidates = [
+            row
+            for row in self.champion_candidates(ranking, injected_index)
+            if not (has_champion and th.equal(self.population[row], self.champion_params))  # it plays as the champion
+        ]
+        if not candidates:
+            return []
+        contestants = [self.population[row] for row in candidates]
+        if has_champion:
+            contestants.append(self.champion_params)
+        trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
+        if trial is None or trial.n_cut:
+            if not has_champion:
+                # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
+                best = candidates[int(th.argmax(ranking[candidates]))]
+                self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+            return [] if trial is None else [trial]
+        if has_champion:
+            self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
+            self.champion_fitness = rank_fitness(self.champion_returns.mean().float())
+        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(candidates)], dtype=th.float32))
+        best = int(th.argmax(challenger_means))
+        if not (th.isfinite(challenger_means[best]) and challenger_means[best] > self.champion_fitness):
+            return [trial]
+        params = self.population[candidates[best]]
+        left = None if max_steps is None else max_steps - trial.n_steps
+        confirmation = self._held_out_rollout(params[None], left, collect_transitions)
+        if confirmation is None:
+            return [trial]
+        if not confirmation.n_cut:
+            self._crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64))
+        return [trial, confirmation]
+
+    def _held_out_rollout(
+        self, params: th.Tensor, max_steps: int | None, collect_transitions: bool
+    ) -> PopulationRollout | None:
+        """
+        :param params: Rows to evaluate, ``(n, n_params)``
+        :param max_steps: Steps the episodes may take (None: no limit)
+        :param collect_transitions: Whether to keep the transitions
+        :return: ``champion_eval_episodes`` held-out episodes of each row, None if they cannot fit ``max_steps``
+            (not played)
+        """
+        n_episodes = len(params) * self.champion_eval_episodes
+        if max_steps is not None and max_steps < n_episodes:
+            return None
+        seeds = self.ga_rng.integers(*HELD_OUT_SEEDS, size=(len(params), self.champion_eval_episodes))  # type: ignore[union-attr]
+        limit = episode_limit(max_steps, n_episodes)
+        normalizer = self._observation_normalizer()
+        return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
+
+    def _crown(self, params: th.Tensor, returns: th.Tensor) -> None:
+        """Make ``params`` the champion, with ``returns`` as the episodes its fitness is the mean of."""
+        self.champion_params = params.clone()
+        self.champion_returns = returns.clone()
+        self.champion_fitness = rank_fitness(returns.mean().float())
+        self.champion_generation = self.generation
 
     def _record_generation(self, result: GenerationResult) -> None:
         logger = self.logger  # type: ignore[attr-defined]
@@ -359,6 +538,9 @@ class EvolutionMixin:
         logger.record("ga/n_invalid_fitness", int(len(result.fitness) - len(finite)))
         logger.record("ga/champion_fitness", float(self.champion_fitness))
         logger.record("ga/champion_generation", self.champion_generation)
+        logger.record("ga/champion_episodes", len(self.champion_returns))
+        logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
+        logger.record("ga/cut_by_budget", int(result.cut_by_budget))
         logger.record("ga/eval_timesteps", self.eval_timesteps)
         logger.record("ga/eval_time_s", result.rollout.seconds)
         logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
@@ -376,8 +558,10 @@ class EvolutionMixin:
     @property
     def champion(self) -> Actor:
         """
-        The best individual found so far (highest scalar fitness over all generations), as a new SB3 actor
-        (``predict``, ``save``, usable with ``evaluate_policy``). Its fitness is ``champion_fitness``.
+        The individual a user deploys, as a new SB3 actor (``predict``, ``save``, usable with
+        ``evaluate_policy``): chosen on held-out episodes, with ``champion_fitness`` the mean of
+        ``champion_returns``, held-out episodes played after it was chosen (see :meth:`challenge_champion`;
+        with ``champion_eval_episodes=0``: the highest scalar fitness ever seen).
         """
         if self.champion_generation < 0:
             raise ValueError("No generation has been evaluated yet: there is no champion (call learn() first)")
@@ -391,3 +575,12 @@ class EvolutionMixin:
         actor = self._new_actor().to(self.device)  # type: ignore[attr-defined]
         vector_to_actor(params, actor)
         return actor.eval()
+
+
+def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
+    """
+    :param max_steps: Steps an evaluation may take at most (None: no limit)
+    :param n_episodes: Episodes it plays
+    :return: The ``max_episode_steps`` that keeps ``n_episodes`` episodes within ``max_steps`` (None: no limit)
+    """
+    return None if max_steps is None else max(1, max_steps // n_episodes)

@@ -40,13 +40,15 @@ class GA(EvolutionMixin, BaseAlgorithm):
     the mean return. The ``round(elite_fraction * population_size)`` fittest survive unchanged, the others are
     replaced by offspring of tournament winners (uniform crossover of whole neurons with probability
     ``crossover_prob``, then Gaussian mutation). A NaN or infinite fitness ranks below every finite one and is
-    never the champion. ``predict`` acts with the champion: the individual with the highest scalar fitness
-    seen so far (also ``model.champion``).
+    never the champion. ``predict`` acts with the champion (also ``model.champion``): chosen on held-out
+    episodes, so that its fitness is not an overestimate (see
+    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`).
 
     ``num_timesteps`` counts every environment step of the evaluations; callbacks' ``on_step`` is called once
-    per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs whole
-    generations while the budget left covers the previous generation's cost (the rule XDDPG uses too), so it
-    ends within the variation of that cost around ``total_timesteps``.
+    per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs generations
+    while the budget left covers the previous generation's cost, and the last one's episodes are truncated
+    rather than overshoot (the rule XDDPG uses too, :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_step_limit`):
+    ``num_timesteps`` never passes ``total_timesteps`` and ends less than one generation's cost below it.
 
     :param policy: The policy model to use (MlpPolicy, or a :class:`GAPolicy` subclass)
     :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
@@ -57,6 +59,10 @@ class GA(EvolutionMixin, BaseAlgorithm):
     :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
     :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
     :param mutation_rate: Probability that a gene is mutated, in [0, 1]
+    :param n_champion_candidates: Individuals of each generation (the fittest by scalar fitness) that challenge the
+        champion on held-out episodes, in [1, population_size]
+    :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
+        0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None to rebuild the training env from its spec
     :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
@@ -88,6 +94,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
         crossover_prob: float = 0.5,
         mutation_sigma: float = 0.02,
         mutation_rate: float = 0.1,
+        n_champion_candidates: int = 2,
+        champion_eval_episodes: int = 3,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
@@ -121,6 +129,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
             crossover_prob,
             mutation_sigma,
             mutation_rate,
+            n_champion_candidates,
+            champion_eval_episodes,
             population_env,
             evaluator,
             n_eval_workers,
@@ -182,11 +192,11 @@ class GA(EvolutionMixin, BaseAlgorithm):
         )
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total_timesteps and self.generation_fits_budget(total_timesteps):
-            result = self.run_generation()
+            result = self.run_generation(max_steps=self.generation_step_limit(total_timesteps))
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             # The progress bar's own on_step adds num_envs: count the rest of the generation's steps here.
-            self._advance_progress_bar(result.rollout.n_steps - self.n_envs)
+            self._advance_progress_bar(result.n_steps - self.n_envs)
             callback.update_locals(locals())
             if not callback.on_step():
                 break

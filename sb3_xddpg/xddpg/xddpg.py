@@ -1,6 +1,7 @@
 from collections.abc import Sequence
 from typing import Any, TypeVar
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -16,6 +17,7 @@ from sb3_xddpg.common.evolution import (
     POPULATION_VARIABLES,
     EvolutionMixin,
     GenerationResult,
+    episode_limit,
     find_progress_bar,
 )
 from sb3_xddpg.common.population import actor_to_vector
@@ -41,13 +43,26 @@ class XDDPG(EvolutionMixin, AEDDPG):
     3. the ``round(elite_fraction * population_size)`` fittest survive unchanged; the others are replaced by
        offspring of tournament winners (neuron-wise uniform crossover with probability ``crossover_prob``,
        Gaussian mutation);
-    4. the evaluation transitions go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`, from
-       which ``genetic_fraction`` of each batch is drawn (explorers' transitions go to the explorer memory).
+    4. the champion is challenged on held-out episodes: the injected actor and the fittest individuals play
+       ``champion_eval_episodes`` episodes each, on seeds selection never uses, and the best of them replaces
+       the champion if it beats the champion's pooled held-out mean (see
+       :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`);
+    5. the transitions of all these episodes go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`,
+       from which ``genetic_fraction`` of each batch is drawn (explorers' transitions go to the explorer memory),
+       and the learner takes ``round(genetic_updates_per_step * n)`` gradient steps for the generation's ``n``
+       environment steps (ERL's rule is 1; steps before ``learning_starts`` earn none).
+
+    Updates: the explorers earn one gradient step per transition (``gradient_steps=-1``: SB3 then takes as many
+    steps as the VecEnv's envs collected, whatever ``n_envs`` is), and each generation earns the steps of
+    point 5, taken at once when the generation ends. ``train/explorer_updates`` and ``train/genetic_updates``
+    count them.
 
     Accounting: ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)``
     means T environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
     ``eval_timesteps`` hold the two parts. A generation is skipped when the budget left is smaller than the
-    previous generation's cost, so ``learn`` overshoots ``T`` by at most the variation of that cost.
+    previous generation's cost, and its episodes are truncated to the budget left when they run longer, so
+    ``num_timesteps`` does not pass ``T`` (a generation truncated that way changes neither the population nor the
+    champion; see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_step_limit`).
 
     **Asynchronous generations** (``async_generations=True``): the evaluation of a generation runs in the workers
     of the evaluator while the learner keeps collecting explorer steps and taking gradient steps. The order of
@@ -57,7 +72,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
       reproduce, add the transitions to the genetic memory, count the evaluation steps; then training resumes;
     - asynchronous: at a generation point the current actor is injected and the evaluation is submitted, and
       training resumes at once. The first explorer step after the evaluation has finished folds it in: fitness,
-      champion, selection and reproduction, genetic memory and ``num_timesteps``. If it has not finished by the
+      champion (its held-out episodes are played then, synchronously), selection and reproduction, genetic
+      memory, the generation's gradient steps and ``num_timesteps``. If it has not finished by the
       next generation point, the learner waits for it there (never more than one generation in flight), and
       ``learn`` waits for the last one before it returns. So the gradient steps taken meanwhile do not see that
       generation's transitions yet, the injected actor is the one of the submission (older than the learner by
@@ -69,8 +85,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
       leaving a core to the learner; ``evaluator="in_process"`` is refused. A model saved while an
       evaluation is running saves the population with the injected actor; that evaluation is not saved.
 
-    ``predict`` acts with the DDPG actor, as in SB3; ``model.champion`` is the best individual found so far
-    (highest scalar fitness) as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``.
+    ``predict`` acts with the DDPG actor, as in SB3; ``model.champion`` is the individual chosen on held-out
+    episodes (point 4), as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``; its
+    ``champion_fitness`` is the mean of ``champion_returns``, episodes played after it was chosen.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
@@ -81,7 +98,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
     :param gamma: the discount factor
     :param train_freq: Update the model every ``train_freq`` explorer steps (int or tuple ``(n, "step")``)
-    :param gradient_steps: How many gradient steps to do after each rollout (-1: as many as env steps)
+    :param gradient_steps: How many gradient steps to do after each rollout (-1: one per explorer transition)
     :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
     :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
         0.5 to 2 (1 for a single explorer)
@@ -96,7 +113,13 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
     :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
     :param mutation_rate: Probability that a gene is mutated, in [0, 1]
+    :param n_champion_candidates: Individuals of each generation that challenge the champion on held-out
+        episodes: the injected actor and the fittest others, in [1, population_size]
+    :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
+        0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
+    :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
+        of the generation (a finite number >= 0; ERL: 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
@@ -133,7 +156,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         tau: float = 0.005,
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
-        gradient_steps: int = 1,
+        gradient_steps: int = -1,
         action_noise: ActionNoise | None = None,
         explorer_noise_scales: Sequence[float] | None = None,
         episodic_buffer_size: int = 100_000,
@@ -146,7 +169,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
         crossover_prob: float = 0.5,
         mutation_sigma: float = 0.02,
         mutation_rate: float = 0.1,
+        n_champion_candidates: int = 2,
+        champion_eval_episodes: int = 3,
         generation_freq: int = 5_000,
+        genetic_updates_per_step: float = 0.0,
         genetic_buffer_size: int | None = None,
         genetic_fraction: float = 0.3,
         population_env: str | EnvFactory | None = None,
@@ -166,6 +192,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
     ) -> None:
         if generation_freq < 1:
             raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
+        if not (np.isfinite(genetic_updates_per_step) and genetic_updates_per_step >= 0):
+            raise ValueError(f"genetic_updates_per_step must be a finite number >= 0, got {genetic_updates_per_step}")
         if async_generations and evaluator == "in_process":
             raise ValueError(
                 "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
@@ -212,11 +240,15 @@ class XDDPG(EvolutionMixin, AEDDPG):
             crossover_prob,
             mutation_sigma,
             mutation_rate,
+            n_champion_candidates,
+            champion_eval_episodes,
             population_env,
             evaluator,
             n_eval_workers,
         )
         self.generation_freq = generation_freq
+        self.genetic_updates_per_step = genetic_updates_per_step
+        self.genetic_updates = 0
         self.async_generations = async_generations
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
@@ -278,9 +310,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
-        Run one generation with the current DDPG actor injected, and store its transitions in the genetic
-        memory; called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`. Skipped (returns None) when
-        the budget left is smaller than the previous generation's cost.
+        Run one generation with the current DDPG actor injected, store its transitions in the genetic memory and
+        take its gradient steps; called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`. Skipped
+        (returns None) when the budget left is smaller than the previous generation's cost.
 
         With ``async_generations``: first fold in the generation still running, if any (waiting for it), then
         submit the next one and return without waiting for it.
@@ -292,35 +324,60 @@ class XDDPG(EvolutionMixin, AEDDPG):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
         collect = self.replay_buffer.genetic is not None
+        max_steps = self.generation_step_limit(self._total_timesteps)
         if self.async_generations:
             injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
-            self.population_evaluator.submit(self.population, seeds, self._observation_normalizer(), collect)
-            self._pending_generation = (injected_index, self._n_updates)
+            limit = episode_limit(max_steps, seeds.size)
+            self.population_evaluator.submit(self.population, seeds, self._observation_normalizer(), collect, limit)
+            self._pending_generation = (injected_index, self._n_updates, max_steps)
             return folded
-        result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect)
+        result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
         self._store_generation(result)
         return result
 
     def _fold_in_generation(self) -> GenerationResult:
         """Wait for the submitted generation's evaluation and apply it as the synchronous loop would have."""
         assert self._pending_generation is not None
-        injected_index, n_updates_at_submission = self._pending_generation
+        injected_index, n_updates_at_submission, max_steps = self._pending_generation
         self._pending_generation = None
         rollout = self.population_evaluator.result()
-        result = self.finish_generation(rollout, injected_index, self._n_updates - n_updates_at_submission)
+        result = self.finish_generation(
+            rollout,
+            injected_index,
+            self._n_updates - n_updates_at_submission,
+            max_steps=max_steps,
+            collect_transitions=self.replay_buffer.genetic is not None,
+        )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
         self._store_generation(result)
         return result
 
     def _store_generation(self, result: GenerationResult) -> None:
-        """Genetic memory, progress and log of a generation that has been run or folded in."""
-        if self.replay_buffer.genetic is not None:
-            self.replay_buffer.add_genetic(result.rollout.transitions)  # type: ignore[arg-type]
+        """Genetic memory, gradient steps, progress and log of a generation that has been run or folded in."""
+        transitions = result.transitions()
+        if self.replay_buffer.genetic is not None and transitions is not None:
+            self.replay_buffer.add_genetic(transitions)
+        self._train_on_generation(result.n_steps)
         self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-        self._advance_progress_bar(result.rollout.n_steps)
+        self._advance_progress_bar(result.n_steps)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()
         self.logger.dump(step=self.num_timesteps)
+
+    def _train_on_generation(self, n_steps: int) -> None:
+        """
+        The learner's gradient steps for a generation's ``n_steps`` environment steps:
+        ``round(genetic_updates_per_step * n)``, where ``n`` counts the steps taken after ``learning_starts``
+        (the rule SB3 applies to explorer steps: none earns an update before learning starts).
+        """
+        counted = min(n_steps, self.num_timesteps - self.learning_starts)
+        n_updates = round(self.genetic_updates_per_step * max(0, counted))
+        if n_updates > 0:
+            self.train(gradient_steps=n_updates, batch_size=self.batch_size)
+            self.policy.set_training_mode(False)  # back to acting, as collect_rollouts left it
+            self.genetic_updates += n_updates
+        self.logger.record("train/genetic_updates", self.genetic_updates)
+        self.logger.record("train/explorer_updates", self._n_updates - self.genetic_updates)
 
     def _on_step(self) -> None:
         super()._on_step()

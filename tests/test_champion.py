@@ -1,0 +1,146 @@
+"""The champion a user deploys is not an overestimate, and a generation never takes more than the budget left."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from conftest import tiny_kwargs
+from gymnasium import spaces
+
+from sb3_xddpg import GA, XDDPG
+
+
+class NoisyBandit(gym.Env):
+    """One-step episodes: reward = action + N(0, 1). An individual's true mean is its (deterministic) action."""
+
+    observation_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), float(action[0]) + self.np_random.normal(0.0, 1.0), True, False, {}
+
+
+class RandomLengthEnv(gym.Env):
+    """Episodes of 2 to 199 steps, drawn at reset: the cost of a generation varies from one to the next."""
+
+    observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.length, self.t = int(self.np_random.integers(2, 200)), 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full(2, self.t / 100, np.float32), float(action[0]), False, self.t >= self.length, {}
+
+
+def champion_gaps(champion_eval_episodes: int, n_seeds: int = 20) -> np.ndarray:
+    """:return: champion_fitness minus the champion's true mean, for GA runs on the noisy bandit"""
+    gaps = []
+    for seed in range(n_seeds):
+        model = GA(
+            "MlpPolicy",
+            NoisyBandit(),
+            population_env=NoisyBandit,
+            champion_eval_episodes=champion_eval_episodes,
+            mutation_sigma=0.1,
+            policy_kwargs=dict(net_arch=[8]),
+            seed=seed,
+        )
+        model.learn(3_000)
+        true_mean = float(model.champion.predict(np.zeros(1, np.float32), deterministic=True)[0][0])
+        gaps.append(float(model.champion_fitness) - true_mean)
+    return np.asarray(gaps)
+
+
+def test_held_out_champion_is_unbiased_where_best_in_history_is_not():
+    # Noise of std 1 per episode and 5-episode fitness: the best scalar fitness ever is the maximum of hundreds of
+    # means of std 0.45, far above the true mean of the individual that got it.
+    best_in_history = champion_gaps(champion_eval_episodes=0)
+    held_out = champion_gaps(champion_eval_episodes=3)
+    assert best_in_history.mean() > 1.0
+    standard_error = held_out.std() / np.sqrt(len(held_out))
+    assert abs(held_out.mean()) < max(0.25, 2.5 * standard_error) < 0.4
+
+
+def test_champion_fitness_is_the_mean_of_its_held_out_returns_and_is_saved(tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, champion_eval_episodes=2))
+    model.learn(3_000)
+    assert model.champion_generation >= 0
+    assert len(model.champion_returns) >= 2 and len(model.champion_returns) % 2 == 0
+    assert float(model.champion_fitness) == pytest.approx(float(model.champion_returns.mean()), rel=1e-6)
+    # Every held-out step was counted and stored in the genetic memory.
+    assert sum(r.n_steps for r in model.last_generation.held_out) > 0
+    assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps
+    model.save(tmp_path / "model")
+    loaded = XDDPG.load(tmp_path / "model")
+    assert th.equal(loaded.champion_returns, model.champion_returns)
+    assert th.equal(loaded.champion_params, model.champion_params)
+
+
+def test_held_out_seeds_are_never_selection_seeds():
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, champion_eval_episodes=1))
+    seen = {"selection": [], "held_out": []}
+    evaluate = model.population_evaluator.evaluate
+
+    def spy(population, seeds, *args, **kwargs):
+        kind = (
+            "selection" if len(population) == model.population_size and seeds.shape[1] == model.n_eval_episodes else "held_out"
+        )
+        seen[kind].append(seeds.copy())
+        return evaluate(population, seeds, *args, **kwargs)
+
+    model.population_evaluator.evaluate = spy
+    model.learn(6_000)
+    selection, held_out = (
+        np.concatenate([s.ravel() for s in seen["selection"]]),
+        np.concatenate([s.ravel() for s in seen["held_out"]]),
+    )
+    assert len(held_out) > 0
+    assert selection.max() < 2**31 <= held_out.min()
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+def test_budget_is_never_exceeded_when_generations_grow(model_class):
+    # Generation costs vary by a factor of several: the previous generation's cost is no bound for the next one.
+    cut = 0
+    for budget in (2_600, 3_100, 3_700, 4_400, 5_200, 6_100):  # each above the first generation's cost
+        kwargs = tiny_kwargs(model_class, n_eval_episodes=3, generation_freq=150)
+        kwargs.pop("generation_freq") if model_class is GA else None
+        model = model_class("MlpPolicy", RandomLengthEnv(), population_env=RandomLengthEnv, **kwargs)
+        results = []
+        finish = model.finish_generation
+
+        def spy(*args, _finish=finish, _results=results, **kw):
+            _results.append(_finish(*args, **kw))
+            return _results[-1]
+
+        model.finish_generation = spy
+        model.learn(budget)
+        assert model.num_timesteps <= budget
+        if model_class is XDDPG:
+            assert model.num_timesteps == budget  # the explorers take whatever the generations leave
+        cut += sum(r.cut_by_budget for r in results)
+    assert cut > 0  # the rule was needed: some last generation had to be truncated
+
+
+def test_a_generation_cut_by_the_budget_changes_neither_population_nor_champion():
+    model = GA("MlpPolicy", RandomLengthEnv(), population_env=RandomLengthEnv, **tiny_kwargs(GA, n_eval_episodes=3))
+    model.learn(400)
+    population, champion, returns = model.population.clone(), model.champion_params.clone(), model.champion_returns.clone()
+    steps = model.num_timesteps
+    result = model.run_generation(collect_transitions=True, max_steps=24)  # 12 episodes of at most 2 steps
+    assert result.cut_by_budget and result.rollout.n_cut > 0
+    assert result.n_steps <= 24 and model.num_timesteps == steps + result.n_steps
+    assert th.equal(model.population, population)
+    assert th.equal(model.champion_params, champion) and th.equal(model.champion_returns, returns)
+    # Truncated episodes end as a TimeLimit would end them: done, and a timeout (not a terminal state).
+    transitions = result.transitions()
+    assert transitions.dones.sum() == model.population_size * 3
+    assert np.array_equal(transitions.timeouts, transitions.dones)

@@ -32,6 +32,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--generation-freq", type=int, default=defaults.generation_freq, help="X-DDPG explorer steps per generation"
     )
+    run.add_argument(
+        "--genetic-updates-per-step",
+        type=float,
+        default=defaults.genetic_updates_per_step,
+        help="X-DDPG gradient steps per env step of a generation",
+    )
+    run.add_argument("--n-champion-candidates", type=int, default=defaults.n_champion_candidates)
+    run.add_argument(
+        "--champion-eval-episodes",
+        type=int,
+        default=defaults.champion_eval_episodes,
+        help="held-out episodes per champion challenger (0: best scalar fitness ever)",
+    )
     run.add_argument("--n-explorers", type=int, default=defaults.n_explorers, help="envs of AE-DDPG and X-DDPG")
     run.add_argument("--learning-starts", type=int, default=defaults.learning_starts)
     run.add_argument("--batch-size", type=int, default=defaults.batch_size)
@@ -65,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
             population_size=args.population_size,
             n_eval_episodes=args.n_eval_episodes,
             generation_freq=args.generation_freq,
+            genetic_updates_per_step=args.genetic_updates_per_step,
+            n_champion_candidates=args.n_champion_candidates,
+            champion_eval_episodes=args.champion_eval_episodes,
             n_explorers=args.n_explorers,
             learning_starts=args.learning_starts,
             batch_size=args.batch_size,

@@ -49,6 +49,9 @@ class StudyConfig:
     :param population_size: GA / X-DDPG population size
     :param n_eval_episodes: Episodes per scalar fitness (the paper: 5)
     :param generation_freq: X-DDPG explorer steps between generations
+    :param genetic_updates_per_step: X-DDPG gradient steps per environment step of a generation
+    :param n_champion_candidates: GA / X-DDPG individuals per generation that challenge the champion
+    :param champion_eval_episodes: GA / X-DDPG held-out episodes per challenger (0: best scalar fitness ever)
     :param n_explorers: Explorers (envs) of AE-DDPG and X-DDPG
     :param learning_starts: Steps before the gradient methods learn
     :param batch_size: Minibatch size of the gradient methods
@@ -76,6 +79,9 @@ class StudyConfig:
     population_size: int = 10
     n_eval_episodes: int = 5
     generation_freq: int = 5_000
+    genetic_updates_per_step: float = 0.0
+    n_champion_candidates: int = 2
+    champion_eval_episodes: int = 3
     n_explorers: int = 4
     learning_starts: int = 1_000
     batch_size: int = 256
@@ -126,7 +132,13 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         seed=seed,
         device="cpu",
     )
-    genetic = dict(population_size=config.population_size, n_eval_episodes=config.n_eval_episodes, evaluator=config.evaluator)
+    genetic = dict(
+        population_size=config.population_size,
+        n_eval_episodes=config.n_eval_episodes,
+        n_champion_candidates=config.n_champion_candidates,
+        champion_eval_episodes=config.champion_eval_episodes,
+        evaluator=config.evaluator,
+    )
     if algorithm == "GA":
         return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)  # type: ignore[arg-type]
     if algorithm in ("XDDPG", "AEDDPG"):
@@ -135,7 +147,13 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         if algorithm == "AEDDPG":
             return AEDDPG("MlpPolicy", env, **gradient)  # type: ignore[arg-type]
         return XDDPG(
-            "MlpPolicy", env, generation_freq=config.generation_freq, population_env=config.env_id, **gradient, **genetic
+            "MlpPolicy",
+            env,
+            generation_freq=config.generation_freq,
+            genetic_updates_per_step=config.genetic_updates_per_step,
+            population_env=config.env_id,
+            **gradient,
+            **genetic,
         )  # type: ignore[arg-type]
     if algorithm == "DDPG":
         env = make_vec_env(config.env_id, n_envs=1, seed=seed)
@@ -230,6 +248,8 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
         eval_steps=int(getattr(model, "eval_timesteps", 0)),
         explorer_steps=int(getattr(model, "explorer_timesteps", model.num_timesteps if algorithm != "GA" else 0)),
         generations=int(getattr(model, "generation", 0)),
+        gradient_steps=int(getattr(model, "_n_updates", 0)),
+        genetic_gradient_steps=int(getattr(model, "genetic_updates", 0)),
         train_wall_s=train_wall_s,
         distributions={},
     )
@@ -238,6 +258,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
         final["distributions"][name] = _distribution_json(distribution)
     if hasattr(model, "champion_fitness") and "champion" in final["distributions"]:
         final["champion_scalar_fitness"] = float(model.champion_fitness)  # type: ignore[attr-defined]
+        final["champion_fitness_episodes"] = len(model.champion_returns)  # type: ignore[attr-defined]
     final["total_wall_s"] = time.perf_counter() - start
     if hasattr(model, "close_population_evaluator"):
         model.close_population_evaluator()  # type: ignore[attr-defined]

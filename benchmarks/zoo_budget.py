@@ -1,0 +1,186 @@
+"""
+X-DDPG against DDPG at the rl-baselines3-zoo budget: LunarLanderContinuous-v3, 300,000 environment steps, the zoo's
+DDPG settings for every gradient method ([400, 300], gamma 0.98, buffer 200k, learning_starts 10k, lr 1e-3,
+batch 256, one env; Gaussian noise 0.1 for DDPG), run with the study runner (resumable: a finished run is
+skipped, an unfinished one restarts) into ``docs/study_300k``::
+
+    python benchmarks/zoo_budget.py run --variant DDPG --seeds 0 1 2
+    python benchmarks/zoo_budget.py run --variant XDDPG_g1 --seeds 0      # genetic_updates_per_step=1 (ERL)
+    python benchmarks/zoo_budget.py run --variant XDDPG_g0 --seeds 0 1 2  # genetic_updates_per_step=0
+    python benchmarks/zoo_budget.py report                                # table (markdown) and figure
+
+Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
+10k env steps, on measurement seeds) and ``final.json`` (50 episodes of each on fresh measurement seeds, gradient
+steps, env steps, wall time). Run two at a time on two cores, each with one torch thread.
+"""
+
+import argparse
+import dataclasses
+import glob
+import json
+import os
+
+import numpy as np
+
+from sb3_xddpg.study.runner import StudyConfig, run_study
+
+OUT = "docs/study_300k"
+ENV_ID = "LunarLanderContinuous-v3"
+ZOO_DDPG = dict(
+    env_id=ENV_ID,
+    budget=300_000,
+    out=OUT,
+    net_arch=[400, 300],
+    gamma=0.98,
+    buffer_size=200_000,
+    learning_starts=10_000,
+    batch_size=256,
+    ddpg_noise=0.1,
+    n_explorers=1,
+    eval_freq=10_000,
+    n_curve_episodes=10,
+    n_distribution_episodes=50,
+)
+# variant: (algorithm, folder label, settings over ZOO_DDPG)
+VARIANTS = {
+    "DDPG": ("DDPG", ENV_ID, {}),
+    "AEDDPG": ("AEDDPG", ENV_ID, {}),
+    "XDDPG_g1": ("XDDPG", f"{ENV_ID}_g1", dict(genetic_updates_per_step=1.0)),
+    "XDDPG_g0": ("XDDPG", f"{ENV_ID}_g0", dict(genetic_updates_per_step=0.0)),
+    "XDDPG_g0.3": ("XDDPG", f"{ENV_ID}_g0.3", dict(genetic_updates_per_step=0.3)),
+}
+# The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
+ZOO_PUBLISHED = "230 +- 92"
+
+
+def config(variant: str, seeds: list[int]) -> StudyConfig:
+    algorithm, label, settings = VARIANTS[variant]
+    return StudyConfig(**{**ZOO_DDPG, **settings}, seeds=seeds, algorithms=[algorithm], label=label)
+
+
+def load_runs() -> list[dict]:
+    """:return: One row per finished run: its variant, final.json and learning curve"""
+    rows = []
+    for variant, (algorithm, label, _) in VARIANTS.items():
+        for path in sorted(glob.glob(os.path.join(OUT, label, algorithm, "seed_*", "final.json"))):
+            with open(path) as file:
+                final = json.load(file)
+            curve: dict[str, list[tuple[int, float]]] = {}
+            with open(os.path.join(os.path.dirname(path), "curve.csv")) as file:
+                header = file.readline().strip().split(",")
+                for line in file:
+                    values = dict(zip(header, line.strip().split(","), strict=False))
+                    curve.setdefault(values["member"], []).append((int(values["timesteps"]), float(values["mean"])))
+            rows.append(dict(variant=variant, final=final, curve=curve))
+    return rows
+
+
+def first_reaching(curve: list[tuple[int, float]], threshold: float) -> int | None:
+    """:return: The first env step count at which the curve's mean reaches ``threshold`` (None: never)"""
+    return next((steps for steps, mean in curve if mean >= threshold), None)
+
+
+def _k(steps: int | None) -> str:
+    return "-" if steps is None else f"{steps // 1000}k"
+
+
+def report(figure: str | None) -> None:
+    rows = load_runs()
+    print(
+        "| variant | seed | agent (50 ep.) | champion (50 ep.) | champion_fitness (episodes) | gradient steps "
+        "| genetic | env steps | steps to 200 (agent / champion) | train wall (s) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for row in rows:
+        final, dists = row["final"], row["final"]["distributions"]
+        agent, champion = dists.get("agent", {}), dists.get("champion")
+        members = ("agent", "champion") if champion else ("agent",)
+        to_200 = " / ".join(_k(first_reaching(row["curve"].get(m, []), 200.0)) for m in members)
+        champion_cells = ["", ""]
+        if champion:
+            champion_cells = [
+                f"{champion['mean']:.1f} +- {champion['std']:.1f}",
+                f"{final['champion_scalar_fitness']:.1f} ({final.get('champion_fitness_episodes', '')})",
+            ]
+        cells = [
+            row["variant"],
+            final["seed"],
+            f"{agent.get('mean', float('nan')):.1f} +- {agent.get('std', 0):.1f}",
+            *champion_cells,
+            final.get("gradient_steps", ""),
+            final.get("genetic_gradient_steps", ""),
+            final["env_steps"],
+            to_200,
+            f"{final['train_wall_s']:.0f}",
+        ]
+        print("| " + " | ".join(str(c) for c in cells) + " |")
+    print("\n| variant | runs | agent mean over seeds | champion mean over seeds | gradient steps | train wall (s) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for variant in VARIANTS:
+        mine = [r["final"] for r in rows if r["variant"] == variant]
+        if not mine:
+            continue
+        agent = np.mean([f["distributions"]["agent"]["mean"] for f in mine])
+        champions = [f["distributions"]["champion"]["mean"] for f in mine if "champion" in f["distributions"]]
+        champion = f"{np.mean(champions):.1f}" if champions else ""
+        updates = np.mean([f.get("gradient_steps", 0) for f in mine])
+        wall = np.mean([f["train_wall_s"] for f in mine])
+        print(f"| {variant} | {len(mine)} | {agent:.1f} | {champion} | {updates:,.0f} | {wall:,.0f} |")
+    print(f"\nrl-baselines3-zoo's published DDPG on LunarLanderContinuous: {ZOO_PUBLISHED}")
+    if figure:
+        draw(rows, figure)
+
+
+def draw(rows: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    colors = {
+        "DDPG": "tab:blue",
+        "AEDDPG": "tab:green",
+        "XDDPG_g1": "tab:red",
+        "XDDPG_g0": "tab:orange",
+        "XDDPG_g0.3": "tab:purple",
+    }
+    for variant in VARIANTS:
+        for member, style in (("agent", "-"), ("champion", "--")):
+            curves = [r["curve"][member] for r in rows if r["variant"] == variant and member in r["curve"]]
+            if not curves:
+                continue
+            grid = np.arange(0, 300_001, 10_000)
+            values = np.array([np.interp(grid, *zip(*c, strict=True)) for c in curves])
+            label = f"{variant} {member} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
+            ax.plot(grid, values.mean(axis=0), style, color=colors[variant], label=label)
+    ax.axhline(200, color="gray", lw=0.8, ls=":")
+    ax.set_xlabel("environment steps (all counted)")
+    ax.set_ylabel("mean return, 10 noise-free episodes")
+    ax.set_title(f"{ENV_ID}, zoo DDPG settings, mean over seeds")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"figure: {path}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("::")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="train the runs not finished yet")
+    run.add_argument("--variant", required=True, choices=list(VARIANTS))
+    run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    show = commands.add_parser("report", help="table of the finished runs, and the figure")
+    show.add_argument("--figure", default="docs/figures/zoo_300k_lunar.png")
+    args = parser.parse_args()
+    if args.command == "run":
+        cfg = config(args.variant, args.seeds)
+        print(json.dumps(dataclasses.asdict(cfg)))
+        run_study(cfg)
+    else:
+        report(args.figure)
+
+
+if __name__ == "__main__":
+    main()

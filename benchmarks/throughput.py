@@ -20,8 +20,9 @@ the single-process ones are also given per CPU-second of the process (steps / ``
 other programs on a shared machine change less.
 
 Then, on LunarLanderContinuous-v3 with the default hyperparameters, the wall-time ratios X-DDPG / DDPG (i) at
-the same explorer steps and gradient steps, (ii) at the same ``learn(total_timesteps)`` budget, the same X-DDPG
-with ``async_generations=True``, and the peak resident memory of a default X-DDPG run.
+the same explorer steps and gradient steps, (ii) at the same ``learn(total_timesteps)`` budget, (iii) per
+gradient step with ``genetic_updates_per_step=1`` (as many gradient steps as DDPG for the same budget), the same
+X-DDPG with ``async_generations=True``, and the peak resident memory of a default X-DDPG run.
 
 Every process uses one torch thread (evaluation workers do too), so the figures compare like with like. The
 machine load is printed before each section: on a shared machine, read the ratios, not the absolute numbers.
@@ -311,33 +312,49 @@ def training_section(args: argparse.Namespace) -> None:
     env_id = "LunarLanderContinuous-v3"
     budget = args.train_steps
     print(f"\n### X-DDPG / DDPG wall time on {env_id}, default hyperparameters, learn({budget:,}); {load()}\n")
-    xddpg = XDDPG("MlpPolicy", env_id, seed=0)
-    x_time = timed_learn(xddpg, budget)
-    xddpg.close_population_evaluator()
-    explorer_steps, x_updates = xddpg.explorer_timesteps, xddpg._n_updates
-    same_steps = DDPG("MlpPolicy", env_id, seed=0)
-    same_time = timed_learn(same_steps, explorer_steps)
-    same_budget = DDPG("MlpPolicy", env_id, seed=0)
-    budget_time = timed_learn(same_budget, budget)
+    runs = []
+
+    def add(name: str, model, total_timesteps: int) -> tuple[object, float]:
+        wall = timed_learn(model, total_timesteps)
+        if hasattr(model, "close_population_evaluator"):
+            model.close_population_evaluator()
+        runs.append((name, model, wall))
+        return model, wall
+
+    xddpg, x_time = add(f"X-DDPG learn({budget:,})", XDDPG("MlpPolicy", env_id, seed=0), budget)
+    explorer_steps = xddpg.explorer_timesteps
+    _, same_time = add(f"DDPG learn({explorer_steps:,})", DDPG("MlpPolicy", env_id, seed=0), explorer_steps)
+    ddpg, budget_time = add(f"DDPG learn({budget:,})", DDPG("MlpPolicy", env_id, seed=0), budget)
+    # ERL's update rule: one gradient step per environment step of a generation too, so that X-DDPG takes as many
+    # updates as DDPG for the same budget; their wall time per update is then what the GA adds to the learner.
+    erl, erl_time = add(
+        f"X-DDPG genetic_updates_per_step=1 learn({budget:,})",
+        XDDPG("MlpPolicy", env_id, seed=0, genetic_updates_per_step=1.0),
+        budget,
+    )
     # The same X-DDPG with asynchronous generations: evaluation in one worker process while the learner trains.
-    overlapped = XDDPG("MlpPolicy", env_id, seed=0, async_generations=True)
-    overlapped_time = timed_learn(overlapped, budget)
-    overlapped.close_population_evaluator()
-    print("| run | explorer steps | evaluation steps | gradient steps | wall time (s) |")
-    print("|---|---:|---:|---:|---:|")
-    print(
-        f"| X-DDPG learn({budget:,}), {xddpg.generation} generations | {explorer_steps:,} | {xddpg.eval_timesteps:,} "
-        f"| {x_updates:,} | {x_time:.1f} |"
+    _, overlapped_time = add(
+        f"X-DDPG async_generations learn({budget:,})", XDDPG("MlpPolicy", env_id, seed=0, async_generations=True), budget
     )
-    print(f"| DDPG learn({explorer_steps:,}) | {explorer_steps:,} | 0 | {same_steps._n_updates:,} | {same_time:.1f} |")
-    print(f"| DDPG learn({budget:,}) | {budget:,} | 0 | {same_budget._n_updates:,} | {budget_time:.1f} |")
     print(
-        f"| X-DDPG async_generations learn({budget:,}), {overlapped.generation} generations "
-        f"| {overlapped.explorer_timesteps:,} | {overlapped.eval_timesteps:,} | {overlapped._n_updates:,} "
-        f"| {overlapped_time:.1f} |"
+        "| run | generations | explorer steps | evaluation steps | gradient steps | updates / env step | wall time (s) "
+        "| ms / update |"
     )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, model, wall in runs:
+        explorer = getattr(model, "explorer_timesteps", model.num_timesteps)
+        evaluation = getattr(model, "eval_timesteps", 0)
+        per_step = model._n_updates / max(1, model.num_timesteps - model.learning_starts)
+        print(
+            f"| {name} | {getattr(model, 'generation', 0)} | {explorer:,} | {evaluation:,} | {model._n_updates:,} "
+            f"| {per_step:.3f} | {wall:.1f} | {1000 * wall / max(1, model._n_updates):.2f} |"
+        )
+    updates_ratio = erl._n_updates / max(1, ddpg._n_updates)
+    per_update_ratio = (erl_time / max(1, erl._n_updates)) / (budget_time / max(1, ddpg._n_updates))
     print(f"\nX-DDPG / DDPG at the same explorer and gradient steps: {x_time / same_time:.3f} (target <= 1.10)")
     print(f"X-DDPG / DDPG at the same learn() budget: {x_time / budget_time:.3f} (X-DDPG faster when < 1)")
+    print(f"X-DDPG (genetic_updates_per_step=1) / DDPG, gradient steps: {updates_ratio:.3f} (target 0.90 .. 1.10)")
+    print(f"X-DDPG (genetic_updates_per_step=1) / DDPG, wall time per gradient step: {per_update_ratio:.3f} (target <= 1.05)")
     print(f"X-DDPG asynchronous / synchronous generations at the same learn() budget: {overlapped_time / x_time:.3f}")
     print(f"{load()}", flush=True)
 

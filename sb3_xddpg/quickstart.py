@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> None:
         f"{model.eval_timesteps} GA evaluations, {model.generation} generations) in {wall:.0f} s\n"
         f"DDPG actor: {agent_mean:.1f} +- {agent_std:.1f} over 20 episodes "
         f"(untrained: {initial_mean:.1f} +- {initial_std:.1f})\n"
-        f"champion (scalar fitness {float(model.champion_fitness):.1f}, generation {model.champion_generation}): "
+        f"champion (held-out fitness {float(model.champion_fitness):.1f} over {len(model.champion_returns)} episodes, "
+        f"generation {model.champion_generation}): "
         f"{champion_mean:.1f} +- {champion_std:.1f} over 20 episodes\n"
         f"saved to {args.save}.zip"
     )

@@ -18,6 +18,18 @@ GENETIC_CASES = [
     (dict(mutation_sigma=-0.01), "mutation_sigma"),
     (dict(mutation_rate=1.5), "mutation_rate"),
     (dict(crossover_prob=-0.5), "crossover_prob"),
+    # Non-finite floats pass a plain range check (nan < 0 is False); wrong types fail deep inside, or late.
+    (dict(mutation_sigma=float("inf")), "mutation_sigma"),
+    (dict(mutation_rate=float("nan")), "mutation_rate"),
+    (dict(elite_fraction=float("nan")), "elite_fraction"),
+    (dict(population_size=10.0), "population_size"),
+    (dict(population_size="10"), "population_size"),
+    (dict(population_size=True), "population_size"),
+    (dict(n_eval_episodes=1.5), "n_eval_episodes"),
+    (dict(tournament_size=2.5), "tournament_size"),
+    (dict(n_eval_workers=2.5), "n_eval_workers"),
+    (dict(n_champion_candidates=0), "n_champion_candidates"),
+    (dict(champion_eval_episodes=-1), "champion_eval_episodes"),
 ]
 
 MEMORY_CASES = [
@@ -30,6 +42,12 @@ MEMORY_CASES = [
     (dict(n_steps=3), "n_steps"),
     (dict(explorer_noise_scales=[1.0, 2.0]), "explorer_noise_scales"),
     (dict(explorer_noise_scales=[-1.0]), "explorer_noise_scales"),
+    (dict(explorer_noise_scales=[float("nan")]), "explorer_noise_scales\\[0\\]"),
+    (dict(episodic_return_quantile=float("nan")), "episodic_return_quantile"),
+    (dict(episodic_fraction=float("nan")), "episodic_fraction"),
+    (dict(batch_size=0), "batch_size"),
+    (dict(buffer_size=0), "buffer_size must be"),  # not the genetic memory's derived size
+    (dict(learning_starts=-1), "learning_starts"),
 ]
 
 XDDPG_CASES = [
@@ -38,6 +56,9 @@ XDDPG_CASES = [
     (dict(genetic_fraction=0.6, episodic_fraction=0.5), "genetic_fraction \\+ episodic_fraction"),
     (dict(genetic_buffer_size=0, genetic_fraction=0.3), "genetic_fraction"),
     (dict(generation_freq=0), "generation_freq"),
+    (dict(genetic_updates_per_step=float("nan")), "genetic_updates_per_step"),
+    (dict(genetic_buffer_size=2.5), "genetic_buffer_size"),
+    (dict(genetic_fraction=float("nan")), "genetic_fraction"),
 ]
 
 

@@ -10,7 +10,8 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg.common.buffers import SplitReplayBuffer, check_memory_settings
+from sb3_xddpg.common.buffers import SplitReplayBuffer, check_memory_settings, memory_settings
+from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
 from sb3_xddpg.ga.ga import check_box_action_space
 
@@ -104,6 +105,9 @@ class AEDDPG(DDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        check_int("buffer_size", buffer_size, low=1)
+        check_int("batch_size", batch_size, low=1)
+        check_int("learning_starts", learning_starts, low=0)
         self._check_memory_arguments(
             episodic_buffer_size,
             episodic_fraction,
@@ -137,11 +141,13 @@ class AEDDPG(DDPG):
             _init_setup_model=False,
         )
         if explorer_noise_scales is not None:
-            explorer_noise_scales = [float(s) for s in explorer_noise_scales]
-            if len(explorer_noise_scales) != self.n_envs or min(explorer_noise_scales) < 0:
+            if len(explorer_noise_scales) != self.n_envs:
                 raise ValueError(
-                    f"explorer_noise_scales must hold one scale >= 0 per explorer ({self.n_envs}), got {explorer_noise_scales}"
+                    f"explorer_noise_scales must hold one scale per explorer ({self.n_envs}), got {explorer_noise_scales}"
                 )
+            for i, scale in enumerate(explorer_noise_scales):
+                check_float(f"explorer_noise_scales[{i}]", scale, low=0.0)
+            explorer_noise_scales = [float(s) for s in explorer_noise_scales]
         self.explorer_noise_scales = explorer_noise_scales
         self.episodic_buffer_size = episodic_buffer_size
         self.episodic_fraction = episodic_fraction
@@ -159,8 +165,7 @@ class AEDDPG(DDPG):
         n_steps: int,
     ) -> None:
         check_memory_settings(0, 0.0, episodic_buffer_size, episodic_fraction)
-        if not 0.0 <= episodic_return_quantile <= 1.0:
-            raise ValueError(f"episodic_return_quantile must be in [0, 1], got {episodic_return_quantile}")
+        check_float("episodic_return_quantile", episodic_return_quantile, 0.0, 1.0)
         if replay_buffer_class is not None and not issubclass(replay_buffer_class, SplitReplayBuffer):
             raise ValueError(
                 f"replay_buffer_class must be SplitReplayBuffer or a subclass, got {replay_buffer_class.__name__}"
@@ -218,9 +223,31 @@ class AEDDPG(DDPG):
             self.replay_buffer.drop_open_episodes()
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """
+        SB3's ``load_replay_buffer``, refusing a buffer whose memory settings differ from the model's (its batch
+        fractions would silently replace the model's): the model keeps its buffer and the error names both settings.
+
+        :param path: Path to the pickled replay buffer
+        :param truncate_last_traj: See SB3 (HER only)
+        :raises ValueError: if the loaded buffer is not a SplitReplayBuffer with the model's memory settings
+        """
+        current = self.replay_buffer
+        super().load_replay_buffer(path, truncate_last_traj)
+        loaded, self.replay_buffer = self.replay_buffer, current
+        found = loaded.memory_settings() if isinstance(loaded, SplitReplayBuffer) else type(loaded).__name__
+        wanted = memory_settings(**self._memory_kwargs())
+        if found != wanted:
+            raise ValueError(
+                f"The replay buffer in {path} does not have this model's memory settings: it has {found}, the model "
+                f"{wanted}. The model keeps its own buffer; build it with the buffer's settings to use it"
+            )
+        self.replay_buffer = loaded
+
     def _record_memory_sizes(self) -> None:
         for name, size in self.replay_buffer.memory_sizes().items():
             self.logger.record(f"memory/{name}_size", size)
+        self.logger.record("memory/non_finite_dropped", sum(self.replay_buffer.n_non_finite.values()))
 
     def dump_logs(self) -> None:
         self._record_memory_sizes()

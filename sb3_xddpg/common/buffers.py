@@ -1,5 +1,6 @@
 """Replay buffer made of several memories: explorers', episodic (AE-DDPG) and genetic (X-DDPG)."""
 
+import warnings
 from collections import deque
 from typing import Any
 
@@ -11,6 +12,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import Transitions
 
 MEMORY_NAMES = ("explorer", "episodic", "genetic")
@@ -40,6 +42,14 @@ def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
     end = buffer.pos + n
     buffer.full = buffer.full or end >= buffer.buffer_size
     buffer.pos = end % buffer.buffer_size
+
+
+def finite_rows(n: int, *arrays: np.ndarray) -> np.ndarray:
+    """:return: For each of the ``n`` rows (first axis) of ``arrays``, whether all its values are finite"""
+    finite = np.ones(n, dtype=bool)
+    for array in arrays:
+        finite &= np.isfinite(np.asarray(array, dtype=np.float64).reshape(n, -1)).all(axis=1)
+    return finite
 
 
 def _largest_remainder(total: int, weights: np.ndarray) -> np.ndarray:
@@ -105,10 +115,9 @@ class SplitReplayBuffer(ReplayBuffer):
         if genetic_buffer_size is None:
             genetic_buffer_size = buffer_size
         check_memory_settings(genetic_buffer_size, genetic_fraction, episodic_buffer_size, episodic_fraction)
-        if not 0.0 <= episodic_return_quantile <= 1.0:
-            raise ValueError(f"episodic_return_quantile must be in [0, 1], got {episodic_return_quantile}")
-        if episodic_window < 1:
-            raise ValueError(f"episodic_window must be >= 1, got {episodic_window}")
+        check_int("buffer_size", buffer_size, low=1)
+        check_float("episodic_return_quantile", episodic_return_quantile, 0.0, 1.0)
+        check_int("episodic_window", episodic_window, low=1)
         if optimize_memory_usage:
             raise ValueError("SplitReplayBuffer does not support optimize_memory_usage=True")
         self.genetic: ReplayBuffer | None = None
@@ -140,8 +149,20 @@ class SplitReplayBuffer(ReplayBuffer):
         self.episodic_fraction = episodic_fraction
         self.episodic_return_quantile = episodic_return_quantile
         self.recent_episode_returns: deque[float] = deque(maxlen=episodic_window)
-        # Transitions of each explorer's current episode, until it ends and is kept or dropped.
+        # Transitions of each explorer's current episode, until it ends and is kept or dropped, and the explorers whose
+        # current episode had a non-finite transition.
         self._open_episodes: list[list[tuple]] = [[] for _ in range(n_envs)]
+        self._spoiled_episodes: set[int] = set()
+        #: Non-finite transitions kept out of each memory (the episodic one takes only what the explorers' add sees).
+        self.n_non_finite = {"explorer": 0, "genetic": 0}
+        self._warned_non_finite = False
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # Buffers pickled by an earlier version of this class lack the non-finite bookkeeping.
+        state.setdefault("_spoiled_episodes", set())
+        state.setdefault("n_non_finite", {"explorer": 0, "genetic": 0})
+        state.setdefault("_warned_non_finite", False)
+        self.__dict__.update(state)
 
     @property
     def device(self) -> th.device:
@@ -164,27 +185,64 @@ class SplitReplayBuffer(ReplayBuffer):
         done: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
-        """Add one step of every explorer to the explorer memory (and track episodes for the episodic one)."""
-        super().add(obs, next_obs, action, reward, done, infos)
+        """
+        Add one step of every explorer to the explorer memory (and track episodes for the episodic one). A step in
+        which some explorer's transition holds a NaN or infinite value is kept out of the explorer memory for all
+        explorers (one row holds them all), and that explorer's episode out of the episodic memory; the non-finite
+        transitions are counted in :attr:`n_non_finite` and the first one warns.
+        """
+        finite = finite_rows(self.n_envs, obs, next_obs, action, reward)
+        if finite.all():
+            super().add(obs, next_obs, action, reward, done, infos)
+        else:
+            self._count_non_finite("explorer", int((~finite).sum()))
         if self.episodic is None:
             return
         action = action.reshape((self.n_envs, self.action_dim))
         for i in range(self.n_envs):
-            timeout = float(infos[i].get("TimeLimit.truncated", False))
-            step = (np.array(obs[i]), np.array(next_obs[i]), np.array(action[i]), float(reward[i]), float(done[i]), timeout)
-            self._open_episodes[i].append(step)
+            if finite[i]:
+                timeout = float(infos[i].get("TimeLimit.truncated", False))
+                step = (
+                    np.array(obs[i]),
+                    np.array(next_obs[i]),
+                    np.array(action[i]),
+                    float(reward[i]),
+                    float(done[i]),
+                    timeout,
+                )
+                self._open_episodes[i].append(step)
+            else:
+                self._spoiled_episodes.add(i)
             if done[i]:
                 self._close_episode(i)
+
+    def _count_non_finite(self, memory: str, n: int) -> None:
+        if not self._warned_non_finite:
+            self._warned_non_finite = True
+            warnings.warn(
+                f"SplitReplayBuffer: {n} transition(s) with a NaN or infinite observation, action or reward were kept "
+                f"out of the {memory} memory; every such transition is dropped and counted (memory/non_finite_dropped). "
+                "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from.",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        self.n_non_finite[memory] += n
 
     def drop_open_episodes(self) -> None:
         """Forget the explorers' unfinished episodes (their envs were reset): none of them enters the episodic memory."""
         self._open_episodes = [[] for _ in range(self.n_envs)]
+        self._spoiled_episodes = set()
 
     def _close_episode(self, env_index: int) -> None:
         assert self.episodic is not None
         steps = self._open_episodes[env_index]
         self._open_episodes[env_index] = []
         episode_return = float(sum(step[3] for step in steps))
+        if env_index in self._spoiled_episodes or not np.isfinite(episode_return):
+            # An episode with a non-finite transition is incomplete and its return says nothing: it neither enters the
+            # memory nor the returns the quantile is taken over (one NaN there would make every later test fail).
+            self._spoiled_episodes.discard(env_index)
+            return
         history = self.recent_episode_returns
         keep = len(history) == 0 or episode_return >= np.quantile(np.asarray(history), self.episodic_return_quantile)
         history.append(episode_return)
@@ -202,11 +260,29 @@ class SplitReplayBuffer(ReplayBuffer):
         """
         Add evaluation transitions of the GA to the genetic memory.
 
-        :param transitions: Rows to add (unnormalized observations, actions in [-1, 1])
+        :param transitions: Rows to add (unnormalized observations, actions in [-1, 1]); rows with a NaN or infinite
+            value are dropped and counted in :attr:`n_non_finite`
         """
         if self.genetic is None:
             raise ValueError("This SplitReplayBuffer has no genetic memory (genetic_buffer_size=0)")
+        n = len(transitions)
+        finite = finite_rows(
+            n, transitions.observations, transitions.next_observations, transitions.actions, transitions.rewards
+        )
+        if not finite.all():
+            self._count_non_finite("genetic", int(n - finite.sum()))
+            transitions = transitions.take(np.flatnonzero(finite))
         extend_buffer(self.genetic, transitions)
+
+    def memory_settings(self) -> dict[str, Any]:
+        """:return: Which memories exist and how batches are drawn from them (see :func:`memory_settings`)"""
+        return memory_settings(
+            self.genetic.buffer_size if self.genetic is not None else 0,
+            self.genetic_fraction,
+            self.episodic.buffer_size if self.episodic is not None else 0,
+            self.episodic_fraction,
+            self.episodic_return_quantile,
+        )
 
     def memory_sizes(self) -> dict[str, int]:
         """:return: Number of transitions in each memory."""
@@ -260,6 +336,24 @@ class SplitReplayBuffer(ReplayBuffer):
         )
 
 
+def memory_settings(
+    genetic_buffer_size: int,
+    genetic_fraction: float,
+    episodic_buffer_size: int,
+    episodic_fraction: float,
+    episodic_return_quantile: float,
+) -> dict[str, Any]:
+    """:return: What a model's memory arguments make of a :class:`SplitReplayBuffer`: which memories exist, and how
+    batches are drawn from them (capacities aside)"""
+    return dict(
+        genetic_memory=genetic_buffer_size > 0,
+        episodic_memory=episodic_buffer_size > 0,
+        genetic_fraction=genetic_fraction,
+        episodic_fraction=episodic_fraction,
+        episodic_return_quantile=episodic_return_quantile,
+    )
+
+
 def check_memory_settings(
     genetic_buffer_size: int, genetic_fraction: float, episodic_buffer_size: int, episodic_fraction: float
 ) -> None:
@@ -269,16 +363,14 @@ def check_memory_settings(
     :raises ValueError: naming the offending parameter and the allowed range
     """
     for name, value in (("genetic_fraction", genetic_fraction), ("episodic_fraction", episodic_fraction)):
-        if not 0.0 <= value <= 1.0:
-            raise ValueError(f"{name} must be in [0, 1], got {value}")
+        check_float(name, value, 0.0, 1.0)
     if genetic_fraction + episodic_fraction > 1.0:
         raise ValueError(
             f"genetic_fraction + episodic_fraction must be <= 1 (the rest of each batch comes from the explorers), "
             f"got {genetic_fraction} + {episodic_fraction}"
         )
     for name, value in (("genetic_buffer_size", genetic_buffer_size), ("episodic_buffer_size", episodic_buffer_size)):
-        if value < 0:
-            raise ValueError(f"{name} must be >= 0, got {value}")
+        check_int(name, value, low=0)
     if genetic_buffer_size == 0 and genetic_fraction > 0:
         raise ValueError("genetic_fraction must be 0 when genetic_buffer_size is 0 (there is no genetic memory)")
     if episodic_buffer_size == 0 and episodic_fraction > 0:

@@ -3,6 +3,8 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
 
+from sb3_xddpg.common.checks import check_int
+
 
 def as_callback(callback: MaybeCallback) -> BaseCallback | None:
     """
@@ -35,8 +37,7 @@ class GenerationCallback(BaseCallback):
 
     def __init__(self, generation_freq: int, callback: BaseCallback | None = None, verbose: int = 0) -> None:
         super().__init__(verbose)
-        if generation_freq < 1:
-            raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
+        check_int("generation_freq", generation_freq, low=1)
         self.generation_freq = generation_freq
         self.callback = callback
 
@@ -59,7 +60,13 @@ class GenerationCallback(BaseCallback):
         model.explorer_timesteps += self.training_env.num_envs
         if model.explorer_timesteps - model.last_generation_explorer_timesteps >= self.generation_freq:
             model.last_generation_explorer_timesteps = model.explorer_timesteps
-            model.run_scheduled_generation()
+            try:
+                model.run_scheduled_generation()
+            except BaseException:
+                # SB3 calls on_step before it stores the step: that transition is lost, and _last_obs is left before
+                # it. Without a reset the next learn() would store a transition spanning two env steps.
+                model._last_obs = None
+                raise
         return True
 
     def _on_rollout_end(self) -> None:

@@ -20,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.td3.policies import Actor
 
+from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.population import StackedActor
 
 EnvFactory = Callable[[], gym.Env]
@@ -80,6 +81,10 @@ class Transitions:
 
     def __len__(self) -> int:
         return len(self.rewards)
+
+    def take(self, rows: np.ndarray) -> "Transitions":
+        """:return: The transitions at ``rows`` (integer indices), in that order"""
+        return Transitions(*(getattr(self, f.name)[rows] for f in dataclasses.fields(self)))
 
     @classmethod
     def concatenate(cls, parts: "list[Transitions]") -> "Transitions":
@@ -287,8 +292,8 @@ def rollout_population(
 
 def check_max_episode_steps(max_episode_steps: int | None) -> None:
     """:raises ValueError: unless ``max_episode_steps`` is None or >= 1"""
-    if max_episode_steps is not None and max_episode_steps < 1:
-        raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+    if max_episode_steps is not None:
+        check_int("max_episode_steps (or None)", max_episode_steps, low=1)
 
 
 def population_env_factory(population_env: str | EnvFactory | None, training_env: VecEnv | None) -> EnvFactory:
@@ -496,19 +501,22 @@ EVALUATOR_KINDS = ("auto", "in_process", "processes", "ray")
 AUTO_PROCESSES_MIN_CORES = 4
 
 
-def check_evaluator_args(evaluator: str, n_eval_workers: int | None) -> None:
+def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeout: float | None = None) -> None:
     """
     Validate the evaluator settings of an algorithm.
 
     :param evaluator: One of :data:`EVALUATOR_KINDS`
     :param n_eval_workers: Number of workers, or None
+    :param eval_timeout: Seconds a worker evaluation may take, or None
     :raises ValueError: naming the offending parameter and the allowed values
     :raises ImportError: for ``evaluator="ray"`` when Ray is not installed
     """
     if evaluator not in EVALUATOR_KINDS:
         raise ValueError(f"evaluator must be one of {EVALUATOR_KINDS}, got {evaluator!r}")
-    if n_eval_workers is not None and n_eval_workers < 1:
-        raise ValueError(f"n_eval_workers must be >= 1 or None (one per CPU core), got {n_eval_workers}")
+    if n_eval_workers is not None:
+        check_int("n_eval_workers (or None: one per CPU core)", n_eval_workers, low=1)
+    if eval_timeout is not None:
+        check_float("eval_timeout (or None: no limit)", eval_timeout, low=0.0)
     if evaluator == "ray":
         from sb3_xddpg.common.parallel import ray_is_installed
 
@@ -535,7 +543,13 @@ def resolve_evaluator(evaluator: str, n_eval_workers: int | None) -> str:
     return "processes" if usable_cores() >= AUTO_PROCESSES_MIN_CORES else "in_process"
 
 
-def make_evaluator(evaluator: str, env_fn: EnvFactory, actor: Actor, n_eval_workers: int | None = None) -> PopulationEvaluator:
+def make_evaluator(
+    evaluator: str,
+    env_fn: EnvFactory,
+    actor: Actor,
+    n_eval_workers: int | None = None,
+    eval_timeout: float | None = None,
+) -> PopulationEvaluator:
     """
     Build the population evaluator an algorithm asked for.
 
@@ -543,14 +557,15 @@ def make_evaluator(evaluator: str, env_fn: EnvFactory, actor: Actor, n_eval_work
     :param env_fn: Returns a new environment (picklable by cloudpickle for ``"processes"`` and ``"ray"``)
     :param actor: Actor with the population's architecture
     :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
+    :param eval_timeout: Seconds a worker evaluation may take (None: no limit; the in-process evaluator has none)
     :return: The evaluator
     """
-    check_evaluator_args(evaluator, n_eval_workers)
+    check_evaluator_args(evaluator, n_eval_workers, eval_timeout)
     kind = resolve_evaluator(evaluator, n_eval_workers)
     if kind == "in_process":
         return InProcessEvaluator(env_fn, actor)
     from sb3_xddpg.common.parallel import ProcessEvaluator, RayEvaluator
 
     if kind == "processes":
-        return ProcessEvaluator(env_fn, actor, n_eval_workers)
-    return RayEvaluator(env_fn, actor, n_eval_workers)
+        return ProcessEvaluator(env_fn, actor, n_eval_workers, timeout=eval_timeout)
+    return RayEvaluator(env_fn, actor, n_eval_workers, timeout=eval_timeout)

@@ -11,6 +11,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.td3.policies import Actor
 
+from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
@@ -116,32 +117,21 @@ def check_evolution_args(
 
     :raises ValueError: naming the offending parameter and the allowed range
     """
-    if population_size < 2:
-        raise ValueError(f"population_size must be >= 2, got {population_size}")
-    if n_eval_episodes < 1:
-        raise ValueError(f"n_eval_episodes must be >= 1, got {n_eval_episodes}")
-    if not 0.0 <= elite_fraction < 1.0:
-        raise ValueError(f"elite_fraction must be in [0, 1), got {elite_fraction}")
+    check_int("population_size", population_size, low=2)
+    check_int("n_eval_episodes", n_eval_episodes, low=1)
+    check_float("elite_fraction", elite_fraction, 0.0, 1.0, high_open=True)
     n_elites = round(elite_fraction * population_size)
     if n_elites >= population_size:
         raise ValueError(
             f"elite_fraction={elite_fraction} keeps round({elite_fraction} * {population_size}) = {n_elites} elites "
             f"out of population_size={population_size}, leaving no offspring: it must keep fewer than population_size"
         )
-    if not 1 <= tournament_size <= population_size:
-        raise ValueError(f"tournament_size must be in [1, population_size={population_size}], got {tournament_size}")
-    if not 0.0 <= crossover_prob <= 1.0:
-        raise ValueError(f"crossover_prob must be in [0, 1], got {crossover_prob}")
-    if not mutation_sigma >= 0.0:
-        raise ValueError(f"mutation_sigma must be >= 0, got {mutation_sigma}")
-    if not 0.0 <= mutation_rate <= 1.0:
-        raise ValueError(f"mutation_rate must be in [0, 1], got {mutation_rate}")
-    if not 1 <= n_champion_candidates <= population_size:
-        raise ValueError(
-            f"n_champion_candidates must be in [1, population_size={population_size}], got {n_champion_candidates}"
-        )
-    if champion_eval_episodes < 0:
-        raise ValueError(f"champion_eval_episodes must be >= 0 (0: best scalar fitness ever), got {champion_eval_episodes}")
+    check_int("tournament_size", tournament_size, 1, population_size)
+    check_float("crossover_prob", crossover_prob, 0.0, 1.0)
+    check_float("mutation_sigma", mutation_sigma, low=0.0)
+    check_float("mutation_rate", mutation_rate, 0.0, 1.0)
+    check_int("n_champion_candidates", n_champion_candidates, 1, population_size)
+    check_int("champion_eval_episodes", champion_eval_episodes, low=0)
 
 
 def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
@@ -160,7 +150,8 @@ class EvolutionMixin:
     """
     Population state and the generation loop; mixed into an SB3 algorithm that defines the hyperparameters
     ``population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma,
-    mutation_rate, n_champion_candidates, champion_eval_episodes, population_env, evaluator, n_eval_workers``
+    mutation_rate, n_champion_candidates, champion_eval_episodes, population_env, evaluator, n_eval_workers,
+    eval_timeout``
     and a ``policy`` with ``make_actor()``.
 
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
@@ -187,6 +178,7 @@ class EvolutionMixin:
     population_env: Any
     evaluator: str
     n_eval_workers: int | None
+    eval_timeout: float | None
     population: th.Tensor
     population_fitness: th.Tensor
     champion_params: th.Tensor
@@ -219,6 +211,7 @@ class EvolutionMixin:
         population_env: Any,
         evaluator: str,
         n_eval_workers: int | None,
+        eval_timeout: float | None,
     ) -> None:
         """Validate and store the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
         check_evolution_args(
@@ -232,7 +225,7 @@ class EvolutionMixin:
             n_champion_candidates,
             champion_eval_episodes,
         )
-        check_evaluator_args(evaluator, n_eval_workers)
+        check_evaluator_args(evaluator, n_eval_workers, eval_timeout)
         self.population_size = population_size
         self.n_eval_episodes = n_eval_episodes
         self.elite_fraction = elite_fraction
@@ -245,6 +238,7 @@ class EvolutionMixin:
         self.population_env = population_env
         self.evaluator = evaluator
         self.n_eval_workers = n_eval_workers
+        self.eval_timeout = eval_timeout
         self.ga_rng = None
 
     @property
@@ -253,6 +247,21 @@ class EvolutionMixin:
 
     def _setup_population(self) -> None:
         """Create the population state; ``load`` overwrites the tensors afterwards with the saved ones."""
+        # Again here, for load(): its custom_objects and a saved file's data bypass the constructor.
+        check_evolution_args(
+            self.population_size,
+            self.n_eval_episodes,
+            self.elite_fraction,
+            self.tournament_size,
+            self.crossover_prob,
+            self.mutation_sigma,
+            self.mutation_rate,
+            self.n_champion_candidates,
+            self.champion_eval_episodes,
+        )
+        check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
+        if self.population_env is not None:
+            self._check_population_env()
         template = self._new_actor()
         self.population = initial_population(template, self.population_size)
         self.population_fitness = th.full((self.population_size,), th.nan)
@@ -270,6 +279,52 @@ class EvolutionMixin:
         self._pending_generation = None
         self._progress_bar = None
         self._block_ids = StackedActor(template).block_ids()
+
+    def _check_population_env(self) -> None:
+        """:raises ValueError: if ``population_env`` makes envs whose spaces differ from the model's"""
+        env = population_env_factory(self.population_env, None)()
+        try:
+            spaces = {"observation": (env.observation_space, self.observation_space)}  # type: ignore[attr-defined]
+            spaces["action"] = (env.action_space, self.action_space)  # type: ignore[attr-defined]
+        finally:
+            env.close()
+        for name, (theirs, ours) in spaces.items():
+            if theirs != ours:
+                raise ValueError(
+                    f"population_env={self.population_env!r} makes envs with the {name} space {theirs}, but the model's "
+                    f"{name} space is {ours}: the population must be evaluated in the env it learns in"
+                )
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls,
+        path: Any,
+        env: Any = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> Any:
+        """
+        SB3's ``load``, then a check that the saved population fits the model's hyperparameters and architecture.
+
+        :raises ValueError: if the saved population, fitness or champion has the wrong shape
+        """
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[misc]
+        n_params = len(model._block_ids)
+        expected = {
+            "population": (model.population_size, n_params),
+            "population_fitness": (model.population_size,),
+            "champion_params": (n_params,),
+        }
+        for name, shape in expected.items():
+            if tuple(getattr(model, name).shape) != shape:
+                raise ValueError(
+                    f"{path}: the saved {name} has shape {tuple(getattr(model, name).shape)}, but population_size="
+                    f"{model.population_size} individuals of this policy's {n_params} parameters need {shape}"
+                )
+        return model
 
     def close_population_evaluator(self) -> None:
         """Release the evaluation environments and workers (a later generation builds them again)."""
@@ -291,7 +346,8 @@ class EvolutionMixin:
         if self._population_evaluator is None:
             env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
             kind, n_workers = self._evaluator_settings()
-            self._population_evaluator = make_evaluator(kind, env_fn, self._new_actor(), n_workers)
+            timeout = getattr(self, "eval_timeout", None)  # models saved before it existed have none
+            self._population_evaluator = make_evaluator(kind, env_fn, self._new_actor(), n_workers, timeout)
         return self._population_evaluator
 
     def generation_fits_budget(self, total_timesteps: int) -> bool:

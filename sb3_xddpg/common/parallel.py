@@ -14,7 +14,6 @@ the individual(s) it was evaluating; no fitness is returned for that generation.
 """
 
 import copy
-import dataclasses
 import importlib.util
 import multiprocessing as mp
 import os
@@ -30,6 +29,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.td3.policies import Actor
 
+from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import (
     EnvFactory,
     IndividualEvaluationError,
@@ -97,6 +97,7 @@ class _Failure:
     error: BaseException | str
     died: bool
     trace: str = ""
+    timed_out: bool = False
 
 
 class BlockWorker:
@@ -142,13 +143,19 @@ class BlockParallelEvaluator(PopulationEvaluator):
     :param actor: Actor with the population's architecture
     :param n_workers: Number of workers
     :param max_envs: Upper bound on the environments alive at once in each worker
+    :param timeout: Seconds an evaluation may take from its submission (None: no limit); a worker that has not
+        answered by then is named in an :class:`EvaluationWorkerError` and replaced
     """
 
-    def __init__(self, env_fn: EnvFactory, actor: Actor, n_workers: int, max_envs: int = 128) -> None:
-        if n_workers < 1:
-            raise ValueError(f"n_workers must be >= 1, got {n_workers}")
-        if max_envs < 1:
-            raise ValueError(f"max_envs must be >= 1, got {max_envs}")
+    def __init__(
+        self, env_fn: EnvFactory, actor: Actor, n_workers: int, max_envs: int = 128, timeout: float | None = None
+    ) -> None:
+        check_int("n_workers", n_workers, low=1)
+        check_int("max_envs", max_envs, low=1)
+        if timeout is not None:
+            check_float("timeout (or None)", timeout, low=0.0)
+        self.timeout = timeout
+        self._deadline: float | None = None
         self.env_fn = env_fn
         # A CPU copy, so that a learner on a GPU sends no CUDA tensors to the workers.
         self.actor = copy.deepcopy(actor).to("cpu")
@@ -164,6 +171,9 @@ class BlockParallelEvaluator(PopulationEvaluator):
         :param options: The rest of :meth:`BlockWorker.evaluate`'s arguments (normalizer, collect_transitions,
             max_episode_steps), the same for every block
         """
+
+    def _abandon(self) -> None:
+        """Forget an evaluation that was interrupted, so that none of its answers reaches a later one."""
 
     @abstractmethod
     def _ready(self) -> bool:
@@ -188,8 +198,14 @@ class BlockParallelEvaluator(PopulationEvaluator):
         params = population.detach().to("cpu", th.float32).numpy()
         blocks = split_population(population_size, n_episodes, self.n_workers)
         tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
-        self._send(tasks, (normalizer, collect_transitions, max_episode_steps))
+        try:
+            self._send(tasks, (normalizer, collect_transitions, max_episode_steps))
+        except BaseException:
+            self._abandon()
+            raise
         self._pending = (start, blocks, seeds.shape, collect_transitions)
+        # From the moment the workers have their blocks: starting a pool (imports, envs) does not count.
+        self._deadline = None if self.timeout is None else time.perf_counter() + self.timeout
 
     def ready(self) -> bool:
         return self._pending is None or self._ready()
@@ -211,6 +227,11 @@ class BlockParallelEvaluator(PopulationEvaluator):
         start, blocks, (population_size, n_episodes), collect_transitions = self._pending
         try:
             outcomes = self._receive()
+        except BaseException:
+            # Interrupted (Ctrl-C, a signal, a timeout): the workers may still answer this evaluation, and a later
+            # one would read those answers as its own. Drop them with the workers.
+            self._abandon()
+            raise
         finally:
             self._pending = None
         failures = [(block, o) for block, o in zip(blocks, outcomes, strict=True) if isinstance(o, _Failure)]
@@ -249,7 +270,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
             concerned = [individual]
         else:
             detail = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
-            what = "died" if failure.died else "raised"
+            what = "timed out" if failure.timed_out else "died" if failure.died else "raised"
             message = f"{failure.worker} {what} while evaluating {_describe(rows, cols)}: {detail}"
             concerned = list(range(rows.start, rows.stop))
         if failure.trace:
@@ -272,7 +293,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
         # In process the rows come wave by wave, then step by step, then by individual and episode.
         wave = episode // wave_width(population_size, n_episodes, self.max_envs)
         order = np.lexsort((episode, merged.individuals, step, wave))
-        return Transitions(*(getattr(merged, f.name)[order] for f in dataclasses.fields(Transitions)))
+        return merged.take(order)
 
 
 def _picklable(error: BaseException) -> BaseException | str:
@@ -321,6 +342,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
     :param max_envs: Upper bound on the environments alive at once in each worker
     :param start_method: multiprocessing start method (None: ``forkserver`` where available, else ``spawn``,
         as SB3's SubprocVecEnv; ``fork`` is unsafe once torch has started its threads)
+    :param timeout: Seconds an evaluation may take from its submission (None: no limit)
     """
 
     def __init__(
@@ -330,8 +352,9 @@ class ProcessEvaluator(BlockParallelEvaluator):
         n_workers: int | None = None,
         max_envs: int = 128,
         start_method: str | None = None,
+        timeout: float | None = None,
     ) -> None:
-        super().__init__(env_fn, actor, usable_cores() if n_workers is None else n_workers, max_envs)
+        super().__init__(env_fn, actor, usable_cores() if n_workers is None else n_workers, max_envs, timeout)
         if start_method is None:
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.start_method = start_method
@@ -363,15 +386,20 @@ class ProcessEvaluator(BlockParallelEvaluator):
             self.close()
             raise EvaluationWorkerError(f"Evaluation workers failed to start: {details}", sorted(failed), [])
 
-    def _collect(self, workers: list[int]) -> dict[int, tuple[str, Any]]:
+    def _collect(self, workers: list[int], deadline: float | None = None) -> dict[int, tuple[str, Any]]:
         """
         Wait for one message from each of ``workers``; a worker that exits without answering gives
-        ``("died", "exit code N")``.
+        ``("died", "exit code N")``, one still silent at ``deadline`` (a ``time.perf_counter()`` value)
+        ``("timeout", seconds)``.
         """
         answers: dict[int, tuple[str, Any]] = {}
         pending = set(workers)
         while pending:
-            wait([self.remotes[w] for w in pending] + [self.processes[w].sentinel for w in pending])
+            left = None if deadline is None else deadline - time.perf_counter()
+            if left is not None and left <= 0:
+                answers.update({w: ("timeout", self.timeout) for w in pending})
+                break
+            wait([self.remotes[w] for w in pending] + [self.processes[w].sentinel for w in pending], timeout=left)
             for w in list(pending):
                 remote, process = self.remotes[w], self.processes[w]
                 try:
@@ -403,7 +431,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
         return all(self.remotes[w].poll() or not self.processes[w].is_alive() for w in self.sent)
 
     def _receive(self) -> list[PopulationRollout | _Failure]:
-        answers = {**self._collect(self.sent), **self.early}
+        answers = {**self._collect(self.sent, self._deadline), **self.early}
         outcomes: list[PopulationRollout | _Failure] = []
         for w in sorted(answers):
             kind, data = answers[w]
@@ -411,12 +439,27 @@ class ProcessEvaluator(BlockParallelEvaluator):
                 outcomes.append(data)
             elif kind == "error":
                 outcomes.append(_Failure(w, self._name(w), data[0], died=False, trace=data[1]))
+            elif kind == "timeout":
+                message = f"no answer {data:g} s after the submission (the evaluator's timeout)"
+                outcomes.append(_Failure(w, self._name(w), message, died=True, timed_out=True))
             else:
                 outcomes.append(_Failure(w, self._name(w), data, died=True))
-        if any(isinstance(o, _Failure) and o.died for o in outcomes):
+        if any(isinstance(o, _Failure) and o.timed_out for o in outcomes):
+            self._abandon()  # a hung worker would not read a "close"
+        elif any(isinstance(o, _Failure) and o.died for o in outcomes):
             # The pool lost a worker: close it whole and start a new one on the next evaluation.
             self.close()
         return outcomes
+
+    def _abandon(self) -> None:
+        # Busy workers would only read a "close" once done: stop them now; the next evaluation starts a new pool.
+        for process in self.processes:
+            process.terminate()
+        for process in self.processes:
+            process.join(timeout=5.0)
+        for remote in self.remotes:
+            remote.close()
+        self.processes, self.remotes = [], []
 
     def close(self) -> None:
         for remote in self.remotes:
@@ -453,6 +496,7 @@ class RayEvaluator(BlockParallelEvaluator):
     :param n_workers: Number of Ray actors (None: one per CPU of the cluster)
     :param max_envs: Upper bound on the environments alive at once in each actor
     :param address: Passed to ``ray.init`` when Ray is not initialized yet
+    :param timeout: Seconds an evaluation may take from its submission (None: no limit)
     """
 
     def __init__(
@@ -462,6 +506,7 @@ class RayEvaluator(BlockParallelEvaluator):
         n_workers: int | None = None,
         max_envs: int = 128,
         address: str | None = None,
+        timeout: float | None = None,
     ) -> None:
         if not ray_is_installed():
             raise ImportError("evaluator='ray' needs Ray: pip install sb3-xddpg[ray]")
@@ -472,7 +517,7 @@ class RayEvaluator(BlockParallelEvaluator):
             ray.init(address=address, include_dashboard=False, log_to_driver=False)
         if n_workers is None:
             n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        super().__init__(env_fn, actor, n_workers, max_envs)
+        super().__init__(env_fn, actor, n_workers, max_envs, timeout)
         self.remote_class = ray.remote(num_cpus=1)(BlockWorker)
         self.workers: list[Any] = [None] * n_workers
         self.names = [f"Ray worker {w}" for w in range(n_workers)]
@@ -502,12 +547,18 @@ class RayEvaluator(BlockParallelEvaluator):
 
     def _receive(self) -> list[PopulationRollout | _Failure]:
         import ray
-        from ray.exceptions import RayActorError, RayTaskError
+        from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
 
         outcomes: list[PopulationRollout | _Failure] = []
         for w, ref in enumerate(self.refs):
+            left = None if self._deadline is None else max(0.0, self._deadline - time.perf_counter())
             try:
-                outcomes.append(ray.get(ref))
+                outcomes.append(ray.get(ref, timeout=left))
+            except GetTimeoutError:
+                message = f"no answer {self.timeout:g} s after the submission (the evaluator's timeout)"
+                outcomes.append(_Failure(w, self.names[w], message, died=True, timed_out=True))
+                ray.kill(self.workers[w])
+                self.workers[w] = None  # replaced on the next evaluation
             except RayActorError as error:
                 outcomes.append(_Failure(w, self.names[w], f"{type(error).__name__}: {error}", died=True))
                 self.workers[w] = None  # replaced on the next evaluation

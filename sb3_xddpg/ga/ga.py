@@ -71,6 +71,9 @@ class GA(EvolutionMixin, BaseAlgorithm):
         ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
         usable cores, else in-process (measured in docs/performance.md). All give the same results.
     :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
+    :param eval_timeout: Seconds a generation's evaluation in workers may take from its submission (None, the
+        default: no limit, since a generation's cost can grow tenfold as policies learn to survive); a worker that
+        has not answered by then is named in the error and the pool is rebuilt. The in-process evaluator has none
     :param stats_window_size: Window size for the rollout logging (SB3)
     :param tensorboard_log: The log location for tensorboard (if None, no logging)
     :param policy_kwargs: Additional arguments to be passed to the policy on creation (e.g. ``net_arch``)
@@ -99,6 +102,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
+        eval_timeout: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -134,6 +138,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
             population_env,
             evaluator,
             n_eval_workers,
+            eval_timeout,
         )
         if _init_setup_model:
             self._setup_model()

@@ -1,7 +1,6 @@
 from collections.abc import Sequence
 from typing import Any, TypeVar
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -12,6 +11,7 @@ from stable_baselines3.td3.policies import TD3Policy
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.buffers import check_memory_settings
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
+from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import EnvFactory
 from sb3_xddpg.common.evolution import (
     POPULATION_VARIABLES,
@@ -23,6 +23,15 @@ from sb3_xddpg.common.evolution import (
 from sb3_xddpg.common.population import actor_to_vector
 
 SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
+
+
+def check_async_settings(async_generations: bool, evaluator: str) -> None:
+    """:raises ValueError: if asynchronous generations are asked of an evaluator without workers"""
+    if async_generations and evaluator == "in_process":
+        raise ValueError(
+            "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
+            "(worker processes), got evaluator='in_process'"
+        )
 
 
 class XDDPG(EvolutionMixin, AEDDPG):
@@ -131,6 +140,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         usable cores, else in-process (measured in docs/performance.md); with ``async_generations``, worker
         processes. All give the same results.
     :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
+    :param eval_timeout: Seconds a generation's evaluation in workers may take from its submission (None, the
+        default: no limit, since a generation's cost can grow tenfold as policies learn to survive); a worker that
+        has not answered by then is named in the error and the pool is rebuilt. The in-process evaluator has none
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
     :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
@@ -178,6 +190,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
+        eval_timeout: float | None = None,
         async_generations: bool = False,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
@@ -190,15 +203,12 @@ class XDDPG(EvolutionMixin, AEDDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if generation_freq < 1:
-            raise ValueError(f"generation_freq must be >= 1, got {generation_freq}")
-        if not (np.isfinite(genetic_updates_per_step) and genetic_updates_per_step >= 0):
-            raise ValueError(f"genetic_updates_per_step must be a finite number >= 0, got {genetic_updates_per_step}")
-        if async_generations and evaluator == "in_process":
-            raise ValueError(
-                "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
-                "(worker processes), got evaluator='in_process'"
-            )
+        check_int("buffer_size", buffer_size, low=1)  # before the genetic memory's size is derived from it
+        check_int("generation_freq", generation_freq, low=1)
+        check_float("genetic_updates_per_step", genetic_updates_per_step, low=0.0)
+        if genetic_buffer_size is not None:
+            check_int("genetic_buffer_size", genetic_buffer_size, low=0)
+        check_async_settings(async_generations, evaluator)
         check_memory_settings(
             buffer_size if genetic_buffer_size is None else genetic_buffer_size,
             genetic_fraction,
@@ -245,6 +255,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             population_env,
             evaluator,
             n_eval_workers,
+            eval_timeout,
         )
         self.generation_freq = generation_freq
         self.genetic_updates_per_step = genetic_updates_per_step
@@ -266,6 +277,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         return kwargs
 
     def _setup_model(self) -> None:
+        check_async_settings(self.async_generations, self.evaluator)  # again for load()'s custom_objects
         super()._setup_model()
         self._setup_population()
 

@@ -1,0 +1,270 @@
+"""Fault injection: what goes wrong in an env or an evaluation has a clear outcome, and nothing non-finite is learned."""
+
+import signal
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from conftest import tiny_kwargs
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_xddpg import AEDDPG, XDDPG, SplitReplayBuffer
+from sb3_xddpg.common.evaluation import InProcessEvaluator
+from sb3_xddpg.common.parallel import ProcessEvaluator
+
+
+class Faulty(gym.Wrapper):
+    """
+    Pendulum with a fault injected at step ``at`` of the episodes whose reset seed is divisible by ``every`` (or of
+    every ``every``-th episode when reset without a seed): a non-finite reward or observation.
+    """
+
+    def __init__(self, env: gym.Env, fault: str, at: int = 5, every: int = 3) -> None:
+        super().__init__(env)
+        self.fault, self.at, self.every = fault, at, every
+        self.episodes, self.t, self.faulty = 0, 0, False
+
+    def reset(self, *, seed=None, options=None):
+        self.episodes += 1
+        self.t = 0
+        self.faulty = (seed % self.every == 0) if seed is not None else (self.episodes % self.every == 0)
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        if self.faulty and self.t == self.at:
+            if self.fault == "nan_reward":
+                reward = float("nan")
+            elif self.fault == "-inf_reward":
+                reward = -float("inf")
+            elif self.fault == "nan_obs":
+                obs = np.full_like(obs, np.nan)
+        return obs, reward, terminated, truncated, info
+
+
+def faulty_pendulum(fault: str):
+    return lambda: Faulty(gym.make("Pendulum-v1"), fault)
+
+
+def assert_finite_model(model) -> None:
+    for name, params in (("actor", model.actor.parameters()), ("critic", model.critic.parameters())):
+        assert all(th.isfinite(p).all() for p in params), f"{name} has non-finite parameters"
+    buffer = model.replay_buffer
+    memories = [(buffer, buffer.size()), (buffer.genetic, None), (buffer.episodic, None)]
+    for memory, size in memories:
+        if memory is None:
+            continue
+        n = memory.size() if size is None else size
+        for field in ("observations", "next_observations", "actions", "rewards"):
+            assert np.isfinite(getattr(memory, field)[:n]).all(), field
+
+
+def save_load_train(model, tmp_path) -> None:
+    model.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "buffer")
+    loaded = type(model).load(tmp_path / "model", env=model.env)
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    assert loaded.replay_buffer.memory_sizes() == model.replay_buffer.memory_sizes()
+    if hasattr(model, "population"):
+        assert th.equal(loaded.population, model.population)
+    loaded.learn(400, reset_num_timesteps=False)
+    assert_finite_model(loaded)
+
+
+@pytest.mark.parametrize("fault", ["nan_reward", "-inf_reward", "nan_obs"])
+def test_non_finite_population_transitions_never_enter_a_memory(fault, tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", population_env=faulty_pendulum(fault), **tiny_kwargs(XDDPG, n_eval_episodes=3))
+    with pytest.warns(RuntimeWarning, match="VecCheckNan"):
+        model.learn(3_000)
+    dropped = model.replay_buffer.n_non_finite["genetic"]
+    assert dropped > 0
+    assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps - dropped
+    assert model.logger.name_to_value.get("memory/non_finite_dropped", dropped) == dropped
+    assert_finite_model(model)
+    save_load_train(model, tmp_path)
+
+
+@pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
+def test_non_finite_explorer_transitions_never_enter_a_memory(model_class, tmp_path):
+    env = make_vec_env(lambda: Faulty(gym.make("Pendulum-v1"), "nan_obs", at=20, every=2), n_envs=2, seed=0)
+    kwargs = tiny_kwargs(model_class, explorer_noise_scales=[0.5, 2.0])
+    if model_class is XDDPG:
+        kwargs["population_env"] = "Pendulum-v1"
+    model = model_class("MlpPolicy", env, **kwargs)
+    with pytest.warns(RuntimeWarning, match="explorer memory"):
+        model.learn(2_000)
+    assert model.replay_buffer.n_non_finite["explorer"] > 0
+    assert_finite_model(model)
+    # Episodes with a non-finite step are kept out of the episodic memory; the others still enter it.
+    assert model.replay_buffer.memory_sizes()["episodic"] > 0
+    save_load_train(model, tmp_path)
+
+
+def test_episodic_memory_keeps_working_after_a_non_finite_episode():
+    space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    buffer = SplitReplayBuffer(1_000, space, space, "cpu", genetic_buffer_size=0, genetic_fraction=0.0,
+                               episodic_buffer_size=500, episodic_fraction=0.5, episodic_return_quantile=0.5)  # fmt: skip
+
+    def episode(rewards):
+        for t, reward in enumerate(rewards):
+            done = np.array([t == len(rewards) - 1])
+            buffer.add(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.array([reward]), done, [{}])
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        episode([1.0, float("nan"), 1.0])  # spoiled: neither stored nor counted in the quantile's window
+    assert buffer.episodic.size() == 0 and len(buffer.recent_episode_returns) == 0
+    episode([1.0, 1.0])  # the first complete episode is kept
+    episode([0.0, 0.0])  # below the median: dropped
+    episode([2.0, 2.0])  # above: kept (with a NaN in the window, no episode would ever pass again)
+    assert buffer.episodic.size() == 4
+    assert list(buffer.recent_episode_returns) == [2.0, 0.0, 4.0]
+
+
+class Interrupted(Exception):
+    pass
+
+
+def test_interrupted_process_evaluation_does_not_feed_a_later_one():
+    from stable_baselines3 import DDPG
+
+    actor = DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[64, 64]), seed=0).policy.make_actor()
+    n_params = sum(p.numel() for p in actor.parameters())
+    generator = th.Generator().manual_seed(0)
+    population_a, population_b = (0.3 * th.randn(4, n_params, generator=generator) for _ in range(2))
+    long_seeds, seeds_b = np.arange(4 * 60).reshape(4, 60), np.arange(1000, 1008).reshape(4, 2)
+    env_fn = lambda: gym.make("Pendulum-v1")  # noqa: E731
+    evaluator = ProcessEvaluator(env_fn, actor, n_workers=2)
+
+    def interrupt(signum, frame):
+        raise Interrupted
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        evaluator.evaluate(population_a, seeds_b)  # the workers are up
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        with pytest.raises(Interrupted):
+            evaluator.evaluate(population_a, long_seeds)  # 48,000 steps: interrupted mid-way
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        rollout = evaluator.evaluate(population_b, seeds_b)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        evaluator.close()
+    expected = InProcessEvaluator(env_fn, actor).evaluate(population_b, seeds_b, collect_transitions=False)
+    np.testing.assert_allclose(rollout.fitness, expected.fitness, rtol=1e-6)
+
+
+class CounterEnv(gym.Env):
+    """Observation = steps since reset: a valid transition has next_obs = obs + 1."""
+
+    observation_space = gym.spaces.Box(0.0, 1e6, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    resets = 0
+    fail_at_reset: int | None = None
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        type(self).resets += 1
+        if type(self).resets == type(self).fail_at_reset:
+            raise RuntimeError("injected failure")
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full(1, self.t, np.float32), 0.0, False, self.t >= 50, {}
+
+
+def test_failed_generation_neither_loses_the_chain_of_transitions_nor_stores_a_wrong_one(tmp_path):
+    class PopulationCounter(CounterEnv):
+        resets, fail_at_reset = 0, 9  # a reset of the second generation raises, once
+
+    model = XDDPG("MlpPolicy", CounterEnv(), population_env=PopulationCounter, **tiny_kwargs(XDDPG, generation_freq=60))
+    with pytest.raises(Exception, match="injected failure"):
+        model.learn(2_000)
+    assert model.generation == 1
+    model.learn(1_000, reset_num_timesteps=False)
+    assert model.generation >= 2
+    buffer = model.replay_buffer
+    n = buffer.size()
+    steps = buffer.next_observations[:n, 0, 0] - buffer.observations[:n, 0, 0]
+    assert (steps == 1).all(), f"transitions spanning {set(steps.tolist()) - {1.0}} env steps"
+    save_load_train(model, tmp_path)
+
+
+def test_load_checks_what_the_constructor_checks(tmp_path):
+    from sb3_xddpg import GA
+
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    model.save(tmp_path / "model")
+    with pytest.raises(ValueError, match="async_generations=True needs an evaluator with workers"):
+        XDDPG.load(tmp_path / "model", custom_objects=dict(async_generations=True, evaluator="in_process"))
+    with pytest.raises(ValueError, match="mutation_sigma"):
+        XDDPG.load(tmp_path / "model", custom_objects=dict(mutation_sigma=float("inf")))
+    # A population of another size in the file: named at load, not an IndexError in learn.
+    with pytest.raises(ValueError, match="saved population has shape"):
+        XDDPG.load(tmp_path / "model", custom_objects=dict(population_size=6))
+    ga = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    ga.save(tmp_path / "ga")
+    with pytest.raises(ValueError, match="population_size"):
+        GA.load(tmp_path / "ga", custom_objects=dict(population_size="4"))
+
+
+@pytest.mark.parametrize("population_env", ["MountainCarContinuous-v0", lambda: gym.make("LunarLanderContinuous-v3")])
+def test_population_env_with_other_spaces_is_refused_at_construction(population_env):
+    with pytest.raises(ValueError, match=r"(?s)observation space .* but the model's observation space"):
+        XDDPG("MlpPolicy", "Pendulum-v1", population_env=population_env, **tiny_kwargs(XDDPG))
+
+
+def test_replay_buffer_with_other_memory_settings_is_refused(tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    model.learn(500)
+    model.save_replay_buffer(tmp_path / "buffer")
+    plain = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, genetic_fraction=0.0, episodic_fraction=0.0))
+    own = plain.replay_buffer
+    with pytest.raises(ValueError, match="memory settings"):
+        plain.load_replay_buffer(tmp_path / "buffer")
+    assert plain.replay_buffer is own and plain.replay_buffer.genetic_fraction == 0.0  # kept, not replaced
+    twin = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    twin.load_replay_buffer(tmp_path / "buffer")
+    assert twin.replay_buffer.memory_sizes() == model.replay_buffer.memory_sizes()
+
+
+class Hang(gym.Wrapper):
+    """Pendulum whose episodes reset with seed 7 hang at their third step."""
+
+    def reset(self, *, seed=None, options=None):
+        self.hang, self.t = seed == 7, 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        self.t += 1
+        if self.hang and self.t == 3:
+            import time
+
+            time.sleep(3_600)
+        return self.env.step(action)
+
+
+def test_hung_worker_times_out_named_and_is_replaced():
+    from stable_baselines3 import DDPG
+
+    from sb3_xddpg.common.parallel import EvaluationWorkerError
+
+    actor = DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[16]), seed=0).policy.make_actor()
+    population = 0.1 * th.randn(4, sum(p.numel() for p in actor.parameters()), generator=th.Generator().manual_seed(0))
+    env_fn = lambda: Hang(gym.make("Pendulum-v1"))  # noqa: E731
+    evaluator = ProcessEvaluator(env_fn, actor, n_workers=2, timeout=5.0)
+    try:
+        with pytest.raises(EvaluationWorkerError, match=r"worker 1 \(pid \d+\) timed out while evaluating individuals 2-3"):
+            evaluator.evaluate(population, np.array([[1], [2], [7], [8]]))
+        good = np.array([[1], [2], [3], [4]])
+        rollout = evaluator.evaluate(population, good)  # a new pool
+    finally:
+        evaluator.close()
+    expected = InProcessEvaluator(env_fn, actor).evaluate(population, good, collect_transitions=False)
+    np.testing.assert_allclose(rollout.fitness, expected.fitness, rtol=1e-6)

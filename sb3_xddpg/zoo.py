@@ -36,9 +36,10 @@ if TYPE_CHECKING:
 
 SelfZooGA = TypeVar("SelfZooGA", bound="ZooGA")
 
-# The YAML files of zoo_configs/ sit at the repository root, next to the package (an editable install, which is
-# what the README uses, keeps them there).
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "zoo_configs"
+# The YAML files of zoo_configs/: inside the installed package (a wheel ships the repository's zoo_configs/ as
+# sb3_xddpg/zoo_configs/), else at the root of the checkout (an editable install).
+_PACKAGE = Path(__file__).resolve().parent
+CONFIG_DIR = _PACKAGE / "zoo_configs" if (_PACKAGE / "zoo_configs").is_dir() else _PACKAGE.parent / "zoo_configs"
 
 
 class EnvStepCallback(BaseCallback):

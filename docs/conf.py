@@ -1,0 +1,19 @@
+"""Sphinx configuration of the sb3-xddpg documentation (``sphinx-build -W docs docs/_build``)."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(".."))
+from sb3_xddpg.version import __version__
+
+project = "sb3-xddpg"
+author = "sb3-xddpg developers"
+release = version = __version__
+extensions = ["sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode", "myst_parser"]
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build", "study_data", "study_300k"]
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {"show-inheritance": True}
+html_theme = "alabaster"
+myst_heading_anchors = 3

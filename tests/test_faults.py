@@ -268,3 +268,19 @@ def test_hung_worker_times_out_named_and_is_replaced():
         evaluator.close()
     expected = InProcessEvaluator(env_fn, actor).evaluate(population, good, collect_transitions=False)
     np.testing.assert_allclose(rollout.fitness, expected.fitness, rtol=1e-6)
+
+
+def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_path):
+    from stable_baselines3 import DDPG
+
+    from sb3_xddpg import GA
+
+    XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)).save(tmp_path / "xddpg")
+    GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA)).save(tmp_path / "ga")
+    DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[16])).save(tmp_path / "ddpg")
+    with pytest.raises(ValueError, match="saved by XDDPG, not GA: load it with XDDPG.load"):
+        GA.load(tmp_path / "xddpg")
+    with pytest.raises(ValueError, match="saved by GA, not XDDPG"):
+        XDDPG.load(tmp_path / "ga")
+    with pytest.raises(ValueError, match="saved by another SB3 algorithm"):
+        GA.load(tmp_path / "ddpg")

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.checks import check_float, check_int
@@ -311,7 +312,14 @@ class EvolutionMixin:
 
         :raises ValueError: if the saved population, fitness or champion has the wrong shape
         """
-        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[misc]
+        try:
+            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[misc]
+        except (KeyError, AttributeError) as error:
+            # SB3 fails deep inside when the file is another algorithm's: say which one saved it.
+            saved = saved_algorithm(path)
+            if saved == cls.__name__:
+                raise
+            raise ValueError(f"{path} was saved by {saved}, not {cls.__name__}: load it with {saved}.load") from error
         n_params = len(model._block_ids)
         expected = {
             "population": (model.population_size, n_params),
@@ -640,3 +648,19 @@ def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
     :return: The ``max_episode_steps`` that keeps ``n_episodes`` episodes within ``max_steps`` (None: no limit)
     """
     return None if max_steps is None else max(1, max_steps // n_episodes)
+
+
+def saved_algorithm(path: Any) -> str:
+    """
+    :param path: A model zip saved by SB3's ``save``
+    :return: What saved it, told from its parameters (SB3 zips do not name the algorithm): ``"XDDPG"``,
+        ``"AEDDPG"``, ``"GA"``, or the policy class of another SB3 algorithm
+    """
+    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    data = data or {}
+    if "population_size" in data:
+        return "XDDPG" if "episodic_buffer_size" in data else "GA"
+    if "episodic_buffer_size" in data:
+        return "AEDDPG"
+    policy = data.get("policy_class")
+    return f"another SB3 algorithm (policy {getattr(policy, '__name__', policy)})"

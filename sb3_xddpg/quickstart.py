@@ -24,6 +24,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
 
     model = XDDPG("MlpPolicy", args.env, seed=args.seed, verbose=0)
+    if args.timesteps <= model.generation_freq:
+        parser.error(
+            f"--timesteps must be above generation_freq={model.generation_freq} explorer steps, so that a generation "
+            f"runs and there is a champion to evaluate; got {args.timesteps}"
+        )
     env = Monitor(gym.make(args.env))
     # The untrained actor's return, so that what the training changed is visible.
     initial_mean, initial_std = evaluate_policy(model, env, n_eval_episodes=20)

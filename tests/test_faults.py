@@ -278,7 +278,7 @@ def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_p
     XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)).save(tmp_path / "xddpg")
     GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA)).save(tmp_path / "ga")
     DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[16])).save(tmp_path / "ddpg")
-    with pytest.raises(ValueError, match="saved by XDDPG, not GA: load it with XDDPG.load"):
+    with pytest.raises(ValueError, match=r"saved by XDDPG, not GA: load it with XDDPG\.load"):
         GA.load(tmp_path / "xddpg")
     with pytest.raises(ValueError, match="saved by GA, not XDDPG"):
         XDDPG.load(tmp_path / "ga")

@@ -123,9 +123,10 @@ def report(figure: str | None) -> None:
         agent = np.mean([f["distributions"]["agent"]["mean"] for f in mine])
         champions = [f["distributions"]["champion"]["mean"] for f in mine if "champion" in f["distributions"]]
         champion = f"{np.mean(champions):.1f}" if champions else ""
-        updates = np.mean([f.get("gradient_steps", 0) for f in mine])
+        recorded = [f["gradient_steps"] for f in mine if "gradient_steps" in f]  # runs before it was recorded: blank
+        updates = f"{np.mean(recorded):,.0f}" if recorded else ""
         wall = np.mean([f["train_wall_s"] for f in mine])
-        print(f"| {variant} | {len(mine)} | {agent:.1f} | {champion} | {updates:,.0f} | {wall:,.0f} |")
+        print(f"| {variant} | {len(mine)} | {agent:.1f} | {champion} | {updates} | {wall:,.0f} |")
     print(f"\nrl-baselines3-zoo's published DDPG on LunarLanderContinuous: {ZOO_PUBLISHED}")
     if figure:
         draw(rows, figure)

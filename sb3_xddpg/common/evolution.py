@@ -214,19 +214,7 @@ class EvolutionMixin:
         n_eval_workers: int | None,
         eval_timeout: float | None,
     ) -> None:
-        """Validate and store the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
-        check_evolution_args(
-            population_size,
-            n_eval_episodes,
-            elite_fraction,
-            tournament_size,
-            crossover_prob,
-            mutation_sigma,
-            mutation_rate,
-            n_champion_candidates,
-            champion_eval_episodes,
-        )
-        check_evaluator_args(evaluator, n_eval_workers, eval_timeout)
+        """Store and validate the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
         self.population_size = population_size
         self.n_eval_episodes = n_eval_episodes
         self.elite_fraction = elite_fraction
@@ -241,14 +229,15 @@ class EvolutionMixin:
         self.n_eval_workers = n_eval_workers
         self.eval_timeout = eval_timeout
         self.ga_rng = None
+        self._check_evolution_settings()
 
-    @property
-    def n_elites(self) -> int:
-        return round(self.elite_fraction * self.population_size)
+    def _check_evolution_settings(self) -> None:
+        """
+        Validate the genetic hyperparameters as the model holds them: at construction, and again when ``load``
+        has restored them (its ``custom_objects`` and a saved file's data bypass the constructor).
 
-    def _setup_population(self) -> None:
-        """Create the population state; ``load`` overwrites the tensors afterwards with the saved ones."""
-        # Again here, for load(): its custom_objects and a saved file's data bypass the constructor.
+        :raises ValueError: naming the offending parameter and the allowed range
+        """
         check_evolution_args(
             self.population_size,
             self.n_eval_episodes,
@@ -261,6 +250,14 @@ class EvolutionMixin:
             self.champion_eval_episodes,
         )
         check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
+
+    @property
+    def n_elites(self) -> int:
+        return round(self.elite_fraction * self.population_size)
+
+    def _setup_population(self) -> None:
+        """Create the population state; ``load`` overwrites the tensors afterwards with the saved ones."""
+        self._check_evolution_settings()  # again, for load()
         if self.population_env is not None:
             self._check_population_env()
         template = self._new_actor()

@@ -135,7 +135,9 @@ def test_interrupted_process_evaluation_does_not_feed_a_later_one():
     n_params = sum(p.numel() for p in actor.parameters())
     generator = th.Generator().manual_seed(0)
     population_a, population_b = (0.3 * th.randn(4, n_params, generator=generator) for _ in range(2))
-    long_seeds, seeds_b = np.arange(4 * 60).reshape(4, 60), np.arange(1000, 1008).reshape(4, 2)
+    # 480,000 steps in waves of at most 128 envs per worker: seconds even on a quiet machine, so the 0.3 s alarm
+    # always lands inside it (60 episodes per individual finished in under 0.3 s once the machine was idle).
+    long_seeds, seeds_b = np.arange(4 * 600).reshape(4, 600), np.arange(10_000, 10_008).reshape(4, 2)
     env_fn = lambda: gym.make("Pendulum-v1")  # noqa: E731
     evaluator = ProcessEvaluator(env_fn, actor, n_workers=2)
 
@@ -147,7 +149,7 @@ def test_interrupted_process_evaluation_does_not_feed_a_later_one():
         evaluator.evaluate(population_a, seeds_b)  # the workers are up
         signal.setitimer(signal.ITIMER_REAL, 0.3)
         with pytest.raises(Interrupted):
-            evaluator.evaluate(population_a, long_seeds)  # 48,000 steps: interrupted mid-way
+            evaluator.evaluate(population_a, long_seeds)  # interrupted mid-way
         signal.setitimer(signal.ITIMER_REAL, 0)
         rollout = evaluator.evaluate(population_b, seeds_b)
     finally:

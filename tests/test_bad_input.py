@@ -1,4 +1,3 @@
-import gymnasium as gym
 import pytest
 from conftest import tiny_kwargs
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -88,26 +87,10 @@ def test_non_box_action_space(model_class):
         model_class("MlpPolicy", "CartPole-v1")
 
 
-def test_unrebuildable_env_needs_population_env():
-    class Unregistered(gym.Env):
-        observation_space = gym.spaces.Box(-1, 1, (2,))
-        action_space = gym.spaces.Box(-1, 1, (1,))
-
-        def reset(self, seed=None, options=None):
-            super().reset(seed=seed)
-            return self.observation_space.sample(), {}
-
-        def step(self, action):
-            return self.observation_space.sample(), 0.0, False, True, {}
-
-    model = GA("MlpPolicy", Unregistered(), **tiny_kwargs(GA))
-    with pytest.raises(ValueError, match="population_env"):
-        model.learn(100)
-    with pytest.raises(ValueError, match="population_env"):
-        GA("MlpPolicy", "Pendulum-v1", population_env=42, **tiny_kwargs(GA)).learn(100)
-    model = GA("MlpPolicy", Unregistered(), population_env=Unregistered, **tiny_kwargs(GA, champion_eval_episodes=0))
-    model.learn(10)
-    assert model.generation == 2  # one-step episodes: 4 steps per generation, a third would pass 10
+def test_population_env_must_be_an_id_or_a_function():
+    # Envs without a spec are copied (tests/test_drop_in.py); a population_env of another kind is refused at once.
+    with pytest.raises(ValueError, match="population_env must be an env id, a callable"):
+        GA("MlpPolicy", "Pendulum-v1", population_env=42, **tiny_kwargs(GA))
 
 
 def test_bad_noise_and_callback_settings():

@@ -6,6 +6,7 @@ from stable_baselines3 import DDPG
 from torch import nn
 
 from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, rollout_population, transition_layout
+from sb3_xddpg.common import population as population_module
 from sb3_xddpg.common.population import StackedActor, actor_to_vector, initial_population, vector_to_actor
 
 
@@ -77,12 +78,15 @@ def test_batched_rollouts_equal_the_predict_loop():
     np.testing.assert_allclose(again.returns, rollout.returns, rtol=1e-6)
 
 
-def test_fallback_path_for_unstackable_architectures(caplog):
+def test_fallback_path_for_unstackable_architectures(caplog, monkeypatch):
+    monkeypatch.setattr(population_module, "_ANNOUNCED", set())  # no architecture announced yet in this process
     actor = make_actor(net_arch=(8,))
     actor.mu = nn.Sequential(nn.Linear(3, 8), nn.LayerNorm(8), nn.ReLU(), nn.Linear(8, 1), nn.Tanh())
     with caplog.at_level("WARNING"):
         stacked = StackedActor(actor)
-    assert not stacked.stackable and "cannot be stacked" in caplog.text
+        StackedActor(actor)
+    assert not stacked.stackable and caplog.text.count("cannot be stacked") == 1  # said once
+    assert "LayerNorm" in caplog.text  # naming what cannot be stacked
     population = initial_population(actor, 2)
     seeds = np.array([[3], [4]])
     rollout = rollout_population([gym.make("Pendulum-v1") for _ in range(2)], stacked, population, seeds)

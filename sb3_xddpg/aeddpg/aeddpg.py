@@ -3,17 +3,18 @@ from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DDPG
+from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg.common.buffers import SplitReplayBuffer, check_memory_settings, memory_settings
-from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, check_memory_settings, memory_settings
+from sb3_xddpg.common.checks import check_box_action_space, check_float, check_int
 from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
-from sb3_xddpg.ga.ga import check_box_action_space
 
 SelfAEDDPG = TypeVar("SelfAEDDPG", bound="AEDDPG")
 
@@ -62,7 +63,8 @@ class AEDDPG(DDPG):
     :param episodic_fraction: Fraction of each batch from the episodic memory (rho), in [0, 1]
     :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
         episodic memory, in [0, 1]
-    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
+    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
+        :class:`~sb3_xddpg.common.buffers.DictSplitReplayBuffer` for a Dict observation space)
     :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (the memory settings above are
         constructor arguments and may not be given here)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
@@ -129,7 +131,7 @@ class AEDDPG(DDPG):
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             action_noise=action_noise,
-            replay_buffer_class=replay_buffer_class or SplitReplayBuffer,
+            replay_buffer_class=replay_buffer_class,  # None: chosen in _setup_model, once the spaces are known
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
             n_steps=n_steps,
@@ -166,6 +168,12 @@ class AEDDPG(DDPG):
     ) -> None:
         check_memory_settings(0, 0.0, episodic_buffer_size, episodic_fraction)
         check_float("episodic_return_quantile", episodic_return_quantile, 0.0, 1.0)
+        if replay_buffer_class is not None and issubclass(replay_buffer_class, HerReplayBuffer):
+            raise ValueError(
+                "replay_buffer_class=HerReplayBuffer is not supported: the replay of AE-DDPG and X-DDPG is a "
+                "SplitReplayBuffer (explorer, episodic and genetic memories), and none of its memories relabels goals. "
+                "For goal-conditioned tasks use SB3's DDPG or TD3 with HerReplayBuffer"
+            )
         if replay_buffer_class is not None and not issubclass(replay_buffer_class, SplitReplayBuffer):
             raise ValueError(
                 f"replay_buffer_class must be SplitReplayBuffer or a subclass, got {replay_buffer_class.__name__}"
@@ -189,6 +197,9 @@ class AEDDPG(DDPG):
         )
 
     def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            dict_space = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = DictSplitReplayBuffer if dict_space else SplitReplayBuffer
         self.replay_buffer_kwargs.update(self._memory_kwargs())
         super()._setup_model()
 
@@ -201,8 +212,8 @@ class AEDDPG(DDPG):
                 return noise
             noise = noise.base_noise.base_noise  # the env changed: rebuild from the base noise
         if noise is None:
-            action_dim = int(np.prod(self.action_space.shape))
-            noise = RandomWalkActionNoise(np.zeros(action_dim), 0.02 * np.ones(action_dim), bound=0.3)
+            shape = self.action_space.shape  # the noise is added to actions in the space's shape
+            noise = RandomWalkActionNoise(np.zeros(shape), np.full(shape, 0.02), bound=0.3)
         scales = self.explorer_noise_scales
         if scales is None or len(scales) != n_explorers:
             scales = default_explorer_noise_scales(n_explorers)

@@ -7,13 +7,13 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import Transitions
+from sb3_xddpg.common.observations import map_observations, observation_arrays, stack_observations
 
 MEMORY_NAMES = ("explorer", "episodic", "genetic")
 
@@ -32,8 +32,13 @@ def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
     if n == 0:
         return
     rows = (buffer.pos + np.arange(n)) % buffer.buffer_size
-    buffer.observations[rows, 0] = transitions.observations[start:]
-    buffer.next_observations[rows, 0] = transitions.next_observations[start:]
+
+    def write(target: np.ndarray, values: np.ndarray) -> np.ndarray:
+        target[rows, 0] = values[start:]
+        return target
+
+    map_observations(write, buffer.observations, transitions.observations)
+    map_observations(write, buffer.next_observations, transitions.next_observations)
     buffer.actions[rows, 0] = transitions.actions[start:].reshape(n, buffer.action_dim)
     buffer.rewards[rows, 0] = transitions.rewards[start:]
     buffer.dones[rows, 0] = transitions.dones[start:]
@@ -44,12 +49,35 @@ def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
     buffer.pos = end % buffer.buffer_size
 
 
-def finite_rows(n: int, *arrays: np.ndarray) -> np.ndarray:
-    """:return: For each of the ``n`` rows (first axis) of ``arrays``, whether all its values are finite"""
+def finite_rows(n: int, *arrays: Any) -> np.ndarray:
+    """
+    :param n: Number of rows
+    :param arrays: Arrays whose first axis has ``n`` rows, or dicts of them (observations of a Dict space)
+    :return: For each row, whether all its values are finite
+    """
     finite = np.ones(n, dtype=bool)
     for array in arrays:
-        finite &= np.isfinite(np.asarray(array, dtype=np.float64).reshape(n, -1)).all(axis=1)
+        for part in observation_arrays(array):
+            finite &= np.isfinite(np.asarray(part, dtype=np.float64).reshape(n, -1)).all(axis=1)
     return finite
+
+
+def _row(observations: Any, i: int) -> Any:
+    """:return: A copy of row ``i`` of a batch of observations (a dict of them for Dict spaces)"""
+    return map_observations(lambda array: np.array(array[i]), observations)
+
+
+def _concatenate_samples(parts: list[Any]) -> Any:
+    """:return: Batches of one kind (ReplayBufferSamples or DictReplayBufferSamples) joined, in order"""
+
+    def join(values: tuple) -> Any:
+        if values[0] is None:
+            return None
+        if isinstance(values[0], dict):
+            return {key: th.cat([value[key] for value in values]) for key in values[0]}
+        return th.cat(values)
+
+    return type(parts[0])(*(join(values) for values in zip(*parts, strict=True)))
 
 
 def _largest_remainder(total: int, weights: np.ndarray) -> np.ndarray:
@@ -96,6 +124,9 @@ class SplitReplayBuffer(ReplayBuffer):
     :param episodic_window: Number of recent explorer episodes the quantile is computed over (>= 1)
     """
 
+    #: The buffer class of the episodic and genetic memories (each stores one env's rows).
+    memory_class: type[ReplayBuffer] = ReplayBuffer
+
     def __init__(
         self,
         buffer_size: int,
@@ -120,6 +151,11 @@ class SplitReplayBuffer(ReplayBuffer):
         check_int("episodic_window", episodic_window, low=1)
         if optimize_memory_usage:
             raise ValueError("SplitReplayBuffer does not support optimize_memory_usage=True")
+        if isinstance(observation_space, spaces.Dict) != issubclass(self.memory_class, DictReplayBuffer):
+            raise ValueError(
+                f"{type(self).__name__} does not store {type(observation_space).__name__} observations: use "
+                f"{'DictSplitReplayBuffer' if isinstance(observation_space, spaces.Dict) else 'SplitReplayBuffer'}"
+            )
         self.genetic: ReplayBuffer | None = None
         self.episodic: ReplayBuffer | None = None
         super().__init__(
@@ -135,7 +171,7 @@ class SplitReplayBuffer(ReplayBuffer):
         def memory(size: int) -> ReplayBuffer | None:
             if size == 0:
                 return None
-            return ReplayBuffer(
+            return self.memory_class(
                 size,
                 observation_space,
                 action_space,
@@ -203,8 +239,8 @@ class SplitReplayBuffer(ReplayBuffer):
             if finite[i]:
                 timeout = float(infos[i].get("TimeLimit.truncated", False))
                 step = (
-                    np.array(obs[i]),
-                    np.array(next_obs[i]),
+                    _row(obs, i),
+                    _row(next_obs, i),
                     np.array(action[i]),
                     float(reward[i]),
                     float(done[i]),
@@ -247,10 +283,12 @@ class SplitReplayBuffer(ReplayBuffer):
         keep = len(history) == 0 or episode_return >= np.quantile(np.asarray(history), self.episodic_return_quantile)
         history.append(episode_return)
         if keep:
-            columns = list(zip(*steps, strict=True))
+            obs, next_obs, *columns = zip(*steps, strict=True)
             extend_buffer(
                 self.episodic,
                 Transitions(
+                    stack_observations(list(obs)),
+                    stack_observations(list(next_obs)),
                     *(np.asarray(column, dtype=np.float32) for column in columns),
                     individuals=np.zeros(len(steps), dtype=np.int64),
                 ),
@@ -309,7 +347,7 @@ class SplitReplayBuffer(ReplayBuffer):
             raise ValueError("Cannot sample from an empty SplitReplayBuffer")
         return dict(zip(MEMORY_NAMES, _largest_remainder(batch_size, weights).tolist(), strict=True))
 
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ReplayBufferSamples:
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
         """
         Sample a batch made of the memories in the configured proportions (see the class docstring).
 
@@ -325,15 +363,17 @@ class SplitReplayBuffer(ReplayBuffer):
                 continue
             inner = memories[name]
             parts.append(super().sample(count, env=env) if inner is None else inner.sample(count, env=env))
-        if len(parts) == 1:
-            return parts[0]
-        return ReplayBufferSamples(
-            observations=th.cat([p.observations for p in parts]),
-            actions=th.cat([p.actions for p in parts]),
-            next_observations=th.cat([p.next_observations for p in parts]),
-            dones=th.cat([p.dones for p in parts]),
-            rewards=th.cat([p.rewards for p in parts]),
-        )
+        return parts[0] if len(parts) == 1 else _concatenate_samples(parts)
+
+
+class DictSplitReplayBuffer(SplitReplayBuffer, DictReplayBuffer):
+    """
+    :class:`SplitReplayBuffer` for Dict observation spaces (SB3's ``MultiInputPolicy``): every memory is a
+    :class:`~stable_baselines3.common.buffers.DictReplayBuffer`. AE-DDPG and X-DDPG use it for Dict spaces.
+    Takes the parameters of :class:`SplitReplayBuffer`.
+    """
+
+    memory_class = DictReplayBuffer
 
 
 def memory_settings(

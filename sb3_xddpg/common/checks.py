@@ -7,6 +7,35 @@ alone lets NaN through), an integer must be an ``int`` (not a float, a string or
 import numbers
 from typing import Any
 
+from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
+from stable_baselines3.common.type_aliases import GymEnv
+
+
+class UnsupportedSpaceError(ValueError, AssertionError):
+    """
+    An env whose space the algorithm does not support. A ``ValueError``, as every bad input to this package, and an
+    ``AssertionError``, what SB3's algorithms raise for an unsupported space, so that code written for either
+    catches it.
+    """
+
+
+def check_box_action_space(env: GymEnv | str | None, verbose: int) -> GymEnv | str | None:
+    """
+    :param env: The algorithm's ``env`` argument (None: nothing to check)
+    :param verbose: Verbosity of ``maybe_make_env``
+    :return: ``env``, made if it was an id, after checking that its action space is a Box
+    :raises UnsupportedSpaceError: if it is not
+    """
+    if env is None:
+        return None
+    env = maybe_make_env(env, verbose)
+    if not isinstance(env.action_space, spaces.Box):
+        raise UnsupportedSpaceError(
+            f"The action space must be a gymnasium.spaces.Box (continuous actions), got {env.action_space}"
+        )
+    return env
+
 
 def _interval(low: float | None, high: float | None, high_open: bool) -> str:
     if low is not None and high is not None:

@@ -9,7 +9,6 @@ which X-DDPG stores in the genetic memory of its replay buffer.
 import dataclasses
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,13 +16,20 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.observations import (
+    Observations,
+    concatenate_observations,
+    empty_observations,
+    index_observations,
+    map_observations,
+    stack_observations,
+)
 from sb3_xddpg.common.population import StackedActor
-
-EnvFactory = Callable[[], gym.Env]
+from sb3_xddpg.common.population_env import EnvFactory
 
 
 @dataclass
@@ -32,14 +38,14 @@ class ObservationNormalizer:
     A frozen copy of a :class:`~stable_baselines3.common.vec_env.VecNormalize`'s observation statistics, so
     that the population sees observations normalized exactly as the learner does (picklable, for workers).
 
-    :param mean: Running mean of the observations
-    :param var: Running variance of the observations
+    :param mean: Running mean of the observations (for a Dict space: of each normalized key)
+    :param var: Running variance of the observations (same)
     :param clip_obs: Clipping bound after normalization
     :param epsilon: Added to the variance before the square root
     """
 
-    mean: np.ndarray
-    var: np.ndarray
+    mean: np.ndarray | dict[str, np.ndarray]
+    var: np.ndarray | dict[str, np.ndarray]
     clip_obs: float
     epsilon: float
 
@@ -53,26 +59,40 @@ class ObservationNormalizer:
         if venv is None or not venv.norm_obs:
             return None
         if isinstance(venv.obs_rms, dict):
-            raise ValueError("Dict observation spaces are not supported by the population evaluation")
+            mean = {key: rms.mean.copy() for key, rms in venv.obs_rms.items()}
+            var = {key: rms.var.copy() for key, rms in venv.obs_rms.items()}
+            return cls(mean, var, float(venv.clip_obs), float(venv.epsilon))
         return cls(venv.obs_rms.mean.copy(), venv.obs_rms.var.copy(), float(venv.clip_obs), float(venv.epsilon))
 
-    def __call__(self, observations: np.ndarray) -> np.ndarray:
-        normalized = (observations - self.mean) / np.sqrt(self.var + self.epsilon)
+    def _normalize(self, observations: np.ndarray, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        normalized = (observations - mean) / np.sqrt(var + self.epsilon)
         return np.clip(normalized, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def __call__(self, observations: Observations) -> Observations:
+        if isinstance(self.mean, dict):
+            assert isinstance(observations, dict) and isinstance(self.var, dict)
+            # VecNormalize normalizes its norm_obs_keys (the keys it has statistics of) and leaves the others.
+            return {
+                key: self._normalize(value, self.mean[key], self.var[key]) if key in self.mean else value
+                for key, value in observations.items()
+            }
+        assert isinstance(observations, np.ndarray) and isinstance(self.var, np.ndarray)
+        return self._normalize(observations, self.mean, self.var)
 
 
 @dataclass
 class Transitions:
     """
-    Transitions of many episodes as flat float32 arrays (one row per environment step).
+    Transitions of many episodes as flat arrays (one row per environment step).
 
     ``actions`` are the actor's outputs in [-1, 1] (what SB3 stores in a replay buffer), observations are the
-    unnormalized ones, ``dones`` is termination or truncation and ``timeouts`` is truncation without
-    termination (SB3's ``TimeLimit.truncated``). ``individuals`` says which individual produced each row.
+    unnormalized ones, in their space's type (a dict of arrays for a Dict space), ``dones`` is termination or
+    truncation and ``timeouts`` is truncation without termination (SB3's ``TimeLimit.truncated``).
+    ``individuals`` says which individual produced each row.
     """
 
-    observations: np.ndarray
-    next_observations: np.ndarray
+    observations: Observations
+    next_observations: Observations
     actions: np.ndarray
     rewards: np.ndarray
     dones: np.ndarray
@@ -84,11 +104,11 @@ class Transitions:
 
     def take(self, rows: np.ndarray) -> "Transitions":
         """:return: The transitions at ``rows`` (integer indices), in that order"""
-        return Transitions(*(getattr(self, f.name)[rows] for f in dataclasses.fields(self)))
+        return Transitions(*(index_observations(getattr(self, f.name), rows) for f in dataclasses.fields(self)))
 
     @classmethod
     def concatenate(cls, parts: "list[Transitions]") -> "Transitions":
-        return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls)))
+        return cls(*(concatenate_observations([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls)))
 
 
 class IndividualEvaluationError(RuntimeError):
@@ -147,8 +167,9 @@ class _StepRecord:
     not running stay zero; ``running[t, k]`` says which rows are real.
     """
 
-    def __init__(self, n_envs: int, obs_shape: tuple[int, ...], action_dim: int, capacity: int = 256) -> None:
-        self.observations = np.zeros((capacity + 1, n_envs, *obs_shape), dtype=np.float32)  # row t + 1: after step t
+    def __init__(self, n_envs: int, observation_space: spaces.Space, action_dim: int, capacity: int = 256) -> None:
+        # Row t + 1: after step t; in the space's type (uint8 images stay uint8), a dict of arrays for a Dict space.
+        self.observations = empty_observations(observation_space, (capacity + 1, n_envs))
         self.actions = np.zeros((capacity, n_envs, action_dim), dtype=np.float32)
         self.rewards = np.zeros((capacity, n_envs), dtype=np.float32)
         self.terminated = np.zeros((capacity, n_envs), dtype=bool)
@@ -160,10 +181,24 @@ class _StepRecord:
         capacity = len(self.rewards)
         if n_steps <= capacity:
             return
-        for name, old in list(vars(self).items()):
+
+        def grow(old: np.ndarray) -> np.ndarray:
             new = np.zeros((len(old) + capacity, *old.shape[1:]), dtype=old.dtype)
             new[: len(old)] = old
-            setattr(self, name, new)
+            return new
+
+        for name, old in list(vars(self).items()):
+            setattr(self, name, map_observations(grow, old))
+
+
+def _write_rows(row: int) -> Any:
+    """:return: A function writing a batch of observations into row ``row`` of a record's array (for map_observations)"""
+
+    def write(target: np.ndarray, value: np.ndarray) -> np.ndarray:
+        target[row] = value
+        return target
+
+    return write
 
 
 def rollout_population(
@@ -203,7 +238,8 @@ def rollout_population(
     last_step = max_episode_steps - 1 if max_episode_steps is not None else -1
     action_space = envs[0].action_space
     assert isinstance(action_space, spaces.Box)
-    low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
+    # Actions are flat, as the actor outputs them and SB3's buffers store them; the env gets them in its shape.
+    low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)
 
     flat_seeds = seeds.reshape(-1)
     first = []
@@ -212,9 +248,8 @@ def rollout_population(
             first.append(envs[k].reset(seed=int(seed))[0])
         except Exception as error:
             raise IndividualEvaluationError(k // n_episodes, int(seed), error) from error
-    first_observations = np.asarray(first, dtype=np.float32)
-    record = _StepRecord(n_envs, first_observations.shape[1:], low.shape[0])
-    record.observations[0] = first_observations
+    record = _StepRecord(n_envs, envs[0].observation_space, low.shape[0])
+    map_observations(_write_rows(0), record.observations, stack_observations(first))
 
     # The forward pass covers only the individuals with an episode still running, so the tail of a generation
     # (a few long episodes) does not pay for the whole population; the stack shrinks when one is done.
@@ -227,18 +262,21 @@ def rollout_population(
     while running:
         record.ensure(step + 1)
         record.running[step, running] = True
-        inputs = record.observations[step]
+        inputs = index_observations(record.observations, step)
         if normalizer is not None:
             inputs = normalizer(inputs)
-        inputs = inputs.reshape(population_size, n_episodes, *inputs.shape[1:])
+        inputs = map_observations(lambda array: array.reshape(population_size, n_episodes, *array.shape[1:]), inputs)
         actions = record.actions[step]
         if len(alive) == population_size:
             actions[:] = actor.forward(stacked, inputs).reshape(n_envs, -1)
         else:
-            actions.reshape(population_size, n_episodes, -1)[alive] = actor.forward(stacked, inputs[alive])
-        # SB3's unscale_action, to the bit (even on [-1, 1], where it rounds): the same actions as predict().
-        env_actions = low + 0.5 * (actions + 1.0) * (high - low)
-        next_observations, rewards = record.observations[step + 1], record.rewards[step]
+            alive_inputs = index_observations(inputs, alive)
+            actions.reshape(population_size, n_episodes, -1)[alive] = actor.forward(stacked, alive_inputs)
+        # SB3's unscale_action, to the bit (even on [-1, 1], where it rounds, and in the space's float type): the
+        # same actions as predict().
+        env_actions = (low + 0.5 * (actions + 1.0) * (high - low)).reshape(n_envs, *action_space.shape)
+        next_observations = index_observations(record.observations, step + 1)
+        rewards = record.rewards[step]
         terminated, truncated = record.terminated[step], record.truncated[step]
         still_running = []
         shrink = False  # whether an individual played its last episode this step
@@ -247,7 +285,11 @@ def rollout_population(
                 obs, reward, term, trunc, _ = envs[k].step(env_actions[k])
             except Exception as error:
                 raise IndividualEvaluationError(k // n_episodes, int(flat_seeds[k]), error) from error
-            next_observations[k] = obs
+            if isinstance(obs, dict):
+                for key, value in obs.items():
+                    next_observations[key][k] = value
+            else:
+                next_observations[k] = obs
             rewards[k] = reward
             if step == last_step and not (term or trunc):
                 trunc = True
@@ -273,8 +315,8 @@ def rollout_population(
     if collect_transitions:
         terminated, truncated = record.terminated[:step][mask], record.truncated[:step][mask]
         transitions = Transitions(
-            record.observations[:step][mask],
-            record.observations[1 : step + 1][mask],
+            map_observations(lambda array: array[:step][mask], record.observations),
+            map_observations(lambda array: array[1 : step + 1][mask], record.observations),
             record.actions[:step][mask],
             record.rewards[:step][mask],
             (terminated | truncated).astype(np.float32),
@@ -294,37 +336,6 @@ def check_max_episode_steps(max_episode_steps: int | None) -> None:
     """:raises ValueError: unless ``max_episode_steps`` is None or >= 1"""
     if max_episode_steps is not None:
         check_int("max_episode_steps (or None)", max_episode_steps, low=1)
-
-
-def population_env_factory(population_env: str | EnvFactory | None, training_env: VecEnv | None) -> EnvFactory:
-    """
-    How to build the environments the population is evaluated in.
-
-    :param population_env: An env id for ``gym.make``, a function returning a new env, or None to rebuild the
-        training env from its registered spec (wrappers that gymnasium cannot recreate, like SB3's Monitor, are
-        left out)
-    :param training_env: The algorithm's VecEnv, used when ``population_env`` is None
-    :return: A function returning a new environment
-    """
-    if isinstance(population_env, str):
-        env_id = population_env
-        return lambda: gym.make(env_id)
-    if population_env is not None:
-        if not callable(population_env):
-            raise ValueError(f"population_env must be an env id, a callable returning an env, or None; got {population_env!r}")
-        return population_env
-    spec = training_env.get_attr("spec", 0)[0] if training_env is not None else None
-    if spec is None:
-        raise ValueError(
-            "population_env is None and the training env has no registered spec to rebuild it from: "
-            "pass population_env=<env id or function returning a gymnasium.Env>"
-        )
-    wrappers = tuple(w for w in spec.additional_wrappers if w.kwargs is not None)
-    kwargs = dict(spec.kwargs)
-    if "render_mode" in kwargs:
-        kwargs["render_mode"] = None  # evaluation never renders
-    spec = dataclasses.replace(spec, additional_wrappers=wrappers, kwargs=kwargs)
-    return lambda: gym.make(spec)
 
 
 class PopulationEvaluator(ABC):

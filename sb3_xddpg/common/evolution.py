@@ -20,10 +20,10 @@ from sb3_xddpg.common.evaluation import (
     Transitions,
     check_evaluator_args,
     make_evaluator,
-    population_env_factory,
 )
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
+from sb3_xddpg.common.population_env import EnvFactory, population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
 POPULATION_VARIABLES = ["population", "population_fitness", "champion_params", "champion_fitness", "champion_returns"]
@@ -258,8 +258,8 @@ class EvolutionMixin:
     def _setup_population(self) -> None:
         """Create the population state; ``load`` overwrites the tensors afterwards with the saved ones."""
         self._check_evolution_settings()  # again, for load()
-        if self.population_env is not None:
-            self._check_population_env()
+        if self.env is not None:  # type: ignore[attr-defined]
+            self._population_env_factory()  # fail here, not at the first generation
         template = self._new_actor()
         self.population = initial_population(template, self.population_size)
         self.population_fitness = th.full((self.population_size,), th.nan)
@@ -278,9 +278,14 @@ class EvolutionMixin:
         self._progress_bar = None
         self._block_ids = StackedActor(template).block_ids()
 
-    def _check_population_env(self) -> None:
-        """:raises ValueError: if ``population_env`` makes envs whose spaces differ from the model's"""
-        env = population_env_factory(self.population_env, None)()
+    def _population_env_factory(self) -> EnvFactory:
+        """
+        :return: How to make the population's envs: ``population_env`` (None: copies of the training env) seen
+            through the training env's observation wrappers (see :mod:`sb3_xddpg.common.population_env`)
+        :raises ValueError: if they cannot be made, or their spaces differ from the model's
+        """
+        env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
+        env = env_fn()
         try:
             spaces = {"observation": (env.observation_space, self.observation_space)}  # type: ignore[attr-defined]
             spaces["action"] = (env.action_space, self.action_space)  # type: ignore[attr-defined]
@@ -288,10 +293,24 @@ class EvolutionMixin:
             env.close()
         for name, (theirs, ours) in spaces.items():
             if theirs != ours:
-                raise ValueError(
-                    f"population_env={self.population_env!r} makes envs with the {name} space {theirs}, but the model's "
-                    f"{name} space is {ours}: the population must be evaluated in the env it learns in"
+                source = (
+                    "copies of the training env" if self.population_env is None else f"population_env={self.population_env!r}"
                 )
+                raise ValueError(
+                    f"The population's envs ({source}) have the {name} space {theirs}, but the model's {name} space "
+                    f"is {ours}: the population must be evaluated in the env it learns in"
+                )
+        return env_fn
+
+    def set_env(self, env: Any, force_reset: bool = True) -> None:
+        """
+        SB3's ``set_env``; the population's envs follow the new env (they are made again at the next generation).
+
+        :param env: The new environment, with the model's spaces
+        :param force_reset: Whether to reset the env before the next ``learn`` (see SB3)
+        """
+        super().set_env(env, force_reset)  # type: ignore[misc]
+        self.close_population_evaluator()
 
     @classmethod
     def load(  # type: ignore[override]
@@ -349,7 +368,7 @@ class EvolutionMixin:
     def population_evaluator(self) -> PopulationEvaluator:
         """The evaluator of the population, built on first use from ``population_env``."""
         if self._population_evaluator is None:
-            env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
+            env_fn = self._population_env_factory()
             kind, n_workers = self._evaluator_settings()
             timeout = getattr(self, "eval_timeout", None)  # models saved before it existed have none
             self._population_evaluator = make_evaluator(kind, env_fn, self._new_actor(), n_workers, timeout)

@@ -14,7 +14,7 @@ class RandomWalkActionNoise(ActionNoise):
     bound]`` (increments that would leave the interval are cut at its edge) so that over a long episode it
     perturbs the actions instead of saturating them.
 
-    :param mean: Starting point of the walk, shape ``(action_dim,)``
+    :param mean: Starting point of the walk, in the action space's shape
     :param sigma: Standard deviation of each step's increment, same shape (>= 0)
     :param bound: Half-width of the interval the walk stays in (> 0); ``np.inf`` for an unconfined walk
     :param dtype: Type of the output noise

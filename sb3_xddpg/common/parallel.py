@@ -30,8 +30,8 @@ import torch as th
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.population_env import EnvFactory
 from sb3_xddpg.common.evaluation import (
-    EnvFactory,
     IndividualEvaluationError,
     InProcessEvaluator,
     ObservationNormalizer,

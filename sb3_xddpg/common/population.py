@@ -11,6 +11,8 @@ import logging
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.td3.policies import Actor
 from torch import nn
@@ -70,6 +72,10 @@ def initial_population(template: Actor, population_size: int) -> th.Tensor:
     return th.stack(rows)
 
 
+# Architectures whose fallback to one-at-a-time evaluation was announced (once per process).
+_ANNOUNCED: set[str] = set()
+
+
 class StackedActor:
     """
     Forward pass of many actors of one architecture at once.
@@ -87,12 +93,19 @@ class StackedActor:
         self.n_params = sum(p.numel() for p in self.actor.parameters())
         self.layers = self._linear_layout()
         self.stackable = self.layers is not None
-        if not self.stackable:
+        if not self.stackable and self.describe() not in _ANNOUNCED:
+            _ANNOUNCED.add(self.describe())
             logger.warning(
-                "StackedActor: the actor architecture (%s) cannot be stacked; "
-                "the population is evaluated one individual at a time (slower, same results).",
-                type(self.actor.mu).__name__,
+                "StackedActor: actors with %s cannot be stacked; the population is evaluated one individual at a time "
+                "(slower, same results).",
+                self.describe(),
             )
+
+    def describe(self) -> str:
+        """:return: The actor's architecture in a few words: its features extractor, layers and observation space"""
+        actor = self.actor
+        layers = "/".join(type(module).__name__ for module in getattr(actor.mu, "children", lambda: [])())
+        return f"{type(actor.features_extractor).__name__}, {layers or type(actor.mu).__name__}, {actor.observation_space}"
 
     def _linear_layout(self) -> list[tuple[nn.Module | tuple[int, int, int, int]]] | None:
         """
@@ -102,6 +115,8 @@ class StackedActor:
         actor = self.actor
         if not isinstance(actor.features_extractor, FlattenExtractor) or not isinstance(actor.mu, nn.Sequential):
             return None
+        if not isinstance(actor.observation_space, spaces.Box):
+            return None  # SB3's preprocessing of other spaces (one-hot encodings, dicts) is not elementwise
         ordered = list(actor.parameters())
         layout: list = []
         position, offset = 0, 0
@@ -181,23 +196,33 @@ class StackedActor:
         return [tuple(t.index_select(0, index) for t in entry) if isinstance(entry, tuple) else entry for entry in stacked]
 
     @th.no_grad()
-    def forward(self, stacked: list, observations: np.ndarray) -> np.ndarray:
+    def forward(self, stacked: list, observations: np.ndarray | dict[str, np.ndarray]) -> np.ndarray:
         """
         Actions of every individual, in [-1, 1] (the actor's squashed output).
 
         :param stacked: Result of :meth:`stack`
-        :param observations: Already normalized observations, shape ``(population_size, batch, *obs_shape)``
+        :param observations: Already normalized observations, shape ``(population_size, batch, *obs_shape)`` (for
+            a Dict space, a dict of such arrays)
         :return: Float32 array of shape ``(population_size, batch, action_dim)``
         """
-        n, batch = observations.shape[:2]
+        if isinstance(observations, dict):
+            n, batch = next(iter(observations.values())).shape[:2]
+        else:
+            n, batch = observations.shape[:2]
         if not self.stackable:
             population = stacked[0]
             out = []
             for i in range(n):
                 vector_to_actor(population[i], self.actor)
-                out.append(self.actor(th.as_tensor(observations[i], dtype=th.float32)))
+                if isinstance(observations, dict):
+                    out.append(self.actor({key: th.as_tensor(value[i]) for key, value in observations.items()}))
+                else:
+                    out.append(self.actor(th.as_tensor(observations[i])))
             return th.stack(out).numpy()
-        x = th.as_tensor(observations, dtype=th.float32).reshape(n, batch, -1)
+        assert isinstance(observations, np.ndarray)
+        x = th.as_tensor(observations).reshape(n, batch, -1)
+        # SB3's preprocessing of a Box (a cast, and images scaled to [0, 1]) is elementwise: apply it to the stack.
+        x = preprocess_obs(x, self.actor.observation_space, self.actor.normalize_images).float()
         for entry in stacked:
             if isinstance(entry, tuple):
                 weight_t, bias = entry

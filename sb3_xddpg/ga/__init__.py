@@ -1,4 +1,4 @@
 from sb3_xddpg.ga.ga import GA
-from sb3_xddpg.ga.policies import GAPolicy, MlpPolicy
+from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
 
-__all__ = ["GA", "GAPolicy", "MlpPolicy"]
+__all__ = ["GA", "CnnPolicy", "GAPolicy", "MlpPolicy", "MultiInputPolicy"]

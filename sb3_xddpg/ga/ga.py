@@ -4,30 +4,18 @@ from typing import Any, ClassVar, TypeVar
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm, maybe_make_env
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.population_env import EnvFactory
+from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.evolution import POPULATION_VARIABLES, EvolutionMixin, find_progress_bar
 from sb3_xddpg.common.population import vector_to_actor
-from sb3_xddpg.ga.policies import GAPolicy, MlpPolicy
+from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
 
 SelfGA = TypeVar("SelfGA", bound="GA")
-
-
-def check_box_action_space(env: GymEnv | str | None, verbose: int) -> GymEnv | str | None:
-    """
-    :return: ``env``, made if it was an id, after checking that its action space is a Box
-    :raises ValueError: if it is not
-    """
-    if env is None:
-        return None
-    env = maybe_make_env(env, verbose)
-    if not isinstance(env.action_space, spaces.Box):
-        raise ValueError(f"The action space must be a gymnasium.spaces.Box (continuous actions), got {env.action_space}")
-    return env
 
 
 class GA(EvolutionMixin, BaseAlgorithm):
@@ -50,7 +38,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
     rather than overshoot (the rule XDDPG uses too, :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_step_limit`):
     ``num_timesteps`` never passes ``total_timesteps`` and ends less than one generation's cost below it.
 
-    :param policy: The policy model to use (MlpPolicy, or a :class:`GAPolicy` subclass)
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, or a :class:`GAPolicy` subclass)
     :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
     :param population_size: Number of individuals (>= 2)
     :param n_eval_episodes: Episodes per individual per generation; scalar fitness is their mean return (>= 1)
@@ -64,7 +52,10 @@ class GA(EvolutionMixin, BaseAlgorithm):
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
-        None to rebuild the training env from its spec
+        None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
+        ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
+        training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
+        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.population_env`)
     :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
         ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
         (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
@@ -83,7 +74,11 @@ class GA(EvolutionMixin, BaseAlgorithm):
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
     policy: GAPolicy
 
     def __init__(

@@ -17,7 +17,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.evaluation import EnvFactory, InProcessEvaluator
+from sb3_xddpg.common.evaluation import InProcessEvaluator
+from sb3_xddpg.common.population_env import EnvFactory
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.study.distribution import (
     QUANTILES,

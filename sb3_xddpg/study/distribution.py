@@ -19,14 +19,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.evaluation import (
-    EnvFactory,
-    InProcessEvaluator,
-    ObservationNormalizer,
-    PopulationEvaluator,
-    population_env_factory,
-)
+from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, PopulationEvaluator
 from sb3_xddpg.common.population import actor_to_vector
+from sb3_xddpg.common.population_env import EnvFactory, population_env_factory
 
 # Quantiles reported with every distribution (as columns q05 ... q95 in the study's files).
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)

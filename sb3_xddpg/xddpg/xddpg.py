@@ -12,7 +12,7 @@ from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.buffers import check_memory_settings
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_float, check_int
-from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.population_env import EnvFactory
 from sb3_xddpg.common.evolution import (
     POPULATION_VARIABLES,
     EvolutionMixin,
@@ -68,7 +68,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     Accounting: ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)``
     means T environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
-    ``eval_timesteps`` hold the two parts. A generation is skipped when the budget left is smaller than the
+    ``eval_timesteps`` hold the two parts. This is where XDDPG departs from SB3's DDPG: callbacks' ``on_step``
+    runs once per explorer step (VecEnv step), so a callback's ``n_calls`` is smaller than ``num_timesteps`` even
+    with one env, and ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer
+    steps. A generation is skipped when the budget left is smaller than the
     previous generation's cost, and its episodes are truncated to the budget left when they run longer, so
     ``num_timesteps`` does not pass ``T`` (a generation truncated that way changes neither the population nor the
     champion; see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_step_limit`).
@@ -132,7 +135,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
-        None to rebuild the training env from its spec
+        None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
+        ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
+        training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
+        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.population_env`)
     :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
         ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
         (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
@@ -145,7 +151,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         has not answered by then is named in the error and the pool is rebuilt. The in-process evaluator has none
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
-    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer)
+    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
+        :class:`~sb3_xddpg.common.buffers.DictSplitReplayBuffer` for a Dict observation space)
     :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
     :param n_steps: Must be 1 (SplitReplayBuffer stores one-step transitions)

@@ -1,0 +1,63 @@
+"""
+Observations of a Box space (one array) or a Dict space (a dict of arrays, one per key), and the few operations
+the evaluation and the memories apply to either, key by key.
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+Observations = np.ndarray | dict[str, np.ndarray]
+
+
+def map_observations(function: Callable[..., np.ndarray], *observations: Any) -> Any:
+    """
+    :param function: Applied to arrays (to the arrays of one key at a time for dicts)
+    :param observations: Arrays, or dicts of arrays with the same keys
+    :return: ``function(*observations)``, key by key for dicts
+    """
+    first = observations[0]
+    if isinstance(first, dict):
+        return {key: function(*(obs[key] for obs in observations)) for key in first}
+    return function(*observations)
+
+
+def index_observations(observations: Any, index: Any) -> Any:
+    """:return: ``observations[index]`` (key by key for dicts)"""
+    return map_observations(lambda array: array[index], observations)
+
+
+def concatenate_observations(parts: list[Any]) -> Any:
+    """:return: The parts concatenated along their first axis (key by key for dicts)"""
+    return map_observations(lambda *arrays: np.concatenate(arrays), *parts)
+
+
+def stack_observations(observations: list[Any], dtype: Any = None) -> Any:
+    """:return: Single observations stacked into one batch (key by key for dicts), of ``dtype`` if given"""
+    if isinstance(observations[0], dict):
+        return {key: np.asarray([obs[key] for obs in observations], dtype=dtype) for key in observations[0]}
+    return np.asarray(observations, dtype=dtype)
+
+
+def observation_arrays(observations: Any) -> list[np.ndarray]:
+    """:return: The arrays an observation batch is made of (one per key for dicts)"""
+    return list(observations.values()) if isinstance(observations, dict) else [observations]
+
+
+def observation_dtype(space: spaces.Space) -> np.dtype:
+    """:return: The type observations of a Box are recorded in (its own: uint8 images stay uint8), float32 else"""
+    return space.dtype if isinstance(space, spaces.Box) and space.dtype is not None else np.dtype(np.float32)
+
+
+def empty_observations(space: spaces.Space, leading: tuple[int, ...]) -> Observations:
+    """
+    :param space: A Box, or a Dict of Boxes
+    :param leading: The leading axes (e.g. time and env)
+    :return: Zeros of shape ``leading + space.shape`` (a dict of them for a Dict)
+    """
+    if isinstance(space, spaces.Dict):
+        return {key: np.zeros((*leading, *sub.shape), dtype=observation_dtype(sub)) for key, sub in space.spaces.items()}
+    assert space.shape is not None
+    return np.zeros((*leading, *space.shape), dtype=observation_dtype(space))

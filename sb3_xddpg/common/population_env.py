@@ -1,0 +1,243 @@
+"""
+The environments a population is evaluated in, seen exactly as the learner sees its own.
+
+By default they are copies of the training env (its first env, with every gymnasium wrapper but SB3's
+``Monitor``, which would count the population's episodes in the training log), seen through the observation
+wrappers of the training VecEnv (``VecTransposeImage``, ``VecFrameStack``, ``VecExtractDictObs``). ``VecNormalize``
+is not rebuilt: the evaluation applies a frozen copy of its statistics
+(:class:`~sb3_xddpg.common.evaluation.ObservationNormalizer`), so that evaluations never update them.
+"""
+
+import dataclasses
+import functools
+import io
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import cloudpickle
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    VecCheckNan,
+    VecEnv,
+    VecEnvWrapper,
+    VecExtractDictObs,
+    VecFrameStack,
+    VecMonitor,
+    VecNormalize,
+    VecTransposeImage,
+    VecVideoRecorder,
+)
+
+EnvFactory = Callable[[], gym.Env]
+
+# VecEnv wrappers that leave observations as they are: the population's envs do without them.
+OBSERVATION_NEUTRAL_WRAPPERS = (VecMonitor, VecCheckNan, VecVideoRecorder)
+
+# A VecEnv wrapper to rebuild around each population env: its class and keyword arguments (picklable).
+WrapperSpec = tuple[type[VecEnvWrapper], dict[str, Any]]
+
+
+def population_env_factory(population_env: str | EnvFactory | None, training_env: VecEnv | None) -> EnvFactory:
+    """
+    How to build the environments the population is evaluated in.
+
+    :param population_env: An env id for ``gym.make``, a function returning a new env, or None for copies of
+        the training env (see :func:`copy_env_factory`)
+    :param training_env: The algorithm's VecEnv (None: the env is used as ``population_env`` makes it); its
+        observation wrappers are applied to every population env (see :func:`observation_wrappers`)
+    :return: A function returning a new environment (picklable by cloudpickle, for worker evaluators)
+    :raises ValueError: if ``population_env`` is none of the above, or the training env can be neither copied nor
+        rebuilt, or its wrappers cannot be reproduced
+    """
+    if isinstance(population_env, str):
+        base: EnvFactory = functools.partial(gym.make, population_env)
+    elif population_env is not None:
+        if not callable(population_env):
+            raise ValueError(f"population_env must be an env id, a callable returning an env, or None; got {population_env!r}")
+        base = population_env
+    elif training_env is None:
+        raise ValueError("population_env is None and there is no training env to copy: pass population_env or set an env")
+    else:
+        base = copy_env_factory(training_env)
+    wrappers = observation_wrappers(training_env) if training_env is not None else ()
+    return functools.partial(VecWrappedEnv, base, wrappers) if wrappers else base
+
+
+class _MonitorlessPickler(cloudpickle.CloudPickler):
+    """Pickles an env with every SB3 ``Monitor`` in its wrapper chain replaced by the env it wraps."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, Monitor):
+            return _same, (obj.env,)
+        return super().reducer_override(obj)
+
+
+def _same(env: gym.Env) -> gym.Env:
+    return env
+
+
+def _load_copy(blob: bytes) -> gym.Env:
+    return cloudpickle.loads(blob)
+
+
+def copy_env_factory(training_env: VecEnv) -> EnvFactory:
+    """
+    Copies of the training env: its first env pickled (cloudpickle) with its gymnasium wrappers, SB3's
+    ``Monitor`` left out, when the VecEnv holds its envs in this process (``DummyVecEnv``). Envs in other
+    processes (``SubprocVecEnv``) cannot be copied whole: they are rebuilt from their registered spec (the
+    wrappers ``gym.make`` applied; others are lost).
+
+    :param training_env: The algorithm's VecEnv
+    :return: A function returning a new copy
+    :raises ValueError: if the env can be neither copied nor rebuilt, saying how to pass ``population_env``
+    """
+    inner = training_env.unwrapped
+    reason = f"its envs live in other processes ({type(inner).__name__})"
+    if isinstance(inner, DummyVecEnv):
+        buffer = io.BytesIO()
+        try:
+            _MonitorlessPickler(buffer).dump(inner.envs[0])
+        except Exception as error:  # what cannot be pickled fails in many ways
+            reason = f"it cannot be pickled ({type(error).__name__}: {error})"
+        else:
+            return functools.partial(_load_copy, buffer.getvalue())
+    spec = training_env.get_attr("spec", [0])[0]
+    if spec is None:
+        raise ValueError(
+            f"population_env is None, and the training env can be neither copied, since {reason}, nor rebuilt, "
+            "since it has no registered spec: pass population_env=<env id, or a function returning a new "
+            "gymnasium.Env like the training env's first env>"
+        )
+    if isinstance(inner, DummyVecEnv):
+        warnings.warn(
+            f"The training env cannot be copied for the population, since {reason}: the population envs are rebuilt "
+            f"from its spec ({spec.id}), with the wrappers gym.make applies; pass population_env to choose them",
+            stacklevel=2,
+        )
+    wrappers = tuple(w for w in spec.additional_wrappers if w.kwargs is not None)
+    kwargs = dict(spec.kwargs)
+    if "render_mode" in kwargs:
+        kwargs["render_mode"] = None  # evaluation never renders
+    return functools.partial(gym.make, dataclasses.replace(spec, additional_wrappers=wrappers, kwargs=kwargs))
+
+
+def observation_wrappers(training_env: VecEnv) -> tuple[WrapperSpec, ...]:
+    """
+    The VecEnv wrappers of the training env that change observations, innermost first, as specs to rebuild
+    them around each population env: ``VecTransposeImage``, ``VecFrameStack`` and ``VecExtractDictObs``.
+    ``VecNormalize`` is left out (the evaluation normalizes with a frozen copy of its statistics), and so are
+    wrappers that leave observations alone (``VecMonitor``, ``VecCheckNan``, ``VecVideoRecorder``).
+
+    A wrapper of another class that keeps the observation space is assumed to leave observations alone, with a
+    warning; one that changes it cannot be reproduced.
+
+    :param training_env: The algorithm's VecEnv
+    :return: The wrappers to rebuild, innermost first
+    :raises ValueError: for a wrapper that cannot be reproduced, or an observation wrapper above a
+        ``VecNormalize`` that normalizes observations (the frozen statistics apply last)
+    """
+    chain = []
+    venv: VecEnv = training_env
+    while isinstance(venv, VecEnvWrapper):
+        chain.append(venv)
+        venv = venv.venv
+    specs: list[WrapperSpec] = []
+    normalizer: VecNormalize | None = None
+    for wrapper in reversed(chain):
+        name = type(wrapper).__name__
+        if isinstance(wrapper, VecNormalize):
+            normalizer = wrapper if wrapper.norm_obs else None
+            continue
+        if isinstance(wrapper, OBSERVATION_NEUTRAL_WRAPPERS):
+            continue
+        if isinstance(wrapper, VecTransposeImage):
+            spec: WrapperSpec = (VecTransposeImage, dict(skip=wrapper.skip))
+        elif isinstance(wrapper, VecFrameStack):
+            spec = (VecFrameStack, dict(n_stack=wrapper.stacked_obs.n_stack, channels_order=_channels_order(wrapper)))
+        elif isinstance(wrapper, VecExtractDictObs):
+            spec = (VecExtractDictObs, dict(key=wrapper.key))
+        elif wrapper.observation_space == wrapper.venv.observation_space:
+            warnings.warn(
+                f"The training env's {name} keeps the observation space: the population's envs do without it, "
+                "assuming it leaves observations unchanged",
+                stacklevel=3,
+            )
+            continue
+        else:
+            raise ValueError(
+                f"The training env is wrapped in {name}, which changes observations in a way the population "
+                "evaluation cannot reproduce: apply it as a gymnasium wrapper of the env instead (the population "
+                "envs are copies of it), or pass population_env with envs whose observations are the learner's"
+            )
+        if normalizer is not None:
+            raise ValueError(
+                f"The training env's {name} wraps a VecNormalize that normalizes observations: the population "
+                f"evaluation normalizes last, so wrap {name} inside VecNormalize (VecNormalize({name}(venv)))"
+            )
+        specs.append(spec)
+    return tuple(specs)
+
+
+def _channels_order(wrapper: VecFrameStack) -> str | dict[str, str] | None:
+    stacked = wrapper.stacked_obs
+    if hasattr(stacked, "sub_stacked_observations"):
+        return {key: "first" if sub.channels_first else "last" for key, sub in stacked.sub_stacked_observations.items()}
+    return "first" if stacked.channels_first else "last"
+
+
+class VecWrappedEnv(gym.Env):
+    """
+    One environment seen through VecEnv wrappers, as a gymnasium env: a one-env ``DummyVecEnv`` with the
+    wrappers rebuilt around it. ``reset(seed=...)`` seeds the wrapped env's next reset; a step that ends an
+    episode returns the episode's last observation (not the auto-reset one), with ``terminated`` and ``truncated``
+    told apart as SB3 records them (``TimeLimit.truncated``).
+
+    :param env_fn: Returns the env to wrap
+    :param wrappers: VecEnv wrappers to apply, innermost first (see :func:`observation_wrappers`)
+    """
+
+    def __init__(self, env_fn: EnvFactory, wrappers: tuple[WrapperSpec, ...]) -> None:
+        venv: VecEnv = DummyVecEnv([env_fn])
+        for wrapper_class, kwargs in wrappers:
+            venv = wrapper_class(venv, **kwargs)  # type: ignore[call-arg]
+        self.venv = venv
+        self.observation_space = venv.observation_space
+        self.action_space = venv.action_space
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """
+        :param seed: Seed of the wrapped env's reset (None: not reseeded)
+        :param options: Options of the wrapped env's reset
+        :return: The first observation, as the wrappers make it, and an empty info
+        """
+        if seed is not None:
+            self.venv.seed(seed)
+        if options is not None:
+            self.venv.set_options(options)
+        return _first(self.venv.reset()), {}
+
+    def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """
+        :param action: One action, in the action space's shape
+        :return: Observation (the episode's last one when it ends), reward, terminated, truncated, info
+        """
+        observations, rewards, dones, infos = self.venv.step(np.asarray(action)[None])
+        info = infos[0]
+        if not dones[0]:
+            return _first(observations), float(rewards[0]), False, False, info
+        truncated = bool(info.get("TimeLimit.truncated", False))
+        return info["terminal_observation"], float(rewards[0]), not truncated, truncated, info
+
+    def close(self) -> None:
+        self.venv.close()
+
+
+def _first(observations: Any) -> Any:
+    """:return: The first env's observation of a VecEnv's batch (a dict of them for Dict spaces)"""
+    if isinstance(observations, dict):
+        return {key: value[0] for key, value in observations.items()}
+    return observations[0]

@@ -2,7 +2,7 @@
 How far a GA's reported champion fitness is from the champion's true mean, for the held-out champion rule (the
 default) and the best-in-history rule (``champion_eval_episodes=0``), side by side on the same seeds.
 
-The setting of issue 9: GA with its defaults on LunarLanderContinuous-v3, 100k environment steps. For each seed
+The setting of the champion benchmark: GA with its defaults on LunarLanderContinuous-v3, 100k environment steps. For each seed
 and rule it prints ``champion_fitness``, the champion's 50-episode mean on fresh measurement seeds, their gap,
 and the held-out episodes' share of the environment steps (extra steps over the selection evaluations)::
 

@@ -9,8 +9,8 @@ in the same run:
   order, with no policy: the environment cost of that very work (an env step's cost depends on the actions);
 - the evaluation's forward passes alone, with no environment (same stacks, same batch shapes);
 - the per-individual ``actor.predict`` loop (one individual, one episode, one step at a time);
-- the issue's reference design: one environment per individual, resetting like the limit, and one batched
-  forward pass of the population per step (the issue quotes 0.86 of the limit for it);
+- the reference design: one environment per individual, resetting like the limit, and one batched forward
+  pass of the population per step (the project's target put it at 0.86 of the limit);
 - the batched in-process evaluator (one stacked forward pass of the population per step);
 - the worker-process evaluator with 1 .. ``--max-workers`` workers (efficiency = throughput / (N x in-process));
 - the Ray evaluator on a local Ray cluster.
@@ -60,13 +60,19 @@ def machine() -> str:
             model = next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    import ray
     import stable_baselines3
 
+    from sb3_xddpg.common.evaluation.workers import ray_is_installed
+
+    ray = "not installed"
+    if ray_is_installed():
+        import ray as ray_module
+
+        ray = ray_module.__version__
     return (
         f"{model}, nproc {os.cpu_count()}, {platform.system()} {platform.release()}; python {platform.python_version()}, "
         f"torch {th.__version__}, stable-baselines3 {stable_baselines3.__version__}, gymnasium {gym.__version__}, "
-        f"numpy {np.__version__}, ray {ray.__version__}"
+        f"numpy {np.__version__}, ray {ray}"
     )
 
 
@@ -122,7 +128,7 @@ def limit_steps(envs: list[gym.Env], seconds: float) -> int:
 
 def reference_design_steps(envs: list[gym.Env], actor, population, seconds: float) -> int:
     """
-    The issue's reference figure: one environment per individual, each resetting as its episodes end (like the
+    The reference design: one environment per individual, each resetting as its episodes end (like the
     limit), and one batched forward pass of the whole population per step.
     """
     stacked = actor.stack(population)
@@ -180,7 +186,7 @@ class Replay:
     """
 
     def __init__(self, rollout, seeds: np.ndarray, action_space) -> None:
-        from sb3_xddpg.common.evaluation import transition_layout
+        from sb3_xddpg.common.evaluation.in_process import transition_layout
 
         n_episodes = seeds.shape[1]
         episode, step = transition_layout(rollout.lengths, max_envs=seeds.size)
@@ -227,8 +233,7 @@ def print_row(name: str, rate: Rate, limit: Rate, replay: Rate | None = None, no
 
 
 def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
-    from sb3_xddpg.common.evaluation import InProcessEvaluator
-    from sb3_xddpg.common.parallel import ProcessEvaluator, RayEvaluator
+    from sb3_xddpg.common.evaluation import InProcessEvaluator, ProcessEvaluator, RayEvaluator
     from sb3_xddpg.common.population import StackedActor
 
     actor, population = make_population(env_id, args.population)
@@ -268,7 +273,7 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     print_row("replay: the evaluation's actions", replayed, limit, replayed, "no policy", cpu=True)
     print_row("its forward passes alone", forward, limit, replayed, "no environment", cpu=True)
     print_row("per-individual predict loop", predict, limit, replayed, cpu=True)
-    print_row("issue's reference design", reference, limit, None, f"{args.population} envs, batched", cpu=True)
+    print_row("reference design", reference, limit, None, f"{args.population} envs, batched", cpu=True)
     print_row("batched in-process evaluator", single, limit, replayed, cpu=True)
     for n, rate in workers.items():
         print_row(f"worker processes: {n}", rate, limit, None, f"efficiency {rate.wall / (n * single.wall):.2f}")

@@ -70,7 +70,7 @@ def zoo_arguments(command: str, argv: Sequence[str]) -> list[str]:
     return args
 
 
-def _run_with_argv(prog: str, argv: list[str], function: Callable[[], None]) -> None:
+def _run_with_argv(prog: str, argv: list[str], function: Callable[[], object]) -> None:
     # rl_zoo3's scripts parse sys.argv themselves.
     saved = sys.argv
     sys.argv = [prog, *argv]

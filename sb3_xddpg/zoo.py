@@ -283,7 +283,10 @@ class EnjoyLoader:
             if issubclass(self.algo_class, XDDPG):
                 kwargs.update(genetic_buffer_size=1)
         model = self.algo_class.load(path, **kwargs)
-        return model.champion if self.champion else model
+        if not self.champion:
+            return model
+        assert isinstance(model, (XDDPG, GA)), f"{self.algo_class.__name__} has no population"
+        return model.champion
 
 
 @contextmanager
@@ -305,6 +308,7 @@ def enjoy_loader(algo: str, champion: bool) -> Iterator[None]:
         yield
         return
     original = ALGOS[algo]
+    # rl_zoo3 types ALGOS as classes; enjoy only calls ALGOS[algo].load, which the loader provides.
     ALGOS[algo] = EnjoyLoader(ZOO_ALGOS[algo], champion)  # type: ignore[assignment]
     try:
         yield

@@ -3,7 +3,6 @@ from conftest import tiny_kwargs
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_xddpg import AEDDPG, GA, XDDPG
-from sb3_xddpg.common.callbacks import GenerationCallback
 from sb3_xddpg.common.noise import RandomWalkActionNoise, ScaledActionNoise
 
 GENETIC_CASES = [
@@ -101,4 +100,11 @@ def test_bad_noise_and_callback_settings():
     with pytest.raises(ValueError, match="scale"):
         ScaledActionNoise(RandomWalkActionNoise([0.0], [0.1]), -2.0)
     with pytest.raises(ValueError, match="generation_freq"):
-        GenerationCallback(0)
+        XDDPG("MlpPolicy", "Pendulum-v1", generation_freq=0)
+
+
+def test_ga_refuses_a_policy_that_is_not_a_ga_policy():
+    from stable_baselines3.td3.policies import TD3Policy
+
+    with pytest.raises(ValueError, match="policy must be a GAPolicy"):
+        GA(TD3Policy, "Pendulum-v1", **tiny_kwargs(GA))

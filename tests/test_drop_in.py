@@ -19,8 +19,9 @@ from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg import AEDDPG, GA, XDDPG, DictSplitReplayBuffer, SplitReplayBuffer
 from sb3_xddpg.common.checks import UnsupportedSpaceError
+from sb3_xddpg.common.evaluation import ObservationNormalizer
 from sb3_xddpg.common.population import StackedActor, actor_to_vector
-from sb3_xddpg.common.population_env import population_env_factory
+from sb3_xddpg.common.evaluation.envs import population_env_factory
 from sb3_xddpg.ga.policies import GAPolicy
 
 MODEL_CLASSES = [GA, AEDDPG, XDDPG]
@@ -107,7 +108,7 @@ def cnn_kwargs(model_class):
 def population_returns(model, params, seeds):
     """Returns of ``params`` in the model's population envs, one episode per seed."""
     rollout = model.population_evaluator.evaluate(
-        params[None].repeat(1, 1), np.asarray([seeds]), model._observation_normalizer(), collect_transitions=False
+        params[None].repeat(1, 1), np.asarray([seeds]), ObservationNormalizer.from_model(model), collect_transitions=False
     )
     return rollout.returns[0]
 

@@ -12,7 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_xddpg import AEDDPG, XDDPG, SplitReplayBuffer
 from sb3_xddpg.common.evaluation import InProcessEvaluator
-from sb3_xddpg.common.parallel import ProcessEvaluator
+from sb3_xddpg.common.evaluation import ProcessEvaluator
 
 
 class Faulty(gym.Wrapper):
@@ -189,6 +189,8 @@ def test_failed_generation_neither_loses_the_chain_of_transitions_nor_stores_a_w
     with pytest.raises(Exception, match="injected failure"):
         model.learn(2_000)
     assert model.generation == 1
+    # The generation runs after SB3 stored the explorer step that made it due: no explorer transition is lost.
+    assert model.replay_buffer.size() == model.explorer_timesteps
     model.learn(1_000, reset_num_timesteps=False)
     assert model.generation >= 2
     buffer = model.replay_buffer
@@ -255,7 +257,7 @@ class Hang(gym.Wrapper):
 def test_hung_worker_times_out_named_and_is_replaced():
     from stable_baselines3 import DDPG
 
-    from sb3_xddpg.common.parallel import EvaluationWorkerError
+    from sb3_xddpg.common.evaluation import EvaluationWorkerError
 
     actor = DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[16]), seed=0).policy.make_actor()
     population = 0.1 * th.randn(4, sum(p.numel() for p in actor.parameters()), generator=th.Generator().manual_seed(0))

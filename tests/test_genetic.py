@@ -4,12 +4,16 @@ import torch as th
 
 from sb3_xddpg.common.genetic import (
     elite_indices,
+    fittest,
     gaussian_mutation,
     rank_fitness,
     reproduce,
     tournament_selection,
     uniform_crossover,
 )
+
+# reproduce()'s options for the elitism test: 3 elites, tournaments of 3.
+OPTIONS = dict(n_elites=3, tournament_size=3, crossover_prob=0.5, mutation_sigma=0.1, mutation_rate=0.5)
 
 
 def test_rank_fitness_puts_non_finite_last():
@@ -73,7 +77,7 @@ def test_reproduce_keeps_elites_unchanged_and_orders_offspring():
     rng = np.random.default_rng(0)
     population = th.randn(10, 30)
     fitness = th.tensor([5.0, 1.0, 9.0, 3.0, 7.0, 0.0, 2.0, 8.0, 4.0, 6.0])
-    next_population, elites, parents = reproduce(population, fitness, 3, 3, 0.5, 0.1, 0.5, rng)
+    next_population, elites, parents = reproduce(population, fitness, rng=rng, **OPTIONS)
     assert elites.tolist() == [2, 7, 4]
     assert th.equal(next_population[:3], population[[2, 7, 4]])
     assert next_population.shape == population.shape
@@ -88,6 +92,12 @@ def test_reproduce_keeps_elites_unchanged_and_orders_offspring():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_reproduce_is_deterministic_for_a_seed(seed):
     population, fitness = th.randn(6, 12), th.randn(6)
-    a = reproduce(population, fitness, 1, 2, 0.5, 0.1, 0.5, np.random.default_rng(seed))[0]
-    b = reproduce(population, fitness, 1, 2, 0.5, 0.1, 0.5, np.random.default_rng(seed))[0]
+    options = dict(n_elites=1, tournament_size=2, crossover_prob=0.5, mutation_sigma=0.1, mutation_rate=0.5)
+    a = reproduce(population, fitness, rng=np.random.default_rng(seed), **options)[0]
+    b = reproduce(population, fitness, rng=np.random.default_rng(seed), **options)[0]
     assert th.equal(a, b)
+
+
+def test_fittest_is_the_first_best_finite_fitness():
+    assert fittest(np.array([np.nan, 1.0, np.inf, 3.0, 3.0])) == (3, 3.0)
+    assert fittest(np.array([np.nan, -np.inf])) is None

@@ -19,7 +19,8 @@ from sb3_xddpg.common.evaluation import (
     make_evaluator,
     resolve_evaluator,
 )
-from sb3_xddpg.common.parallel import EvaluationWorkerError, ProcessEvaluator, split_population
+from sb3_xddpg.common.evaluation import EvaluationWorkerError, ProcessEvaluator
+from sb3_xddpg.common.evaluation.workers import split_population, usable_cores
 from sb3_xddpg.common.population import initial_population
 
 ENV_ID = "LunarLanderContinuous-v3"  # deterministic for a reset seed, and episodes of different lengths
@@ -106,13 +107,19 @@ def test_processes_equal_in_process(processes, actor, population):
     assert again.transitions is None
     np.testing.assert_allclose(again.returns, single_wave.returns, rtol=1e-6)
     # submit() returns at once; result() gives the same evaluation; one evaluation at a time.
-    processes.submit(population, seeds)
+    pending = processes.submit(population, seeds)
     with pytest.raises(RuntimeError, match="already running"):
         processes.submit(population, seeds)
-    assert_same_rollout(processes.result(), expected)
-    assert processes.ready()
-    with pytest.raises(RuntimeError, match="No evaluation was submitted"):
-        processes.result()
+    assert_same_rollout(pending.result(), expected)
+    assert pending.ready()
+    with pytest.raises(RuntimeError, match="already taken"):
+        pending.result()
+    # The next submission is allowed once the result was taken; closing the evaluator drops a running one.
+    dropped = processes.submit(population, seeds)
+    processes.close()
+    with pytest.raises(RuntimeError, match="dropped"):
+        dropped.result()
+    assert_same_rollout(processes.evaluate(population, seeds), expected)  # a new pool
 
 
 def test_nan_fitness_is_kept(processes, population):
@@ -151,9 +158,12 @@ def test_evaluator_kinds():
         check_evaluator_args("threads", None)
     with pytest.raises(ValueError, match="n_eval_workers"):
         check_evaluator_args("processes", 0)
-    assert resolve_evaluator("auto", 1) == "in_process"
-    assert resolve_evaluator("auto", 3) == "processes"
-    assert resolve_evaluator("ray", None) == "ray"
+    assert resolve_evaluator("auto", 1) == ("in_process", 1)
+    assert resolve_evaluator("auto", 3) == ("processes", 3)
+    assert resolve_evaluator("ray", None) == ("ray", None)
+    # Asynchronous generations: workers, leaving a core to the learner unless told how many.
+    assert resolve_evaluator("auto", None, async_generations=True) == ("processes", max(1, usable_cores() - 1))
+    assert resolve_evaluator("auto", 3, async_generations=True) == ("processes", 3)
     assert isinstance(make_evaluator("in_process", faulty_env_fn, make_actor()), InProcessEvaluator)
     evaluator = make_evaluator("processes", faulty_env_fn, make_actor(), 2)
     assert isinstance(evaluator, ProcessEvaluator) and evaluator.n_workers == 2 and evaluator.processes == []  # lazy
@@ -175,7 +185,7 @@ def test_ga_with_worker_processes_equals_in_process():
 
 def test_ray_evaluator_equals_in_process(actor, population):
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install sb3-xddpg[ray])")
-    from sb3_xddpg.common.parallel import RayEvaluator
+    from sb3_xddpg.common.evaluation import RayEvaluator
 
     # Ray's workers cannot import this test module: send its functions by value.
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -215,7 +225,8 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     with pytest.raises(ValueError, match="async_generations=True needs an evaluator with workers"):
         XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, async_generations=True, evaluator="in_process"))
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, async_generations=True, n_eval_workers=1))
-    assert model._evaluator_settings() == ("processes", 1)  # "auto" means workers here
+    assert isinstance(model.population_evaluator, ProcessEvaluator)  # "auto" means workers here
+    assert model.population_evaluator.n_workers == 1
     generations = learn_recording_generations(model, 4_000)
     reference = learn_recording_generations(XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)), 4_000)
 

@@ -3,10 +3,14 @@ import os
 
 import gymnasium as gym
 import numpy as np
-import pandas as pd
 import pytest
 import torch as th
 from gymnasium import spaces
+
+# Optional dependencies (pip install sb3-xddpg[study]); CI installs them, so these tests run there.
+pd = pytest.importorskip("pandas", reason="the study tests need pandas: pip install 'sb3-xddpg[study]'")
+pytest.importorskip("matplotlib", reason="the study tests need matplotlib: pip install 'sb3-xddpg[study]'")
+
 from sb3_contrib import ARS
 from stable_baselines3.common.callbacks import BaseCallback
 

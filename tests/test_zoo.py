@@ -9,9 +9,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import optuna
-import pandas as pd
 import pytest
+
+# Optional dependencies (pip install sb3-xddpg[zoo]); CI installs them, so these tests run there.
+optuna = pytest.importorskip("optuna", reason="the zoo tests need optuna: pip install 'sb3-xddpg[zoo]'")
+pd = pytest.importorskip("pandas", reason="the zoo tests need pandas: pip install 'sb3-xddpg[zoo]'")
+pytest.importorskip("rl_zoo3", reason="the zoo tests need rl-zoo3: pip install 'sb3-xddpg[zoo]'")
+
 import rl_zoo3.enjoy
 import rl_zoo3.exp_manager
 import rl_zoo3.hyperparams_opt

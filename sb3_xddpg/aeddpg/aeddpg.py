@@ -12,7 +12,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, check_memory_settings, memory_settings
+from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, memory_settings
 from sb3_xddpg.common.checks import check_box_action_space, check_float, check_int
 from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
 
@@ -110,18 +110,12 @@ class AEDDPG(DDPG):
         check_int("buffer_size", buffer_size, low=1)
         check_int("batch_size", batch_size, low=1)
         check_int("learning_starts", learning_starts, low=0)
-        self._check_memory_arguments(
-            episodic_buffer_size,
-            episodic_fraction,
-            episodic_return_quantile,
-            replay_buffer_class,
-            replay_buffer_kwargs,
-            n_steps,
-        )
+        # The memory sizes, fractions and quantile are the buffer's to check, when _setup_model builds it.
+        self._check_buffer_arguments(replay_buffer_class, replay_buffer_kwargs, n_steps)
         env = check_box_action_space(env, verbose)
         super().__init__(
             policy=policy,
-            env=env,  # type: ignore[arg-type]
+            env=env,
             learning_rate=learning_rate,
             buffer_size=buffer_size,
             learning_starts=learning_starts,
@@ -158,16 +152,11 @@ class AEDDPG(DDPG):
             self._setup_model()
 
     @staticmethod
-    def _check_memory_arguments(
-        episodic_buffer_size: int,
-        episodic_fraction: float,
-        episodic_return_quantile: float,
+    def _check_buffer_arguments(
         replay_buffer_class: type[ReplayBuffer] | None,
         replay_buffer_kwargs: dict[str, Any] | None,
         n_steps: int,
     ) -> None:
-        check_memory_settings(0, 0.0, episodic_buffer_size, episodic_fraction)
-        check_float("episodic_return_quantile", episodic_return_quantile, 0.0, 1.0)
         if replay_buffer_class is not None and issubclass(replay_buffer_class, HerReplayBuffer):
             raise ValueError(
                 "replay_buffer_class=HerReplayBuffer is not supported: the replay of AE-DDPG and X-DDPG is a "
@@ -205,14 +194,16 @@ class AEDDPG(DDPG):
 
     def _explorer_noise(self) -> ExplorerActionNoise:
         """:return: ``action_noise`` turned into one scaled copy per explorer (kept if it already is one)."""
-        n_explorers = self.env.num_envs  # type: ignore[union-attr]
+        assert self.env is not None, "You must set the environment before calling learn()"
+        n_explorers = self.env.num_envs
         noise = self.action_noise
         if isinstance(noise, ExplorerActionNoise):
             if noise.n_envs == n_explorers:
                 return noise
-            noise = noise.base_noise.base_noise  # the env changed: rebuild from the base noise
+            noise = noise.unscaled_noise  # the env changed: rebuild from the base noise
         if noise is None:
             shape = self.action_space.shape  # the noise is added to actions in the space's shape
+            assert shape is not None  # a Box (check_box_action_space)
             noise = RandomWalkActionNoise(np.zeros(shape), np.full(shape, 0.02), bound=0.3)
         scales = self.explorer_noise_scales
         if scales is None or len(scales) != n_explorers:

@@ -143,10 +143,11 @@ class SplitReplayBuffer(ReplayBuffer):
         episodic_return_quantile: float = 0.8,
         episodic_window: int = 100,
     ) -> None:
+        # The one place the memory settings are checked (AE-DDPG and X-DDPG build their buffer at construction).
+        check_int("buffer_size", buffer_size, low=1)
         if genetic_buffer_size is None:
             genetic_buffer_size = buffer_size
         check_memory_settings(genetic_buffer_size, genetic_fraction, episodic_buffer_size, episodic_fraction)
-        check_int("buffer_size", buffer_size, low=1)
         check_float("episodic_return_quantile", episodic_return_quantile, 0.0, 1.0)
         check_int("episodic_window", episodic_window, low=1)
         if optimize_memory_usage:
@@ -214,8 +215,8 @@ class SplitReplayBuffer(ReplayBuffer):
 
     def add(
         self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
+        obs: Any,
+        next_obs: Any,
         action: np.ndarray,
         reward: np.ndarray,
         done: np.ndarray,
@@ -283,14 +284,17 @@ class SplitReplayBuffer(ReplayBuffer):
         keep = len(history) == 0 or episode_return >= np.quantile(np.asarray(history), self.episodic_return_quantile)
         history.append(episode_return)
         if keep:
-            obs, next_obs, *columns = zip(*steps, strict=True)
+            obs, next_obs, actions, rewards, dones, timeouts = zip(*steps, strict=True)
             extend_buffer(
                 self.episodic,
                 Transitions(
                     stack_observations(list(obs)),
                     stack_observations(list(next_obs)),
-                    *(np.asarray(column, dtype=np.float32) for column in columns),
-                    individuals=np.zeros(len(steps), dtype=np.int64),
+                    np.asarray(actions, dtype=np.float32),
+                    np.asarray(rewards, dtype=np.float32),
+                    np.asarray(dones, dtype=np.float32),
+                    np.asarray(timeouts, dtype=np.float32),
+                    np.zeros(len(steps), dtype=np.int64),
                 ),
             )
 
@@ -377,7 +381,7 @@ class DictSplitReplayBuffer(SplitReplayBuffer, DictReplayBuffer):
 
 
 def memory_settings(
-    genetic_buffer_size: int,
+    genetic_buffer_size: int | None,
     genetic_fraction: float,
     episodic_buffer_size: int,
     episodic_fraction: float,
@@ -386,7 +390,7 @@ def memory_settings(
     """:return: What a model's memory arguments make of a :class:`SplitReplayBuffer`: which memories exist, and how
     batches are drawn from them (capacities aside)"""
     return dict(
-        genetic_memory=genetic_buffer_size > 0,
+        genetic_memory=genetic_buffer_size is None or genetic_buffer_size > 0,  # None: the explorer memory's size
         episodic_memory=episodic_buffer_size > 0,
         genetic_fraction=genetic_fraction,
         episodic_fraction=episodic_fraction,

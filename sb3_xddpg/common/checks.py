@@ -5,7 +5,7 @@ alone lets NaN through), an integer must be an ``int`` (not a float, a string or
 """
 
 import numbers
-from typing import Any
+from typing import Any, overload
 
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
@@ -20,7 +20,15 @@ class UnsupportedSpaceError(ValueError, AssertionError):
     """
 
 
-def check_box_action_space(env: GymEnv | str | None, verbose: int) -> GymEnv | str | None:
+@overload
+def check_box_action_space(env: None, verbose: int) -> None: ...
+
+
+@overload
+def check_box_action_space(env: GymEnv | str, verbose: int) -> GymEnv: ...
+
+
+def check_box_action_space(env: GymEnv | str | None, verbose: int) -> GymEnv | None:
     """
     :param env: The algorithm's ``env`` argument (None: nothing to check)
     :param verbose: Verbosity of ``maybe_make_env``

@@ -4,10 +4,11 @@ algorithm (so SB3's save / load handle it), one generation at a time, the champi
 """
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.td3.policies import Actor
@@ -23,7 +24,7 @@ from sb3_xddpg.common.evaluation import (
 )
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
-from sb3_xddpg.common.population_env import EnvFactory, population_env_factory
+from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
 POPULATION_VARIABLES = ["population", "population_fitness", "champion_params", "champion_fitness", "champion_returns"]
@@ -147,13 +148,28 @@ def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
     return None
 
 
-class EvolutionMixin:
+class ActorMaker(Protocol):
+    """A policy that makes actors of the population's architecture (SB3's ``TD3Policy``, :class:`~sb3_xddpg.ga.GAPolicy`)."""
+
+    def make_actor(self) -> Actor: ...
+
+
+if TYPE_CHECKING:
+    _Host = BaseAlgorithm
+else:
+    _Host = object
+
+
+class EvolutionMixin(_Host):
     """
-    Population state and the generation loop; mixed into an SB3 algorithm that defines the hyperparameters
-    ``population_size, n_eval_episodes, elite_fraction, tournament_size, crossover_prob, mutation_sigma,
-    mutation_rate, n_champion_candidates, champion_eval_episodes, population_env, evaluator, n_eval_workers,
-    eval_timeout``
-    and a ``policy`` with ``make_actor()``.
+    Population state and the generation loop, mixed into an SB3 algorithm (``class GA(EvolutionMixin,
+    BaseAlgorithm)``, ``class XDDPG(EvolutionMixin, AEDDPG)``).
+
+    **The contract with the host class.** The host is a ``BaseAlgorithm`` (the mixin uses its ``num_timesteps``,
+    ``env``, ``seed``, ``device``, ``logger``, spaces, ``_vec_normalize_env``, ``set_env`` and ``load``), and its
+    ``policy`` has ``make_actor()`` (:class:`ActorMaker`). It calls :meth:`_init_evolution` in its constructor,
+    before ``_setup_model``, and :meth:`_setup_population` from ``_setup_model``. The mixin owns its save hooks:
+    ``_excluded_save_params`` and ``_get_torch_save_params`` add its state to the host's through ``super()``.
 
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
@@ -190,13 +206,19 @@ class EvolutionMixin:
     eval_timesteps: int
     last_generation_timesteps: int
     ga_rng: np.random.Generator | None
+    async_generations: bool = False  # X-DDPG's option; the evaluator kind depends on it
     _population_evaluator: PopulationEvaluator | None
-    _pending_generation: tuple[int | None, int, int | None] | None
     _progress_bar: ProgressBarCallback | None
 
-    def _new_actor(self) -> Actor:
+    def _rng(self) -> np.random.Generator:
+        """:return: The generator all genetic randomness comes from (``ga_rng``, made by :meth:`_setup_population`)"""
+        assert self.ga_rng is not None, "_setup_population() has not run"
+        return self.ga_rng
+
+    def new_actor(self) -> Actor:
         """:return: A new actor of the architecture every individual has (both SB3's TD3Policy and GAPolicy make one)."""
-        return self.policy.make_actor()  # type: ignore[attr-defined]
+        policy = cast(ActorMaker, self.policy)  # SB3 types it as a BasePolicy
+        return policy.make_actor()
 
     def _init_evolution(
         self,
@@ -228,8 +250,16 @@ class EvolutionMixin:
         self.evaluator = evaluator
         self.n_eval_workers = n_eval_workers
         self.eval_timeout = eval_timeout
-        self.ga_rng = None
         self._check_evolution_settings()
+        # The counters, here only: load() restores the saved ones after this and before _setup_model().
+        self.generation = 0
+        self.champion_generation = -1
+        self.eval_timesteps = 0
+        self.last_generation_timesteps = 0
+        self.last_generation: GenerationResult | None = None
+        self.ga_rng = None
+        self._population_evaluator = None
+        self._progress_bar = None
 
     def _check_evolution_settings(self) -> None:
         """
@@ -258,37 +288,30 @@ class EvolutionMixin:
     def _setup_population(self) -> None:
         """Create the population state; ``load`` overwrites the tensors afterwards with the saved ones."""
         self._check_evolution_settings()  # again, for load()
-        if self.env is not None:  # type: ignore[attr-defined]
+        if self.env is not None:
             self._population_env_factory()  # fail here, not at the first generation
-        template = self._new_actor()
+        template = self.new_actor()
         self.population = initial_population(template, self.population_size)
         self.population_fitness = th.full((self.population_size,), th.nan)
         self.champion_params = self.population[0].clone()
         self.champion_fitness = th.tensor(-th.inf)
         self.champion_returns = th.zeros(0, dtype=th.float64)
-        self.champion_generation = getattr(self, "champion_generation", -1)
-        self.generation = getattr(self, "generation", 0)
-        self.eval_timesteps = getattr(self, "eval_timesteps", 0)
-        self.last_generation_timesteps = getattr(self, "last_generation_timesteps", 0)
         # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
-        if getattr(self, "ga_rng", None) is None:
-            self.ga_rng = np.random.default_rng(self.seed)  # type: ignore[attr-defined]
-        self._population_evaluator = None
-        self._pending_generation = None
-        self._progress_bar = None
+        if self.ga_rng is None:
+            self.ga_rng = np.random.default_rng(self.seed)
         self._block_ids = StackedActor(template).block_ids()
 
     def _population_env_factory(self) -> EnvFactory:
         """
         :return: How to make the population's envs: ``population_env`` (None: copies of the training env) seen
-            through the training env's observation wrappers (see :mod:`sb3_xddpg.common.population_env`)
+            through the training env's observation wrappers (see :mod:`sb3_xddpg.common.evaluation.envs`)
         :raises ValueError: if they cannot be made, or their spaces differ from the model's
         """
-        env_fn = population_env_factory(self.population_env, self.env)  # type: ignore[attr-defined]
+        env_fn = population_env_factory(self.population_env, self.env)
         env = env_fn()
         try:
-            spaces = {"observation": (env.observation_space, self.observation_space)}  # type: ignore[attr-defined]
-            spaces["action"] = (env.action_space, self.action_space)  # type: ignore[attr-defined]
+            spaces = {"observation": (env.observation_space, self.observation_space)}
+            spaces["action"] = (env.action_space, self.action_space)
         finally:
             env.close()
         for name, (theirs, ours) in spaces.items():
@@ -309,11 +332,11 @@ class EvolutionMixin:
         :param env: The new environment, with the model's spaces
         :param force_reset: Whether to reset the env before the next ``learn`` (see SB3)
         """
-        super().set_env(env, force_reset)  # type: ignore[misc]
+        super().set_env(env, force_reset)
         self.close_population_evaluator()
 
     @classmethod
-    def load(  # type: ignore[override]
+    def load(
         cls,
         path: Any,
         env: Any = None,
@@ -329,9 +352,10 @@ class EvolutionMixin:
         :raises ValueError: if the saved population, fitness or champion has the wrong shape
         """
         try:
-            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[misc]
-        except (KeyError, AttributeError) as error:
-            # SB3 fails deep inside when the file is another algorithm's: say which one saved it.
+            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        except (KeyError, AttributeError, ValueError) as error:
+            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file is another algorithm's:
+            # say which one saved it.
             saved = saved_algorithm(path)
             if saved == cls.__name__:
                 raise
@@ -355,23 +379,29 @@ class EvolutionMixin:
         if self._population_evaluator is not None:
             self._population_evaluator.close()
             self._population_evaluator = None
-        self._pending_generation = None  # an evaluation still running in the closed workers is dropped
 
-    def _excluded_population_params(self) -> list[str]:
-        return ["_population_evaluator", "_pending_generation", "_progress_bar", "_block_ids", "last_generation"]
+    def _excluded_save_params(self) -> list[str]:
+        # The evaluator, its workers and the last generation's rollouts are rebuilt, not saved.
+        return [*super()._excluded_save_params(), "_population_evaluator", "_progress_bar", "_block_ids", "last_generation"]
 
-    def _evaluator_settings(self) -> tuple[str, int | None]:
-        """:return: The evaluator kind and worker count to build the population evaluator with."""
-        return self.evaluator, self.n_eval_workers
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        return state_dicts, [*variables, *POPULATION_VARIABLES]
 
     @property
     def population_evaluator(self) -> PopulationEvaluator:
         """The evaluator of the population, built on first use from ``population_env``."""
         if self._population_evaluator is None:
             env_fn = self._population_env_factory()
-            kind, n_workers = self._evaluator_settings()
             timeout = getattr(self, "eval_timeout", None)  # models saved before it existed have none
-            self._population_evaluator = make_evaluator(kind, env_fn, self._new_actor(), n_workers, timeout)
+            self._population_evaluator = make_evaluator(
+                self.evaluator,
+                env_fn,
+                self.new_actor(),
+                self.n_eval_workers,
+                timeout,
+                async_generations=self.async_generations,
+            )
         return self._population_evaluator
 
     def generation_fits_budget(self, total_timesteps: int) -> bool:
@@ -383,7 +413,7 @@ class EvolutionMixin:
         :param total_timesteps: The budget ``learn`` works to (SB3's ``_total_timesteps``)
         :return: Whether a generation may start now
         """
-        return self.last_generation_timesteps <= total_timesteps - self.num_timesteps  # type: ignore[attr-defined]
+        return self.last_generation_timesteps <= total_timesteps - self.num_timesteps
 
     def generation_step_limit(self, total_timesteps: int) -> int | None:
         """
@@ -398,10 +428,7 @@ class EvolutionMixin:
         """
         if self.last_generation_timesteps == 0:
             return None
-        return total_timesteps - self.num_timesteps  # type: ignore[attr-defined]
-
-    def _observation_normalizer(self) -> ObservationNormalizer | None:
-        return ObservationNormalizer.from_vec_normalize(self._vec_normalize_env)  # type: ignore[attr-defined]
+        return total_timesteps - self.num_timesteps
 
     def run_generation(
         self, injected: th.Tensor | None = None, collect_transitions: bool = False, max_steps: int | None = None
@@ -426,7 +453,11 @@ class EvolutionMixin:
         """
         injected_index, seeds = self.start_generation(injected)
         rollout = self.population_evaluator.evaluate(
-            self.population, seeds, self._observation_normalizer(), collect_transitions, episode_limit(max_steps, seeds.size)
+            self.population,
+            seeds,
+            ObservationNormalizer.from_model(self),
+            collect_transitions,
+            episode_limit(max_steps, seeds.size),
         )
         return self.finish_generation(rollout, injected_index, max_steps=max_steps, collect_transitions=collect_transitions)
 
@@ -442,7 +473,7 @@ class EvolutionMixin:
         if injected is not None:
             injected_index = self.population_size - 1
             self.population[injected_index] = injected.detach().to("cpu", th.float32)
-        seeds = self.ga_rng.integers(*SELECTION_SEEDS, size=(self.population_size, self.n_eval_episodes))  # type: ignore[union-attr]
+        seeds = self._rng().integers(*SELECTION_SEEDS, size=(self.population_size, self.n_eval_episodes))
         return injected_index, seeds
 
     def finish_generation(
@@ -477,13 +508,13 @@ class EvolutionMixin:
             next_population, elites, parents = reproduce(
                 evaluated,
                 ranking,
-                self.n_elites,
-                self.tournament_size,
-                self.crossover_prob,
-                self.mutation_sigma,
-                self.mutation_rate,
-                self.ga_rng,  # type: ignore[arg-type]
-                self._block_ids,
+                n_elites=self.n_elites,
+                tournament_size=self.tournament_size,
+                crossover_prob=self.crossover_prob,
+                mutation_sigma=self.mutation_sigma,
+                mutation_rate=self.mutation_rate,
+                rng=self._rng(),
+                block_ids=self._block_ids,
             )
             self.population = next_population
             self.population_fitness = th.cat(
@@ -503,7 +534,7 @@ class EvolutionMixin:
         )
         self.generation += 1
         self.eval_timesteps += result.n_steps
-        self.num_timesteps += result.n_steps  # type: ignore[attr-defined]
+        self.num_timesteps += result.n_steps
         self.last_generation = result
         self.last_generation_timesteps = result.n_steps
         self._record_generation(result)
@@ -596,9 +627,9 @@ class EvolutionMixin:
         n_episodes = len(params) * self.champion_eval_episodes
         if max_steps is not None and max_steps < n_episodes:
             return None
-        seeds = self.ga_rng.integers(*HELD_OUT_SEEDS, size=(len(params), self.champion_eval_episodes))  # type: ignore[union-attr]
+        seeds = self._rng().integers(*HELD_OUT_SEEDS, size=(len(params), self.champion_eval_episodes))
         limit = episode_limit(max_steps, n_episodes)
-        normalizer = self._observation_normalizer()
+        normalizer = ObservationNormalizer.from_model(self)
         return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
 
     def _crown(self, params: th.Tensor, returns: th.Tensor) -> None:
@@ -609,7 +640,7 @@ class EvolutionMixin:
         self.champion_generation = self.generation
 
     def _record_generation(self, result: GenerationResult) -> None:
-        logger = self.logger  # type: ignore[attr-defined]
+        logger = self.logger
         finite = result.fitness[np.isfinite(result.fitness)]
         logger.record("ga/generation", result.generation)
         logger.record("ga/best_fitness", float(finite.max()) if len(finite) else float("nan"))
@@ -652,7 +683,7 @@ class EvolutionMixin:
         :param params: Flat parameters, e.g. a row of ``population``
         :return: A new SB3 actor with these parameters, on the algorithm's device
         """
-        actor = self._new_actor().to(self.device)  # type: ignore[attr-defined]
+        actor = self.new_actor().to(self.device)
         vector_to_actor(params, actor)
         return actor.eval()
 

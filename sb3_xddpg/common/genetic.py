@@ -25,6 +25,18 @@ def rank_fitness(fitness: th.Tensor) -> th.Tensor:
     return th.where(th.isfinite(fitness), fitness, th.full_like(fitness, -th.inf))
 
 
+def fittest(fitness: np.ndarray | th.Tensor) -> tuple[int, float] | None:
+    """
+    :param fitness: Scalar fitness of each individual, shape ``(population_size,)``
+    :return: The row and fitness of the fittest individual by :func:`rank_fitness` (the first of equals), None if
+        no fitness is finite
+    """
+    ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float64))
+    row = int(th.argmax(ranking))
+    value = float(ranking[row])
+    return (row, value) if np.isfinite(value) else None
+
+
 def elite_indices(fitness: th.Tensor, n_elites: int) -> th.Tensor:
     """
     Indices of the ``n_elites`` fittest individuals, fittest first (ties keep population order).
@@ -108,6 +120,7 @@ def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.rand
 def reproduce(
     population: th.Tensor,
     fitness: th.Tensor,
+    *,
     n_elites: int,
     tournament_size: int,
     crossover_prob: float,

@@ -31,6 +31,7 @@ class RandomWalkActionNoise(ActionNoise):
             raise ValueError(f"bound must be > 0, got {bound}")
         self._bound = bound
         self._dtype = dtype
+        self._noise = self._mu.copy()
         super().__init__()
         self.reset()
 
@@ -97,5 +98,11 @@ class ExplorerActionNoise(VectorizedActionNoise):
         self.scales = [float(s) for s in scales]
         self.noises = [ScaledActionNoise(copy.deepcopy(base_noise), scale) for scale in self.scales]
 
+    @property
+    def unscaled_noise(self) -> ActionNoise:
+        """The noise each explorer has a scaled copy of."""
+        assert isinstance(self.base_noise, ScaledActionNoise)
+        return self.base_noise.base_noise
+
     def __repr__(self) -> str:
-        return f"ExplorerActionNoise({self.base_noise.base_noise!r}, scales={self.scales})"
+        return f"ExplorerActionNoise({self.unscaled_noise!r}, scales={self.scales})"

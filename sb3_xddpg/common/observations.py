@@ -58,6 +58,10 @@ def empty_observations(space: spaces.Space, leading: tuple[int, ...]) -> Observa
     :return: Zeros of shape ``leading + space.shape`` (a dict of them for a Dict)
     """
     if isinstance(space, spaces.Dict):
-        return {key: np.zeros((*leading, *sub.shape), dtype=observation_dtype(sub)) for key, sub in space.spaces.items()}
-    assert space.shape is not None
+        return {key: _zeros(sub, leading) for key, sub in space.spaces.items()}
+    return _zeros(space, leading)
+
+
+def _zeros(space: spaces.Space, leading: tuple[int, ...]) -> np.ndarray:
+    assert space.shape is not None, f"{space} has no shape"
     return np.zeros((*leading, *space.shape), dtype=observation_dtype(space))

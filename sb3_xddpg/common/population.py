@@ -66,8 +66,9 @@ def initial_population(template: Actor, population_size: int) -> th.Tensor:
     for _ in range(population_size):
         actor = copy.deepcopy(template)
         for module in actor.modules():
-            if module is not actor and hasattr(module, "reset_parameters"):
-                module.reset_parameters()
+            reset = getattr(module, "reset_parameters", None)
+            if module is not actor and callable(reset):
+                reset()
         rows.append(actor_to_vector(actor))
     return th.stack(rows)
 
@@ -107,7 +108,7 @@ class StackedActor:
         layers = "/".join(type(module).__name__ for module in getattr(actor.mu, "children", lambda: [])())
         return f"{type(actor.features_extractor).__name__}, {layers or type(actor.mu).__name__}, {actor.observation_space}"
 
-    def _linear_layout(self) -> list[tuple[nn.Module | tuple[int, int, int, int]]] | None:
+    def _linear_layout(self) -> list[nn.Module | tuple[int, int, int, int]] | None:
         """
         :return: For each module of ``actor.mu``: either ``(weight_offset, out, in, bias_offset)`` for a Linear
             layer or the elementwise module itself; ``None`` if the architecture cannot be stacked.
@@ -146,7 +147,7 @@ class StackedActor:
         :return: For each parameter, the index of the neuron it feeds (incoming weights and bias of one output
             unit form one block), used by neuron-level crossover; one block per parameter when not stackable.
         """
-        if not self.stackable:
+        if self.layers is None:
             return th.arange(self.n_params)
         ids = []
         first_block = 0
@@ -167,7 +168,7 @@ class StackedActor:
         :return: The argument to pass to :meth:`forward`
         """
         population = population.detach().to("cpu", th.float32)
-        if not self.stackable:
+        if self.layers is None:
             return [population]
         n = len(population)
         stacked: list = []
@@ -220,9 +221,11 @@ class StackedActor:
                     out.append(self.actor(th.as_tensor(observations[i])))
             return th.stack(out).numpy()
         assert isinstance(observations, np.ndarray)
-        x = th.as_tensor(observations).reshape(n, batch, -1)
+        flat = th.as_tensor(observations).reshape(n, batch, -1)
         # SB3's preprocessing of a Box (a cast, and images scaled to [0, 1]) is elementwise: apply it to the stack.
-        x = preprocess_obs(x, self.actor.observation_space, self.actor.normalize_images).float()
+        preprocessed = preprocess_obs(flat, self.actor.observation_space, self.actor.normalize_images)
+        assert isinstance(preprocessed, th.Tensor)  # a Box: one tensor
+        x = preprocessed.float()
         for entry in stacked:
             if isinstance(entry, tuple):
                 weight_t, bias = entry

@@ -9,9 +9,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_xddpg.common.population_env import EnvFactory
+from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.checks import check_box_action_space
-from sb3_xddpg.common.evolution import POPULATION_VARIABLES, EvolutionMixin, find_progress_bar
+from sb3_xddpg.common.evolution import EvolutionMixin, find_progress_bar
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
 
@@ -55,9 +55,9 @@ class GA(EvolutionMixin, BaseAlgorithm):
         None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
         ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
         training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
-        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.population_env`)
+        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.evaluation.envs`)
     :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
-        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
+        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.evaluation.ProcessEvaluator`), ``"ray"``
         (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
         ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
         usable cores, else in-process (measured in docs/performance.md). All give the same results.
@@ -141,15 +141,11 @@ class GA(EvolutionMixin, BaseAlgorithm):
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
-        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
-        self.policy = self.policy.to(self.device)
+        policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
+        if not isinstance(policy, GAPolicy):
+            raise ValueError(f"policy must be a GAPolicy (or a subclass), got {type(policy).__name__}")
+        self.policy = policy.to(self.device)
         self._setup_population()
-
-    def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + self._excluded_population_params()
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy"], list(POPULATION_VARIABLES)
 
     def _setup_learn(
         self,

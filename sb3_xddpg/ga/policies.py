@@ -64,9 +64,10 @@ class GAPolicy(BasePolicy):
     def make_actor(self) -> Actor:
         """:return: A new actor of the policy's architecture, freshly initialised."""
         features_extractor = self.make_features_extractor()
+        assert isinstance(self.action_space, spaces.Box)  # checked by the GA
         return Actor(
             self.observation_space,
-            self.action_space,  # type: ignore[arg-type]
+            self.action_space,
             net_arch=self.net_arch,
             features_extractor=features_extractor,
             features_dim=features_extractor.features_dim,

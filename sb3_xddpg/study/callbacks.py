@@ -17,13 +17,16 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.evaluation import InProcessEvaluator
-from sb3_xddpg.common.population_env import EnvFactory
+from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer
+from sb3_xddpg.common.evaluation.envs import EnvFactory
+from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.genetic import fittest
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.study.distribution import (
     QUANTILES,
     FitnessDistribution,
-    _env_factory,
+    env_factory,
+    learner_actor,
     distribution_seeds,
     estimate_population_distributions,
     rollout_policy,
@@ -131,12 +134,10 @@ def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, in
     records = []
     best = -np.inf
     for generation, fitness in enumerate(fitness_history):
-        fitness = np.asarray(fitness, dtype=np.float64)
-        finite = np.where(np.isfinite(fitness), fitness, -np.inf)
-        row = int(np.argmax(finite))
-        if np.isfinite(finite[row]) and finite[row] > best:
-            best = float(finite[row])
-            records.append((generation, row))
+        found = fittest(np.asarray(fitness, dtype=np.float64))
+        if found is not None and found[1] > best:
+            best = found[1]
+            records.append((generation, found[0]))
     return records
 
 
@@ -200,14 +201,19 @@ class FitnessDistributionCallback(BaseCallback):
         self._population_done: set[int] = set()
 
     def _init_callback(self) -> None:
-        if not hasattr(self.model, "run_generation"):
+        if not isinstance(self.model, EvolutionMixin):
             raise TypeError(f"FitnessDistributionCallback needs a GA or XDDPG, got {type(self.model).__name__}")
         self._rng = np.random.default_rng(self.seed)
         if self._owns_clock:
             self.clock.start()
 
+    @property
+    def _population_model(self) -> EvolutionMixin:
+        assert isinstance(self.model, EvolutionMixin)  # checked in _init_callback
+        return self.model
+
     def _on_training_start(self) -> None:
-        self._seen_generation = self.model.generation  # type: ignore[attr-defined]
+        self._seen_generation = self._population_model.generation
 
     def _on_step(self) -> bool:
         self._check_generation()
@@ -215,16 +221,17 @@ class FitnessDistributionCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         self._check_generation()
-        result = getattr(self.model, "last_generation", None)
+        result = self._population_model.last_generation
         if self.final_population and result is not None and result.generation not in self._population_done:
             self._record_population(result)
 
     def _check_generation(self) -> None:
-        model: Any = self.model
+        model = self._population_model
         if model.generation == self._seen_generation:
             return
         self._seen_generation = model.generation
         result = model.last_generation
+        assert result is not None
         self.generation_rows.write(
             dict(
                 generation=result.generation,
@@ -239,10 +246,9 @@ class FitnessDistributionCallback(BaseCallback):
             )
         )
         if self.track_best:
-            fitness = np.where(np.isfinite(result.fitness), result.fitness, -np.inf)
-            row = int(np.argmax(fitness))
-            if np.isfinite(fitness[row]) and fitness[row] > self.best_fitness:
-                self.best_fitness = float(fitness[row])
+            found = fittest(result.fitness)
+            if found is not None and found[1] > self.best_fitness:
+                row, self.best_fitness = found
                 distribution = self._estimate(result.population[row : row + 1])[0]
                 record = self._write("best", result, row, distribution)
                 self.logger.record("study/best_gap", record["gap"])
@@ -258,10 +264,10 @@ class FitnessDistributionCallback(BaseCallback):
         self.logger.record("study/population_gap_mean", float(np.nanmean(gaps)))
 
     def _estimate(self, population: th.Tensor) -> list[FitnessDistribution]:
-        model: Any = self.model
+        model = self._population_model
         with self.clock:
             return estimate_population_distributions(
-                population, model.population_evaluator, self.n_episodes, self._rng, model._observation_normalizer()
+                population, model.population_evaluator, self.n_episodes, self._rng, ObservationNormalizer.from_model(model)
             )
 
     def _write(self, kind: str, result: Any, row: int, distribution: FitnessDistribution) -> dict[str, Any]:
@@ -323,7 +329,7 @@ class LearningCurveCallback(BaseCallback):
             raise ValueError(f"eval_freq must be >= 1, got {eval_freq}")
         if n_eval_episodes < 1:
             raise ValueError(f"n_eval_episodes must be >= 1, got {n_eval_episodes}")
-        self.env_fn = _env_factory(env)
+        self.env_fn = env_factory(env)
         self.eval_freq = eval_freq
         self.n_eval_episodes = n_eval_episodes
         self.seed = seed
@@ -344,24 +350,20 @@ class LearningCurveCallback(BaseCallback):
             self._evaluator = InProcessEvaluator(self.env_fn, template)
 
     def _template(self) -> Actor | None:
-        model: Any = self.model
-        if hasattr(model, "_new_actor"):
-            return model._new_actor()
-        actor = getattr(model, "actor", None)
-        return actor if isinstance(actor, Actor) else None
+        if isinstance(self.model, EvolutionMixin):
+            return self.model.new_actor()
+        return learner_actor(self.model)
 
     def _members(self) -> dict[str, Any]:
         """:return: ``{name: flat parameters (tensor) or SB3 policy}`` of what to evaluate now"""
-        model: Any = self.model
+        model = self.model
         members: dict[str, Any] = {}
-        if hasattr(model, "population"):
-            if hasattr(model, "critic"):  # X-DDPG: its DDPG actor; the GA has no learner
-                members["agent"] = actor_to_vector(model.actor)
-        elif isinstance(getattr(model, "actor", None), Actor):
-            members["agent"] = actor_to_vector(model.actor)
-        else:  # any other SB3 policy (ARS, ...), evaluated through predict()
+        actor = learner_actor(model)
+        if actor is not None:  # DDPG, AE-DDPG, X-DDPG: the learner's actor
+            members["agent"] = actor_to_vector(actor)
+        elif not isinstance(model, EvolutionMixin):  # any other SB3 policy (ARS, ...), evaluated through predict()
             members["agent"] = model.policy
-        if getattr(model, "champion_generation", -1) >= 0:
+        if isinstance(model, EvolutionMixin) and model.champion_generation >= 0:
             members["champion"] = model.champion_params.detach().cpu()
         return members
 
@@ -374,7 +376,7 @@ class LearningCurveCallback(BaseCallback):
         members = self._members()
         if not members:  # a GA before its first generation
             return
-        normalizer = model._observation_normalizer() if hasattr(model, "_observation_normalizer") else None  # type: ignore[attr-defined]
+        normalizer = ObservationNormalizer.from_model(model)
         results: dict[str, np.ndarray] = {}
         with self.clock:
             rows = {k: v for k, v in members.items() if isinstance(v, th.Tensor)}

@@ -20,8 +20,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, PopulationEvaluator
+from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory
+from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.common.population import actor_to_vector
-from sb3_xddpg.common.population_env import EnvFactory, population_env_factory
 
 # Quantiles reported with every distribution (as columns q05 ... q95 in the study's files).
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
@@ -109,7 +110,7 @@ def estimate_population_distributions(
     :param evaluator: The population evaluator (e.g. ``model.population_evaluator``)
     :param n_episodes: Episodes per individual (the paper: 50)
     :param seed: Seed or generator of the episodes' reset seeds
-    :param normalizer: Observation normalization of the learner (``model._observation_normalizer()``), or None
+    :param normalizer: Observation normalization of the learner (``ObservationNormalizer.from_model(model)``), or None
     :return: One distribution per row, in row order
     """
     if n_episodes < 1:
@@ -122,11 +123,26 @@ def estimate_population_distributions(
     return [FitnessDistribution(rollout.returns[i].copy(), rollout.lengths[i].copy()) for i in range(len(population))]
 
 
-def _env_factory(env: str | EnvFactory) -> EnvFactory:
+def env_factory(env: str | EnvFactory) -> EnvFactory:
+    """
+    :param env: An env id or a function returning a new env (the study's ``env`` arguments)
+    :return: A function returning a new env
+    :raises ValueError: for anything else
+    """
     # The study's own parameter is called env, so the check is here; building the factory is the algorithms' code.
     if not (isinstance(env, str) or callable(env)):
         raise ValueError(f"env must be an env id or a function returning a new gymnasium.Env, got {env!r}")
     return population_env_factory(env, None)
+
+
+def learner_actor(model: BaseAlgorithm) -> Actor | None:
+    """
+    :param model: An SB3 algorithm
+    :return: The actor its ``predict`` acts with, if it has one of its own (DDPG, AE-DDPG, X-DDPG; not the GA, which
+        acts with its champion, nor ARS)
+    """
+    actor = getattr(model, "actor", None)
+    return actor if isinstance(actor, Actor) else None
 
 
 def _as_actor(individual: th.Tensor | Actor | BasePolicy | BaseAlgorithm, template: Actor | None) -> Actor | None:
@@ -204,15 +220,15 @@ def estimate_fitness_distribution(
     :param seed: Seed or generator of the episodes' reset seeds
     :param model: The GA / XDDPG the row comes from (gives the architecture), if ``individual`` is a row
     :param template: An actor of the row's architecture, instead of ``model``
-    :param normalizer: Observation normalization to apply (e.g. ``model._observation_normalizer()``), or None
+    :param normalizer: Observation normalization to apply (e.g. ``ObservationNormalizer.from_model(model)``), or None
     :param max_envs: Most environments alive at once for actor-based individuals
     :return: The episode returns and their statistics
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-    if template is None and model is not None and hasattr(model, "individual"):
-        template = model._new_actor()  # type: ignore[attr-defined]
-    env_fn = _env_factory(env)
+    if template is None and isinstance(model, EvolutionMixin):
+        template = model.new_actor()
+    env_fn = env_factory(env)
     actor = _as_actor(individual, template)
     if actor is not None:
         params = individual if isinstance(individual, th.Tensor) else actor_to_vector(actor)
@@ -250,7 +266,7 @@ def estimate_fitness_distributions(
     """
     if not individuals:
         return []
-    evaluator = InProcessEvaluator(_env_factory(env), individuals[0], max_envs=max_envs)
+    evaluator = InProcessEvaluator(env_factory(env), individuals[0], max_envs=max_envs)
     try:
         population = th.stack([actor_to_vector(a) for a in individuals])
         return estimate_population_distributions(population, evaluator, n_episodes, seed, normalizer)

@@ -65,8 +65,8 @@ def load_runs(out: str) -> dict[str, pd.DataFrame]:
                     tables[name].append(frame.assign(env=env, algorithm=algorithm, seed=seed))
         final_path = os.path.join(run_dir, "final.json")
         if os.path.exists(final_path):
-            with open(final_path) as file:
-                final = json.load(file)
+            with open(final_path) as handle:
+                final = json.load(handle)
             for member, dist in final["distributions"].items():
                 finals.append(
                     dict(

@@ -28,7 +28,8 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_xddpg import AEDDPG, GA, XDDPG
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock
-from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution
+from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution, learner_actor
 
 ALGORITHMS = ("GA", "XDDPG", "AEDDPG", "DDPG", "ARS")
 
@@ -123,7 +124,7 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
     :return: The untrained model, single-threaded
     """
     policy_kwargs = dict(net_arch=list(config.net_arch))
-    gradient = dict(
+    gradient: dict[str, Any] = dict(
         gamma=config.gamma,
         learning_starts=config.learning_starts,
         batch_size=config.batch_size,
@@ -132,7 +133,7 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         seed=seed,
         device="cpu",
     )
-    genetic = dict(
+    genetic: dict[str, Any] = dict(
         population_size=config.population_size,
         n_eval_episodes=config.n_eval_episodes,
         n_champion_candidates=config.n_champion_candidates,
@@ -140,12 +141,12 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         evaluator=config.evaluator,
     )
     if algorithm == "GA":
-        return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)  # type: ignore[arg-type]
+        return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)
     if algorithm in ("XDDPG", "AEDDPG"):
         # Explorers step one after the other (DummyVecEnv): the study's processes are one core each.
         env = make_vec_env(config.env_id, n_envs=config.n_explorers, seed=seed)
         if algorithm == "AEDDPG":
-            return AEDDPG("MlpPolicy", env, **gradient)  # type: ignore[arg-type]
+            return AEDDPG("MlpPolicy", env, **gradient)
         return XDDPG(
             "MlpPolicy",
             env,
@@ -154,12 +155,13 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
             population_env=config.env_id,
             **gradient,
             **genetic,
-        )  # type: ignore[arg-type]
+        )
     if algorithm == "DDPG":
         env = make_vec_env(config.env_id, n_envs=1, seed=seed)
-        n_actions = env.action_space.shape[0]  # type: ignore[index]
+        assert env.action_space.shape is not None
+        n_actions = env.action_space.shape[0]
         noise = NormalActionNoise(np.zeros(n_actions), config.ddpg_noise * np.ones(n_actions))
-        return DDPG("MlpPolicy", env, action_noise=noise, **gradient)  # type: ignore[arg-type]
+        return DDPG("MlpPolicy", env, action_noise=noise, **gradient)
     if algorithm == "ARS":
         env = make_vec_env(config.env_id, n_envs=1, seed=seed)
         return ARS(
@@ -177,10 +179,13 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
 def final_members(model: BaseAlgorithm) -> dict[str, Any]:
     """:return: ``{"agent": ..., "champion": ...}``: what a user of the trained model would deploy"""
     members: dict[str, Any] = {}
-    if hasattr(model, "critic") or not hasattr(model, "population"):
-        members["agent"] = model.actor if hasattr(model, "actor") else model  # type: ignore[attr-defined]
-    if getattr(model, "champion_generation", -1) >= 0:
-        members["champion"] = model.champion  # type: ignore[attr-defined]
+    actor = learner_actor(model)
+    if actor is not None:
+        members["agent"] = actor
+    elif not isinstance(model, EvolutionMixin):  # ARS: its own policy
+        members["agent"] = model
+    if isinstance(model, EvolutionMixin) and model.champion_generation >= 0:
+        members["champion"] = model.champion
     return members
 
 
@@ -256,12 +261,12 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
     for name, member in final_members(model).items():
         distribution = estimate_fitness_distribution(member, config.env_id, config.n_distribution_episodes, seed=measure_seed)
         final["distributions"][name] = _distribution_json(distribution)
-    if hasattr(model, "champion_fitness") and "champion" in final["distributions"]:
-        final["champion_scalar_fitness"] = float(model.champion_fitness)  # type: ignore[attr-defined]
-        final["champion_fitness_episodes"] = len(model.champion_returns)  # type: ignore[attr-defined]
+    if isinstance(model, EvolutionMixin) and "champion" in final["distributions"]:
+        final["champion_scalar_fitness"] = float(model.champion_fitness)
+        final["champion_fitness_episodes"] = len(model.champion_returns)
     final["total_wall_s"] = time.perf_counter() - start
-    if hasattr(model, "close_population_evaluator"):
-        model.close_population_evaluator()  # type: ignore[attr-defined]
+    if isinstance(model, EvolutionMixin):
+        model.close_population_evaluator()
     if model.env is not None:
         model.env.close()
     # Written last: its presence marks the run complete.

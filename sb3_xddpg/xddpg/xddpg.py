@@ -1,4 +1,5 @@
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import torch as th
@@ -9,12 +10,10 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
-from sb3_xddpg.common.buffers import check_memory_settings
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_float, check_int
-from sb3_xddpg.common.population_env import EnvFactory
+from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, PendingEvaluation
 from sb3_xddpg.common.evolution import (
-    POPULATION_VARIABLES,
     EvolutionMixin,
     GenerationResult,
     episode_limit,
@@ -23,6 +22,23 @@ from sb3_xddpg.common.evolution import (
 from sb3_xddpg.common.population import actor_to_vector
 
 SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
+
+
+@dataclass
+class PendingGeneration:
+    """
+    A generation whose evaluation runs in the workers (``async_generations``) and is folded in later.
+
+    :param evaluation: The handle of its evaluation
+    :param injected_index: Row of the injected actor (what ``start_generation`` returned)
+    :param n_updates_at_submission: The learner's gradient step count when it was submitted
+    :param max_steps: Its step budget (see ``generation_step_limit``)
+    """
+
+    evaluation: PendingEvaluation
+    injected_index: int | None
+    n_updates_at_submission: int
+    max_steps: int | None
 
 
 def check_async_settings(async_generations: bool, evaluator: str) -> None:
@@ -40,9 +56,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
     "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
     Reinforcement Learning".
 
-    Every ``generation_freq`` explorer steps (a :class:`~sb3_xddpg.common.callbacks.GenerationCallback` that
-    wraps the user's callbacks: they see every explorer step first, and no generation runs on a step where one
-    of them stopped training) one generation runs:
+    Every ``generation_freq`` explorer steps one generation runs, at the end of SB3's rollout (a
+    :class:`~sb3_xddpg.common.callbacks.GenerationCallback` after the user's callbacks: the rollout's transitions
+    are stored first, and no generation runs after a callback stopped training):
 
     1. **Gradient Bias**: a copy of the current DDPG actor replaces the last row of the population (the
        offspring of the weakest selected parent; elites are never replaced);
@@ -138,9 +154,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
         ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
         training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
-        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.population_env`)
+        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.evaluation.envs`)
     :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
-        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.parallel.ProcessEvaluator`), ``"ray"``
+        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.evaluation.ProcessEvaluator`), ``"ray"``
         (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
         ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
         usable cores, else in-process (measured in docs/performance.md); with ``async_generations``, worker
@@ -210,18 +226,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_int("buffer_size", buffer_size, low=1)  # before the genetic memory's size is derived from it
         check_int("generation_freq", generation_freq, low=1)
         check_float("genetic_updates_per_step", genetic_updates_per_step, low=0.0)
-        if genetic_buffer_size is not None:
-            check_int("genetic_buffer_size", genetic_buffer_size, low=0)
         check_async_settings(async_generations, evaluator)
-        check_memory_settings(
-            buffer_size if genetic_buffer_size is None else genetic_buffer_size,
-            genetic_fraction,
-            episodic_buffer_size,
-            episodic_fraction,
-        )
         super().__init__(
             policy=policy,
             env=env,
@@ -268,9 +275,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self.genetic_updates_per_step = genetic_updates_per_step
         self.genetic_updates = 0
         self.async_generations = async_generations
+        self._pending_generation: PendingGeneration | None = None
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
-        self.explorer_timesteps = 0
         self.last_generation_explorer_timesteps = 0
         if _init_setup_model:
             self._setup_model()
@@ -278,7 +285,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
     def _memory_kwargs(self) -> dict[str, Any]:
         kwargs = super()._memory_kwargs()
         kwargs.update(
-            genetic_buffer_size=self.buffer_size if self.genetic_buffer_size is None else self.genetic_buffer_size,
+            genetic_buffer_size=self.genetic_buffer_size,  # None: the buffer takes buffer_size
             genetic_fraction=self.genetic_fraction,
         )
         return kwargs
@@ -289,11 +296,11 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._setup_population()
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + self._excluded_population_params()
+        return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
 
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, variables = super()._get_torch_save_params()
-        return state_dicts, variables + POPULATION_VARIABLES
+    def close_population_evaluator(self) -> None:
+        super().close_population_evaluator()
+        self._pending_generation = None  # an evaluation still running in the closed workers is dropped
 
     def _setup_learn(
         self,
@@ -308,24 +315,23 @@ class XDDPG(EvolutionMixin, AEDDPG):
             self._fold_in_generation()
         if reset_num_timesteps:
             self.eval_timesteps = 0
-            self.explorer_timesteps = 0
             self.last_generation_explorer_timesteps = 0
-        callback = as_callback(callback)
-        # The user's callbacks run first on each step; a generation only runs if none of them stopped training.
-        generations = GenerationCallback(self.generation_freq, callback)
+        # The generations join the user's callbacks, after them (see GenerationCallback).
+        callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
         total_timesteps, callback = super()._setup_learn(
-            total_timesteps, generations, reset_num_timesteps, tb_log_name, progress_bar
+            total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._progress_bar = find_progress_bar(callback)
         return total_timesteps, callback
 
-    def _evaluator_settings(self) -> tuple[str, int | None]:
-        if self.async_generations and self.evaluator == "auto":
-            # The learner keeps training during the evaluation: leave it a core.
-            from sb3_xddpg.common.parallel import usable_cores
+    @property
+    def explorer_timesteps(self) -> int:
+        """Environment steps of the explorers: ``num_timesteps`` but the evaluations' ``eval_timesteps``."""
+        return self.num_timesteps - self.eval_timesteps
 
-            return "processes", self.n_eval_workers or max(1, usable_cores() - 1)
-        return self.evaluator, self.n_eval_workers
+    def generation_due(self) -> bool:
+        """:return: Whether ``generation_freq`` explorer steps have passed since the last generation."""
+        return self.explorer_timesteps - self.last_generation_explorer_timesteps >= self.generation_freq
 
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
@@ -338,6 +344,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
         :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
         """
+        self.last_generation_explorer_timesteps = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
         if not self.generation_fits_budget(self._total_timesteps):
             self.logger.record("ga/skipped_for_budget", 1)
@@ -347,8 +354,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
         if self.async_generations:
             injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
             limit = episode_limit(max_steps, seeds.size)
-            self.population_evaluator.submit(self.population, seeds, self._observation_normalizer(), collect, limit)
-            self._pending_generation = (injected_index, self._n_updates, max_steps)
+            evaluation = self.population_evaluator.submit(
+                self.population, seeds, ObservationNormalizer.from_model(self), collect, limit
+            )
+            self._pending_generation = PendingGeneration(evaluation, injected_index, self._n_updates, max_steps)
             return folded
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
         self._store_generation(result)
@@ -356,15 +365,15 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def _fold_in_generation(self) -> GenerationResult:
         """Wait for the submitted generation's evaluation and apply it as the synchronous loop would have."""
-        assert self._pending_generation is not None
-        injected_index, n_updates_at_submission, max_steps = self._pending_generation
+        pending = self._pending_generation
+        assert pending is not None
         self._pending_generation = None
-        rollout = self.population_evaluator.result()
+        rollout = pending.evaluation.result()
         result = self.finish_generation(
             rollout,
-            injected_index,
-            self._n_updates - n_updates_at_submission,
-            max_steps=max_steps,
+            pending.injected_index,
+            self._n_updates - pending.n_updates_at_submission,
+            max_steps=pending.max_steps,
             collect_transitions=self.replay_buffer.genetic is not None,
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
@@ -401,7 +410,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
     def _on_step(self) -> None:
         super()._on_step()
         # Asynchronous generations: fold a finished evaluation in as soon as it is there (a poll, no waiting).
-        if self._pending_generation is not None and self.population_evaluator.ready():
+        if self._pending_generation is not None and self._pending_generation.evaluation.ready():
             self._fold_in_generation()
 
     def learn(

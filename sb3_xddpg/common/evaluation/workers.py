@@ -30,16 +30,15 @@ import torch as th
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.checks import check_float, check_int
-from sb3_xddpg.common.population_env import EnvFactory
-from sb3_xddpg.common.evaluation import (
+from sb3_xddpg.common.evaluation.envs import EnvFactory
+from sb3_xddpg.common.evaluation.in_process import InProcessEvaluator, transition_layout, wave_width
+from sb3_xddpg.common.evaluation.types import (
     IndividualEvaluationError,
-    InProcessEvaluator,
     ObservationNormalizer,
+    PendingEvaluation,
     PopulationEvaluator,
     PopulationRollout,
     Transitions,
-    transition_layout,
-    wave_width,
 )
 
 
@@ -98,6 +97,17 @@ class _Failure:
     died: bool
     trace: str = ""
     timed_out: bool = False
+
+
+@dataclass
+class _Submission:
+    """What a worker evaluator needs to put the blocks of a submitted evaluation back together."""
+
+    start: float
+    blocks: list[tuple[slice, slice]]
+    population_size: int
+    n_episodes: int
+    collect_transitions: bool
 
 
 class BlockWorker:
@@ -176,23 +186,21 @@ class BlockParallelEvaluator(PopulationEvaluator):
         """Forget an evaluation that was interrupted, so that none of its answers reaches a later one."""
 
     @abstractmethod
-    def _ready(self) -> bool:
+    def _blocks_ready(self) -> bool:
         """:return: Whether every worker of the sent blocks has answered (or died)."""
 
     @abstractmethod
     def _receive(self) -> list[PopulationRollout | _Failure]:
         """:return: For each sent block, its result or its failure (waits for them)."""
 
-    def submit(
+    def _submit(
         self,
         population: th.Tensor,
         seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None = None,
-        collect_transitions: bool = True,
-        max_episode_steps: int | None = None,
-    ) -> None:
-        if self._pending is not None:
-            raise RuntimeError("An evaluation is already running: call result() before submitting another one")
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_episode_steps: int | None,
+    ) -> PendingEvaluation:
         start = time.perf_counter()
         population_size, n_episodes = seeds.shape
         params = population.detach().to("cpu", th.float32).numpy()
@@ -203,28 +211,15 @@ class BlockParallelEvaluator(PopulationEvaluator):
         except BaseException:
             self._abandon()
             raise
-        self._pending = (start, blocks, seeds.shape, collect_transitions)
         # From the moment the workers have their blocks: starting a pool (imports, envs) does not count.
         self._deadline = None if self.timeout is None else time.perf_counter() + self.timeout
+        return PendingEvaluation(self, context=_Submission(start, blocks, population_size, n_episodes, collect_transitions))
 
-    def ready(self) -> bool:
-        return self._pending is None or self._ready()
+    def _ready(self, pending: PendingEvaluation) -> bool:
+        return self._blocks_ready()
 
-    def evaluate(
-        self,
-        population: th.Tensor,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None = None,
-        collect_transitions: bool = True,
-        max_episode_steps: int | None = None,
-    ) -> PopulationRollout:
-        self.submit(population, seeds, normalizer, collect_transitions, max_episode_steps)
-        return self.result()
-
-    def result(self) -> PopulationRollout:
-        if self._pending is None:
-            raise RuntimeError("No evaluation was submitted")
-        start, blocks, (population_size, n_episodes), collect_transitions = self._pending
+    def _result(self, pending: PendingEvaluation) -> PopulationRollout:
+        submission: _Submission = pending.context
         try:
             outcomes = self._receive()
         except BaseException:
@@ -232,8 +227,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
             # one would read those answers as its own. Drop them with the workers.
             self._abandon()
             raise
-        finally:
-            self._pending = None
+        blocks = submission.blocks
         failures = [(block, o) for block, o in zip(blocks, outcomes, strict=True) if isinstance(o, _Failure)]
         if failures:
             messages, individuals = [], []
@@ -246,15 +240,16 @@ class BlockParallelEvaluator(PopulationEvaluator):
                 [f.index for _, f in failures],
                 sorted(set(individuals)),
             )
-        rollouts: list[PopulationRollout] = outcomes  # type: ignore[assignment]
-        returns = np.empty((population_size, n_episodes), dtype=np.float64)
-        lengths = np.empty((population_size, n_episodes), dtype=np.int64)
+        rollouts = [o for o in outcomes if isinstance(o, PopulationRollout)]
+        shape = (submission.population_size, submission.n_episodes)
+        returns = np.empty(shape, dtype=np.float64)
+        lengths = np.empty(shape, dtype=np.int64)
         for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
             returns[rows, cols] = rollout.returns
             lengths[rows, cols] = rollout.lengths
-        transitions = self._merge_transitions(blocks, rollouts, population_size, n_episodes) if collect_transitions else None
+        transitions = self._merge_transitions(blocks, rollouts, *shape) if submission.collect_transitions else None
         n_cut = sum(rollout.n_cut for rollout in rollouts)
-        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - start, n_cut)
+        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - submission.start, n_cut)
 
     @staticmethod
     def _describe_failure(failure: _Failure, rows: slice, cols: slice) -> tuple[str, list[int]]:
@@ -284,10 +279,11 @@ class BlockParallelEvaluator(PopulationEvaluator):
         individuals, episodes, steps = [], [], []
         for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
             episode, step = transition_layout(rollout.lengths, self.max_envs)
-            individuals.append(rollout.transitions.individuals + rows.start)  # type: ignore[union-attr]
+            assert rollout.transitions is not None
+            individuals.append(rollout.transitions.individuals + rows.start)
             episodes.append(episode + cols.start)
             steps.append(step)
-        merged = Transitions.concatenate([r.transitions for r in rollouts])  # type: ignore[misc]
+        merged = Transitions.concatenate([r.transitions for r in rollouts if r.transitions is not None])
         merged.individuals = np.concatenate(individuals)
         episode, step = np.concatenate(episodes), np.concatenate(steps)
         # In process the rows come wave by wave, then step by step, then by individual and episode.
@@ -368,7 +364,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
         return f"worker {worker} (pid {self.processes[worker].pid})"
 
     def _start(self) -> None:
-        context = mp.get_context(self.start_method)
+        context: Any = mp.get_context(self.start_method)  # typeshed's BaseContext lacks Process and Pipe
         payload = cloudpickle.dumps((self.env_fn, self.actor, self.max_envs))
         for _ in range(self.n_workers):
             remote, work_remote = context.Pipe()
@@ -427,7 +423,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
                 self.processes[w].join(timeout=1.0)
                 self.early[w] = ("died", f"exit code {self.processes[w].exitcode}")
 
-    def _ready(self) -> bool:
+    def _blocks_ready(self) -> bool:
         return all(self.remotes[w].poll() or not self.processes[w].is_alive() for w in self.sent)
 
     def _receive(self) -> list[PopulationRollout | _Failure]:
@@ -475,7 +471,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
         for remote in self.remotes:
             remote.close()
         self.processes, self.remotes = [], []
-        self._pending = None  # an evaluation still running is dropped with its workers
+        self._drop_running()  # an evaluation still running is dropped with its workers
 
 
 def ray_is_installed() -> bool:
@@ -539,7 +535,7 @@ class RayEvaluator(BlockParallelEvaluator):
         self._ensure_workers()
         self.refs = [self.workers[w].evaluate.remote(params, seeds, *options) for w, (params, seeds) in enumerate(tasks)]
 
-    def _ready(self) -> bool:
+    def _blocks_ready(self) -> bool:
         import ray
 
         done, _ = ray.wait(self.refs, num_returns=len(self.refs), timeout=0)
@@ -578,4 +574,5 @@ class RayEvaluator(BlockParallelEvaluator):
             if self.started_ray:
                 ray.shutdown()
         self.workers = [None] * self.n_workers
-        self._pending, self.refs = None, []  # an evaluation still running is dropped with its workers
+        self.refs = []
+        self._drop_running()  # an evaluation still running is dropped with its workers

@@ -203,7 +203,7 @@ class VecWrappedEnv(gym.Env):
     def __init__(self, env_fn: EnvFactory, wrappers: tuple[WrapperSpec, ...]) -> None:
         venv: VecEnv = DummyVecEnv([env_fn])
         for wrapper_class, kwargs in wrappers:
-            venv = wrapper_class(venv, **kwargs)  # type: ignore[call-arg]
+            venv = wrapper_class(venv, **kwargs)
         self.venv = venv
         self.observation_space = venv.observation_space
         self.action_space = venv.action_space

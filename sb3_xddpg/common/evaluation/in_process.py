@@ -1,0 +1,130 @@
+"""The evaluator that runs the population's episodes in the learner's own process."""
+
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.td3.policies import Actor
+
+from sb3_xddpg.common.evaluation.envs import EnvFactory
+from sb3_xddpg.common.evaluation.rollout import rollout_population
+from sb3_xddpg.common.evaluation.types import (
+    ObservationNormalizer,
+    PendingEvaluation,
+    PopulationEvaluator,
+    PopulationRollout,
+    Transitions,
+)
+from sb3_xddpg.common.population import StackedActor
+
+
+def wave_width(population_size: int, n_episodes: int, max_envs: int) -> int:
+    """
+    :param population_size: Number of individuals
+    :param n_episodes: Episodes per individual
+    :param max_envs: The evaluator's ``max_envs``
+    :return: How many episodes of every individual :class:`InProcessEvaluator` plays in one wave (the episodes
+        of wave ``w`` are ``w * width ... (w + 1) * width - 1``)
+    """
+    return max(1, min(n_episodes, max_envs // population_size))
+
+
+def transition_layout(lengths: np.ndarray, max_envs: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Which episode and step each row of :meth:`InProcessEvaluator.evaluate`'s transitions comes from, computed
+    from the episode lengths alone (rows are wave by wave, then step by step, then environment by environment).
+
+    :param lengths: Episode lengths of the evaluation, ``(population_size, n_episodes)``
+    :param max_envs: The evaluator's ``max_envs``
+    :return: Episode index and step index (0 for an episode's first transition) of every row
+    """
+    population_size, n_episodes = lengths.shape
+    width = wave_width(population_size, n_episodes, max_envs)
+    episodes, steps = [], []
+    for first in range(0, n_episodes, width):
+        wave = lengths[:, first : first + width]
+        flat = wave.reshape(-1)
+        env_of_row = np.repeat(np.arange(len(flat)), flat)
+        step_of_row = np.arange(len(env_of_row)) - np.repeat(np.cumsum(flat) - flat, flat)
+        order = np.lexsort((env_of_row, step_of_row))  # the rollout emits, at each step, the running envs in order
+        episodes.append(first + env_of_row[order] % wave.shape[1])
+        steps.append(step_of_row[order])
+    return np.concatenate(episodes), np.concatenate(steps)
+
+
+class InProcessEvaluator(PopulationEvaluator):
+    """
+    Evaluates the population in this process with one batched forward pass per step.
+
+    Episodes run in waves of at most ``max_envs`` environments (whole individuals' episode blocks), so that
+    estimating 50-episode distributions of many individuals does not create hundreds of environments at once.
+
+    :param env_fn: Returns a new environment
+    :param actor: Actor with the population's architecture
+    :param max_envs: Upper bound on the number of environments alive at once
+    """
+
+    def __init__(self, env_fn: EnvFactory, actor: Actor, max_envs: int = 128) -> None:
+        if max_envs < 1:
+            raise ValueError(f"max_envs must be >= 1, got {max_envs}")
+        self.env_fn = env_fn
+        self.actor = StackedActor(actor)
+        self.max_envs = max_envs
+        self.envs: list[gym.Env] = []
+
+    def _ensure_envs(self, n: int) -> None:
+        while len(self.envs) < n:
+            self.envs.append(self.env_fn())
+
+    def _submit(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_episode_steps: int | None,
+    ) -> PendingEvaluation:
+        return PendingEvaluation(self, self._evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps))
+
+    def _evaluate(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_episode_steps: int | None,
+    ) -> PopulationRollout:
+        start = time.perf_counter()
+        population_size, n_episodes = seeds.shape
+        per_wave = wave_width(population_size, n_episodes, self.max_envs)
+        self._ensure_envs(population_size * per_wave)
+        waves = [
+            rollout_population(
+                self.envs,
+                self.actor,
+                population,
+                seeds[:, j : j + per_wave],
+                normalizer,
+                collect_transitions,
+                max_episode_steps,
+            )
+            for j in range(0, n_episodes, per_wave)
+        ]
+        transitions = (
+            Transitions.concatenate([w.transitions for w in waves if w.transitions is not None])
+            if collect_transitions
+            else None
+        )
+        return PopulationRollout(
+            np.concatenate([w.returns for w in waves], axis=1),
+            np.concatenate([w.lengths for w in waves], axis=1),
+            transitions,
+            time.perf_counter() - start,
+            sum(w.n_cut for w in waves),
+        )
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+        self.envs = []

@@ -1,0 +1,275 @@
+"""
+What a population evaluation takes and gives, and the interface every evaluator implements: the observation
+normalizer, the transitions and the rollout (returns, lengths, transitions), the error that names an individual,
+and :class:`PopulationEvaluator` with the handle of a submitted evaluation (:class:`PendingEvaluation`).
+"""
+
+import dataclasses
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_xddpg.common.observations import Observations, concatenate_observations, index_observations
+
+
+@dataclass
+class ObservationNormalizer:
+    """
+    A frozen copy of a :class:`~stable_baselines3.common.vec_env.VecNormalize`'s observation statistics, so
+    that the population sees observations normalized exactly as the learner does (picklable, for workers).
+
+    :param mean: Running mean of the observations (for a Dict space: of each normalized key)
+    :param var: Running variance of the observations (same)
+    :param clip_obs: Clipping bound after normalization
+    :param epsilon: Added to the variance before the square root
+    """
+
+    mean: np.ndarray | dict[str, np.ndarray]
+    var: np.ndarray | dict[str, np.ndarray]
+    clip_obs: float
+    epsilon: float
+
+    @classmethod
+    def from_vec_normalize(cls, venv: VecNormalize | None) -> "ObservationNormalizer | None":
+        """
+        :param venv: The learner's VecNormalize wrapper, or None
+        :return: A snapshot of its observation statistics; None when there is none or it does not normalize
+            observations
+        """
+        if venv is None or not venv.norm_obs:
+            return None
+        if isinstance(venv.obs_rms, dict):
+            mean = {key: rms.mean.copy() for key, rms in venv.obs_rms.items()}
+            var = {key: rms.var.copy() for key, rms in venv.obs_rms.items()}
+            return cls(mean, var, float(venv.clip_obs), float(venv.epsilon))
+        return cls(venv.obs_rms.mean.copy(), venv.obs_rms.var.copy(), float(venv.clip_obs), float(venv.epsilon))
+
+    @classmethod
+    def from_model(cls, model: BaseAlgorithm) -> "ObservationNormalizer | None":
+        """
+        :param model: An SB3 algorithm
+        :return: A snapshot of its VecNormalize's observation statistics (see :meth:`from_vec_normalize`)
+        """
+        return cls.from_vec_normalize(model.get_vec_normalize_env())
+
+    def _normalize(self, observations: np.ndarray, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        normalized = (observations - mean) / np.sqrt(var + self.epsilon)
+        return np.clip(normalized, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def __call__(self, observations: Observations) -> Observations:
+        if isinstance(self.mean, dict):
+            assert isinstance(observations, dict) and isinstance(self.var, dict)
+            # VecNormalize normalizes its norm_obs_keys (the keys it has statistics of) and leaves the others.
+            return {
+                key: self._normalize(value, self.mean[key], self.var[key]) if key in self.mean else value
+                for key, value in observations.items()
+            }
+        assert isinstance(observations, np.ndarray) and isinstance(self.var, np.ndarray)
+        return self._normalize(observations, self.mean, self.var)
+
+
+@dataclass
+class Transitions:
+    """
+    Transitions of many episodes as flat arrays (one row per environment step).
+
+    ``actions`` are the actor's outputs in [-1, 1] (what SB3 stores in a replay buffer), observations are the
+    unnormalized ones, in their space's type (a dict of arrays for a Dict space), ``dones`` is termination or
+    truncation and ``timeouts`` is truncation without termination (SB3's ``TimeLimit.truncated``).
+    ``individuals`` says which individual produced each row.
+    """
+
+    observations: Observations
+    next_observations: Observations
+    actions: np.ndarray
+    rewards: np.ndarray
+    dones: np.ndarray
+    timeouts: np.ndarray
+    individuals: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.rewards)
+
+    def take(self, rows: np.ndarray) -> "Transitions":
+        """:return: The transitions at ``rows`` (integer indices), in that order"""
+        return Transitions(*(index_observations(getattr(self, f.name), rows) for f in dataclasses.fields(self)))
+
+    @classmethod
+    def concatenate(cls, parts: "list[Transitions]") -> "Transitions":
+        return cls(*(concatenate_observations([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(cls)))
+
+
+class IndividualEvaluationError(RuntimeError):
+    """
+    An environment raised while it played an episode of one individual.
+
+    :param individual: Row of the evaluated population whose episode failed
+    :param seed: Reset seed of that episode
+    :param error: What the environment raised (also the ``__cause__``)
+    """
+
+    def __init__(self, individual: int, seed: int, error: BaseException) -> None:
+        super().__init__(f"individual {individual} (episode reset with seed {seed}): {type(error).__name__}: {error}")
+        self.individual = individual
+        self.seed = seed
+        self.error = error
+
+    def __reduce__(self):
+        # Picklable with its fields, so that a worker can send it back as it is.
+        return type(self), (self.individual, self.seed, self.error)
+
+
+@dataclass
+class PopulationRollout:
+    """
+    Result of evaluating a population.
+
+    :param returns: Undiscounted episode returns, shape ``(population_size, n_episodes)``
+    :param lengths: Episode lengths, same shape
+    :param transitions: Every transition, or None if they were not collected
+    :param seconds: Wall-clock time the evaluation took
+    :param n_cut: Episodes the evaluation's ``max_episode_steps`` truncated (the environment had not ended them)
+    """
+
+    returns: np.ndarray
+    lengths: np.ndarray
+    transitions: Transitions | None
+    seconds: float = 0.0
+    n_cut: int = 0
+
+    @property
+    def fitness(self) -> np.ndarray:
+        """Scalar fitness: the mean return of each individual (NaN if any of its returns is NaN)."""
+        return self.returns.mean(axis=1)
+
+    @property
+    def n_steps(self) -> int:
+        """Environment steps the evaluation took."""
+        return int(self.lengths.sum())
+
+
+class PendingEvaluation:
+    """
+    An evaluation that :meth:`PopulationEvaluator.submit` started: :meth:`ready` says whether it has finished
+    (never waits), :meth:`result` waits for it and returns it, once. An evaluator runs one evaluation at a time:
+    the next ``submit`` needs this one's result taken first, or the evaluator closed (which drops it).
+
+    :param evaluator: The evaluator that runs it
+    :param rollout: The result, when the evaluation is already done (evaluators without workers)
+    :param context: What the evaluator needs to collect the result later (worker evaluators)
+    """
+
+    def __init__(
+        self, evaluator: "PopulationEvaluator", rollout: PopulationRollout | None = None, context: Any = None
+    ) -> None:
+        self.evaluator = evaluator
+        self.context = context
+        self._rollout = rollout
+        self._taken = False
+        self.dropped = False
+
+    def ready(self) -> bool:
+        """:return: Whether :meth:`result` would return without waiting."""
+        return self._rollout is not None or self.dropped or self._taken or self.evaluator._ready(self)
+
+    def result(self) -> PopulationRollout:
+        """
+        :return: The evaluation (waits for it)
+        :raises RuntimeError: if it was taken already, or dropped when its evaluator was closed
+        """
+        if self.dropped:
+            raise RuntimeError("This evaluation was dropped: its evaluator was closed before it finished")
+        if self._taken:
+            raise RuntimeError("This evaluation's result was already taken")
+        self._taken = True
+        try:
+            if self._rollout is None:
+                self._rollout = self.evaluator._result(self)
+            return self._rollout
+        finally:
+            self.evaluator._release(self)
+
+
+class PopulationEvaluator(ABC):
+    """
+    Evaluates a population: returns and, optionally, transitions of ``n_episodes`` episodes per individual.
+
+    Implementations differ in where the episodes run; for the same population and seeds they return the same
+    results. They implement :meth:`_submit` (and, if the evaluation runs elsewhere, :meth:`_ready` and
+    :meth:`_result`); the one-evaluation-at-a-time rule lives here.
+    """
+
+    _running: PendingEvaluation | None = None
+
+    def submit(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None = None,
+        collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
+    ) -> PendingEvaluation:
+        """
+        Start an evaluation, and return without waiting for it where the evaluator has workers (an evaluator
+        without workers evaluates here, at once). One evaluation at a time.
+
+        :param population: ``(population_size, n_params)``, copied before this returns
+        :param seeds: Reset seed of each episode, integer array of shape ``(population_size, n_episodes)``
+        :param normalizer: Observation normalization to apply before the forward pass
+        :param collect_transitions: Whether to return the transitions
+        :param max_episode_steps: Truncate every episode after this many steps (None: no limit of our own)
+        :return: The handle of the evaluation
+        :raises RuntimeError: if the result of the previous evaluation was not taken yet
+        """
+        if self._running is not None:
+            raise RuntimeError("An evaluation is already running: take its result() before submitting another one")
+        self._running = self._submit(population, seeds, normalizer, collect_transitions, max_episode_steps)
+        return self._running
+
+    def evaluate(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None = None,
+        collect_transitions: bool = True,
+        max_episode_steps: int | None = None,
+    ) -> PopulationRollout:
+        """:meth:`submit`, then wait for the result; the parameters are :meth:`submit`'s."""
+        return self.submit(population, seeds, normalizer, collect_transitions, max_episode_steps).result()
+
+    @abstractmethod
+    def _submit(
+        self,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_episode_steps: int | None,
+    ) -> PendingEvaluation:
+        """Start the evaluation (the parameters are :meth:`submit`'s) and return its handle."""
+
+    def _ready(self, pending: PendingEvaluation) -> bool:
+        """:return: Whether the evaluation ``pending`` runs has finished (evaluators with workers)."""
+        return True
+
+    def _result(self, pending: PendingEvaluation) -> PopulationRollout:
+        """:return: The result of ``pending`` (waits for it; evaluators with workers)."""
+        raise RuntimeError(f"{type(self).__name__} returns its evaluations at submission")
+
+    def _release(self, pending: PendingEvaluation) -> None:
+        if self._running is pending:
+            self._running = None
+
+    def _drop_running(self) -> None:
+        """Forget the running evaluation (its workers are gone): its handle raises instead of waiting."""
+        if self._running is not None:
+            self._running.dropped = True
+            self._running = None
+
+    def close(self) -> None:
+        """Release the evaluator's environments and workers."""

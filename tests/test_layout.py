@@ -1,0 +1,49 @@
+"""The package's imports point one way: no module imports, even inside a function, a module that imports it back."""
+
+import ast
+from pathlib import Path
+
+import sb3_xddpg
+
+PACKAGE = Path(sb3_xddpg.__file__).parent
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports_of(path: Path) -> set[str]:
+    """:return: The sb3_xddpg modules ``path`` imports, wherever the import statement is."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("sb3_xddpg"):
+            found.add(node.module)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names if alias.name.startswith("sb3_xddpg"))
+    return found
+
+
+def test_the_import_graph_has_no_circle():
+    graph = {module_name(path): imports_of(path) for path in PACKAGE.rglob("*.py")}
+    # A package's __init__ re-exports its modules: importing "sb3_xddpg.common.evaluation" means its __init__.
+    graph = {module: {target for target in targets if target in graph} for module, targets in graph.items()}
+    assert "sb3_xddpg.common.evaluation.rollout" in graph and "sb3_xddpg.xddpg.xddpg" in graph
+
+    state: dict[str, str] = {}
+
+    def visit(module: str, path: list[str]) -> None:
+        if state.get(module) == "done":
+            return
+        assert state.get(module) != "open", "import circle: " + " -> ".join([*path, module])
+        state[module] = "open"
+        for target in sorted(graph[module]):
+            # A module imports its own package's __init__ when it imports a sibling through it; that edge is the
+            # package's own business unless the __init__ imports the module back (which visit() then reports).
+            if module.startswith(target + ".") and module not in graph[target]:
+                continue
+            visit(target, [*path, module])
+        state[module] = "done"
+
+    for module in sorted(graph):
+        visit(module, [])

@@ -19,12 +19,15 @@ class GAPolicy(BasePolicy):
     :param lr_schedule: Unused (the GA takes no gradient steps); accepted for SB3's policy interface
     :param net_arch: Hidden layer sizes of the actor; None means DDPG's [400, 300]
     :param activation_fn: Activation function
-    :param features_extractor_class: Features extractor to use
+    :param features_extractor_class: Features extractor to use (None: the class's default, ``FlattenExtractor``
+        for :class:`GAPolicy`)
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     """
 
     actor: Actor
+    #: The features extractor when none is given (SB3's choice for the same kind of policy).
+    default_features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor
 
     def __init__(
         self,
@@ -33,14 +36,14 @@ class GAPolicy(BasePolicy):
         lr_schedule: Any = None,
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
     ) -> None:
         super().__init__(
             observation_space,
             action_space,
-            features_extractor_class,
+            features_extractor_class or self.default_features_extractor_class,
             features_extractor_kwargs,
             normalize_images=normalize_images,
             squash_output=True,
@@ -88,56 +91,16 @@ MlpPolicy = GAPolicy
 class CnnPolicy(GAPolicy):
     """
     :class:`GAPolicy` for image observations: a ``NatureCNN`` features extractor by default (SB3's TD3 ``CnnPolicy``).
-    The population of such actors is evaluated one individual at a time.
+    The population of such actors is evaluated one individual at a time. Takes :class:`GAPolicy`'s parameters.
     """
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Any = None,
-        net_arch: list[int] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-        )
+    default_features_extractor_class = NatureCNN
 
 
 class MultiInputPolicy(GAPolicy):
     """
     :class:`GAPolicy` for Dict observations: a ``CombinedExtractor`` by default (SB3's TD3 ``MultiInputPolicy``).
-    The population of such actors is evaluated one individual at a time.
+    The population of such actors is evaluated one individual at a time. Takes :class:`GAPolicy`'s parameters.
     """
 
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        lr_schedule: Any = None,
-        net_arch: list[int] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-        )
+    default_features_extractor_class = CombinedExtractor

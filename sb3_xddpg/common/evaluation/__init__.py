@@ -20,6 +20,7 @@ from sb3_xddpg.common.evaluation.in_process import InProcessEvaluator
 from sb3_xddpg.common.evaluation.kinds import EVALUATOR_KINDS, check_evaluator_args, make_evaluator, resolve_evaluator
 from sb3_xddpg.common.evaluation.rollout import rollout_population
 from sb3_xddpg.common.evaluation.types import (
+    EvaluationRequest,
     IndividualEvaluationError,
     ObservationNormalizer,
     PendingEvaluation,
@@ -32,6 +33,7 @@ from sb3_xddpg.common.evaluation.workers import EvaluationWorkerError, ProcessEv
 __all__ = [
     "EVALUATOR_KINDS",
     "EnvFactory",
+    "EvaluationRequest",
     "EvaluationWorkerError",
     "InProcessEvaluator",
     "IndividualEvaluationError",

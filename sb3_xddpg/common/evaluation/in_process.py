@@ -4,13 +4,12 @@ import time
 
 import gymnasium as gym
 import numpy as np
-import torch as th
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evaluation.rollout import rollout_population
 from sb3_xddpg.common.evaluation.types import (
-    ObservationNormalizer,
+    EvaluationRequest,
     PendingEvaluation,
     PopulationEvaluator,
     PopulationRollout,
@@ -77,25 +76,12 @@ class InProcessEvaluator(PopulationEvaluator):
         while len(self.envs) < n:
             self.envs.append(self.env_fn())
 
-    def _submit(
-        self,
-        population: th.Tensor,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None,
-        collect_transitions: bool,
-        max_episode_steps: int | None,
-    ) -> PendingEvaluation:
-        return PendingEvaluation(self, self._evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps))
+    def _submit(self, request: EvaluationRequest) -> PendingEvaluation:
+        return PendingEvaluation(self, self._evaluate(request))
 
-    def _evaluate(
-        self,
-        population: th.Tensor,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None,
-        collect_transitions: bool,
-        max_episode_steps: int | None,
-    ) -> PopulationRollout:
+    def _evaluate(self, request: EvaluationRequest) -> PopulationRollout:
         start = time.perf_counter()
+        seeds, collect_transitions = request.seeds, request.collect_transitions
         population_size, n_episodes = seeds.shape
         per_wave = wave_width(population_size, n_episodes, self.max_envs)
         self._ensure_envs(population_size * per_wave)
@@ -103,11 +89,11 @@ class InProcessEvaluator(PopulationEvaluator):
             rollout_population(
                 self.envs,
                 self.actor,
-                population,
+                request.population,
                 seeds[:, j : j + per_wave],
-                normalizer,
+                request.normalizer,
                 collect_transitions,
-                max_episode_steps,
+                request.max_episode_steps,
             )
             for j in range(0, n_episodes, per_wave)
         ]

@@ -153,6 +153,25 @@ class PopulationRollout:
         return int(self.lengths.sum())
 
 
+@dataclass(frozen=True)
+class EvaluationRequest:
+    """
+    What :meth:`PopulationEvaluator.submit` was asked to evaluate, as the evaluators receive it.
+
+    :param population: ``(population_size, n_params)``
+    :param seeds: Reset seed of each episode, integer array of shape ``(population_size, n_episodes)``
+    :param normalizer: Observation normalization to apply before the forward pass (None: none)
+    :param collect_transitions: Whether to return the transitions
+    :param max_episode_steps: Truncate every episode after this many steps (None: no limit of our own)
+    """
+
+    population: th.Tensor
+    seeds: np.ndarray
+    normalizer: ObservationNormalizer | None = None
+    collect_transitions: bool = True
+    max_episode_steps: int | None = None
+
+
 class PendingEvaluation:
     """
     An evaluation that :meth:`PopulationEvaluator.submit` started: :meth:`ready` says whether it has finished
@@ -228,7 +247,8 @@ class PopulationEvaluator(ABC):
         """
         if self._running is not None:
             raise RuntimeError("An evaluation is already running: take its result() before submitting another one")
-        self._running = self._submit(population, seeds, normalizer, collect_transitions, max_episode_steps)
+        request = EvaluationRequest(population, seeds, normalizer, collect_transitions, max_episode_steps)
+        self._running = self._submit(request)
         return self._running
 
     def evaluate(
@@ -243,15 +263,8 @@ class PopulationEvaluator(ABC):
         return self.submit(population, seeds, normalizer, collect_transitions, max_episode_steps).result()
 
     @abstractmethod
-    def _submit(
-        self,
-        population: th.Tensor,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None,
-        collect_transitions: bool,
-        max_episode_steps: int | None,
-    ) -> PendingEvaluation:
-        """Start the evaluation (the parameters are :meth:`submit`'s) and return its handle."""
+    def _submit(self, request: EvaluationRequest) -> PendingEvaluation:
+        """Start the evaluation of ``request`` and return its handle."""
 
     def _ready(self, pending: PendingEvaluation) -> bool:
         """:return: Whether the evaluation ``pending`` runs has finished (evaluators with workers)."""

@@ -33,6 +33,7 @@ from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evaluation.in_process import InProcessEvaluator, transition_layout, wave_width
 from sb3_xddpg.common.evaluation.types import (
+    EvaluationRequest,
     IndividualEvaluationError,
     ObservationNormalizer,
     PendingEvaluation,
@@ -193,21 +194,15 @@ class BlockParallelEvaluator(PopulationEvaluator):
     def _receive(self) -> list[PopulationRollout | _Failure]:
         """:return: For each sent block, its result or its failure (waits for them)."""
 
-    def _submit(
-        self,
-        population: th.Tensor,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None,
-        collect_transitions: bool,
-        max_episode_steps: int | None,
-    ) -> PendingEvaluation:
+    def _submit(self, request: EvaluationRequest) -> PendingEvaluation:
         start = time.perf_counter()
+        seeds, collect_transitions = request.seeds, request.collect_transitions
         population_size, n_episodes = seeds.shape
-        params = population.detach().to("cpu", th.float32).numpy()
+        params = request.population.detach().to("cpu", th.float32).numpy()
         blocks = split_population(population_size, n_episodes, self.n_workers)
         tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
         try:
-            self._send(tasks, (normalizer, collect_transitions, max_episode_steps))
+            self._send(tasks, (request.normalizer, collect_transitions, request.max_episode_steps))
         except BaseException:
             self._abandon()
             raise

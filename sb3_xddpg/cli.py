@@ -13,6 +13,7 @@ individual instead of the DDPG agent; ``enjoy --record`` records a video with th
 """
 
 import argparse
+import importlib.util
 import runpy
 import sys
 from collections.abc import Callable, Sequence
@@ -129,6 +130,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     command, rest = argv[0], argv[1:]
     if command not in COMMANDS:
         raise SystemExit(f"xddpg: unknown command {command!r}; choose one of {list(COMMANDS)} (xddpg --help)")
+    if importlib.util.find_spec("rl_zoo3") is None:
+        raise SystemExit(f"xddpg {command} runs rl-baselines3-zoo, which is not installed: pip install 'sb3-xddpg[zoo]'")
     if command == "enjoy":
         enjoy(rest)
     else:

@@ -108,3 +108,14 @@ def test_ga_refuses_a_policy_that_is_not_a_ga_policy():
 
     with pytest.raises(ValueError, match="policy must be a GAPolicy"):
         GA(TD3Policy, "Pendulum-v1", **tiny_kwargs(GA))
+
+
+def test_the_command_line_without_the_zoo_says_how_to_install_it(monkeypatch):
+    import importlib.util
+
+    from sb3_xddpg import cli
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "rl_zoo3" else real_find_spec(name, *a))
+    with pytest.raises(SystemExit, match=r"pip install 'sb3-xddpg\[zoo\]'"):
+        cli.main(["train", "--env", "Pendulum-v1"])

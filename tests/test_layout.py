@@ -47,3 +47,14 @@ def test_the_import_graph_has_no_circle():
 
     for module in sorted(graph):
         visit(module, [])
+
+
+def test_the_wheel_lists_every_subpackage():
+    # pyproject.toml names the packages one by one (zoo_configs/ is mapped in): a new subpackage must be added there,
+    # or the wheel ships without it (an editable install would not notice).
+    import tomllib
+
+    with open(PACKAGE.parent / "pyproject.toml", "rb") as file:
+        listed = set(tomllib.load(file)["tool"]["setuptools"]["packages"])
+    found = {module_name(init) for init in PACKAGE.rglob("__init__.py")}
+    assert found - listed == set(), "add them to [tool.setuptools] packages in pyproject.toml"

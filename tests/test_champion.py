@@ -52,6 +52,7 @@ def champion_gaps(champion_eval_episodes: int, n_seeds: int = 20) -> np.ndarray:
             mutation_sigma=0.1,
             policy_kwargs=dict(net_arch=[8]),
             seed=seed,
+            evaluator="in_process",
         )
         model.learn(3_000)
         true_mean = float(model.champion.predict(np.zeros(1, np.float32), deterministic=True)[0][0])
@@ -63,10 +64,13 @@ def test_held_out_champion_is_unbiased_where_best_in_history_is_not():
     # Noise of std 1 per episode and 5-episode fitness: the best scalar fitness ever is the maximum of hundreds of
     # means of std 0.45, far above the true mean of the individual that got it.
     best_in_history = champion_gaps(champion_eval_episodes=0)
-    held_out = champion_gaps(champion_eval_episodes=3)
     assert best_in_history.mean() > 1.0
+    # A champion's own pooled held-out returns are biased too: champions whose pool is low by chance are dethroned
+    # first, lucky ones stay (+0.106 +- 0.028 on these 300 seeds when champion_fitness was that pool's mean).
+    # champion_fitness rests on episodes that decide nothing, so it is unbiased.
+    held_out = champion_gaps(champion_eval_episodes=3, n_seeds=300)
     standard_error = held_out.std() / np.sqrt(len(held_out))
-    assert abs(held_out.mean()) < max(0.25, 2.5 * standard_error) < 0.4
+    assert abs(held_out.mean()) < min(0.1, 3 * standard_error)
 
 
 def test_champion_fitness_is_the_mean_of_its_held_out_returns_and_is_saved(tmp_path):
@@ -81,6 +85,7 @@ def test_champion_fitness_is_the_mean_of_its_held_out_returns_and_is_saved(tmp_p
     model.save(tmp_path / "model")
     loaded = XDDPG.load(tmp_path / "model")
     assert th.equal(loaded.champion_returns, model.champion_returns)
+    assert th.equal(loaded.champion_trial_returns, model.champion_trial_returns)
     assert th.equal(loaded.champion_params, model.champion_params)
 
 

@@ -27,7 +27,14 @@ from sb3_xddpg.common.population import StackedActor, initial_population, vector
 from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
-POPULATION_VARIABLES = ["population", "population_fitness", "champion_params", "champion_fitness", "champion_returns"]
+POPULATION_VARIABLES = [
+    "population",
+    "population_fitness",
+    "champion_params",
+    "champion_fitness",
+    "champion_returns",
+    "champion_trial_returns",
+]
 
 # Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
@@ -174,8 +181,9 @@ class EvolutionMixin(_Host):
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
     offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_returns`` (the held-out
-    returns its fitness is the mean of), ``champion_generation``, ``generation``, ``eval_timesteps``,
-    ``last_generation_timesteps`` and ``ga_rng`` (the generator all genetic randomness comes from).
+    returns its fitness is the mean of), ``champion_trial_returns`` (those that decide whether it stays),
+    ``champion_generation``, ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the
+    generator all genetic randomness comes from).
 
     **The champion** (``model.champion``, what a user deploys) is chosen on held-out episodes, never by the
     scalar fitness selection used (see :meth:`challenge_champion`); with ``champion_eval_episodes=0`` it is
@@ -201,6 +209,7 @@ class EvolutionMixin(_Host):
     champion_params: th.Tensor
     champion_fitness: th.Tensor
     champion_returns: th.Tensor
+    champion_trial_returns: th.Tensor
     champion_generation: int
     generation: int
     eval_timesteps: int
@@ -296,6 +305,7 @@ class EvolutionMixin(_Host):
         self.champion_params = self.population[0].clone()
         self.champion_fitness = th.tensor(-th.inf)
         self.champion_returns = th.zeros(0, dtype=th.float64)
+        self.champion_trial_returns = th.zeros(0, dtype=th.float64)
         # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
         if self.ga_rng is None:
             self.ga_rng = np.random.default_rng(self.seed)
@@ -561,12 +571,15 @@ class EvolutionMixin(_Host):
         fitness ever seen (``champion_eval_episodes == 0``, no extra episode).
 
         With held-out episodes, every generation: the :meth:`champion_candidates` and the champion play
-        ``champion_eval_episodes`` episodes each, from seeds selection never uses. The champion's returns are
-        pooled with its earlier ones (``champion_returns``). The candidate with the best held-out mean takes the
-        champion's place if that mean beats the champion's pooled mean; it then plays ``champion_eval_episodes``
-        fresh episodes, and those alone start its ``champion_returns``: the episodes that chose a champion never
-        enter its fitness, so ``champion_fitness`` (their mean) is not the overestimate a maximum of noisy means
-        is. Held-out episodes count as environment steps; truncated by the budget, they decide nothing.
+        ``champion_eval_episodes`` trial episodes each, from seeds selection never uses. The champion's trial returns
+        are pooled with its earlier ones (``champion_trial_returns``). The candidate with the best trial mean takes
+        the champion's place if that mean beats the champion's pooled trial mean; it then plays
+        ``champion_eval_episodes`` fresh episodes, and those are its ``champion_returns``, whose mean is
+        ``champion_fitness``. These episodes decide nothing: not who is crowned (the trials did), nor how long the
+        champion stays (its trial pool does). So ``champion_fitness`` is an unbiased estimate of the champion's
+        mean return: neither the overestimate a maximum of noisy means is, nor the one a champion's own pooled
+        returns become when champions whose pool is low by chance are dethroned first and lucky ones stay.
+        Held-out episodes count as environment steps; truncated by the budget, they decide nothing.
 
         :param rollout: The generation's evaluation of ``self.population``
         :param injected_index: Row of the injected DDPG actor, or None
@@ -598,12 +611,14 @@ class EvolutionMixin(_Host):
                 best = candidates[int(th.argmax(ranking[candidates]))]
                 self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
             return [] if trial is None else [trial]
+        bar = th.tensor(-th.inf)
         if has_champion:
-            self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
-            self.champion_fitness = rank_fitness(self.champion_returns.mean().float())
+            trial_returns = th.as_tensor(trial.returns[-1], dtype=th.float64)
+            self.champion_trial_returns = th.cat([self.champion_trial_returns, trial_returns])
+            bar = rank_fitness(self.champion_trial_returns.mean().float())
         challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(candidates)], dtype=th.float32))
         best = int(th.argmax(challenger_means))
-        if not (th.isfinite(challenger_means[best]) and challenger_means[best] > self.champion_fitness):
+        if not (th.isfinite(challenger_means[best]) and challenger_means[best] > bar):
             return [trial]
         params = self.population[candidates[best]]
         left = None if max_steps is None else max_steps - trial.n_steps
@@ -633,9 +648,11 @@ class EvolutionMixin(_Host):
         return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
 
     def _crown(self, params: th.Tensor, returns: th.Tensor) -> None:
-        """Make ``params`` the champion, with ``returns`` as the episodes its fitness is the mean of."""
+        """Make ``params`` the champion, with ``returns`` as the episodes its fitness is the mean of (its trial pool
+        starts empty)."""
         self.champion_params = params.clone()
         self.champion_returns = returns.clone()
+        self.champion_trial_returns = th.zeros(0, dtype=th.float64)
         self.champion_fitness = rank_fitness(returns.mean().float())
         self.champion_generation = self.generation
 
@@ -650,6 +667,7 @@ class EvolutionMixin(_Host):
         logger.record("ga/champion_fitness", float(self.champion_fitness))
         logger.record("ga/champion_generation", self.champion_generation)
         logger.record("ga/champion_episodes", len(self.champion_returns))
+        logger.record("ga/champion_trial_episodes", len(self.champion_trial_returns))
         logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
         logger.record("ga/cut_by_budget", int(result.cut_by_budget))
         logger.record("ga/eval_timesteps", self.eval_timesteps)

@@ -70,8 +70,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
        Gaussian mutation);
     4. the champion is challenged on held-out episodes: the injected actor and the fittest individuals play
        ``champion_eval_episodes`` episodes each, on seeds selection never uses, and the best of them replaces
-       the champion if it beats the champion's pooled held-out mean (see
-       :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`);
+       the champion if it beats the champion's pooled trial mean; ``champion_fitness`` is the mean of fresh
+       episodes that decide nothing (see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`);
     5. the transitions of all these episodes go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`,
        from which ``genetic_fraction`` of each batch is drawn (explorers' transitions go to the explorer memory),
        and the learner takes ``round(genetic_updates_per_step * n)`` gradient steps for the generation's ``n``

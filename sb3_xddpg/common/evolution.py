@@ -574,8 +574,9 @@ class EvolutionMixin(_Host):
         ``champion_eval_episodes`` trial episodes each, from seeds selection never uses. The champion's trial returns
         are pooled with its earlier ones (``champion_trial_returns``). The candidate with the best trial mean takes
         the champion's place if that mean beats the champion's pooled trial mean; it then plays
-        ``champion_eval_episodes`` fresh episodes, and those are its ``champion_returns``, whose mean is
-        ``champion_fitness``. These episodes decide nothing: not who is crowned (the trials did), nor how long the
+        ``champion_eval_episodes`` fresh episodes, which start its ``champion_returns`` (whose mean is
+        ``champion_fitness``), and every later generation it keeps the title it plays ``champion_eval_episodes``
+        more for them. These episodes decide nothing: not who is crowned (the trials did), nor how long the
         champion stays (its trial pool does). So ``champion_fitness`` is an unbiased estimate of the champion's
         mean return: neither the overestimate a maximum of noisy means is, nor the one a champion's own pooled
         returns become when champions whose pool is low by chance are dethroned first and lucky ones stay.
@@ -603,7 +604,8 @@ class EvolutionMixin(_Host):
             return []
         contestants = [self.population[row] for row in candidates]
         if has_champion:
-            contestants.append(self.champion_params)
+            # Twice: one set of episodes for the trial that decides whether it stays, one for its estimate.
+            contestants += [self.champion_params, self.champion_params]
         trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
         if trial is None or trial.n_cut:
             if not has_champion:
@@ -613,9 +615,12 @@ class EvolutionMixin(_Host):
             return [] if trial is None else [trial]
         bar = th.tensor(-th.inf)
         if has_champion:
-            trial_returns = th.as_tensor(trial.returns[-1], dtype=th.float64)
+            trial_returns = th.as_tensor(trial.returns[-2], dtype=th.float64)
             self.champion_trial_returns = th.cat([self.champion_trial_returns, trial_returns])
             bar = rank_fitness(self.champion_trial_returns.mean().float())
+            # The estimate episodes decide nothing: pooled, they keep champion_fitness unbiased and make it less noisy.
+            self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
+            self.champion_fitness = rank_fitness(self.champion_returns.mean().float())
         challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(candidates)], dtype=th.float32))
         best = int(th.argmax(challenger_means))
         if not (th.isfinite(challenger_means[best]) and challenger_means[best] > bar):

@@ -24,11 +24,17 @@ the same explorer steps and gradient steps, (ii) at the same ``learn(total_times
 gradient step with ``genetic_updates_per_step=1`` (as many gradient steps as DDPG for the same budget), the same
 X-DDPG with ``async_generations=True``, and the peak resident memory of a default X-DDPG run.
 
+The update cost section compares what one gradient step costs X-DDPG's learner (a minibatch mixed from the
+explorer, genetic and episodic memories) and DDPG (one replay buffer), both on the same networks and batch size,
+after both memories were filled by ``learn``: the two models' ``train`` alternate in rounds (ABBA order), so a
+change of the machine's load falls on both alike. Unlike the end-to-end rows, its ratio holds on a busy machine.
+
 Every process uses one torch thread (evaluation workers do too), so the figures compare like with like. The
 machine load is printed before each section: on a shared machine, read the ratios, not the absolute numbers.
 
     python benchmarks/throughput.py           # 3 rounds, learn(30,000), memory after learn(30,000)
     python benchmarks/throughput.py --quick   # 2 rounds, learn(15,000), memory after learn(10,000)
+    python benchmarks/throughput.py --skip-evaluation --skip-training --skip-memory   # update cost alone, ~3 min
 
 (``--quick`` took 15 minutes on the quiet 2-core machine of docs/performance.md and 25 under load, most of it
 gradient steps; the evaluation sections alone, without ``--quick``, about 6 minutes.)
@@ -303,10 +309,11 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     )
 
 
-def timed_learn(model, total_timesteps: int) -> float:
-    start = time.perf_counter()
+def timed_learn(model, total_timesteps: int) -> tuple[float, float]:
+    """:return: The wall time and this process's CPU time of ``model.learn(total_timesteps)``"""
+    start, start_cpu = time.perf_counter(), time.process_time()
     model.learn(total_timesteps)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - start_cpu
 
 
 def training_section(args: argparse.Namespace) -> None:
@@ -319,49 +326,101 @@ def training_section(args: argparse.Namespace) -> None:
     print(f"\n### X-DDPG / DDPG wall time on {env_id}, default hyperparameters, learn({budget:,}); {load()}\n")
     runs = []
 
-    def add(name: str, model, total_timesteps: int) -> tuple[object, float]:
-        wall = timed_learn(model, total_timesteps)
+    def add(name: str, model, total_timesteps: int) -> tuple[object, float, float]:
+        wall, cpu = timed_learn(model, total_timesteps)
         if hasattr(model, "close_population_evaluator"):
             model.close_population_evaluator()
-        runs.append((name, model, wall))
-        return model, wall
+        runs.append((name, model, wall, cpu))
+        return model, wall, cpu
 
-    xddpg, x_time = add(f"X-DDPG learn({budget:,})", XDDPG("MlpPolicy", env_id, seed=0), budget)
+    xddpg, x_time, _ = add(f"X-DDPG learn({budget:,})", XDDPG("MlpPolicy", env_id, seed=0), budget)
     explorer_steps = xddpg.explorer_timesteps
-    _, same_time = add(f"DDPG learn({explorer_steps:,})", DDPG("MlpPolicy", env_id, seed=0), explorer_steps)
-    ddpg, budget_time = add(f"DDPG learn({budget:,})", DDPG("MlpPolicy", env_id, seed=0), budget)
+    _, same_time, _ = add(f"DDPG learn({explorer_steps:,})", DDPG("MlpPolicy", env_id, seed=0), explorer_steps)
+    ddpg, budget_time, budget_cpu = add(f"DDPG learn({budget:,})", DDPG("MlpPolicy", env_id, seed=0), budget)
     # ERL's update rule: one gradient step per environment step of a generation too, so that X-DDPG takes as many
     # updates as DDPG for the same budget; their wall time per update is then what the GA adds to the learner.
-    erl, erl_time = add(
+    erl, erl_time, erl_cpu = add(
         f"X-DDPG genetic_updates_per_step=1 learn({budget:,})",
         XDDPG("MlpPolicy", env_id, seed=0, genetic_updates_per_step=1.0),
         budget,
     )
     # The same X-DDPG with asynchronous generations: evaluation in one worker process while the learner trains.
-    _, overlapped_time = add(
+    _, overlapped_time, _ = add(
         f"X-DDPG async_generations learn({budget:,})", XDDPG("MlpPolicy", env_id, seed=0, async_generations=True), budget
     )
     print(
         "| run | generations | explorer steps | evaluation steps | gradient steps | updates / env step | wall time (s) "
-        "| ms / update |"
+        "| ms / update | CPU time (s) | CPU ms / update |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for name, model, wall in runs:
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name, model, wall, cpu in runs:
         explorer = getattr(model, "explorer_timesteps", model.num_timesteps)
         evaluation = getattr(model, "eval_timesteps", 0)
         per_step = model._n_updates / max(1, model.num_timesteps - model.learning_starts)
         print(
             f"| {name} | {getattr(model, 'generation', 0)} | {explorer:,} | {evaluation:,} | {model._n_updates:,} "
-            f"| {per_step:.3f} | {wall:.1f} | {1000 * wall / max(1, model._n_updates):.2f} |"
+            f"| {per_step:.3f} | {wall:.1f} | {1000 * wall / max(1, model._n_updates):.2f} | {cpu:.1f} "
+            f"| {1000 * cpu / max(1, model._n_updates):.2f} |"
         )
     updates_ratio = erl._n_updates / max(1, ddpg._n_updates)
     per_update_ratio = (erl_time / max(1, erl._n_updates)) / (budget_time / max(1, ddpg._n_updates))
+    per_update_cpu_ratio = (erl_cpu / max(1, erl._n_updates)) / (budget_cpu / max(1, ddpg._n_updates))
     print(f"\nX-DDPG / DDPG at the same explorer and gradient steps: {x_time / same_time:.3f} (target <= 1.10)")
     print(f"X-DDPG / DDPG at the same learn() budget: {x_time / budget_time:.3f} (X-DDPG faster when < 1)")
     print(f"X-DDPG (genetic_updates_per_step=1) / DDPG, gradient steps: {updates_ratio:.3f} (target 0.90 .. 1.10)")
     print(f"X-DDPG (genetic_updates_per_step=1) / DDPG, wall time per gradient step: {per_update_ratio:.3f} (target <= 1.05)")
+    print(f"the same in CPU time (less changed by the load than wall time): {per_update_cpu_ratio:.3f}")
     print(f"X-DDPG asynchronous / synchronous generations at the same learn() budget: {overlapped_time / x_time:.3f}")
+    print("(the asynchronous run's CPU time leaves out its evaluation worker)")
     print(f"{load()}", flush=True)
+
+
+def update_cost_section(args: argparse.Namespace) -> None:
+    from stable_baselines3 import DDPG
+
+    from sb3_xddpg import XDDPG
+
+    env_id, fill, batch_size = "LunarLanderContinuous-v3", args.fill_steps, 256
+    print(
+        f"\n### Wall time per gradient step, X-DDPG's learner / DDPG, {env_id}, batch {batch_size}, memories filled by "
+        f"learn({fill:,}); {args.update_rounds} rounds of {args.updates_per_round} updates each, alternating; {load()}\n"
+    )
+    # learning_starts=fill: learn() only fills the memories (X-DDPG: explorers and one or more generations).
+    models = {
+        "DDPG": DDPG("MlpPolicy", env_id, seed=0, learning_starts=fill, batch_size=batch_size),
+        "X-DDPG": XDDPG("MlpPolicy", env_id, seed=0, learning_starts=fill, batch_size=batch_size),
+    }
+    for model in models.values():
+        model.learn(fill)
+        if hasattr(model, "close_population_evaluator"):
+            model.close_population_evaluator()
+    memory = models["X-DDPG"].replay_buffer
+    parts = [("explorer", memory), ("genetic", memory.genetic), ("episodic", memory.episodic)]
+    sizes = {name: part.size() for name, part in parts if part is not None}
+    print(f"X-DDPG memories: {sizes}; DDPG replay buffer: {models['DDPG'].replay_buffer.size()}")
+    wall = {name: [] for name in models}
+    cpu = {name: [] for name in models}
+    for round_ in range(args.update_rounds):
+        order = list(models) if round_ % 2 == 0 else list(models)[::-1]
+        for name in order:
+            start, start_cpu = time.perf_counter(), time.process_time()
+            models[name].train(gradient_steps=args.updates_per_round, batch_size=batch_size)
+            wall[name].append(time.perf_counter() - start)
+            cpu[name].append(time.process_time() - start_cpu)
+    n = args.updates_per_round
+    print("| model | updates | ms / update (wall) | ms / update (CPU) |")
+    print("|---|---:|---:|---:|")
+    for name in models:
+        print(
+            f"| {name} | {n * len(wall[name]):,} | {1000 * sum(wall[name]) / (n * len(wall[name])):.2f} "
+            f"| {1000 * sum(cpu[name]) / (n * len(cpu[name])):.2f} |"
+        )
+    rounds = np.array(wall["X-DDPG"]) / np.array(wall["DDPG"])
+    print(
+        f"\nX-DDPG / DDPG, wall time per gradient step at equal updates: {sum(wall['X-DDPG']) / sum(wall['DDPG']):.3f} "
+        f"(rounds: median {np.median(rounds):.3f}, min {rounds.min():.3f}, max {rounds.max():.3f}; target <= 1.05)"
+    )
+    print(f"the same in CPU time: {sum(cpu['X-DDPG']) / sum(cpu['DDPG']):.3f}; {load()}", flush=True)
 
 
 MEMORY_SCRIPT = """
@@ -408,12 +467,16 @@ def main() -> None:
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--skip-training", action="store_true")
     parser.add_argument("--skip-memory", action="store_true")
+    parser.add_argument("--skip-update-cost", action="store_true")
     args = parser.parse_args()
     args.seconds = 1.0 if args.quick else 2.0
     args.rounds = 2 if args.quick else 3
     args.repeats = 2 if args.quick else 3
     args.train_steps = 15_000 if args.quick else 30_000
     args.memory_steps = 10_000 if args.quick else 30_000
+    args.fill_steps = 10_000 if args.quick else 20_000
+    args.update_rounds = 6 if args.quick else 10
+    args.updates_per_round = 200
 
     th.set_num_threads(1)
     print(f"# benchmarks/throughput.py{' --quick' if args.quick else ''}\n\n{machine()}\n{load()}")
@@ -421,6 +484,8 @@ def main() -> None:
         evaluation_section(env_id, args)
     if not args.skip_training:
         training_section(args)
+    if not args.skip_update_cost:
+        update_cost_section(args)
     if not args.skip_memory:
         memory_section(args)
 

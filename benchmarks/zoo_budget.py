@@ -7,6 +7,7 @@ skipped, an unfinished one restarts) into ``docs/study_300k``::
     python benchmarks/zoo_budget.py run --variant DDPG --seeds 0 1 2
     python benchmarks/zoo_budget.py run --variant XDDPG_g1 --seeds 0      # genetic_updates_per_step=1 (ERL)
     python benchmarks/zoo_budget.py run --variant XDDPG_g0 --seeds 0 1 2  # genetic_updates_per_step=0
+    python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.3.0 --seeds 0  # the same, run with sb3-xddpg 0.3.0
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -48,6 +49,9 @@ VARIANTS = {
     "XDDPG_g1": ("XDDPG", f"{ENV_ID}_g1", dict(genetic_updates_per_step=1.0)),
     "XDDPG_g0": ("XDDPG", f"{ENV_ID}_g0", dict(genetic_updates_per_step=0.0)),
     "XDDPG_g0.3": ("XDDPG", f"{ENV_ID}_g0.3", dict(genetic_updates_per_step=0.3)),
+    # The settings of XDDPG_g0, for runs made with sb3-xddpg 0.3.0 (its generation loop and champion rule): the
+    # other X-DDPG runs used the 0.2.0 code, and a folder holds the runs of one code version only.
+    "XDDPG_g0_0.3.0": ("XDDPG", f"{ENV_ID}_g0_0.3.0", dict(genetic_updates_per_step=0.0)),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"
@@ -145,6 +149,7 @@ def draw(rows: list[dict], path: str) -> None:
         "XDDPG_g1": "tab:red",
         "XDDPG_g0": "tab:orange",
         "XDDPG_g0.3": "tab:purple",
+        "XDDPG_g0_0.3.0": "tab:brown",
     }
     for variant in VARIANTS:
         for member, style in (("agent", "-"), ("champion", "--")):

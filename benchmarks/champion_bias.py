@@ -9,6 +9,13 @@ and the held-out episodes' share of the environment steps (extra steps over the 
     python benchmarks/champion_bias.py --seeds 0 1 2 --budget 100000 --out benchmarks/results/champion_bias.json
 
 Goal: a mean gap of at most 10 at no more than 25% extra environment steps (the best-in-history rule's gap was +89).
+
+``--crn`` runs the same rules with common random numbers in selection: every individual of a generation plays the
+same start states (the same reset seeds), so their fitness differences are not differences of luck. It measures
+whether the champion gets better (``mean measured``), and is a prototype here, not a GA option::
+
+    python benchmarks/champion_bias.py --seeds 0 1 2 3 4 5 6 7 8 9 --rules 3 --crn \\
+        --out benchmarks/results/champion_bias_0.3.0.json
 """
 
 import argparse
@@ -26,8 +33,17 @@ from sb3_xddpg.study.distribution import estimate_fitness_distribution
 MEASURE_SEED = 2_000_003
 
 
-def run(env_id: str, budget: int, seed: int, champion_eval_episodes: int, n_measure: int) -> dict:
-    model = GA("MlpPolicy", env_id, champion_eval_episodes=champion_eval_episodes, seed=seed, device="cpu")
+class CommonRandomNumbersGA(GA):
+    """The GA with common random numbers in selection: every row of a generation gets the first row's seeds."""
+
+    def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
+        injected_index, seeds = super().start_generation(injected)  # draws as many seeds as the GA, for the same stream
+        return injected_index, np.repeat(seeds[:1], len(seeds), axis=0)
+
+
+def run(env_id: str, budget: int, seed: int, champion_eval_episodes: int, n_measure: int, crn: bool) -> dict:
+    algorithm = CommonRandomNumbersGA if crn else GA
+    model = algorithm("MlpPolicy", env_id, champion_eval_episodes=champion_eval_episodes, seed=seed, device="cpu")
     held_out_steps = []
     finish = model.finish_generation
 
@@ -45,6 +61,7 @@ def run(env_id: str, budget: int, seed: int, champion_eval_episodes: int, n_meas
     return dict(
         seed=seed,
         champion_eval_episodes=champion_eval_episodes,
+        crn=crn,
         env_steps=int(model.num_timesteps),
         generations=int(model.generation),
         held_out_steps=held_out,
@@ -59,6 +76,12 @@ def run(env_id: str, budget: int, seed: int, champion_eval_episodes: int, n_meas
     )
 
 
+def same_arm(row: dict, rule: int, crn: bool, budget: int, env: str) -> bool:
+    """:return: Whether ``row`` was run with this rule, selection seeding, budget and env (older rows had no crn)"""
+    same_setting = row["budget"] == budget and row["env"] == env
+    return same_setting and row["champion_eval_episodes"] == rule and row.get("crn", False) == crn
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("::")[0])
     parser.add_argument("--env", default="LunarLanderContinuous-v3")
@@ -67,6 +90,7 @@ def main() -> None:
     parser.add_argument(
         "--rules", type=int, nargs="+", default=[3, 0], help="champion_eval_episodes values (0: best in history)"
     )
+    parser.add_argument("--crn", action="store_true", help="common random numbers in selection (see above)")
     parser.add_argument("--n-measure", type=int, default=50, help="measurement episodes of each champion")
     parser.add_argument("--out", default=None, help="JSON file the rows are appended to as they come")
     args = parser.parse_args()
@@ -77,12 +101,13 @@ def main() -> None:
             rows = json.load(file)
     for seed in args.seeds:
         for rule in args.rules:
-            if any(r["seed"] == seed and r["champion_eval_episodes"] == rule and r["budget"] == args.budget for r in rows):
+            if any(same_arm(r, rule, args.crn, args.budget, args.env) and r["seed"] == seed for r in rows):
                 continue
-            row = dict(run(args.env, args.budget, seed, rule, args.n_measure), env=args.env, budget=args.budget)
+            row = dict(run(args.env, args.budget, seed, rule, args.n_measure, args.crn), env=args.env, budget=args.budget)
             rows.append(row)
+            arm = f"champion_eval_episodes={rule}{' crn' if args.crn else ''}"
             print(
-                f"seed {seed} champion_eval_episodes={rule}: champion_fitness {row['champion_fitness']:.1f} "
+                f"seed {seed} {arm}: champion_fitness {row['champion_fitness']:.1f} "
                 f"({row['champion_fitness_episodes']} episodes), measured {row['measured_mean']:.1f} +- "
                 f"{row['measured_std']:.1f}, gap {row['gap']:+.1f}, extra steps {100 * row['extra_steps']:.1f}%, "
                 f"{row['env_steps']} env steps, {row['generations']} generations, {row['train_s']:.0f} s",
@@ -92,15 +117,15 @@ def main() -> None:
                 os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
                 with open(args.out, "w") as file:
                     json.dump(rows, file, indent=1)
-    print("\nrule                      seeds  mean gap  mean |gap|  extra steps  mean measured")
-    for rule in args.rules:
-        mine = [r for r in rows if r["champion_eval_episodes"] == rule and r["budget"] == args.budget and r["env"] == args.env]
+    print("\nrule                            seeds  mean gap  mean |gap|  extra steps  mean measured")
+    for rule, crn in [(rule, crn) for crn in (False, True) for rule in args.rules]:
+        mine = [r for r in rows if same_arm(r, rule, crn, args.budget, args.env)]
         if not mine:
             continue
-        name = "best in history (0)" if rule == 0 else f"held-out ({rule} episodes)"
+        name = ("best in history (0)" if rule == 0 else f"held-out ({rule} episodes)") + (", crn" if crn else "")
         gaps = np.array([r["gap"] for r in mine])
         print(
-            f"{name:25s} {len(mine):5d}  {gaps.mean():+8.1f}  {np.abs(gaps).mean():10.1f}  "
+            f"{name:31s} {len(mine):5d}  {gaps.mean():+8.1f}  {np.abs(gaps).mean():10.1f}  "
             f"{100 * np.mean([r['extra_steps'] for r in mine]):10.1f}%  {np.mean([r['measured_mean'] for r in mine]):13.1f}"
         )
 

@@ -10,9 +10,12 @@ and the held-out episodes' share of the environment steps (extra steps over the 
 
 Goal: a mean gap of at most 10 at no more than 25% extra environment steps (the best-in-history rule's gap was +89).
 
-``--crn`` runs the same rules with common random numbers in selection: every individual of a generation plays the
-same start states (the same reset seeds), so their fitness differences are not differences of luck. It measures
-whether the champion gets better (``mean measured``), and is a prototype here, not a GA option::
+Without ``--crn`` the GA runs with ``common_random_numbers=False`` (every individual plays its own start states,
+the rule before sb3-xddpg 0.4); ``--crn`` runs the same rules with ``common_random_numbers=True`` (the default
+since 0.4: every individual of a generation plays the same start states, so their fitness differences are not
+differences of luck), to measure whether the champion gets better (``mean measured``). The first 10 ``crn`` rows
+of ``champion_bias_0.3.0.json`` came from a prototype subclass of 0.3.0's GA (commit 8ca642e) that drew its seeds
+differently but applied the same rule::
 
     python benchmarks/champion_bias.py --seeds 0 1 2 3 4 5 6 7 8 9 --rules 3 --crn \\
         --out benchmarks/results/champion_bias_0.3.0.json
@@ -33,17 +36,15 @@ from sb3_xddpg.study.distribution import estimate_fitness_distribution
 MEASURE_SEED = 2_000_003
 
 
-class CommonRandomNumbersGA(GA):
-    """The GA with common random numbers in selection: every row of a generation gets the first row's seeds."""
-
-    def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
-        injected_index, seeds = super().start_generation(injected)  # draws as many seeds as the GA, for the same stream
-        return injected_index, np.repeat(seeds[:1], len(seeds), axis=0)
-
-
 def run(env_id: str, budget: int, seed: int, champion_eval_episodes: int, n_measure: int, crn: bool) -> dict:
-    algorithm = CommonRandomNumbersGA if crn else GA
-    model = algorithm("MlpPolicy", env_id, champion_eval_episodes=champion_eval_episodes, seed=seed, device="cpu")
+    model = GA(
+        "MlpPolicy",
+        env_id,
+        champion_eval_episodes=champion_eval_episodes,
+        common_random_numbers=crn,
+        seed=seed,
+        device="cpu",
+    )
     held_out_steps = []
     finish = model.finish_generation
 

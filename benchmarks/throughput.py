@@ -34,7 +34,7 @@ machine load is printed before each section: on a shared machine, read the ratio
 
     python benchmarks/throughput.py           # 3 rounds, learn(30,000), memory after learn(30,000)
     python benchmarks/throughput.py --quick   # 2 rounds, learn(15,000), memory after learn(10,000)
-    python benchmarks/throughput.py --skip-evaluation --skip-training --skip-memory   # update cost alone, ~3 min
+    python benchmarks/throughput.py --skip-evaluation --skip-training --skip-memory   # update cost alone
 
 (``--quick`` took 15 minutes on the quiet 2-core machine of docs/performance.md and 25 under load, most of it
 gradient steps; the evaluation sections alone, without ``--quick``, about 6 minutes.)

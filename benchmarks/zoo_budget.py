@@ -42,16 +42,17 @@ ZOO_DDPG = dict(
     n_curve_episodes=10,
     n_distribution_episodes=50,
 )
-# variant: (algorithm, folder label, settings over ZOO_DDPG)
+# variant: (algorithm, folder label, settings over ZOO_DDPG). Every X-DDPG variant here was run before common random
+# numbers existed (sb3-xddpg < 0.4): its settings say so, so that a rerun from this version plays as they did.
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "AEDDPG": ("AEDDPG", ENV_ID, {}),
-    "XDDPG_g1": ("XDDPG", f"{ENV_ID}_g1", dict(genetic_updates_per_step=1.0)),
-    "XDDPG_g0": ("XDDPG", f"{ENV_ID}_g0", dict(genetic_updates_per_step=0.0)),
-    "XDDPG_g0.3": ("XDDPG", f"{ENV_ID}_g0.3", dict(genetic_updates_per_step=0.3)),
+    "XDDPG_g1": ("XDDPG", f"{ENV_ID}_g1", dict(genetic_updates_per_step=1.0, common_random_numbers=False)),
+    "XDDPG_g0": ("XDDPG", f"{ENV_ID}_g0", dict(genetic_updates_per_step=0.0, common_random_numbers=False)),
+    "XDDPG_g0.3": ("XDDPG", f"{ENV_ID}_g0.3", dict(genetic_updates_per_step=0.3, common_random_numbers=False)),
     # The settings of XDDPG_g0, for runs made with sb3-xddpg 0.3.0 (its generation loop and champion rule): the
     # other X-DDPG runs used the 0.2.0 code, and a folder holds the runs of one code version only.
-    "XDDPG_g0_0.3.0": ("XDDPG", f"{ENV_ID}_g0_0.3.0", dict(genetic_updates_per_step=0.0)),
+    "XDDPG_g0_0.3.0": ("XDDPG", f"{ENV_ID}_g0_0.3.0", dict(genetic_updates_per_step=0.0, common_random_numbers=False)),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"

@@ -61,13 +61,15 @@ def champion_gaps(champion_eval_episodes: int, n_seeds: int = 20) -> np.ndarray:
 
 
 def test_held_out_champion_is_unbiased_where_best_in_history_is_not():
-    # Noise of std 1 per episode and 5-episode fitness: the best scalar fitness ever is the maximum of hundreds of
-    # means of std 0.45, far above the true mean of the individual that got it.
+    # Noise of std 1 per episode and 5-episode fitness: the best scalar fitness ever is the maximum of many means of
+    # std 0.45, far above the true mean of the individual that got it (+1.04 +- 0.06 on these 20 seeds; with common
+    # random numbers the individuals of a generation share their noise, so the maximum is over generations).
     best_in_history = champion_gaps(champion_eval_episodes=0)
-    assert best_in_history.mean() > 1.0
+    assert best_in_history.mean() > 0.5
     # A champion's own pooled held-out returns are biased too: champions whose pool is low by chance are dethroned
-    # first, lucky ones stay (+0.106 +- 0.028 on these 300 seeds when champion_fitness was that pool's mean).
-    # champion_fitness rests on episodes that decide nothing, so it is unbiased (+0.024 +- 0.030 on these seeds).
+    # first, lucky ones stay (+0.106 +- 0.028 on these 300 seeds when champion_fitness was that pool's mean, without
+    # common random numbers). champion_fitness rests on episodes that decide nothing, so it is unbiased (-0.011 +-
+    # 0.029 on these seeds; +0.024 +- 0.030 without common random numbers).
     held_out = champion_gaps(champion_eval_episodes=3, n_seeds=300)
     standard_error = held_out.std() / np.sqrt(len(held_out))
     assert abs(held_out.mean()) < min(0.1, 3 * standard_error)
@@ -149,3 +151,39 @@ def test_a_generation_cut_by_the_budget_changes_neither_population_nor_champion(
     transitions = result.transitions()
     assert transitions.dones.sum() == model.population_size * 3
     assert np.array_equal(transitions.timeouts, transitions.dones)
+
+
+@pytest.mark.parametrize("common_random_numbers", [True, False])
+def test_common_random_numbers_give_every_individual_the_same_start_states(common_random_numbers):
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, n_eval_episodes=2, common_random_numbers=common_random_numbers))
+    model.learn(1)  # one generation: the logger and the evaluator exist
+    model.population[:] = model.population[0]  # identical individuals: only their start states can tell them apart
+    returns = model.run_generation().rollout.returns  # (population_size, n_eval_episodes)
+    assert returns[0, 0] != returns[0, 1]  # Pendulum starts at random: the episodes of one individual differ
+    if common_random_numbers:
+        assert (returns == returns[0]).all()  # ... but episode j is the same episode for every individual
+    else:
+        assert len(np.unique(returns[:, 0])) == model.population_size
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+def test_common_random_numbers_is_the_default_and_survives_save_load(model_class, tmp_path):
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, n_eval_episodes=2))
+    assert model.common_random_numbers
+    selection = []
+    evaluate = model.population_evaluator.evaluate
+
+    def spy(population, seeds, *args, **kwargs):
+        if seeds.shape == (model.population_size, model.n_eval_episodes) and seeds.max() < 2**31:
+            selection.append(seeds.copy())
+        return evaluate(population, seeds, *args, **kwargs)
+
+    model.population_evaluator.evaluate = spy
+    model.learn(5_000)
+    assert len(selection) >= 2
+    for seeds in selection:
+        assert (seeds == seeds[0]).all()
+    assert not np.array_equal(selection[0], selection[1])  # new start states every generation
+    model.common_random_numbers = False
+    model.save(tmp_path / "model")
+    assert not model_class.load(tmp_path / "model").common_random_numbers

@@ -134,7 +134,11 @@ def test_env_instance_without_spec(model_class):
     env = IdentityEnvBox(ep_length=20)
     assert env.spec is None
     model = model_class("MlpPolicy", env, **small(model_class)).learn(300)
-    assert model.num_timesteps >= 300 - 60
+    # The budget rule: GA stops less than one generation's cost below the budget; the others end at it.
+    if model_class is GA:
+        assert 300 - model.last_generation_timesteps < model.num_timesteps <= 300
+    else:
+        assert model.num_timesteps == 300
     if model_class is not AEDDPG:
         assert model.generation >= 1
         # The copies play the training env's episodes: 20 steps each.

@@ -1,12 +1,14 @@
 """
 The one place where a constructor argument is checked against its range: every error names the parameter, says
 what is allowed and shows what was given. A float must be finite (``min([nan]) < 0`` is False, so a range check
-alone lets NaN through), an integer must be an ``int`` (not a float, a string or a bool), and nothing is clamped.
+alone lets NaN through), an integer must be an ``int`` (not a float, a string or a bool), a flag must be a bool,
+and nothing is clamped.
 """
 
 import numbers
 from typing import Any, overload
 
+import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.type_aliases import GymEnv
@@ -66,6 +68,17 @@ def check_int(name: str, value: Any, low: int | None = None, high: int | None = 
     valid = isinstance(value, numbers.Integral) and not isinstance(value, bool)
     if not valid or (low is not None and value < low) or (high is not None and value > high):
         raise ValueError(f"{name} must be an integer {_interval(low, high, False)}, got {value!r}")
+
+
+def check_bool(name: str, value: Any) -> None:
+    """
+    :param name: The parameter's name, as the user spells it
+    :param value: What the user gave
+    :raises ValueError: unless ``value`` is a bool (Python's or numpy's), so that a string such as ``"False"`` is
+        not taken for True
+    """
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
 
 
 def check_float(name: str, value: Any, low: float | None = None, high: float | None = None, high_open: bool = False) -> None:

@@ -13,7 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.checks import check_bool, check_float, check_int
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
@@ -120,6 +120,7 @@ def check_evolution_args(
     mutation_rate: float,
     n_champion_candidates: int = 1,
     champion_eval_episodes: int = 0,
+    common_random_numbers: bool = True,
 ) -> None:
     """
     Validate the GA's hyperparameters.
@@ -141,6 +142,7 @@ def check_evolution_args(
     check_float("mutation_rate", mutation_rate, 0.0, 1.0)
     check_int("n_champion_candidates", n_champion_candidates, 1, population_size)
     check_int("champion_eval_episodes", champion_eval_episodes, low=0)
+    check_bool("common_random_numbers", common_random_numbers)
 
 
 def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
@@ -200,6 +202,7 @@ class EvolutionMixin(_Host):
     mutation_rate: float
     n_champion_candidates: int
     champion_eval_episodes: int
+    common_random_numbers: bool
     population_env: Any
     evaluator: str
     n_eval_workers: int | None
@@ -240,6 +243,7 @@ class EvolutionMixin(_Host):
         mutation_rate: float,
         n_champion_candidates: int,
         champion_eval_episodes: int,
+        common_random_numbers: bool,
         population_env: Any,
         evaluator: str,
         n_eval_workers: int | None,
@@ -255,6 +259,7 @@ class EvolutionMixin(_Host):
         self.mutation_rate = mutation_rate
         self.n_champion_candidates = n_champion_candidates
         self.champion_eval_episodes = champion_eval_episodes
+        self.common_random_numbers = common_random_numbers
         self.population_env = population_env
         self.evaluator = evaluator
         self.n_eval_workers = n_eval_workers
@@ -287,6 +292,7 @@ class EvolutionMixin(_Host):
             self.mutation_rate,
             self.n_champion_candidates,
             self.champion_eval_episodes,
+            self.common_random_numbers,
         )
         check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
 
@@ -474,7 +480,9 @@ class EvolutionMixin(_Host):
     def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
         """
         Step (i) of :meth:`run_generation`: inject ``injected`` and draw the evaluation seeds. The population must
-        not change until :meth:`finish_generation` receives its evaluation.
+        not change until :meth:`finish_generation` receives its evaluation. With ``common_random_numbers`` every
+        row gets the same seeds (episode ``j`` of every individual starts from the same state), so that the
+        differences of fitness selection acts on are differences of policy, not of luck in the start states.
 
         :param injected: Flat parameters of an actor to inject, or None
         :return: The row of the injected actor (None if none) and the seeds, ``(population_size, n_eval_episodes)``
@@ -483,8 +491,9 @@ class EvolutionMixin(_Host):
         if injected is not None:
             injected_index = self.population_size - 1
             self.population[injected_index] = injected.detach().to("cpu", th.float32)
-        seeds = self._rng().integers(*SELECTION_SEEDS, size=(self.population_size, self.n_eval_episodes))
-        return injected_index, seeds
+        rows = 1 if self.common_random_numbers else self.population_size
+        seeds = self._rng().integers(*SELECTION_SEEDS, size=(rows, self.n_eval_episodes))
+        return injected_index, np.repeat(seeds, self.population_size // rows, axis=0)
 
     def finish_generation(
         self,

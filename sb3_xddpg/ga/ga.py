@@ -51,6 +51,10 @@ class GA(EvolutionMixin, BaseAlgorithm):
         champion on held-out episodes, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
+    :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
+        reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
+        it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each
+        individual its own start states (sb3-xddpg < 0.4). Held-out episodes always have seeds of their own
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
         ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
@@ -94,6 +98,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,
+        common_random_numbers: bool = True,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
@@ -130,6 +135,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
             mutation_rate,
             n_champion_candidates,
             champion_eval_episodes,
+            common_random_numbers,
             population_env,
             evaluator,
             n_eval_workers,

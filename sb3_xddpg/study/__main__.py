@@ -45,6 +45,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=defaults.champion_eval_episodes,
         help="held-out episodes per champion challenger (0: best scalar fitness ever)",
     )
+    run.add_argument(
+        "--common-random-numbers",
+        action=argparse.BooleanOptionalAction,
+        default=defaults.common_random_numbers,
+        help="GA / X-DDPG: all individuals of a generation play the same start states",
+    )
     run.add_argument("--n-explorers", type=int, default=defaults.n_explorers, help="envs of AE-DDPG and X-DDPG")
     run.add_argument("--learning-starts", type=int, default=defaults.learning_starts)
     run.add_argument("--batch-size", type=int, default=defaults.batch_size)
@@ -81,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             genetic_updates_per_step=args.genetic_updates_per_step,
             n_champion_candidates=args.n_champion_candidates,
             champion_eval_episodes=args.champion_eval_episodes,
+            common_random_numbers=args.common_random_numbers,
             n_explorers=args.n_explorers,
             learning_starts=args.learning_starts,
             batch_size=args.batch_size,

@@ -145,6 +145,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
         episodes: the injected actor and the fittest others, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
+    :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
+        reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
+        it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each
+        individual its own start states (sb3-xddpg < 0.4). Held-out episodes always have seeds of their own
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
         of the generation (a finite number >= 0; ERL: 1)
@@ -206,6 +210,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,
+        common_random_numbers: bool = True,
         generation_freq: int = 5_000,
         genetic_updates_per_step: float = 0.0,
         genetic_buffer_size: int | None = None,
@@ -266,6 +271,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             mutation_rate,
             n_champion_candidates,
             champion_eval_episodes,
+            common_random_numbers,
             population_env,
             evaluator,
             n_eval_workers,

@@ -8,6 +8,7 @@ skipped, an unfinished one restarts) into ``docs/study_300k``::
     python benchmarks/zoo_budget.py run --variant XDDPG_g1 --seeds 0      # genetic_updates_per_step=1 (ERL)
     python benchmarks/zoo_budget.py run --variant XDDPG_g0 --seeds 0 1 2  # genetic_updates_per_step=0
     python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.3.0 --seeds 0  # the same, run with sb3-xddpg 0.3.0
+    python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.4.0 --seeds 0  # ... with 0.4.0 (common random numbers)
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -53,6 +54,8 @@ VARIANTS = {
     # The settings of XDDPG_g0, for runs made with sb3-xddpg 0.3.0 (its generation loop and champion rule): the
     # other X-DDPG runs used the 0.2.0 code, and a folder holds the runs of one code version only.
     "XDDPG_g0_0.3.0": ("XDDPG", f"{ENV_ID}_g0_0.3.0", dict(genetic_updates_per_step=0.0, common_random_numbers=False)),
+    # The defaults of sb3-xddpg 0.4.0: common random numbers in selection.
+    "XDDPG_g0_0.4.0": ("XDDPG", f"{ENV_ID}_g0_0.4.0", dict(genetic_updates_per_step=0.0, common_random_numbers=True)),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"
@@ -151,6 +154,7 @@ def draw(rows: list[dict], path: str) -> None:
         "XDDPG_g0": "tab:orange",
         "XDDPG_g0.3": "tab:purple",
         "XDDPG_g0_0.3.0": "tab:brown",
+        "XDDPG_g0_0.4.0": "tab:pink",
     }
     for variant in VARIANTS:
         for member, style in (("agent", "-"), ("champion", "--")):

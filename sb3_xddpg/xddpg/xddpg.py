@@ -151,7 +151,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         individual its own start states (sb3-xddpg < 0.4). Held-out episodes always have seeds of their own
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
-        of the generation (a finite number >= 0; ERL: 1)
+        of the generation (a finite number >= 0; ERL: 1; the default 0 did better at 300k, see docs/results.md)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or

@@ -46,6 +46,7 @@ import platform
 import subprocess
 import sys
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -108,8 +109,8 @@ class Rate:
         self.cpu = max(self.cpu, steps / max(cpu, 1e-9))
 
 
-def timed(function, *args) -> tuple[int, float, float]:
-    """:return: What ``function`` returns (a step count), its wall time and its CPU time in this process."""
+def timed(function, *args) -> tuple[Any, float, float]:
+    """:return: What ``function`` returns (a step count, or None), its wall time and its CPU time in this process."""
     wall, cpu = time.perf_counter(), time.process_time()
     steps = function(*args)
     return steps, time.perf_counter() - wall, time.process_time() - cpu
@@ -309,13 +310,6 @@ def evaluation_section(env_id: str, args: argparse.Namespace) -> None:
     )
 
 
-def timed_learn(model, total_timesteps: int) -> tuple[float, float]:
-    """:return: The wall time and this process's CPU time of ``model.learn(total_timesteps)``"""
-    start, start_cpu = time.perf_counter(), time.process_time()
-    model.learn(total_timesteps)
-    return time.perf_counter() - start, time.process_time() - start_cpu
-
-
 def training_section(args: argparse.Namespace) -> None:
     from stable_baselines3 import DDPG
 
@@ -327,7 +321,7 @@ def training_section(args: argparse.Namespace) -> None:
     runs = []
 
     def add(name: str, model, total_timesteps: int) -> tuple[object, float, float]:
-        wall, cpu = timed_learn(model, total_timesteps)
+        _, wall, cpu = timed(model.learn, total_timesteps)
         if hasattr(model, "close_population_evaluator"):
             model.close_population_evaluator()
         runs.append((name, model, wall, cpu))
@@ -403,10 +397,9 @@ def update_cost_section(args: argparse.Namespace) -> None:
     for round_ in range(args.update_rounds):
         order = list(models) if round_ % 2 == 0 else list(models)[::-1]
         for name in order:
-            start, start_cpu = time.perf_counter(), time.process_time()
-            models[name].train(gradient_steps=args.updates_per_round, batch_size=batch_size)
-            wall[name].append(time.perf_counter() - start)
-            cpu[name].append(time.process_time() - start_cpu)
+            _, round_wall, round_cpu = timed(models[name].train, args.updates_per_round, batch_size)
+            wall[name].append(round_wall)
+            cpu[name].append(round_cpu)
     n = args.updates_per_round
     print("| model | updates | ms / update (wall) | ms / update (CPU) |")
     print("|---|---:|---:|---:|")

@@ -43,8 +43,9 @@ ZOO_DDPG = dict(
     n_curve_episodes=10,
     n_distribution_episodes=50,
 )
-# variant: (algorithm, folder label, settings over ZOO_DDPG). Every X-DDPG variant here was run before common random
-# numbers existed (sb3-xddpg < 0.4): its settings say so, so that a rerun from this version plays as they did.
+# variant: (algorithm, folder label, settings over ZOO_DDPG). The X-DDPG variants that compare with the runs made
+# before common random numbers existed (sb3-xddpg < 0.4) pin common_random_numbers=False, so that a rerun from this
+# version plays as those did; XDDPG_g0_0.4.0 has 0.4's default.
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "AEDDPG": ("AEDDPG", ENV_ID, {}),

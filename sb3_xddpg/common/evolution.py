@@ -111,6 +111,7 @@ class GenerationResult:
 
 
 def check_evolution_args(
+    *,
     population_size: int,
     n_eval_episodes: int,
     elite_fraction: float,
@@ -118,13 +119,24 @@ def check_evolution_args(
     crossover_prob: float,
     mutation_sigma: float,
     mutation_rate: float,
-    n_champion_candidates: int = 1,
-    champion_eval_episodes: int = 0,
-    common_random_numbers: bool = True,
+    n_champion_candidates: int,
+    champion_eval_episodes: int,
+    common_random_numbers: bool,
 ) -> None:
     """
-    Validate the GA's hyperparameters.
+    Validate the GA's hyperparameters. Every one is required: the defaults live in the algorithms' constructors
+    (:class:`~sb3_xddpg.ga.GA`, :class:`~sb3_xddpg.xddpg.XDDPG`), whose docstrings describe each parameter.
 
+    :param population_size: Number of individuals, at least 2
+    :param n_eval_episodes: Episodes per individual and generation, at least 1
+    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
+    :param tournament_size: Contestants per selection tournament, in [1, population_size]
+    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
+    :param mutation_sigma: Standard deviation of the Gaussian mutation noise, at least 0
+    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
+    :param n_champion_candidates: Top individuals re-evaluated on held-out seeds, in [1, population_size]
+    :param champion_eval_episodes: Held-out episodes per candidate, at least 0 (0: the best-in-history rule)
+    :param common_random_numbers: Whether the individuals of a generation share their reset seeds, a bool
     :raises ValueError: naming the offending parameter and the allowed range
     """
     check_int("population_size", population_size, low=2)
@@ -283,16 +295,16 @@ class EvolutionMixin(_Host):
         :raises ValueError: naming the offending parameter and the allowed range
         """
         check_evolution_args(
-            self.population_size,
-            self.n_eval_episodes,
-            self.elite_fraction,
-            self.tournament_size,
-            self.crossover_prob,
-            self.mutation_sigma,
-            self.mutation_rate,
-            self.n_champion_candidates,
-            self.champion_eval_episodes,
-            self.common_random_numbers,
+            population_size=self.population_size,
+            n_eval_episodes=self.n_eval_episodes,
+            elite_fraction=self.elite_fraction,
+            tournament_size=self.tournament_size,
+            crossover_prob=self.crossover_prob,
+            mutation_sigma=self.mutation_sigma,
+            mutation_rate=self.mutation_rate,
+            n_champion_candidates=self.n_champion_candidates,
+            champion_eval_episodes=self.champion_eval_episodes,
+            common_random_numbers=self.common_random_numbers,
         )
         check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
 

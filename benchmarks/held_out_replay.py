@@ -6,8 +6,9 @@ It reruns the run in this process, into a scratch folder, and records every held
 plays (contestants, reset seeds, returns, lengths). With one torch thread the rerun is deterministic, so it
 retraces the published run: its ``curve.csv`` must match the published one, which the script checks. Then it
 replays the champion's first estimate episodes (the ones it played when it was crowned) through the deployed
-actor's ``predict`` and measures the champion on ``--n-measure`` more episodes, from seeds of the held-out range
-and from measurement seeds::
+actor's ``predict``, measures every champion the run crowned on ``--n-crowning`` episodes against the estimate
+episodes it was crowned with, and the final champion on ``--n-measure`` more episodes, from seeds of the held-out
+range and from measurement seeds::
 
     python benchmarks/held_out_replay.py --variant XDDPG_g0_0.4.0 --seed 1
 
@@ -87,7 +88,8 @@ def main() -> None:
     parser.add_argument("--variant", required=True, choices=list(zoo_budget.VARIANTS))
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--budget", type=int, default=None, help="env steps of the rerun (default: the run's)")
-    parser.add_argument("--n-measure", type=int, default=100, help="episodes of each extra measurement")
+    parser.add_argument("--n-measure", type=int, default=100, help="episodes of each measurement of the final champion")
+    parser.add_argument("--n-crowning", type=int, default=30, help="episodes of each crowned champion's measurement")
     args = parser.parse_args()
     th.set_num_threads(1)
     algorithm, label, _ = zoo_budget.VARIANTS[args.variant]
@@ -119,6 +121,21 @@ def main() -> None:
     )
     print(f"  replayed through predict():             {np.round(replayed, 1)} (lengths {lengths})")
     held_out_seeds = np.random.default_rng(args.seed).integers(*HELD_OUT_SEEDS, size=args.n_measure)
+    # Every crowning's estimate episodes against its champion's mean: a bias of the rule would show in their mean gap.
+    print(f"\nevery confirmation (the estimate episodes a new champion starts with) against {args.n_crowning} episodes")
+    gaps = []
+    for rollout in rollouts:
+        if len(rollout["params"]) != 1:
+            continue
+        individual = model.individual(rollout["params"][0])
+        mean = estimate_fitness_distribution(
+            individual, zoo_budget.ENV_ID, args.n_crowning, seed=777 + rollout["generation"]
+        ).mean
+        estimate = rollout["returns"][0].mean()
+        gaps.append(estimate - mean)
+        print(f"  generation {rollout['generation']:3d}: {estimate:7.1f} against {mean:7.1f}, gap {gaps[-1]:+7.1f}")
+    print(f"  mean gap {np.mean(gaps):+.1f} +- {np.std(gaps) / np.sqrt(len(gaps)):.1f} (standard error) over {len(gaps)}")
+    print(f"\nthe final champion on {args.n_measure} more episodes")
     on_held_out, _ = rollout_policy(model.champion, env_fn, held_out_seeds)
     measured = estimate_fitness_distribution(model.champion, zoo_budget.ENV_ID, args.n_measure, seed=12_345 + args.seed)
     for name, returns in (("held-out range", on_held_out), ("measurement seeds", np.asarray(measured.returns))):

@@ -147,7 +147,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
     :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
         reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
-        it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each
+        it chose better champions in ``benchmarks/champion_bias.py``, a GA at 100k steps; at 300k steps with
+        X-DDPG on LunarLander the first runs point the other way, see docs/results.md); False gives each
         individual its own start states (sb3-xddpg < 0.4). Held-out episodes always have seeds of their own
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step

@@ -120,7 +120,6 @@ def main() -> None:
         f"  its first estimate episodes, as played: {np.round(crowning['returns'][0], 1)} (lengths {crowning['lengths'][0]})"
     )
     print(f"  replayed through predict():             {np.round(replayed, 1)} (lengths {lengths})")
-    held_out_seeds = np.random.default_rng(args.seed).integers(*HELD_OUT_SEEDS, size=args.n_measure)
     # Every crowning's estimate episodes against its champion's mean: a bias of the rule would show in their mean gap.
     print(f"\nevery confirmation (the estimate episodes a new champion starts with) against {args.n_crowning} episodes")
     gaps = []
@@ -136,6 +135,7 @@ def main() -> None:
         print(f"  generation {rollout['generation']:3d}: {estimate:7.1f} against {mean:7.1f}, gap {gaps[-1]:+7.1f}")
     print(f"  mean gap {np.mean(gaps):+.1f} +- {np.std(gaps) / np.sqrt(len(gaps)):.1f} (standard error) over {len(gaps)}")
     print(f"\nthe final champion on {args.n_measure} more episodes")
+    held_out_seeds = np.random.default_rng(args.seed).integers(*HELD_OUT_SEEDS, size=args.n_measure)
     on_held_out, _ = rollout_policy(model.champion, env_fn, held_out_seeds)
     measured = estimate_fitness_distribution(model.champion, zoo_budget.ENV_ID, args.n_measure, seed=12_345 + args.seed)
     for name, returns in (("held-out range", on_held_out), ("measurement seeds", np.asarray(measured.returns))):

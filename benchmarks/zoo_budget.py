@@ -80,13 +80,28 @@ def load_runs() -> list[dict]:
                 for line in file:
                     values = dict(zip(header, line.strip().split(","), strict=False))
                     curve.setdefault(values["member"], []).append((int(values["timesteps"]), float(values["mean"])))
-            rows.append(dict(variant=variant, final=final, curve=curve))
+            # The 50-episode mean of each individual of the final population (GA methods only).
+            population = []
+            distributions = os.path.join(os.path.dirname(path), "distributions.csv")
+            if os.path.exists(distributions):
+                with open(distributions) as file:
+                    header = file.readline().strip().split(",")
+                    for line in file:
+                        values = dict(zip(header, line.strip().split(","), strict=False))
+                        if values["kind"] == "population":
+                            population.append(float(values["mean"]))
+            rows.append(dict(variant=variant, final=final, curve=curve, population=population))
     return rows
 
 
 def first_reaching(curve: list[tuple[int, float]], threshold: float) -> int | None:
     """:return: The first env step count at which the curve's mean reaches ``threshold`` (None: never)"""
     return next((steps for steps, mean in curve if mean >= threshold), None)
+
+
+def curve_mean(curve: list[tuple[int, float]]) -> float:
+    """:return: The mean of a learning curve's points after step 0: how well a run did all along, not only at the end"""
+    return float(np.mean([mean for steps, mean in curve if steps > 0]))
 
 
 def _k(steps: int | None) -> str:
@@ -123,8 +138,11 @@ def report(figure: str | None) -> None:
             f"{final['train_wall_s']:.0f}",
         ]
         print("| " + " | ".join(str(c) for c in cells) + " |")
-    print("\n| variant | runs | agent mean over seeds | champion mean over seeds | gradient steps | train wall (s) |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print(
+        "\n| variant | runs | agent mean over seeds | champion mean over seeds | curve mean (agent / champion) "
+        "| final population: mean, individuals below 50 | gradient steps | train wall (s) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for variant in VARIANTS:
         mine = [r["final"] for r in rows if r["variant"] == variant]
         if not mine:
@@ -132,10 +150,19 @@ def report(figure: str | None) -> None:
         agent = np.mean([f["distributions"]["agent"]["mean"] for f in mine])
         champions = [f["distributions"]["champion"]["mean"] for f in mine if "champion" in f["distributions"]]
         champion = f"{np.mean(champions):.1f}" if champions else ""
+        curves = [r["curve"] for r in rows if r["variant"] == variant]
+        members = ("agent", "champion") if champions else ("agent",)
+        curve_means = " / ".join(f"{np.mean([curve_mean(c[m]) for c in curves]):.1f}" for m in members)
+        populations = [r["population"] for r in rows if r["variant"] == variant and r["population"]]
+        population = ""
+        if populations:
+            below = sum(int(np.sum(np.array(p) < 50)) for p in populations)
+            population = f"{np.mean([np.mean(p) for p in populations]):.1f}, {below} of {sum(map(len, populations))}"
         recorded = [f["gradient_steps"] for f in mine if "gradient_steps" in f]  # runs before it was recorded: blank
         updates = f"{np.mean(recorded):,.0f}" if recorded else ""
         wall = np.mean([f["train_wall_s"] for f in mine])
-        print(f"| {variant} | {len(mine)} | {agent:.1f} | {champion} | {updates} | {wall:,.0f} |")
+        cells = [variant, len(mine), f"{agent:.1f}", champion, curve_means, population, updates, f"{wall:,.0f}"]
+        print("| " + " | ".join(str(c) for c in cells) + " |")
     print(f"\nrl-baselines3-zoo's published DDPG on LunarLanderContinuous: {ZOO_PUBLISHED}")
     if figure:
         draw(rows, figure)

@@ -1,5 +1,8 @@
 """The champion a user deploys is not an overestimate, and a generation never takes more than the budget left."""
 
+import json
+import zipfile
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -166,10 +169,11 @@ def test_common_random_numbers_give_every_individual_the_same_start_states(commo
         assert len(np.unique(returns[:, 0])) == model.population_size
 
 
-@pytest.mark.parametrize("model_class", [GA, XDDPG])
-def test_common_random_numbers_is_the_default_and_survives_save_load(model_class, tmp_path):
+# The GA's default chose better champions at 100k steps; X-DDPG's was chosen by the 300k runs (docs/results.md).
+@pytest.mark.parametrize("model_class, default", [(GA, True), (XDDPG, False)])
+def test_common_random_numbers_default_and_save_load(model_class, default, tmp_path):
     model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, n_eval_episodes=2))
-    assert model.common_random_numbers
+    assert model.common_random_numbers is default
     selection = []
     evaluate = model.population_evaluator.evaluate
 
@@ -182,8 +186,27 @@ def test_common_random_numbers_is_the_default_and_survives_save_load(model_class
     model.learn(5_000)
     assert len(selection) >= 2
     for seeds in selection:
-        assert (seeds == seeds[0]).all()
+        if default:
+            assert (seeds == seeds[0]).all()
+        else:
+            assert len(np.unique(seeds[:, 0])) == model.population_size
     assert not np.array_equal(selection[0], selection[1])  # new start states every generation
-    model.common_random_numbers = False
+    model.common_random_numbers = not default
     model.save(tmp_path / "model")
-    assert not model_class.load(tmp_path / "model").common_random_numbers
+    assert model_class.load(tmp_path / "model").common_random_numbers is (not default)
+
+
+def test_a_model_saved_before_common_random_numbers_loads_with_the_default(tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, common_random_numbers=True))
+    model.save(tmp_path / "model")
+    # A 0.3 zip: the same, without the attribute (SB3 keeps the attributes as JSON in the zip's "data" entry).
+    with zipfile.ZipFile(tmp_path / "model.zip") as source, zipfile.ZipFile(tmp_path / "old.zip", "w") as target:
+        for item in source.infolist():
+            content = source.read(item)
+            if item.filename == "data":
+                data = json.loads(content)
+                del data["common_random_numbers"]
+                content = json.dumps(data).encode()
+            target.writestr(item, content)
+    assert XDDPG.load(tmp_path / "model").common_random_numbers
+    assert not XDDPG.load(tmp_path / "old").common_random_numbers  # 0.3's rule, which the model was trained with

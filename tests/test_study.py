@@ -221,3 +221,29 @@ def test_study_smoke(tmp_path):
     assert run_study(config) == []
     with open(final_path) as file:
         assert json.load(file) == before
+
+
+@pytest.mark.parametrize(
+    "flag, expected",
+    [
+        ([], {"GA": True, "XDDPG": False}),
+        (["--common-random-numbers"], {"GA": True, "XDDPG": True}),
+        (["--no-common-random-numbers"], {"GA": False, "XDDPG": False}),
+    ],
+)
+def test_study_common_random_numbers_default_to_each_algorithms_own(flag, expected):
+    from sb3_xddpg.study.__main__ import build_parser
+    from sb3_xddpg.study.runner import make_model
+
+    args = build_parser().parse_args(["run", "--env", "Pendulum-v1", "--budget", "1", "--seeds", "0", *flag])
+    config = StudyConfig(
+        env_id="Pendulum-v1",
+        budget=1,
+        seeds=[0],
+        common_random_numbers=args.common_random_numbers,
+        net_arch=[8],
+        population_size=4,
+        n_explorers=1,
+    )
+    for algorithm, value in expected.items():
+        assert make_model(config, algorithm, seed=0).common_random_numbers is value

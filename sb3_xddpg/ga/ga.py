@@ -54,7 +54,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
     :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
         reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
         it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each
-        individual its own start states (sb3-xddpg < 0.4). Held-out episodes always have seeds of their own
+        individual its own start states (sb3-xddpg < 0.4, and X-DDPG's default). Held-out episodes always have
+        seeds of their own
     :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
         None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
         ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the

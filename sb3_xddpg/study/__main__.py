@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--common-random-numbers",
         action=argparse.BooleanOptionalAction,
         default=defaults.common_random_numbers,
-        help="GA / X-DDPG: all individuals of a generation play the same start states",
+        help="GA / X-DDPG: all individuals of a generation play the same start states (default: each"
+        " algorithm's own, on for GA, off for X-DDPG)",
     )
     run.add_argument("--n-explorers", type=int, default=defaults.n_explorers, help="envs of AE-DDPG and X-DDPG")
     run.add_argument("--learning-starts", type=int, default=defaults.learning_starts)

@@ -54,6 +54,7 @@ class StudyConfig:
     :param n_champion_candidates: GA / X-DDPG individuals per generation that challenge the champion
     :param champion_eval_episodes: GA / X-DDPG held-out episodes per challenger (0: best scalar fitness ever)
     :param common_random_numbers: Whether GA / X-DDPG individuals of a generation play the same start states
+        (None: each algorithm's default, True for GA and False for X-DDPG)
     :param n_explorers: Explorers (envs) of AE-DDPG and X-DDPG
     :param learning_starts: Steps before the gradient methods learn
     :param batch_size: Minibatch size of the gradient methods
@@ -84,7 +85,7 @@ class StudyConfig:
     genetic_updates_per_step: float = 0.0
     n_champion_candidates: int = 2
     champion_eval_episodes: int = 3
-    common_random_numbers: bool = True
+    common_random_numbers: bool | None = None
     n_explorers: int = 4
     learning_starts: int = 1_000
     batch_size: int = 256
@@ -140,9 +141,10 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         n_eval_episodes=config.n_eval_episodes,
         n_champion_candidates=config.n_champion_candidates,
         champion_eval_episodes=config.champion_eval_episodes,
-        common_random_numbers=config.common_random_numbers,
         evaluator=config.evaluator,
     )
+    if config.common_random_numbers is not None:
+        genetic["common_random_numbers"] = config.common_random_numbers
     if algorithm == "GA":
         return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)
     if algorithm in ("XDDPG", "AEDDPG"):

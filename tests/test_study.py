@@ -23,7 +23,9 @@ from sb3_xddpg.study import (
     estimate_population_distributions,
     run_study,
 )
+from sb3_xddpg.study.__main__ import build_parser
 from sb3_xddpg.study.plots import load_runs, write_report
+from sb3_xddpg.study.runner import make_model
 
 
 class ConstantRewardEnv(gym.Env):
@@ -232,9 +234,6 @@ def test_study_smoke(tmp_path):
     ],
 )
 def test_study_common_random_numbers_default_to_each_algorithms_own(flag, expected):
-    from sb3_xddpg.study.__main__ import build_parser
-    from sb3_xddpg.study.runner import make_model
-
     args = build_parser().parse_args(["run", "--env", "Pendulum-v1", "--budget", "1", "--seeds", "0", *flag])
     config = StudyConfig(
         env_id="Pendulum-v1",

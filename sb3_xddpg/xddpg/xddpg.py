@@ -146,10 +146,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
     :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
-        reset seeds) for their scalar fitness. False (the default since 0.5) gives each individual its own start
-        states: with X-DDPG at 300k steps on LunarLander it gave better champions than shared ones, see
-        docs/results.md. True is the GA's default (better champions for a GA at 100k steps) and was
-        X-DDPG's in 0.4. Held-out episodes always have seeds of their own
+        reset seeds) for their scalar fitness. False (the default since 0.5, ERL's rule) gives each
+        individual its own start states: with X-DDPG at 300k steps on LunarLander shared ones chose no better
+        champions, see docs/results.md. True is the GA's default (better champions for a GA at 100k steps) and
+        was X-DDPG's in 0.4. Held-out episodes always have seeds of their own
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
         of the generation (a finite number >= 0; ERL: 1; the default 0 did better at 300k, see docs/results.md)

@@ -17,7 +17,6 @@ compares with nothing published).
 """
 
 import argparse
-import csv
 import dataclasses
 import os
 import tempfile
@@ -79,8 +78,7 @@ def rerun(variant: str, seed: int, budget: int | None, out: str) -> tuple[Evolut
 
 def curve_rows(path: str) -> list[tuple[str, str, str]]:
     """:return: ``(timesteps, member, mean)`` of each row of a ``curve.csv``"""
-    with open(path) as file:
-        return [(row["timesteps"], row["member"], row["mean"]) for row in csv.DictReader(file)]
+    return [(row["timesteps"], row["member"], row["mean"]) for row in zoo_budget.read_csv(path)]
 
 
 def main() -> None:

@@ -17,6 +17,7 @@ steps, env steps, wall time). Run two at a time on two cores, each with one torc
 """
 
 import argparse
+import csv
 import dataclasses
 import glob
 import json
@@ -67,29 +68,27 @@ def config(variant: str, seeds: list[int]) -> StudyConfig:
     return StudyConfig(**{**ZOO_DDPG, **settings}, seeds=seeds, algorithms=[algorithm], label=label)
 
 
+def read_csv(path: str) -> list[dict[str, str]]:
+    """:return: The rows of a results CSV (``curve.csv``, ``distributions.csv``), one dict per row"""
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
 def load_runs() -> list[dict]:
-    """:return: One row per finished run: its variant, final.json and learning curve"""
+    """:return: One row per finished run: its variant, final.json, learning curve and final population"""
     rows = []
     for variant, (algorithm, label, _) in VARIANTS.items():
         for path in sorted(glob.glob(os.path.join(OUT, label, algorithm, "seed_*", "final.json"))):
+            run_dir = os.path.dirname(path)
             with open(path) as file:
                 final = json.load(file)
             curve: dict[str, list[tuple[int, float]]] = {}
-            with open(os.path.join(os.path.dirname(path), "curve.csv")) as file:
-                header = file.readline().strip().split(",")
-                for line in file:
-                    values = dict(zip(header, line.strip().split(","), strict=False))
-                    curve.setdefault(values["member"], []).append((int(values["timesteps"]), float(values["mean"])))
+            for point in read_csv(os.path.join(run_dir, "curve.csv")):
+                curve.setdefault(point["member"], []).append((int(point["timesteps"]), float(point["mean"])))
             # The 50-episode mean of each individual of the final population (GA methods only).
-            population = []
-            distributions = os.path.join(os.path.dirname(path), "distributions.csv")
-            if os.path.exists(distributions):
-                with open(distributions) as file:
-                    header = file.readline().strip().split(",")
-                    for line in file:
-                        values = dict(zip(header, line.strip().split(","), strict=False))
-                        if values["kind"] == "population":
-                            population.append(float(values["mean"]))
+            distributions = os.path.join(run_dir, "distributions.csv")
+            individuals = read_csv(distributions) if os.path.exists(distributions) else []
+            population = [float(row["mean"]) for row in individuals if row["kind"] == "population"]
             rows.append(dict(variant=variant, final=final, curve=curve, population=population))
     return rows
 

@@ -143,16 +143,16 @@ def report(figure: str | None) -> None:
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for variant in VARIANTS:
-        mine = [r["final"] for r in rows if r["variant"] == variant]
-        if not mine:
+        runs = [r for r in rows if r["variant"] == variant]
+        if not runs:
             continue
+        mine = [r["final"] for r in runs]
         agent = np.mean([f["distributions"]["agent"]["mean"] for f in mine])
         champions = [f["distributions"]["champion"]["mean"] for f in mine if "champion" in f["distributions"]]
         champion = f"{np.mean(champions):.1f}" if champions else ""
-        curves = [r["curve"] for r in rows if r["variant"] == variant]
         members = ("agent", "champion") if champions else ("agent",)
-        curve_means = " / ".join(f"{np.mean([curve_mean(c[m]) for c in curves]):.1f}" for m in members)
-        populations = [r["population"] for r in rows if r["variant"] == variant and r["population"]]
+        curve_means = " / ".join(f"{np.mean([curve_mean(r['curve'][m]) for r in runs]):.1f}" for m in members)
+        populations = [r["population"] for r in runs if r["population"]]
         population = ""
         if populations:
             below = sum(int(np.sum(np.array(p) < 50)) for p in populations)

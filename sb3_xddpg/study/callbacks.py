@@ -63,31 +63,42 @@ CURVE_COLUMNS = ["timesteps", "wall_s", "member", "generation", "n_episodes", "m
 
 class StudyClock:
     """
-    Training wall-clock without measurement: the time since ``start()`` minus the time spent inside
-    ``measuring()`` blocks, so evaluation callbacks do not slow down the curves they draw.
+    Training wall-clock and process CPU time without measurement: the time since ``start()`` minus the time spent
+    inside ``measuring()`` blocks, so evaluation callbacks do not slow down the curves they draw. A resumed run
+    starts it with the seconds it had trained before it stopped.
     """
 
     def __init__(self) -> None:
-        self.start_time = time.perf_counter()
-        self.measured = 0.0
-        self._since: float | None = None
+        self.start()
+        self._since: tuple[float, float] | None = None
 
-    def start(self) -> None:
-        self.start_time = time.perf_counter()
+    def start(self, training_s: float = 0.0, training_cpu_s: float = 0.0) -> None:
+        """
+        :param training_s: Training wall-clock seconds already done (a resumed run)
+        :param training_cpu_s: Training CPU seconds already done (a resumed run)
+        """
+        self.start_time = time.perf_counter() - training_s
+        self.start_cpu = time.process_time() - training_cpu_s
         self.measured = 0.0
+        self.measured_cpu = 0.0
 
     def __enter__(self) -> "StudyClock":
-        self._since = time.perf_counter()
+        self._since = (time.perf_counter(), time.process_time())
         return self
 
     def __exit__(self, *args: Any) -> None:
         assert self._since is not None
-        self.measured += time.perf_counter() - self._since
+        self.measured += time.perf_counter() - self._since[0]
+        self.measured_cpu += time.process_time() - self._since[1]
         self._since = None
 
     def training_seconds(self) -> float:
         """:return: Seconds since ``start()``, minus the measurement time"""
         return time.perf_counter() - self.start_time - self.measured
+
+    def training_cpu_seconds(self) -> float:
+        """:return: Process CPU seconds since ``start()``, minus those of measurement"""
+        return time.process_time() - self.start_cpu - self.measured_cpu
 
 
 class CsvWriter:
@@ -199,11 +210,15 @@ class FitnessDistributionCallback(BaseCallback):
         self.history: list[dict[str, Any]] = []  # every record, also kept in memory
         self._seen_generation: int | None = None
         self._population_done: set[int] = set()
+        self._restored_rng: dict[str, Any] | None = None
 
     def _init_callback(self) -> None:
         if not isinstance(self.model, EvolutionMixin):
             raise TypeError(f"FitnessDistributionCallback needs a GA or XDDPG, got {type(self.model).__name__}")
         self._rng = np.random.default_rng(self.seed)
+        if self._restored_rng is not None:
+            self._rng.bit_generator.state = self._restored_rng
+            self._restored_rng = None
         if self._owns_clock:
             self.clock.start()
 
@@ -214,6 +229,24 @@ class FitnessDistributionCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         self._seen_generation = self._population_model.generation
+
+    def state_dict(self) -> dict[str, Any]:
+        """:return: What a resumed run needs to go on measuring as this callback would have (see ``load_state_dict``)"""
+        return dict(
+            best_fitness=self.best_fitness,
+            population_done=sorted(self._population_done),
+            rng=self._rng.bit_generator.state,
+        )
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """
+        Continue from a checkpoint, before the resumed ``learn``: its measurement episodes go on from the same seeds.
+
+        :param state: What ``state_dict`` returned
+        """
+        self.best_fitness = state["best_fitness"]
+        self._population_done = set(state["population_done"])
+        self._restored_rng = state["rng"]
 
     def _on_step(self) -> bool:
         self._check_generation()
@@ -340,6 +373,7 @@ class LearningCurveCallback(BaseCallback):
         self.next_eval = 0
         self._evaluator: InProcessEvaluator | None = None
         self._last_timesteps = -1
+        self._resumed = False
 
     def _init_callback(self) -> None:
         self.seeds = distribution_seeds(1, self.n_eval_episodes, self.seed)[0]
@@ -407,7 +441,24 @@ class LearningCurveCallback(BaseCallback):
             text = ", ".join(f"{k} {np.mean(v):.1f}" for k, v in results.items())
             print(f"[curve] {type(model).__name__} {model.num_timesteps} steps, {wall:.0f} s: {text}", flush=True)
 
+    def state_dict(self) -> dict[str, Any]:
+        """:return: What a resumed run needs to go on measuring as this callback would have (see ``load_state_dict``)"""
+        return dict(next_eval=self.next_eval, last_timesteps=self._last_timesteps)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """
+        Continue from a checkpoint: the next evaluation comes when it would have, and the resumed training's start
+        adds none.
+
+        :param state: What ``state_dict`` returned
+        """
+        self.next_eval = state["next_eval"]
+        self._last_timesteps = state["last_timesteps"]
+        self._resumed = True
+
     def _on_training_start(self) -> None:
+        if self._resumed:
+            return
         self.next_eval = self.model.num_timesteps
         self._on_step()
 

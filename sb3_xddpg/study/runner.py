@@ -6,8 +6,11 @@ distributions and a final 50-episode estimate of each run's champion / agent, wr
 Layout of the results folder: ``<out>/<env label>/<algorithm>/seed_<seed>/`` holds ``config.json``,
 ``curve.csv`` (:class:`~sb3_xddpg.study.callbacks.LearningCurveCallback`), ``distributions.csv`` and
 ``generations.csv`` (GA / X-DDPG, :class:`~sb3_xddpg.study.callbacks.FitnessDistributionCallback`) and, once the
-run is complete, ``final.json``. A run whose ``final.json`` exists is skipped, so an interrupted study resumes
-by running the same command again (an incomplete run is restarted from scratch).
+run is complete, ``final.json``. A run whose ``final.json`` exists is skipped. A run in progress writes a
+checkpoint every ``checkpoint_freq`` env steps into its ``checkpoint/`` subfolder
+(:mod:`~sb3_xddpg.study.checkpoint`, ignored by git, deleted once the run is complete), so an interrupted study
+resumes by running the same command again: each unfinished run continues from its last checkpoint (or restarts
+if it has none).
 """
 
 import dataclasses
@@ -28,6 +31,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_xddpg import AEDDPG, GA, XDDPG
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock
+from sb3_xddpg.study.checkpoint import CheckpointCallback, CheckpointState, RunCheckpoint, global_rng_state
 from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution, learner_actor
 
@@ -68,6 +72,8 @@ class StudyConfig:
     :param eval_freq: Env steps between two learning-curve evaluations
     :param n_curve_episodes: Episodes per learning-curve evaluation
     :param n_distribution_episodes: Episodes per fitness distribution (the paper: 50)
+    :param checkpoint_freq: Env steps between two checkpoints of a run in progress (0: none, an interrupted run
+        restarts)
     :param verbose: 1 prints progress lines
     """
 
@@ -98,6 +104,7 @@ class StudyConfig:
     eval_freq: int = 5_000
     n_curve_episodes: int = 5
     n_distribution_episodes: int = 50
+    checkpoint_freq: int = 50_000
     verbose: int = 1
 
     def __post_init__(self) -> None:
@@ -108,6 +115,8 @@ class StudyConfig:
             raise ValueError(f"budget must be >= 1, got {self.budget}")
         if not self.seeds:
             raise ValueError("seeds must hold at least one seed")
+        if self.checkpoint_freq < 0:
+            raise ValueError(f"checkpoint_freq must be >= 0 (0: no checkpoints), got {self.checkpoint_freq}")
 
     @property
     def env_label(self) -> str:
@@ -119,6 +128,21 @@ class StudyConfig:
         return os.path.join(self.out, self.env_label, algorithm, f"seed_{seed}")
 
 
+MODEL_CLASSES: dict[str, type[BaseAlgorithm]] = dict(GA=GA, XDDPG=XDDPG, AEDDPG=AEDDPG, DDPG=DDPG, ARS=ARS)
+
+
+def make_env(config: StudyConfig, algorithm: str, seed: int) -> Any:
+    """
+    :param config: The study settings
+    :param algorithm: One of :data:`ALGORITHMS`
+    :param seed: Seed of the env's episodes
+    :return: The training env of ``algorithm``: ``n_explorers`` envs for AE-DDPG and X-DDPG (stepped one after the
+        other, DummyVecEnv: the study's processes are one core each), one env for the others
+    """
+    n_envs = config.n_explorers if algorithm in ("XDDPG", "AEDDPG") else 1
+    return make_vec_env(config.env_id, n_envs=n_envs, seed=seed)
+
+
 def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
     """
     :param config: The study settings
@@ -126,6 +150,8 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
     :param seed: Seed of the run
     :return: The untrained model, single-threaded
     """
+    if algorithm not in MODEL_CLASSES:
+        raise ValueError(f"Unknown algorithm {algorithm!r}; choose from {ALGORITHMS}")
     policy_kwargs = dict(net_arch=list(config.net_arch))
     gradient: dict[str, Any] = dict(
         gamma=config.gamma,
@@ -147,11 +173,10 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         genetic["common_random_numbers"] = config.common_random_numbers
     if algorithm == "GA":
         return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)
-    if algorithm in ("XDDPG", "AEDDPG"):
-        # Explorers step one after the other (DummyVecEnv): the study's processes are one core each.
-        env = make_vec_env(config.env_id, n_envs=config.n_explorers, seed=seed)
-        if algorithm == "AEDDPG":
-            return AEDDPG("MlpPolicy", env, **gradient)
+    env = make_env(config, algorithm, seed)
+    if algorithm == "AEDDPG":
+        return AEDDPG("MlpPolicy", env, **gradient)
+    if algorithm == "XDDPG":
         return XDDPG(
             "MlpPolicy",
             env,
@@ -162,23 +187,19 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
             **genetic,
         )
     if algorithm == "DDPG":
-        env = make_vec_env(config.env_id, n_envs=1, seed=seed)
         assert env.action_space.shape is not None
         n_actions = env.action_space.shape[0]
         noise = NormalActionNoise(np.zeros(n_actions), config.ddpg_noise * np.ones(n_actions))
         return DDPG("MlpPolicy", env, action_noise=noise, **gradient)
-    if algorithm == "ARS":
-        env = make_vec_env(config.env_id, n_envs=1, seed=seed)
-        return ARS(
-            "LinearPolicy",
-            env,
-            n_delta=config.ars_n_delta,
-            delta_std=config.ars_delta_std,
-            learning_rate=config.ars_learning_rate,
-            seed=seed,
-            device="cpu",
-        )
-    raise ValueError(f"Unknown algorithm {algorithm!r}; choose from {ALGORITHMS}")
+    return ARS(
+        "LinearPolicy",
+        env,
+        n_delta=config.ars_n_delta,
+        delta_std=config.ars_delta_std,
+        learning_rate=config.ars_learning_rate,
+        seed=seed,
+        device="cpu",
+    )
 
 
 def final_members(model: BaseAlgorithm) -> dict[str, Any]:
@@ -198,10 +219,43 @@ def _distribution_json(distribution: FitnessDistribution) -> dict[str, Any]:
     return dict(distribution.summary(), returns=[float(r) for r in distribution.returns])
 
 
+def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCheckpoint) -> tuple[BaseAlgorithm, Any]:
+    """
+    :return: The run's model and, when it continues from ``checkpoint``, the checkpoint's state (else None: a new run
+        in a new folder)
+    :raises ValueError: if the checkpoint was written with other settings
+    """
+    run_dir = config.run_dir(algorithm, seed)
+    settings = dict(dataclasses.asdict(config), algorithm=algorithm, seed=seed)
+    settings.pop("seeds")  # the study's other seeds do not change this run
+    config_path = os.path.join(run_dir, "config.json")
+    if checkpoint.exists():
+        with open(config_path) as file:
+            saved = json.load(file)
+        saved.pop("seeds", None)
+        if saved != json.loads(json.dumps(settings)):
+            raise ValueError(
+                f"{run_dir} holds a checkpoint of a run with other settings ({config_path}): delete the folder to "
+                "restart it, or run with the settings it was started with"
+            )
+        # A new env seed, so the resumed run does not replay the episodes its start played.
+        env_seed = seed + 1 + checkpoint.load_state().num_timesteps
+        model, state = checkpoint.load(MODEL_CLASSES[algorithm], make_env(config, algorithm, env_seed))
+        checkpoint.truncate_csvs(state)
+        return model, state
+    if os.path.isdir(run_dir):
+        shutil.rmtree(run_dir)  # an incomplete earlier try without a checkpoint: restart it
+    os.makedirs(run_dir)
+    with open(config_path, "w") as file:
+        json.dump(dict(settings, seeds=config.seeds), file, indent=1)
+    th.manual_seed(seed)
+    return make_model(config, algorithm, seed), None
+
+
 def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
     """
-    Train one algorithm with one seed, writing its files as it goes; then estimate the final champion's /
-    agent's distribution and write ``final.json``.
+    Train one algorithm with one seed, writing its files and checkpoints as it goes (continuing from its last
+    checkpoint if it has one); then estimate the final champion's / agent's distribution and write ``final.json``.
 
     :param config: The study settings
     :param algorithm: One of :data:`ALGORITHMS`
@@ -209,18 +263,12 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
     :return: The content of ``final.json``
     """
     run_dir = config.run_dir(algorithm, seed)
-    if os.path.isdir(run_dir):
-        shutil.rmtree(run_dir)  # an incomplete earlier try: its model is lost, restart it
-    os.makedirs(run_dir)
-    with open(os.path.join(run_dir, "config.json"), "w") as file:
-        json.dump(dict(dataclasses.asdict(config), algorithm=algorithm, seed=seed), file, indent=1)
-
-    th.manual_seed(seed)
-    model = make_model(config, algorithm, seed)
+    checkpoint = RunCheckpoint(run_dir)
+    model, resumed = _start_run(config, algorithm, seed, checkpoint)
     clock = StudyClock()
     # Measurement seeds differ from the training seeds, so that no measured episode was seen in training.
     measure_seed = 1_000_003 + seed
-    callbacks: list = [
+    measuring: list[Any] = [
         LearningCurveCallback(
             config.env_id,
             config.eval_freq,
@@ -232,7 +280,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
         )
     ]
     if algorithm in ("GA", "XDDPG"):
-        callbacks.insert(
+        measuring.insert(
             0,
             FitnessDistributionCallback(
                 config.n_distribution_episodes,
@@ -243,10 +291,35 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
                 verbose=config.verbose,
             ),
         )
+    csv_names = ["curve.csv", "distributions.csv", "generations.csv"]
+
+    def checkpoint_state() -> CheckpointState:
+        sizes = {n: os.path.getsize(os.path.join(run_dir, n)) for n in csv_names if os.path.exists(os.path.join(run_dir, n))}
+        return CheckpointState(
+            num_timesteps=model.num_timesteps,
+            training_s=clock.training_seconds(),
+            training_cpu_s=clock.training_cpu_seconds(),
+            csv_sizes=sizes,
+            callbacks={type(c).__name__: c.state_dict() for c in measuring},
+            rng=global_rng_state(),
+        )
+
+    callbacks = list(measuring)
+    if config.checkpoint_freq:
+        callbacks.append(CheckpointCallback(checkpoint, config.checkpoint_freq, checkpoint_state))
     start = time.perf_counter()
-    clock.start()
-    model.learn(config.budget, callback=callbacks)
+    if resumed is None:
+        clock.start()
+        model.learn(config.budget, callback=callbacks)
+    else:
+        for callback in measuring:
+            callback.load_state_dict(resumed.callbacks[type(callback).__name__])
+        clock.start(resumed.training_s, resumed.training_cpu_s)
+        if config.verbose:
+            print(f"[study] resuming {algorithm} seed {seed} from its checkpoint at {model.num_timesteps} steps", flush=True)
+        model.learn(config.budget - model.num_timesteps, callback=callbacks, reset_num_timesteps=False)
     train_wall_s = clock.training_seconds()
+    train_cpu_s = clock.training_cpu_seconds()
 
     final: dict[str, Any] = dict(
         env=config.env_label,
@@ -261,6 +334,8 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
         gradient_steps=int(getattr(model, "_n_updates", 0)),
         genetic_gradient_steps=int(getattr(model, "genetic_updates", 0)),
         train_wall_s=train_wall_s,
+        train_cpu_s=train_cpu_s,
+        resumed=resumed is not None,
         distributions={},
     )
     for name, member in final_members(model).items():
@@ -277,6 +352,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
     # Written last: its presence marks the run complete.
     with open(os.path.join(run_dir, "final.json"), "w") as file:
         json.dump(final, file, indent=1)
+    checkpoint.remove()
     return final
 
 

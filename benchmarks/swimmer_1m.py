@@ -1,0 +1,63 @@
+"""
+The paper's second env at CEM-RL's budget: Swimmer-v5, 1,000,000 environment steps (every step counted, the
+population's included), run with the study runner into ``docs/study_swimmer_1m``. The gradient methods take the
+zoo's Swimmer settings (zoo_configs/ddpg.yml: the MuJoCo defaults with gamma 0.9999, [400, 300], learning_starts
+10k, batch 256, lr 1e-3, SB3's 1M buffer, one env; Gaussian noise 0.1 for DDPG)::
+
+    python benchmarks/swimmer_1m.py run --variant DDPG --seeds 0
+
+A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
+continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 50k env
+steps, on measurement seeds) and, when it is complete, ``final.json`` (50 episodes on fresh measurement seeds,
+gradient steps, env steps, train wall and CPU time). Run it with one torch thread (the runner sets it).
+"""
+
+import argparse
+import dataclasses
+import json
+
+from sb3_xddpg.study.runner import StudyConfig, run_study
+
+OUT = "docs/study_swimmer_1m"
+ENV_ID = "Swimmer-v5"
+ZOO_SWIMMER = dict(
+    env_id=ENV_ID,
+    budget=1_000_000,
+    out=OUT,
+    net_arch=[400, 300],
+    gamma=0.9999,
+    buffer_size=1_000_000,
+    learning_starts=10_000,
+    batch_size=256,
+    ddpg_noise=0.1,
+    n_explorers=1,
+    eval_freq=50_000,
+    n_curve_episodes=10,
+    n_distribution_episodes=50,
+    checkpoint_freq=50_000,
+)
+# variant: (algorithm, folder label, settings over ZOO_SWIMMER)
+VARIANTS = {
+    "DDPG": ("DDPG", ENV_ID, {}),
+}
+
+
+def config(variant: str, seeds: list[int]) -> StudyConfig:
+    algorithm, label, settings = VARIANTS[variant]
+    return StudyConfig(**{**ZOO_SWIMMER, **settings}, seeds=seeds, algorithms=[algorithm], label=label)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("::")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="train the runs not finished yet (continuing stopped ones)")
+    run.add_argument("--variant", required=True, choices=list(VARIANTS))
+    run.add_argument("--seeds", type=int, nargs="+", default=[0])
+    args = parser.parse_args()
+    cfg = config(args.variant, args.seeds)
+    print(json.dumps(dataclasses.asdict(cfg)), flush=True)
+    run_study(cfg)
+
+
+if __name__ == "__main__":
+    main()

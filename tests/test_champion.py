@@ -142,7 +142,8 @@ def test_budget_is_never_exceeded_when_generations_grow(model_class):
 
 def test_a_generation_cut_by_the_budget_changes_neither_population_nor_champion():
     model = GA("MlpPolicy", RandomLengthEnv(), population_env=RandomLengthEnv, **tiny_kwargs(GA, n_eval_episodes=3))
-    model.learn(400)
+    model.learn(3_000)
+    assert model.champion_generation >= 0  # a whole generation ran and crowned a champion
     population, champion, returns = model.population.clone(), model.champion_params.clone(), model.champion_returns.clone()
     steps = model.num_timesteps
     result = model.run_generation(collect_transitions=True, max_steps=24)  # 12 episodes of at most 2 steps

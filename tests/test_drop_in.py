@@ -154,7 +154,8 @@ def test_copies_keep_wrappers_and_leave_the_monitor_out(tmp_path, model_class):
     venv = DummyVecEnv([make])
     model = model_class("MlpPolicy", venv, **small(model_class)).learn(300)
     assert model.generation >= 1
-    assert set(model.last_generation.rollout.lengths.ravel()) == {15}  # the TimeLimit was copied
+    # The TimeLimit was copied: a generation the budget does not cut plays 15-step episodes.
+    assert set(model.run_generation().rollout.lengths.ravel()) == {15}
     with open(tmp_path / "train.monitor.csv") as file:
         rows = len(file.readlines()) - 2  # two header lines
     training_monitor = venv.envs[0].env
@@ -173,7 +174,7 @@ def test_env_that_can_be_neither_copied_nor_rebuilt_is_named():
     with pytest.raises(ValueError, match=r"cannot be pickled.*pass population_env="):
         XDDPG("MlpPolicy", LockedEnv(), **small(XDDPG))
     # Given population_env, the same env works.
-    model = XDDPG("MlpPolicy", LockedEnv(), population_env=BoxEnv, **small(XDDPG)).learn(150)
+    model = XDDPG("MlpPolicy", LockedEnv(), population_env=BoxEnv, **small(XDDPG)).learn(300)
     assert model.generation >= 1
 
 
@@ -280,11 +281,13 @@ def test_population_sees_normalized_dicts_as_the_learner(model_class):
 def test_dict_observations_in_worker_processes_equal_in_process():
     kwargs = small(GA, population_size=4, n_eval_episodes=2)
     del kwargs["evaluator"]
-    reference = GA("MultiInputPolicy", dict_env(), evaluator="in_process", **kwargs).learn(1)
+    reference = GA("MultiInputPolicy", dict_env(), evaluator="in_process", **kwargs).learn(400)
     model = GA("MultiInputPolicy", dict_env(), evaluator="processes", n_eval_workers=2, **kwargs)
     try:
-        model.learn(1)
+        model.learn(400)
+        assert model.generation == reference.generation >= 2
         np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, rtol=1e-6)
+        np.testing.assert_array_equal(model.population, reference.population)
     finally:
         model.close_population_evaluator()
 
@@ -323,11 +326,12 @@ def test_population_acts_as_predict_with_float64_actions(model_class):
 
 @pytest.mark.parametrize("model_class", POPULATION_CLASSES)
 def test_set_env_moves_the_population_to_the_new_env(model_class):
-    model = model_class("MlpPolicy", IdentityEnvBox(ep_length=20), **small(model_class)).learn(150)
-    assert set(model.last_generation.rollout.lengths.ravel()) == {20}
+    model = model_class("MlpPolicy", IdentityEnvBox(ep_length=20), **small(model_class)).learn(300)
+    assert model.generation >= 1
+    assert set(model.run_generation().rollout.lengths.ravel()) == {20}
     model.set_env(IdentityEnvBox(ep_length=30))
     model.learn(300, reset_num_timesteps=False)
-    assert set(model.last_generation.rollout.lengths.ravel()) == {30}
+    assert set(model.run_generation().rollout.lengths.ravel()) == {30}
 
 
 def test_her_is_refused_with_the_reason():

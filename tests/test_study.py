@@ -165,6 +165,8 @@ def test_study_smoke(tmp_path):
         net_arch=[16, 16],
         population_size=4,
         n_eval_episodes=1,
+        n_champion_candidates=1,
+        champion_eval_episodes=1,  # X-DDPG's first generation (1,200 steps) fits the 1,200 steps left after 400
         generation_freq=400,
         n_explorers=2,
         learning_starts=1_200,  # few gradient steps: the test checks the plumbing, not the learning
@@ -200,7 +202,7 @@ def test_study_smoke(tmp_path):
             assert int(row[8]) == final["env_steps"]
             assert row[4] == f"{dist['mean']:.1f} +- 0.0"
             assert dist["n_episodes"] == len(dist["returns"]) == 6
-        assert final["env_steps"] >= budget
+        assert final["env_steps"] == budget  # the budget rule: every algorithm spends its budget, none passes it
     assert int(table[("DDPG", "agent")][8]) == budget
     assert int(table[("AEDDPG", "agent")][8]) == budget
 

@@ -107,12 +107,13 @@ def test_ga_callbacks_run_once_per_generation():
     model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, champion_eval_episodes=0))  # no held-out episodes
     counter = CountingCallback()
     model.learn(3_000, callback=counter)
-    # 800 steps per generation: a fourth would end at 3,200, past the budget, so the GA stops at 2,400.
-    assert counter.n_calls == model.generation == 3
-    assert model.num_timesteps == model.eval_timesteps == 2_400
+    # 800 steps per generation: three whole ones, then a fourth truncated to the 600 steps left (4 episodes of 150).
+    assert counter.n_calls == model.generation == 4
+    assert model.num_timesteps == model.eval_timesteps == 3_000
+    assert model.last_generation.cut_by_budget
     stopper = CountingCallback(stop_at=2)
     model.learn(10_000, callback=stopper)
-    assert model.generation == 3 + 2  # the generation counter belongs to the population: it never resets
+    assert model.generation == 4 + 2  # the generation counter belongs to the population: it never resets
 
 
 def test_sb3_callbacks_work(tmp_path):

@@ -3,6 +3,7 @@ The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG
 algorithm (so SB3's save / load handle it), one generation at a time, the champion, and their logging.
 """
 
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
@@ -432,31 +433,63 @@ class EvolutionMixin(_Host):
             )
         return self._population_evaluator
 
-    def generation_fits_budget(self, total_timesteps: int) -> bool:
-        """
-        The budget rule of GA and XDDPG, part 1: a generation starts only if the steps left in ``learn``'s budget
-        cover the previous generation's cost (``last_generation_timesteps``, saved with the model; the first
-        generation always may start). Part 2 is :meth:`generation_step_limit`.
+    def steps_left(self, total_timesteps: int) -> int:
+        """:return: Environment steps left in ``learn``'s budget (``total_timesteps``, SB3's ``_total_timesteps``)"""
+        return total_timesteps - self.num_timesteps
 
-        :param total_timesteps: The budget ``learn`` works to (SB3's ``_total_timesteps``)
-        :return: Whether a generation may start now
+    @property
+    def episodes_per_generation(self) -> int:
         """
-        return self.last_generation_timesteps <= total_timesteps - self.num_timesteps
+        The most episodes the next generation plays: ``n_eval_episodes`` per individual, then
+        ``champion_eval_episodes`` for each challenger, twice for the champion if there is one, and once for a new
+        champion (see :meth:`challenge_champion`).
+        """
+        contestants = self.n_champion_candidates + 1 + (2 if self.champion_generation >= 0 else 0)
+        return self.population_size * self.n_eval_episodes + self.champion_eval_episodes * contestants
 
-    def generation_step_limit(self, total_timesteps: int) -> int | None:
+    def expected_generation_cost(self) -> int | None:
         """
-        The budget rule of GA and XDDPG, part 2: a generation that starts may take the steps left in the budget and
-        no more (``max_steps`` of :meth:`run_generation`). When its episodes run longer than the previous
-        generation's, they are truncated so that ``num_timesteps`` does not pass ``total_timesteps``, and a
-        generation truncated that way changes neither the population nor the champion. The first generation of a
-        model has no limit (its cost is not known yet, and a champion needs one whole generation).
+        :return: The environment steps the next generation is expected to take: the previous generation's
+            (``last_generation_timesteps``, saved with the model); before a model's first generation,
+            :attr:`episodes_per_generation` times the mean length of the training env's finished episodes (SB3's
+            ``ep_info_buffer``); None when neither is known (a GA, whose training env is never stepped, or explorers
+            that have not finished an episode yet)
+        """
+        if self.last_generation_timesteps > 0:
+            return self.last_generation_timesteps
+        lengths = [info["l"] for info in self.ep_info_buffer or []]
+        if not lengths:
+            return None
+        return int(np.ceil(np.mean(lengths) * self.episodes_per_generation))
+
+    def generation_can_start(self, total_timesteps: int) -> bool:
+        """
+        The budget rule of GA and XDDPG, in three parts. (1) A generation may start only while the budget left holds
+        a step for each of its evaluation episodes. (2) Every generation, the first included, takes at most the
+        steps left (``max_steps`` of :meth:`run_generation` is :meth:`steps_left`): its episodes are truncated to
+        fit, so ``num_timesteps`` never passes ``total_timesteps``, and a generation truncated that way changes
+        neither the population nor the champion (a cut episode is no finished episode for fitness). So the GA
+        evolves until the budget is spent, its last generation truncated, and ends within one step per evaluation
+        episode of ``total_timesteps``. (3) XDDPG's explorers use the steps a truncated generation would waste: its
+        generations also need :meth:`generation_fits_budget`.
 
         :param total_timesteps: The budget ``learn`` works to
-        :return: The generation's ``max_steps`` (None: no limit)
+        :return: Whether a generation may start now
         """
-        if self.last_generation_timesteps == 0:
-            return None
-        return total_timesteps - self.num_timesteps
+        return self.steps_left(total_timesteps) >= self.population_size * self.n_eval_episodes
+
+    def generation_fits_budget(self, total_timesteps: int) -> bool:
+        """
+        Part (3) of the budget rule (:meth:`generation_can_start`): a generation of XDDPG starts only if it can and
+        its :meth:`expected_generation_cost` fits the steps left (an unknown cost fits: the generation is truncated
+        to the budget if it must be). The explorers take the steps a skipped generation leaves.
+
+        :param total_timesteps: The budget ``learn`` works to
+        :return: Whether a generation fits the budget now
+        """
+        cost = self.expected_generation_cost()
+        fits = cost is None or cost <= self.steps_left(total_timesteps)
+        return fits and self.generation_can_start(total_timesteps)
 
     def run_generation(
         self, injected: th.Tensor | None = None, collect_transitions: bool = False, max_steps: int | None = None
@@ -476,7 +509,7 @@ class EvolutionMixin(_Host):
         :param injected: Flat parameters of an actor to inject (the DDPG actor in X-DDPG), or None
         :param collect_transitions: Whether the result should hold the evaluation transitions
         :param max_steps: Environment steps the generation may take at most (None: no limit); episodes are
-            truncated to fit it (see :meth:`generation_fits_budget`)
+            truncated to fit it (see :meth:`generation_can_start`)
         :return: What happened; also kept as ``self.last_generation``
         """
         injected_index, seeds = self.start_generation(injected)
@@ -563,6 +596,13 @@ class EvolutionMixin(_Host):
             held_out,
             cut,
         )
+        if cut and self.champion_generation < 0:
+            warnings.warn(
+                f"{type(self).__name__}: generation {self.generation} was cut by the budget ({rollout.n_cut} of its "
+                f"{rollout.returns.size} episodes truncated) and no whole generation has run yet, so there is no "
+                "champion: give learn() a budget that covers a generation, and if the env's episodes never end, wrap "
+                "it in gymnasium.wrappers.TimeLimit"
+            )
         self.generation += 1
         self.eval_timesteps += result.n_steps
         self.num_timesteps += result.n_steps

@@ -34,9 +34,9 @@ class GA(EvolutionMixin, BaseAlgorithm):
 
     ``num_timesteps`` counts every environment step of the evaluations; callbacks' ``on_step`` is called once
     per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs generations
-    while the budget left covers the previous generation's cost, and the last one's episodes are truncated
-    rather than overshoot (the rule XDDPG uses too, :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_step_limit`):
-    ``num_timesteps`` never passes ``total_timesteps`` and ends less than one generation's cost below it.
+    until the budget is spent, and the last one's episodes are truncated rather than overshoot (the budget rule,
+    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`): ``num_timesteps`` never passes
+    ``total_timesteps`` and ends less than one step per evaluation episode below it.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, or a :class:`GAPolicy` subclass)
     :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
@@ -194,8 +194,8 @@ class GA(EvolutionMixin, BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
-        while self.num_timesteps < total_timesteps and self.generation_fits_budget(total_timesteps):
-            result = self.run_generation(max_steps=self.generation_step_limit(total_timesteps))
+        while self.generation_can_start(total_timesteps):
+            result = self.run_generation(max_steps=self.steps_left(total_timesteps))
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             # The progress bar's own on_step adds num_envs: count the rest of the generation's steps here.

@@ -32,13 +32,13 @@ class PendingGeneration:
     :param evaluation: The handle of its evaluation
     :param injected_index: Row of the injected actor (what ``start_generation`` returned)
     :param n_updates_at_submission: The learner's gradient step count when it was submitted
-    :param max_steps: Its step budget (see ``generation_step_limit``)
+    :param max_steps: Its step budget at submission (see ``EvolutionMixin.generation_can_start``)
     """
 
     evaluation: PendingEvaluation
     injected_index: int | None
     n_updates_at_submission: int
-    max_steps: int | None
+    max_steps: int
 
 
 def check_async_settings(async_generations: bool, evaluator: str) -> None:
@@ -87,10 +87,13 @@ class XDDPG(EvolutionMixin, AEDDPG):
     ``eval_timesteps`` hold the two parts. This is where XDDPG departs from SB3's DDPG: callbacks' ``on_step``
     runs once per explorer step (VecEnv step), so a callback's ``n_calls`` is smaller than ``num_timesteps`` even
     with one env, and ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer
-    steps. A generation is skipped when the budget left is smaller than the
-    previous generation's cost, and its episodes are truncated to the budget left when they run longer, so
-    ``num_timesteps`` does not pass ``T`` (a generation truncated that way changes neither the population nor the
-    champion; see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_step_limit`).
+    steps. A generation is skipped when the budget left is smaller than its expected cost (the previous
+    generation's, or before the first one the explorers' mean episode length times the episodes it plays), and its
+    episodes are truncated to the budget left when they run longer, so ``num_timesteps`` does not pass ``T`` (a
+    generation truncated that way changes neither the population nor the champion; see
+    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`). With ``async_generations`` the
+    explorers keep stepping while the last generation is evaluated, so ``num_timesteps`` may pass ``T`` by the
+    explorer steps taken during that evaluation; its held-out episodes count them and take only what is left.
 
     **Asynchronous generations** (``async_generations=True``): the evaluation of a generation runs in the workers
     of the evaluator while the learner keeps collecting explorer steps and taking gradient steps. The order of
@@ -357,7 +360,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
         collect = self.replay_buffer.genetic is not None
-        max_steps = self.generation_step_limit(self._total_timesteps)
+        max_steps = self.steps_left(self._total_timesteps)
         if self.async_generations:
             injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
             limit = episode_limit(max_steps, seeds.size)
@@ -380,7 +383,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
             rollout,
             pending.injected_index,
             self._n_updates - pending.n_updates_at_submission,
-            max_steps=pending.max_steps,
+            # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
+            max_steps=min(pending.max_steps, self.steps_left(self._total_timesteps)),
             collect_transitions=self.replay_buffer.genetic is not None,
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)

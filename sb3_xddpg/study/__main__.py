@@ -61,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--eval-freq", type=int, default=defaults.eval_freq, help="env steps between learning-curve points")
     run.add_argument("--n-curve-episodes", type=int, default=defaults.n_curve_episodes)
     run.add_argument("--n-distribution-episodes", type=int, default=defaults.n_distribution_episodes)
+    run.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=defaults.checkpoint_freq,
+        help="env steps between two checkpoints of a run in progress (0: none)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.add_argument("--report", action="store_true", help="write the figures and table into --out afterwards")
     report = commands.add_parser("report", help="figures and table from a results folder")
@@ -98,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             eval_freq=args.eval_freq,
             n_curve_episodes=args.n_curve_episodes,
             n_distribution_episodes=args.n_distribution_episodes,
+            checkpoint_freq=args.checkpoint_freq,
             verbose=0 if args.quiet else 1,
         )
         run_study(config)

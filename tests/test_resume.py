@@ -1,0 +1,168 @@
+"""A run killed with SIGKILL continues from its last checkpoint: SB3's CheckpointCallback for a model, the study
+runner's own checkpoints for a benchmark run."""
+
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from conftest import tiny_kwargs
+
+from sb3_xddpg import GA, XDDPG
+
+BUDGET = {"GA": 10_000, "XDDPG": 6_000}
+# GA callbacks run once per generation (save every 2 generations, die during the 5th); XDDPG's once per explorer step.
+SAVE_FREQ, KILL_AT = {"GA": 2, "XDDPG": 300}, {"GA": 5, "XDDPG": 700}
+
+TRAIN_AND_DIE = """
+import os, signal, sys
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from sb3_xddpg import GA, XDDPG
+sys.path.insert(0, {tests!r})
+from conftest import tiny_kwargs
+
+th.set_num_threads(1)
+model_class = {{"GA": GA, "XDDPG": XDDPG}}[{name!r}]
+
+
+class Die(BaseCallback):
+    def _on_step(self):
+        if self.n_calls == {kill_at}:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return True
+
+
+model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+checkpoint = CheckpointCallback(save_freq={save_freq}, save_path={path!r}, save_replay_buffer=True)
+model.learn({budget}, callback=[checkpoint, Die()])
+"""
+
+
+def train_and_die(name: str, path: str) -> None:
+    script = TRAIN_AND_DIE.format(
+        tests=os.path.dirname(__file__), name=name, kill_at=KILL_AT[name], save_freq=SAVE_FREQ[name], path=path,
+        budget=BUDGET[name],
+    )
+    process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert process.returncode == -signal.SIGKILL, process.stderr
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+def test_a_killed_run_resumes_from_sb3_checkpoint_callback(tmp_path, model_class):
+    name = model_class.__name__
+    train_and_die(name, str(tmp_path))
+    saved = sorted(glob.glob(str(tmp_path / "rl_model_*_steps.zip")), key=os.path.getmtime)
+    assert saved, "no checkpoint was written before the kill"
+    model = model_class.load(saved[-1], env=gym.make("Pendulum-v1"))
+    if model_class is XDDPG:
+        model.load_replay_buffer(saved[-1].replace("rl_model_", "rl_model_replay_buffer_").replace(".zip", ".pkl"))
+        assert model.replay_buffer.size() > 0
+    saved_steps, saved_generation = model.num_timesteps, model.generation
+    assert 0 < saved_steps < BUDGET[name] and saved_generation >= 1
+    model.learn(BUDGET[name] - saved_steps, reset_num_timesteps=False)
+    assert 0.95 * BUDGET[name] <= model.num_timesteps <= BUDGET[name]
+    assert model.generation > saved_generation
+    if model_class is XDDPG:
+        assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+        assert model.eval_timesteps > 0 and model.champion_generation >= 0
+        return
+    # The GA keeps all its randomness in the model (ga_rng): the resumed run is the uninterrupted one, bit for bit.
+    th.set_num_threads(1)
+    reference = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA)).learn(BUDGET[name])
+    assert model.num_timesteps == reference.num_timesteps and model.generation == reference.generation
+    assert th.equal(model.population, reference.population)
+    assert th.equal(model.champion_params, reference.champion_params)
+    assert th.equal(model.champion_returns, reference.champion_returns)
+
+
+STUDY_AND_DIE = """
+import os, signal
+from sb3_xddpg.study import checkpoint
+from sb3_xddpg.study.runner import StudyConfig, run_study
+
+save = checkpoint.RunCheckpoint.save
+saves = []
+
+
+def save_then_die(self, model, state):
+    save(self, model, state)
+    saves.append(model.num_timesteps)
+    if len(saves) == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+checkpoint.RunCheckpoint.save = save_then_die
+run_study(StudyConfig(**{config!r}))
+"""
+
+
+def study_config(algorithm: str, out: str) -> dict:
+    return dict(
+        env_id="Pendulum-v1", budget=6_000, seeds=[0], algorithms=[algorithm], out=out, net_arch=[16],
+        population_size=4, n_eval_episodes=1, n_champion_candidates=1, champion_eval_episodes=1, generation_freq=400,
+        learning_starts=200, buffer_size=5_000, batch_size=32, n_explorers=2, eval_freq=1_000, n_curve_episodes=2,
+        n_distribution_episodes=2, checkpoint_freq=1_500, verbose=0,
+    )  # fmt: skip
+
+
+def read_rows(path: str) -> list[dict]:
+    import csv
+
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+@pytest.mark.parametrize("algorithm", ["GA", "XDDPG", "DDPG"])
+def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
+    from sb3_xddpg.study.runner import StudyConfig, run_study
+
+    killed, whole = str(tmp_path / "killed"), str(tmp_path / "whole")
+    config = study_config(algorithm, killed)
+    script = textwrap.dedent(STUDY_AND_DIE).format(config=config)
+    process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert process.returncode == -signal.SIGKILL, process.stderr
+    run_dir = os.path.join(killed, "Pendulum-v1", algorithm, "seed_0")
+    assert os.path.isdir(os.path.join(run_dir, "checkpoint")) and not os.path.exists(os.path.join(run_dir, "final.json"))
+
+    th.set_num_threads(1)
+    final = run_study(StudyConfig(**config))[0]
+    assert final["resumed"] and final["env_steps"] == 6_000
+    assert not os.path.exists(os.path.join(run_dir, "checkpoint"))  # a complete run keeps no checkpoint
+    reference = run_study(StudyConfig(**{**config, "out": whole}))[0]
+    # The same curve points (rows written after the checkpoint were dropped and played again), the same counts.
+    curve = read_rows(os.path.join(run_dir, "curve.csv"))
+    reference_curve = read_rows(os.path.join(whole, "Pendulum-v1", algorithm, "seed_0", "curve.csv"))
+    assert [(r["timesteps"], r["member"]) for r in curve] == [(r["timesteps"], r["member"]) for r in reference_curve]
+    for key in ("env_steps", "eval_steps", "explorer_steps", "generations", "gradient_steps"):
+        assert final[key] == reference[key], key
+    if algorithm == "GA":  # all of the GA's randomness is in the checkpoint: the same run, bit for bit
+        assert [r["mean"] for r in curve] == [r["mean"] for r in reference_curve]
+        assert final["distributions"] == reference["distributions"]
+        for name in ("distributions.csv", "generations.csv"):
+            mine = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(os.path.join(run_dir, name))]
+            theirs = read_rows(os.path.join(whole, "Pendulum-v1", algorithm, "seed_0", name))
+            assert mine == [{k: v for k, v in r.items() if k != "wall_s"} for r in theirs], name
+
+
+def test_a_checkpoint_of_other_settings_is_refused(tmp_path):
+    from sb3_xddpg.study.checkpoint import CheckpointState, RunCheckpoint
+    from sb3_xddpg.study.runner import StudyConfig, run_one
+
+    config = StudyConfig(**study_config("GA", str(tmp_path)))
+    run_dir = config.run_dir("GA", 0)
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "config.json"), "w") as file:
+        json.dump(dict(study_config("GA", str(tmp_path)), population_size=8, algorithm="GA", seed=0), file)
+    model = GA("MlpPolicy", "Pendulum-v1", population_size=4, n_eval_episodes=1, policy_kwargs=dict(net_arch=[16]))
+    RunCheckpoint(run_dir).save(model, CheckpointState(num_timesteps=0, training_s=0.0, training_cpu_s=0.0))
+    with pytest.raises(ValueError, match="checkpoint of a run with other settings"):
+        run_one(config, "GA", 0)
+    assert np.all([os.path.exists(os.path.join(run_dir, "checkpoint", f)) for f in ("model.zip", "state.pkl")])

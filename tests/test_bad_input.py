@@ -28,6 +28,9 @@ GENETIC_CASES = [
     (dict(n_eval_workers=2.5), "n_eval_workers"),
     (dict(n_champion_candidates=0), "n_champion_candidates"),
     (dict(champion_eval_episodes=-1), "champion_eval_episodes"),
+    (dict(champion_budget=0.0), r"champion_budget.*champion_eval_episodes=0"),
+    (dict(champion_budget=1.5), "champion_budget"),
+    (dict(champion_budget=float("nan")), "champion_budget"),
     (dict(common_random_numbers="False"), "common_random_numbers"),  # a non-empty string would read as True
     (dict(common_random_numbers=1), "common_random_numbers"),
 ]

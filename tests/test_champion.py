@@ -211,3 +211,39 @@ def test_a_model_saved_before_common_random_numbers_loads_with_the_default(tmp_p
             target.writestr(item, content)
     assert XDDPG.load(tmp_path / "model").common_random_numbers
     assert not XDDPG.load(tmp_path / "old").common_random_numbers  # 0.3's rule, which the model was trained with
+
+
+class FixedLengthEnv(gym.Env):
+    """Episodes of ``length`` steps, reward the action: a long-episode env, as Swimmer's 1,000 steps."""
+
+    observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self, length: int = 1_000):
+        self.length = length
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full(2, self.t / self.length, np.float32), float(action[0]), False, self.t >= self.length, {}
+
+
+@pytest.mark.parametrize("champion_budget", [0.1, 0.3])
+def test_the_champion_rule_spends_at_most_its_budget_on_long_episodes(champion_budget):
+    # 1,000-step episodes and one fitness episode per individual: held-out episodes every generation cost more than
+    # the population's evaluation (the issue measured 45% of the steps on Swimmer).
+    kwargs = tiny_kwargs(GA, population_size=10, population_env=FixedLengthEnv)  # one held-out episode per contestant
+    model = GA("MlpPolicy", FixedLengthEnv(), champion_budget=champion_budget, **kwargs)
+    challenges = []
+    model.learn(200_000, callback=lambda _l, _g: challenges.append(bool(model.last_generation.held_out)) or True)
+    first_challenge = model.champion_eval_episodes * (model.n_champion_candidates + 1) * 1_000  # crowns the first
+    assert model.held_out_timesteps <= champion_budget * model.eval_timesteps + first_challenge
+    assert model.held_out_timesteps >= 0.5 * champion_budget * model.eval_timesteps  # the budget is used
+    assert 1 < sum(challenges) < len(challenges)  # the champion was challenged again, not every generation
+    every_generation = GA("MlpPolicy", FixedLengthEnv(), champion_budget=1.0, **kwargs)
+    every_generation.learn(200_000)
+    assert every_generation.held_out_timesteps > 0.25 * every_generation.eval_timesteps  # what the budget prevents

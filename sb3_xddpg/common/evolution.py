@@ -122,6 +122,7 @@ def check_evolution_args(
     mutation_rate: float,
     n_champion_candidates: int,
     champion_eval_episodes: int,
+    champion_budget: float,
     common_random_numbers: bool,
 ) -> None:
     """
@@ -137,6 +138,7 @@ def check_evolution_args(
     :param mutation_rate: Probability that a gene is mutated, in [0, 1]
     :param n_champion_candidates: Top individuals re-evaluated on held-out seeds, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes per candidate, at least 0 (0: the best-in-history rule)
+    :param champion_budget: Largest fraction of the evaluation steps the held-out episodes may take, in (0, 1]
     :param common_random_numbers: Whether the individuals of a generation share their reset seeds, a bool
     :raises ValueError: naming the offending parameter and the allowed range
     """
@@ -155,6 +157,12 @@ def check_evolution_args(
     check_float("mutation_rate", mutation_rate, 0.0, 1.0)
     check_int("n_champion_candidates", n_champion_candidates, 1, population_size)
     check_int("champion_eval_episodes", champion_eval_episodes, low=0)
+    check_float("champion_budget", champion_budget, 0.0, 1.0)
+    if champion_budget == 0.0:
+        raise ValueError(
+            "champion_budget must be a finite number in (0, 1], got 0.0: to play no held-out episode, choose the champion "
+            "by the highest scalar fitness with champion_eval_episodes=0"
+        )
     check_bool("common_random_numbers", common_random_numbers)
 
 
@@ -215,6 +223,7 @@ class EvolutionMixin(_Host):
     mutation_rate: float
     n_champion_candidates: int
     champion_eval_episodes: int
+    champion_budget: float
     common_random_numbers: bool
     population_env: Any
     evaluator: str
@@ -229,6 +238,7 @@ class EvolutionMixin(_Host):
     champion_generation: int
     generation: int
     eval_timesteps: int
+    held_out_timesteps: int
     last_generation_timesteps: int
     ga_rng: np.random.Generator | None
     async_generations: bool = False  # X-DDPG's option; the evaluator kind depends on it
@@ -256,6 +266,7 @@ class EvolutionMixin(_Host):
         mutation_rate: float,
         n_champion_candidates: int,
         champion_eval_episodes: int,
+        champion_budget: float,
         common_random_numbers: bool,
         population_env: Any,
         evaluator: str,
@@ -272,6 +283,7 @@ class EvolutionMixin(_Host):
         self.mutation_rate = mutation_rate
         self.n_champion_candidates = n_champion_candidates
         self.champion_eval_episodes = champion_eval_episodes
+        self.champion_budget = champion_budget
         self.common_random_numbers = common_random_numbers
         self.population_env = population_env
         self.evaluator = evaluator
@@ -282,6 +294,7 @@ class EvolutionMixin(_Host):
         self.generation = 0
         self.champion_generation = -1
         self.eval_timesteps = 0
+        self.held_out_timesteps = 0
         self.last_generation_timesteps = 0
         self.last_generation: GenerationResult | None = None
         self.ga_rng = None
@@ -305,6 +318,7 @@ class EvolutionMixin(_Host):
             mutation_rate=self.mutation_rate,
             n_champion_candidates=self.n_champion_candidates,
             champion_eval_episodes=self.champion_eval_episodes,
+            champion_budget=self.champion_budget,
             common_random_numbers=self.common_random_numbers,
         )
         check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
@@ -432,6 +446,11 @@ class EvolutionMixin(_Host):
                 async_generations=self.async_generations,
             )
         return self._population_evaluator
+
+    def _reset_evaluation_counters(self) -> None:
+        """What ``learn(..., reset_num_timesteps=True)`` resets with ``num_timesteps``: the evaluations' step counts."""
+        self.eval_timesteps = 0
+        self.held_out_timesteps = 0
 
     def steps_left(self, total_timesteps: int) -> int:
         """:return: Environment steps left in ``learn``'s budget (``total_timesteps``, SB3's ``_total_timesteps``)"""
@@ -605,6 +624,7 @@ class EvolutionMixin(_Host):
             )
         self.generation += 1
         self.eval_timesteps += result.n_steps
+        self.held_out_timesteps += result.n_steps - rollout.n_steps
         self.num_timesteps += result.n_steps
         self.last_generation = result
         self.last_generation_timesteps = result.n_steps
@@ -631,7 +651,10 @@ class EvolutionMixin(_Host):
         Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
         fitness ever seen (``champion_eval_episodes == 0``, no extra episode).
 
-        With held-out episodes, every generation: the :meth:`champion_candidates` and the champion play
+        With held-out episodes, in a generation whose challenge fits ``champion_budget`` (always the first that
+        has no champion yet; later, while the held-out steps so far and the challenge's expected cost stay within
+        ``champion_budget`` of all the evaluation steps so far, so that with 1.0 every generation challenges): the
+        :meth:`champion_candidates` and the champion play
         ``champion_eval_episodes`` trial episodes each, from seeds selection never uses. The champion's trial returns
         are pooled with its earlier ones (``champion_trial_returns``). The candidate with the best trial mean takes
         the champion's place if that mean beats the champion's pooled trial mean; it then plays
@@ -667,6 +690,8 @@ class EvolutionMixin(_Host):
         if has_champion:
             # Twice: one set of episodes for the trial that decides whether it stays, one for its estimate.
             contestants += [self.champion_params, self.champion_params]
+            if not self._champion_budget_allows(len(contestants) + 1, rollout):
+                return []
         trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
         if trial is None or trial.n_cut:
             if not has_champion:
@@ -694,6 +719,18 @@ class EvolutionMixin(_Host):
         if not confirmation.n_cut:
             self._crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64))
         return [trial, confirmation]
+
+    def _champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
+        """
+        :param n_contestants: Rows a challenge would play ``champion_eval_episodes`` held-out episodes for (a new
+            champion's estimate included)
+        :param rollout: The generation's evaluation (its mean episode length prices the challenge)
+        :return: Whether the held-out steps so far plus this challenge's expected cost stay within ``champion_budget``
+            of all the evaluation steps (population and held-out) so far, this generation's included
+        """
+        cost = n_contestants * self.champion_eval_episodes * float(np.mean(rollout.lengths))
+        evaluation_steps = self.eval_timesteps + rollout.n_steps + cost
+        return self.held_out_timesteps + cost <= self.champion_budget * evaluation_steps
 
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool

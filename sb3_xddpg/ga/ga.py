@@ -51,6 +51,9 @@ class GA(EvolutionMixin, BaseAlgorithm):
         champion on held-out episodes, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
+    :param champion_budget: Largest fraction of the evaluation steps (population and held-out) the champion's
+        held-out episodes may take, in (0, 1]: a generation challenges the champion only while the held-out steps
+        so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
     :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
         reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
         it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each
@@ -99,6 +102,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,
+        champion_budget: float = 1.0,
         common_random_numbers: bool = True,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
@@ -136,6 +140,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
             mutation_rate,
             n_champion_candidates,
             champion_eval_episodes,
+            champion_budget,
             common_random_numbers,
             population_env,
             evaluator,
@@ -163,7 +168,7 @@ class GA(EvolutionMixin, BaseAlgorithm):
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
         if reset_num_timesteps:
-            self.eval_timesteps = 0
+            self._reset_evaluation_counters()
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )

@@ -148,6 +148,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         episodes: the injected actor and the fittest others, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
+    :param champion_budget: Largest fraction of the evaluation steps (population and held-out) the champion's
+        held-out episodes may take, in (0, 1]: a generation challenges the champion only while the held-out steps
+        so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
     :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
         reset seeds) for their scalar fitness. False (the default since 0.5, ERL's rule) gives each
         individual its own start states: with X-DDPG at 300k steps on LunarLander shared ones chose no better
@@ -214,6 +217,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,
+        champion_budget: float = 1.0,
         common_random_numbers: bool = False,
         generation_freq: int = 5_000,
         genetic_updates_per_step: float = 0.0,
@@ -275,6 +279,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             mutation_rate,
             n_champion_candidates,
             champion_eval_episodes,
+            champion_budget,
             common_random_numbers,
             population_env,
             evaluator,
@@ -324,7 +329,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             # Left by a learn() that was interrupted: fold it in before counters are reset.
             self._fold_in_generation()
         if reset_num_timesteps:
-            self.eval_timesteps = 0
+            self._reset_evaluation_counters()
             self.last_generation_explorer_timesteps = 0
         # The generations join the user's callbacks, after them (see GenerationCallback).
         callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]

@@ -32,19 +32,22 @@ from sb3_xddpg.study.distribution import estimate_fitness_distribution
 RESULTS = "benchmarks/results/ga_search.jsonl"
 N_SCORE_EPISODES = 20
 # The point the one-at-a-time grid moves away from, one setting at a time: the best single change measured before the
-# search (mutation_sigma=0.1 with one fitness episode: 321.9 on Swimmer at 1M).
-BASE: dict[str, Any] = dict(n_eval_episodes=1, mutation_sigma=0.1)
+# search (mutation_sigma=0.1 with one fitness episode: 321.9 on Swimmer at 1M) and a champion rule held to 10% of the
+# evaluation steps (the goal; with one fitness episode, every-generation challenges took half of the steps).
+BASE: dict[str, Any] = dict(n_eval_episodes=1, mutation_sigma=0.1, champion_budget=0.1)
 ONE_AT_A_TIME: dict[str, list[Any]] = dict(
-    mutation_sigma=[0.02, 0.05, 0.2, 0.3],
-    mutation_rate=[0.03, 0.3, 1.0],
+    mutation_sigma=[0.05, 0.2, 0.3],
+    mutation_rate=[0.3, 1.0],
     elite_fraction=[0.1, 0.3],
-    crossover_prob=[0.0, 1.0],
-    population_size=[5, 20, 40],
-    n_eval_episodes=[2, 5],
-    tournament_size=[2, 5],
-    n_champion_candidates=[1, 3],
-    champion_eval_episodes=[0, 1, 5],
+    crossover_prob=[0.0],
+    population_size=[20],
+    n_eval_episodes=[3],
+    champion_eval_episodes=[0, 1],
+    champion_budget=[0.05, 0.3, 1.0],
 )
+# ERL's Swimmer settings (../shared/notes/peers.md): one episode, elite fraction 0.1, no crossover; its mutation is
+# scaled to each weight, ours is not.
+ERL_SWIMMER: dict[str, Any] = dict(n_eval_episodes=1, elite_fraction=0.1, crossover_prob=0.0, mutation_sigma=0.1)
 
 
 class HeldOutSteps(BaseCallback):
@@ -110,7 +113,7 @@ def trials(args: argparse.Namespace) -> list[dict[str, Any]]:
     if args.grid is None:
         return [fixed]
     base = {**BASE, **fixed}
-    grid = [base]
+    grid = [base, {**ERL_SWIMMER, **fixed}]
     for name, values in ONE_AT_A_TIME.items():
         grid += [{**base, name: value} for value in values if base.get(name) != value]
     return grid

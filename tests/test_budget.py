@@ -49,10 +49,10 @@ def test_learn_ends_within_five_percent_of_its_budget(model_class, env_id, budge
 def test_the_first_xddpg_generation_is_skipped_when_its_expected_cost_does_not_fit():
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
     model.learn(600)
-    # At 200 explorer steps, one 200-step episode was seen: a generation of up to 8 episodes is expected to cost
-    # 1,600 steps, more than the 400 left, so the explorers take them.
-    assert model.expected_generation_cost() == 200 * model.episodes_per_generation
-    assert model.generation == 0 and model.num_timesteps == model.explorer_timesteps == 600
+    # At 200 explorer steps, one 200-step episode was seen: a generation of 4 + 2 episodes is expected to cost
+    # 1,200 steps, more than the 400 left, so none runs; the agent's challenge and the explorers take them.
+    assert model.generation == 0 and model.num_timesteps == 600
+    assert model.eval_timesteps == model.held_out_timesteps == sum(r.n_steps for r in model.agent_challenge.held_out)
 
 
 @pytest.mark.parametrize("model_class", [GA, XDDPG])

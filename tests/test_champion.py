@@ -80,7 +80,7 @@ def test_held_out_champion_is_unbiased_where_best_in_history_is_not():
 
 def test_champion_fitness_is_the_mean_of_its_held_out_returns_and_is_saved(tmp_path):
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, champion_eval_episodes=2))
-    model.learn(3_000)
+    model.learn(4_000)
     assert model.champion_generation >= 0
     assert len(model.champion_returns) >= 2 and len(model.champion_returns) % 2 == 0
     assert float(model.champion_fitness) == pytest.approx(float(model.champion_returns.mean()), rel=1e-6)
@@ -184,7 +184,7 @@ def test_common_random_numbers_default_and_save_load(model_class, default, tmp_p
         return evaluate(population, seeds, *args, **kwargs)
 
     model.population_evaluator.evaluate = spy
-    model.learn(5_000)
+    model.learn(6_000)
     assert len(selection) >= 2
     for seeds in selection:
         if default:

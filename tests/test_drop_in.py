@@ -299,7 +299,7 @@ def test_a_split_buffer_for_the_wrong_space_is_refused_with_the_right_one():
 
 @pytest.mark.parametrize("model_class", MODEL_CLASSES)
 def test_multi_dimensional_actions(model_class):
-    model = model_class("MlpPolicy", BoxEnv(action_shape=(2, 2)), **small(model_class)).learn(200)
+    model = model_class("MlpPolicy", BoxEnv(action_shape=(2, 2)), **small(model_class)).learn(300)
     action, _ = model.predict(np.zeros(3, dtype=np.float32), deterministic=True)
     assert action.shape == (2, 2)
     if model_class is not AEDDPG:

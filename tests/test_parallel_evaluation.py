@@ -11,6 +11,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3 import DDPG
 
 from sb3_xddpg.common.evaluation import (
@@ -173,12 +174,14 @@ def test_ga_with_worker_processes_equals_in_process():
     from sb3_xddpg import GA
 
     kwargs = dict(population_size=4, n_eval_episodes=2, policy_kwargs=dict(net_arch=[16]), seed=3)
-    reference = GA("MlpPolicy", "Pendulum-v1", evaluator="in_process", **kwargs).learn(1)
+    reference = GA("MlpPolicy", "Pendulum-v1", evaluator="in_process", **kwargs).learn(4_000)
     model = GA("MlpPolicy", "Pendulum-v1", evaluator="processes", n_eval_workers=2, **kwargs)
     try:
-        model.learn(1)
+        model.learn(4_000)
         assert isinstance(model.population_evaluator, ProcessEvaluator)
+        assert model.generation == reference.generation >= 2
         np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, rtol=1e-6)
+        assert th.equal(model.population, reference.population)
     finally:
         model.close_population_evaluator()
 
@@ -237,7 +240,8 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     assert all(g.gradient_steps_during_evaluation == 0 for g in reference)
     assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
     assert sum(g.rollout.n_steps for g in generations) == 2 * 4 * 200  # 2 generations x 4 individuals x 1 episode
-    assert model.eval_timesteps == sum(g.n_steps for g in generations)  # held-out episodes included
+    challenge = sum(r.n_steps for r in model.agent_challenge.held_out)  # the deployed-policy rule's episodes
+    assert model.eval_timesteps == sum(g.n_steps for g in generations) + challenge  # held-out episodes included
     assert all(g.held_out for g in generations)
     assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps
     # Until the first submission both runs are the same; the GA draws its randomness in the same order, so the

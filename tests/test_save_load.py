@@ -12,7 +12,7 @@ from sb3_xddpg.common.population import actor_to_vector
 MODEL_CLASSES = [GA, AEDDPG, XDDPG]
 
 
-def learned(model_class, steps=1_700):
+def learned(model_class, steps=2_400):
     model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
     model.learn(steps)
     return model
@@ -65,10 +65,9 @@ def test_save_load_restores_everything(tmp_path, model_class):
 
     # Keep learning where it stopped.
     generation = getattr(loaded, "generation", None)
-    loaded.learn(1_700, reset_num_timesteps=False)
-    # The GA stops short of the budget rather than start a generation it cannot pay for.
-    assert loaded.num_timesteps >= model.num_timesteps + 1_700 - getattr(loaded, "last_generation_timesteps", 0)
-    assert loaded.num_timesteps > model.num_timesteps
+    loaded.learn(3_000, reset_num_timesteps=False)
+    # The budget rule holds for a continued run too: it spends within 5% of the steps it was given.
+    assert model.num_timesteps + 0.95 * 3_000 <= loaded.num_timesteps <= model.num_timesteps + 3_000
     if has_population:
         assert loaded.generation > generation
 

@@ -56,16 +56,17 @@ def test_transitions_go_to_their_memories_and_timesteps_add_up():
     calls = spy_generations(model)
     model.learn(4_000)
     sizes = model.replay_buffer.memory_sizes()
-    eval_steps = sum(result.n_steps for _, result in calls)  # evaluations and held-out episodes
-    assert sum(len(result.held_out) for _, result in calls) > 0
+    challenge = model.agent_challenge.held_out  # the deployed-policy rule's episodes come after the generations
+    eval_steps = sum(result.n_steps for _, result in calls) + sum(r.n_steps for r in challenge)
+    assert sum(len(result.held_out) for _, result in calls) > 0 and challenge
     assert model.eval_timesteps == eval_steps == sizes["genetic"]
     assert model.explorer_timesteps == sizes["explorer"]
     assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
     assert model.num_timesteps == 4_000  # generations never pass the budget; one explorer fills it exactly
     # The genetic memory holds exactly the evaluation transitions, in order.
     stored = model.replay_buffer.genetic.observations[:eval_steps, 0]
-    evaluated = np.concatenate([result.transitions().observations for _, result in calls])
-    np.testing.assert_array_equal(stored, evaluated)
+    evaluated = [result.transitions().observations for _, result in calls] + [r.transitions.observations for r in challenge]
+    np.testing.assert_array_equal(stored, np.concatenate(evaluated))
 
 
 def test_learn_counts_every_env_step_with_several_explorers():
@@ -129,6 +130,7 @@ def test_sb3_callbacks_work(tmp_path):
     saved = sorted((tmp_path / "ckpt").iterdir(), key=lambda p: int(p.name.split("_")[1]))
     assert [p.name.startswith("xddpg_") for p in saved] == [True, True]
     assert XDDPG.load(saved[-1]).num_timesteps == model.num_timesteps
+    assert model.agent_challenge is None  # a learn a callback stopped plays no deployed-policy challenge
 
 
 def test_same_seed_same_run():
@@ -167,7 +169,7 @@ def test_population_sees_observations_normalized_like_the_learner():
         return evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
 
     evaluator.evaluate = spy
-    model.learn(2_000)
+    model.learn(2_500)  # a generation at 500 explorer steps (1,200 steps), and the agent's challenge (400)
     _, result = calls[-1]
     mean, var = learner_stats[-1]
     transitions = result.rollout.transitions
@@ -253,7 +255,7 @@ def test_logged_generation_keys():
     logger = configure(None, [])
     logger.output_formats = [Recorder()]
     model.set_logger(logger)
-    model.learn(1_500)
+    model.learn(2_400)  # a generation (1,200 steps) after 200, with 800 kept for the agent's challenge
     for key in [
         "ga/generation",
         "ga/best_fitness",

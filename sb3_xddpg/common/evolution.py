@@ -452,6 +452,17 @@ class EvolutionMixin(_Host):
         self.eval_timesteps = 0
         self.held_out_timesteps = 0
 
+    def _count_evaluation_steps(self, n_population: int, n_held_out: int) -> None:
+        """
+        Count evaluation steps, the one place that does: every one is an environment step of ``num_timesteps``.
+
+        :param n_population: Steps of the population's evaluation (scalar fitness)
+        :param n_held_out: Steps of held-out episodes (the champion rule)
+        """
+        self.eval_timesteps += n_population + n_held_out
+        self.held_out_timesteps += n_held_out
+        self.num_timesteps += n_population + n_held_out
+
     def steps_left(self, total_timesteps: int) -> int:
         """:return: Environment steps left in ``learn``'s budget (``total_timesteps``, SB3's ``_total_timesteps``)"""
         return total_timesteps - self.num_timesteps
@@ -623,9 +634,7 @@ class EvolutionMixin(_Host):
                 "it in gymnasium.wrappers.TimeLimit"
             )
         self.generation += 1
-        self.eval_timesteps += result.n_steps
-        self.held_out_timesteps += result.n_steps - rollout.n_steps
-        self.num_timesteps += result.n_steps
+        self._count_evaluation_steps(rollout.n_steps, result.n_steps - rollout.n_steps)
         self.last_generation = result
         self.last_generation_timesteps = result.n_steps
         self._record_generation(result)
@@ -686,19 +695,40 @@ class EvolutionMixin(_Host):
         ]
         if not candidates:
             return []
-        contestants = [self.population[row] for row in candidates]
+        # The champion plays twice (its trial and its estimate), and a new champion once more (its estimate).
+        if has_champion and not self._champion_budget_allows(len(candidates) + 3, rollout):
+            return []
+        played, decided = self.duel(th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions)
+        if not decided and not has_champion:
+            # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
+            best = candidates[int(th.argmax(ranking[candidates]))]
+            self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+        return played
+
+    def duel(
+        self, challengers: th.Tensor, max_steps: int | None, collect_transitions: bool
+    ) -> tuple[list[PopulationRollout], bool]:
+        """
+        The challengers and the champion (if there is one) play ``champion_eval_episodes`` held-out trial episodes
+        each, and the champion plays as many estimate episodes; the champion's trial and estimate returns are pooled
+        with its earlier ones. The challenger with the best trial mean is crowned if that mean beats the champion's
+        pooled trial mean (any finite mean when there is no champion), after ``champion_eval_episodes`` fresh
+        episodes that start its ``champion_returns`` (see :meth:`challenge_champion`).
+
+        :param challengers: Flat parameters of the challengers, ``(n, n_params)``
+        :param max_steps: Steps the held-out episodes may take (None: no limit)
+        :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :return: The held-out rollouts played, and whether the trial was played whole (a trial cut by the budget, or
+            one that does not fit it, decides nothing)
+        """
+        has_champion = self.champion_generation >= 0
+        contestants = list(challengers)
         if has_champion:
             # Twice: one set of episodes for the trial that decides whether it stays, one for its estimate.
             contestants += [self.champion_params, self.champion_params]
-            if not self._champion_budget_allows(len(contestants) + 1, rollout):
-                return []
         trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
         if trial is None or trial.n_cut:
-            if not has_champion:
-                # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
-                best = candidates[int(th.argmax(ranking[candidates]))]
-                self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
-            return [] if trial is None else [trial]
+            return ([] if trial is None else [trial]), False
         bar = th.tensor(-th.inf)
         if has_champion:
             trial_returns = th.as_tensor(trial.returns[-2], dtype=th.float64)
@@ -707,18 +737,18 @@ class EvolutionMixin(_Host):
             # The estimate episodes decide nothing: pooled, they keep champion_fitness unbiased and make it less noisy.
             self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
             self.champion_fitness = rank_fitness(self.champion_returns.mean().float())
-        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(candidates)], dtype=th.float32))
+        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(challengers)], dtype=th.float32))
         best = int(th.argmax(challenger_means))
         if not (th.isfinite(challenger_means[best]) and challenger_means[best] > bar):
-            return [trial]
-        params = self.population[candidates[best]]
+            return [trial], True
+        params = challengers[best]
         left = None if max_steps is None else max_steps - trial.n_steps
         confirmation = self._held_out_rollout(params[None], left, collect_transitions)
         if confirmation is None:
-            return [trial]
+            return [trial], True
         if not confirmation.n_cut:
             self._crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64))
-        return [trial, confirmation]
+        return [trial, confirmation], True
 
     def _champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
         """

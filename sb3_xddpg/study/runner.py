@@ -203,15 +203,31 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
 
 
 def final_members(model: BaseAlgorithm) -> dict[str, Any]:
-    """:return: ``{"agent": ..., "champion": ...}``: what a user of the trained model would deploy"""
+    """
+    :return: What a user of the trained model could deploy, by name: ``agent`` (the learner's actor, or ARS's
+        policy), ``champion`` (GA / X-DDPG: the population's champion, before X-DDPG's agent challenged it),
+        ``deployed`` (what the package says to deploy: ``model.champion`` for GA / X-DDPG, the agent for the others)
+        and ``population_best`` (GA / X-DDPG: the last generation's fittest individual by scalar fitness, what ERL
+        reports beside its agent)
+    """
     members: dict[str, Any] = {}
     actor = learner_actor(model)
     if actor is not None:
         members["agent"] = actor
     elif not isinstance(model, EvolutionMixin):  # ARS: its own policy
         members["agent"] = model
-    if isinstance(model, EvolutionMixin) and model.champion_generation >= 0:
-        members["champion"] = model.champion
+    if not isinstance(model, EvolutionMixin):
+        members["deployed"] = members["agent"]
+        return members
+    if model.champion_generation >= 0:
+        challenge = getattr(model, "agent_challenge", None)
+        previous = challenge.previous_champion if challenge is not None and challenge.crowned else None
+        deployed = model.champion
+        members["champion"] = deployed if previous is None else model.individual(previous)
+        members["deployed"] = deployed
+    result = model.last_generation
+    if result is not None and np.isfinite(result.fitness).any():
+        members["population_best"] = model.individual(result.population[int(np.nanargmax(result.fitness))])
     return members
 
 
@@ -338,9 +354,18 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
         resumed=resumed is not None,
         distributions={},
     )
+    measured: dict[int, dict[str, Any]] = {}  # one member under two names is measured once
     for name, member in final_members(model).items():
-        distribution = estimate_fitness_distribution(member, config.env_id, config.n_distribution_episodes, seed=measure_seed)
-        final["distributions"][name] = _distribution_json(distribution)
+        if id(member) not in measured:
+            distribution = estimate_fitness_distribution(
+                member, config.env_id, config.n_distribution_episodes, seed=measure_seed
+            )
+            measured[id(member)] = _distribution_json(distribution)
+        final["distributions"][name] = measured[id(member)]
+    challenge = getattr(model, "agent_challenge", None)
+    if challenge is not None:
+        final["agent_crowned"] = bool(challenge.crowned)
+    final["held_out_steps"] = int(getattr(model, "held_out_timesteps", 0))
     if isinstance(model, EvolutionMixin) and "champion" in final["distributions"]:
         final["champion_scalar_fitness"] = float(model.champion_fitness)
         final["champion_fitness_episodes"] = len(model.champion_returns)

@@ -2,8 +2,9 @@
 Search of the GA's settings by measurement: each trial trains ``GA`` (``[400, 300]`` actors, the in-process
 evaluator, one torch thread) on one env for a budget of env steps (every step counted, held-out episodes
 included) and scores its champion on 20 fresh episodes (measurement seeds no training episode used). One JSON line
-per trial goes to ``benchmarks/results/ga_search.jsonl``, written when the trial ends, so a stopped search resumes:
-a trial already there is skipped. ::
+per trial goes to ``benchmarks/results/ga_search.jsonl``, written when the trial ends, with the commit of the code
+that ran it, so a stopped search resumes: a trial already there for this code is skipped. Run a search from a git
+worktree of a fixed commit (``PYTHONPATH=<worktree>``), so that work on the package does not change it midway. ::
 
     python benchmarks/ga_search.py run --env Swimmer-v5 --budget 300000 --seeds 0 1 --grid one-at-a-time
     python benchmarks/ga_search.py run --env Swimmer-v5 --budget 1000000 --seeds 0 1 2 \\
@@ -18,6 +19,7 @@ env steps the champion rule's held-out episodes took, and the wall time.
 import argparse
 import json
 import os
+import subprocess
 import time
 from collections import defaultdict
 from typing import Any
@@ -26,6 +28,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
+import sb3_xddpg
 from sb3_xddpg import GA
 from sb3_xddpg.study.distribution import estimate_fitness_distribution
 
@@ -36,14 +39,14 @@ N_SCORE_EPISODES = 20
 # evaluation steps (the goal; with one fitness episode, every-generation challenges took half of the steps).
 BASE: dict[str, Any] = dict(n_eval_episodes=1, mutation_sigma=0.1, champion_budget=0.1)
 ONE_AT_A_TIME: dict[str, list[Any]] = dict(
-    mutation_sigma=[0.05, 0.2, 0.3],
+    champion_budget=[1.0, 0.3, 0.05],
+    mutation_sigma=[0.05, 0.2, 0.3, 0.5],
     mutation_rate=[0.3, 1.0],
     elite_fraction=[0.1, 0.3],
     crossover_prob=[0.0],
     population_size=[20],
     n_eval_episodes=[3],
     champion_eval_episodes=[0, 1],
-    champion_budget=[0.05, 0.3, 1.0],
 )
 # ERL's Swimmer settings (../shared/notes/peers.md): one episode, elite fraction 0.1, no crossover; its mutation is
 # scaled to each weight, ours is not.
@@ -63,15 +66,24 @@ class HeldOutSteps(BaseCallback):
         return True
 
 
-def trial_key(env_id: str, budget: int, seed: int, settings: dict[str, Any]) -> str:
-    return json.dumps(dict(env=env_id, budget=budget, seed=seed, settings=dict(sorted(settings.items()))), sort_keys=True)
+def code_version() -> str:
+    """:return: The commit of the sb3_xddpg imported (a trial's results belong to the code that ran it)"""
+    package = os.path.dirname(os.path.abspath(sb3_xddpg.__file__))
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=package, capture_output=True, text=True, check=True)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", "."], cwd=package, capture_output=True, text=True)
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def trial_key(code: str, env_id: str, budget: int, seed: int, settings: dict[str, Any]) -> str:
+    settings = dict(sorted(settings.items()))
+    return json.dumps(dict(code=code, env=env_id, budget=budget, seed=seed, settings=settings), sort_keys=True)
 
 
 def done_keys() -> set[str]:
     if not os.path.exists(RESULTS):
         return set()
     with open(RESULTS) as file:
-        return {trial_key(r["env"], r["budget"], r["seed"], r["settings"]) for r in map(json.loads, file)}
+        return {trial_key(r["code"], r["env"], r["budget"], r["seed"], r["settings"]) for r in map(json.loads, file)}
 
 
 def run_trial(env_id: str, budget: int, seed: int, settings: dict[str, Any]) -> dict[str, Any]:
@@ -84,6 +96,7 @@ def run_trial(env_id: str, budget: int, seed: int, settings: dict[str, Any]) -> 
     score = estimate_fitness_distribution(model.champion, env_id, N_SCORE_EPISODES, seed=1_000_003 + seed)
     model.close_population_evaluator()
     return dict(
+        code=code_version(),
         env=env_id,
         budget=budget,
         seed=seed,
@@ -121,11 +134,12 @@ def trials(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 def run(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
+    code = code_version()
     done = done_keys()
     os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
     for settings in trials(args):
         for seed in args.seeds:
-            if trial_key(args.env, args.budget, seed, settings) in done:
+            if trial_key(code, args.env, args.budget, seed, settings) in done:
                 continue
             row = run_trial(args.env, args.budget, seed, settings)
             with open(RESULTS, "a") as file:
@@ -145,24 +159,25 @@ def report(args: argparse.Namespace) -> None:
     for row in rows:
         if args.env and row["env"] != args.env:
             continue
-        groups[(row["env"], row["budget"], json.dumps(row["settings"], sort_keys=True))].append(row)
+        groups[(row["code"], row["env"], row["budget"], json.dumps(row["settings"], sort_keys=True))].append(row)
     print(
-        "| env | budget | settings (over the GA defaults) | seeds | champion (20 ep.), mean +- s.e. | held-out share "
-        "| wall (s) |"
+        "| code | env | budget | settings (over the GA defaults) | seeds | champion (20 ep.), mean +- s.e. "
+        "| held-out share | wall (s) |"
     )
-    print("|---|---:|---|---:|---:|---:|---:|")
+    print("|---|---|---:|---|---:|---:|---:|---:|")
 
     def order(group: tuple) -> tuple:
-        (env, budget, _), runs = group
-        return env, budget, -np.mean([r["champion_mean"] for r in runs])
+        (code, env, budget, _), runs = group
+        return code, env, budget, -np.mean([r["champion_mean"] for r in runs])
 
-    for (env, budget, settings), runs in sorted(groups.items(), key=order):
+    for (code, env, budget, settings), runs in sorted(groups.items(), key=order):
         means = np.array([r["champion_mean"] for r in runs])
         se = means.std(ddof=1) / np.sqrt(len(means)) if len(means) > 1 else float("nan")
         share = np.mean([r["held_out_steps"] / r["env_steps"] for r in runs])
         wall = np.mean([r["train_wall_s"] for r in runs])
         text = ", ".join(f"{k}={v}" for k, v in json.loads(settings).items()) or "defaults"
-        print(f"| {env} | {budget:,} | {text} | {len(runs)} | {means.mean():.1f} +- {se:.1f} | {share:.1%} | {wall:.0f} |")
+        cells = [code, env, f"{budget:,}", text, len(runs), f"{means.mean():.1f} +- {se:.1f}", f"{share:.1%}", f"{wall:.0f}"]
+        print("| " + " | ".join(str(c) for c in cells) + " |")
 
 
 def main() -> None:

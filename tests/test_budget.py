@@ -52,7 +52,7 @@ def test_the_first_xddpg_generation_is_skipped_when_its_expected_cost_does_not_f
     # At 200 explorer steps, one 200-step episode was seen: a generation of 4 + 2 episodes is expected to cost
     # 1,200 steps, more than the 400 left, so none runs; the agent's challenge and the explorers take them.
     assert model.generation == 0 and model.num_timesteps == 600
-    assert model.eval_timesteps == model.held_out_timesteps == sum(r.n_steps for r in model.agent_challenge.held_out)
+    assert model.eval_timesteps == model.held_out_timesteps == sum(r.n_steps for r in model.final_challenge.held_out)
 
 
 @pytest.mark.parametrize("model_class", [GA, XDDPG])

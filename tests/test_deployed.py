@@ -1,5 +1,5 @@
-"""The deployed policy (``model.champion``) is never the worse of the champion and the agent: near the end of
-``learn`` the DDPG actor challenges the champion on held-out episodes, within the budget."""
+"""The deployed policy (``model.champion``) is never the worse of the champion, the agent and the fittest elites:
+near the end of ``learn`` they challenge the champion on held-out episodes (the final challenge), within the budget."""
 
 import gymnasium as gym
 import numpy as np
@@ -8,7 +8,7 @@ import torch as th
 from conftest import tiny_kwargs
 from gymnasium import spaces
 
-from sb3_xddpg import XDDPG
+from sb3_xddpg import GA, XDDPG
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 
 
@@ -26,7 +26,7 @@ class ActionBandit(gym.Env):
         return np.zeros(2, np.float32), float(action[0] + self.np_random.normal(0.0, 0.05)), True, False, {}
 
 
-def constant_policy(model: XDDPG, action: float) -> th.Tensor:
+def constant_policy(model, action: float) -> th.Tensor:
     """:return: Flat parameters of an actor that always plays ``action``"""
     actor = model.new_actor()
     with th.no_grad():
@@ -41,7 +41,7 @@ def bandit_model(**overrides) -> XDDPG:
     return XDDPG("MlpPolicy", ActionBandit(), population_env=ActionBandit, **kwargs)
 
 
-def give_champion(model: XDDPG, action: float) -> None:
+def give_champion(model, action: float) -> None:
     """Make a constant policy the champion, with returns that say so."""
     returns = th.full((10,), action, dtype=th.float64)
     model._crown(constant_policy(model, action), returns)
@@ -54,16 +54,18 @@ def test_the_better_of_agent_and_champion_is_deployed(agent, champion, crowned):
     model.learn(300)
     give_champion(model, champion)
     vector_to_actor(constant_policy(model, agent), model.actor)
+    model.population_fitness[:] = float("nan")  # no elite challenges: the agent alone
     model._total_timesteps = model.num_timesteps + 1_000  # the budget of a learn call that goes on
     steps = model.num_timesteps
-    result = model.challenge_with_agent()
-    assert result.crowned is crowned and model.agent_challenge is result
+    result = model.play_final_challenge(model._total_timesteps)
+    assert result.crowned is crowned and model.final_challenge is result
     assert th.equal(result.previous_champion, constant_policy(model, champion))
     deployed = model.champion.predict(np.zeros(2, np.float32), deterministic=True)[0][0]
     assert deployed == pytest.approx(max(agent, champion), abs=1e-5)
     # Its episodes are environment steps: the agent's trial, the champion's trial and estimate, a new champion's estimate.
     played = model.num_timesteps - steps
     assert played == sum(r.n_steps for r in result.held_out) == 5 * (4 if crowned else 3)
+    assert model.held_out_timesteps >= played
     if crowned:  # a new champion's fitness rests on fresh episodes, not on the trial that crowned it
         assert len(model.champion_returns) == 5 and abs(float(model.champion_fitness) - agent) < 0.1
 
@@ -71,27 +73,48 @@ def test_the_better_of_agent_and_champion_is_deployed(agent, champion, crowned):
 def test_learn_ends_with_the_agent_challenge_within_the_budget():
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
     model.learn(3_000)
-    challenge = model.agent_challenge
+    challenge = model.final_challenge
     assert challenge is not None and challenge.held_out, "the steps kept for the agent's challenge were spent elsewhere"
     assert not any(r.n_cut for r in challenge.held_out)
     assert 0.95 * 3_000 <= model.num_timesteps <= 3_000
     assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
     assert model.held_out_timesteps >= sum(r.n_steps for r in challenge.held_out)
     model.learn(3_000)  # each learn call ends with its own
-    assert model.agent_challenge is not challenge and model.agent_challenge.held_out
+    assert model.final_challenge is not challenge and model.final_challenge.held_out
 
 
 def test_without_a_champion_the_agent_is_deployed():
     model = bandit_model(generation_freq=10_000)  # no generation in the budget
     model.learn(300)
     assert model.generation == 0
-    assert model.agent_challenge.crowned and model.agent_challenge.previous_champion is None
+    assert model.final_challenge.crowned and model.final_challenge.previous_champion is None
     assert model.champion_generation == 0 and len(model.champion_returns) == 5  # estimated on fresh episodes
     # The explorers trained on with the steps the challenge left: the deployed actor is the agent as it was then.
-    assert model.agent_challenge.timesteps < model.num_timesteps
+    assert model.final_challenge.timesteps < model.num_timesteps
 
 
 def test_with_the_best_in_history_rule_there_is_no_agent_challenge():
     model = bandit_model(champion_eval_episodes=0)
     model.learn(300)
-    assert model.agent_challenge is None and model.held_out_timesteps == 0
+    assert model.final_challenge is None and model.held_out_timesteps == 0
+
+
+def test_the_final_challenge_crowns_an_elite_the_paced_challenges_never_tried():
+    # A rare challenge (champion_budget) leaves the champion behind the population; the final one catches up.
+    model = GA("MlpPolicy", ActionBandit(), population_env=ActionBandit, champion_budget=0.01, **tiny_kwargs(GA))
+    model.learn(200)
+    give_champion(model, -0.5)
+    model.population[1] = constant_policy(model, 0.7)
+    model.population_fitness[:] = float("nan")
+    model.population_fitness[1] = 0.7  # an elite of the last generation
+    result = model.play_final_challenge(model.num_timesteps + 100)
+    assert result.crowned and th.equal(model.champion_params, model.population[1])
+    assert model.champion.predict(np.zeros(2, np.float32), deterministic=True)[0][0] == pytest.approx(0.7, abs=1e-5)
+
+
+def test_ga_learn_ends_with_the_final_challenge_within_the_budget():
+    model = GA("MlpPolicy", "Pendulum-v1", champion_budget=0.05, **tiny_kwargs(GA))
+    model.learn(6_000)
+    challenge = model.final_challenge
+    assert challenge is not None and challenge.held_out and not any(r.n_cut for r in challenge.held_out)
+    assert 0.95 * 6_000 <= model.num_timesteps <= 6_000

@@ -134,15 +134,15 @@ def test_env_instance_without_spec(model_class):
     env = IdentityEnvBox(ep_length=20)
     assert env.spec is None
     model = model_class("MlpPolicy", env, **small(model_class)).learn(300)
-    # The budget rule: GA stops less than one generation's cost below the budget; the others end at it.
+    # The budget rule: GA ends within one step per evaluation episode of the budget; the others end at it.
     if model_class is GA:
-        assert 300 - model.last_generation_timesteps < model.num_timesteps <= 300
+        assert 0.95 * 300 <= model.num_timesteps <= 300
     else:
         assert model.num_timesteps == 300
     if model_class is not AEDDPG:
         assert model.generation >= 1
         # The copies play the training env's episodes: 20 steps each.
-        assert set(model.last_generation.rollout.lengths.ravel()) == {20}
+        assert set(model.run_generation().rollout.lengths.ravel()) == {20}
 
 
 @pytest.mark.parametrize("model_class", POPULATION_CLASSES)

@@ -95,7 +95,7 @@ def test_non_finite_explorer_transitions_never_enter_a_memory(model_class, tmp_p
         kwargs["population_env"] = "Pendulum-v1"
     model = model_class("MlpPolicy", env, **kwargs)
     with pytest.warns(RuntimeWarning, match="explorer memory"):
-        model.learn(2_500)
+        model.learn(3_000)
     assert model.replay_buffer.n_non_finite["explorer"] > 0
     assert_finite_model(model)
     # Episodes with a non-finite step are kept out of the episodic memory; the others still enter it.

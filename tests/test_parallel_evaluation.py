@@ -240,7 +240,7 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     assert all(g.gradient_steps_during_evaluation == 0 for g in reference)
     assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
     assert sum(g.rollout.n_steps for g in generations) == 2 * 4 * 200  # 2 generations x 4 individuals x 1 episode
-    challenge = sum(r.n_steps for r in model.agent_challenge.held_out)  # the deployed-policy rule's episodes
+    challenge = sum(r.n_steps for r in model.final_challenge.held_out)  # the deployed-policy rule's episodes
     assert model.eval_timesteps == sum(g.n_steps for g in generations) + challenge  # held-out episodes included
     assert all(g.held_out for g in generations)
     assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps

@@ -156,7 +156,7 @@ def test_callback_records_best_in_history_and_last_population(tmp_path):
 
 def test_study_smoke(tmp_path):
     th.set_num_threads(1)
-    budget = 2_400
+    budget = 2_600
     config = StudyConfig(
         env_id="Pendulum-v1",
         budget=budget,
@@ -166,7 +166,7 @@ def test_study_smoke(tmp_path):
         population_size=4,
         n_eval_episodes=1,
         n_champion_candidates=1,
-        champion_eval_episodes=1,  # X-DDPG: after 400 steps a generation (1,200) and 800 kept for the agent challenge
+        champion_eval_episodes=1,  # X-DDPG: after 400 steps a generation (1,200), 1,000 kept for the final challenge
         generation_freq=400,
         n_explorers=2,
         learning_starts=1_200,  # few gradient steps: the test checks the plumbing, not the learning

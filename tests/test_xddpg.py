@@ -56,7 +56,7 @@ def test_transitions_go_to_their_memories_and_timesteps_add_up():
     calls = spy_generations(model)
     model.learn(4_000)
     sizes = model.replay_buffer.memory_sizes()
-    challenge = model.agent_challenge.held_out  # the deployed-policy rule's episodes come after the generations
+    challenge = model.final_challenge.held_out  # the deployed-policy rule's episodes come after the generations
     eval_steps = sum(result.n_steps for _, result in calls) + sum(r.n_steps for r in challenge)
     assert sum(len(result.held_out) for _, result in calls) > 0 and challenge
     assert model.eval_timesteps == eval_steps == sizes["genetic"]
@@ -130,7 +130,7 @@ def test_sb3_callbacks_work(tmp_path):
     saved = sorted((tmp_path / "ckpt").iterdir(), key=lambda p: int(p.name.split("_")[1]))
     assert [p.name.startswith("xddpg_") for p in saved] == [True, True]
     assert XDDPG.load(saved[-1]).num_timesteps == model.num_timesteps
-    assert model.agent_challenge is None  # a learn a callback stopped plays no deployed-policy challenge
+    assert model.final_challenge is None  # a learn a callback stopped plays no deployed-policy challenge
 
 
 def test_same_seed_same_run():
@@ -149,7 +149,7 @@ def test_subproc_explorers():
     env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
     try:
         model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, generation_freq=400))
-        model.learn(2_500)
+        model.learn(3_000)
         assert model.generation >= 1
         assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
     finally:
@@ -165,11 +165,12 @@ def test_population_sees_observations_normalized_like_the_learner():
     learner_stats = []
 
     def spy(population, seeds, normalizer=None, collect_transitions=True, max_episode_steps=None):
-        learner_stats.append((env.obs_rms.mean.copy(), env.obs_rms.var.copy()))
+        if seeds.max() < 2**31:  # a generation's evaluation (held-out episodes have seeds of their own)
+            learner_stats.append((env.obs_rms.mean.copy(), env.obs_rms.var.copy()))
         return evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
 
     evaluator.evaluate = spy
-    model.learn(2_500)  # a generation at 500 explorer steps (1,200 steps), and the agent's challenge (400)
+    model.learn(3_000)  # a generation at 500 explorer steps (1,200 steps), and 1,000 kept for the final challenge
     _, result = calls[-1]
     mean, var = learner_stats[-1]
     transitions = result.rollout.transitions
@@ -255,7 +256,7 @@ def test_logged_generation_keys():
     logger = configure(None, [])
     logger.output_formats = [Recorder()]
     model.set_logger(logger)
-    model.learn(2_400)  # a generation (1,200 steps) after 200, with 800 kept for the agent's challenge
+    model.learn(2_600)  # a generation (1,200 steps) after 200, with 1,000 kept for the final challenge
     for key in [
         "ga/generation",
         "ga/best_fitness",

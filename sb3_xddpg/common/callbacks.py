@@ -28,11 +28,13 @@ class GenerationHost(Protocol):
     def run_scheduled_generation(self) -> Any:
         """Run (or, asynchronously, submit) one generation."""
 
-    def agent_challenge_due(self) -> bool:
-        """:return: Whether the learner's actor should challenge the champion now (the deployed-policy rule)."""
+    _total_timesteps: int
 
-    def challenge_with_agent(self) -> Any:
-        """Play the learner's actor's challenge of the champion."""
+    def final_challenge_due(self, total_timesteps: int) -> bool:
+        """:return: Whether the final challenge of the champion is to be played now (the deployed-policy rule)."""
+
+    def play_final_challenge(self, total_timesteps: int) -> Any:
+        """Play the final challenge of the champion."""
 
 
 class GenerationCallback(BaseCallback):
@@ -44,8 +46,8 @@ class GenerationCallback(BaseCallback):
 
     The end of a rollout is the point where both guarantees hold: SB3 calls ``on_rollout_end`` after it stored the
     rollout's transitions (so a generation sees them, and one that fails loses none), and not at all when a callback
-    stopped training (so no generation runs then). Near the end of the budget it also has the learner's actor
-    challenge the champion (``model.challenge_with_agent()``, once ``model.agent_challenge_due()``).
+    stopped training (so no generation runs then). Near the end of the budget it also plays the final challenge of
+    the champion (``model.play_final_challenge``, once ``model.final_challenge_due``).
     """
 
     def _on_step(self) -> bool:
@@ -55,5 +57,5 @@ class GenerationCallback(BaseCallback):
         model = cast(GenerationHost, self.model)  # BaseCallback types its model as a BaseAlgorithm
         if model.generation_due():
             model.run_scheduled_generation()
-        if model.agent_challenge_due():
-            model.challenge_with_agent()
+        if model.final_challenge_due(model._total_timesteps):
+            model.play_final_challenge(model._total_timesteps)

@@ -111,6 +111,25 @@ class GenerationResult:
         return int((self.parents == self.injected_index).sum())
 
 
+@dataclass
+class FinalChallenge:
+    """
+    The deployed-policy rule's challenge: near the end of ``learn`` the best the run has now (XDDPG's DDPG actor, the
+    population's fittest elites) challenge the champion on held-out episodes, so that ``model.champion`` is never
+    the worse of them, however rarely ``champion_budget`` let generations challenge.
+
+    :param timesteps: ``num_timesteps`` when it was played
+    :param held_out: The held-out rollouts played (empty when none fitted the budget)
+    :param crowned: Whether a challenger became the champion
+    :param previous_champion: The champion's flat parameters before the challenge (None: there was none)
+    """
+
+    timesteps: int
+    held_out: list[PopulationRollout]
+    crowned: bool
+    previous_champion: th.Tensor | None
+
+
 def check_evolution_args(
     *,
     population_size: int,
@@ -240,6 +259,7 @@ class EvolutionMixin(_Host):
     eval_timesteps: int
     held_out_timesteps: int
     last_generation_timesteps: int
+    longest_episode: int
     ga_rng: np.random.Generator | None
     async_generations: bool = False  # X-DDPG's option; the evaluator kind depends on it
     _population_evaluator: PopulationEvaluator | None
@@ -296,7 +316,9 @@ class EvolutionMixin(_Host):
         self.eval_timesteps = 0
         self.held_out_timesteps = 0
         self.last_generation_timesteps = 0
+        self.longest_episode = 0
         self.last_generation: GenerationResult | None = None
+        self.final_challenge: FinalChallenge | None = None
         self.ga_rng = None
         self._population_evaluator = None
         self._progress_bar = None
@@ -425,7 +447,14 @@ class EvolutionMixin(_Host):
 
     def _excluded_save_params(self) -> list[str]:
         # The evaluator, its workers and the last generation's rollouts are rebuilt, not saved.
-        return [*super()._excluded_save_params(), "_population_evaluator", "_progress_bar", "_block_ids", "last_generation"]
+        return [
+            *super()._excluded_save_params(),
+            "_population_evaluator",
+            "_progress_bar",
+            "_block_ids",
+            "last_generation",
+            "final_challenge",  # the record of a learn call's end
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
@@ -520,6 +549,93 @@ class EvolutionMixin(_Host):
         cost = self.expected_generation_cost()
         fits = cost is None or cost <= self.steps_left(total_timesteps)
         return fits and self.generation_can_start(total_timesteps)
+
+    def generation_budget(self, total_timesteps: int) -> int:
+        """
+        :param total_timesteps: The budget ``learn`` works to
+        :return: The budget generations work to: ``total_timesteps``, less the steps kept for the final challenge
+            until it is played (its :meth:`expected_final_challenge_cost`)
+        """
+        reserve = 0
+        if self.final_challenge is None and self.champion_eval_episodes > 0:
+            reserve = self.expected_final_challenge_cost() or 0
+        return total_timesteps - reserve
+
+    def final_challengers(self) -> th.Tensor:
+        """
+        :return: The rows that challenge the champion at the end of ``learn``: the population's fittest elites by
+            their last scalar fitness (``population_fitness``), ``n_champion_candidates`` at most, the champion left
+            out, ``(n, n_params)``
+        """
+        fitness = self.population_fitness
+        order = [int(i) for i in th.argsort(fitness, descending=True, stable=True) if th.isfinite(fitness[i])]
+        rows = [i for i in order if not th.equal(self.population[i], self.champion_params)]
+        return self.population[rows[: self.n_champion_candidates]].clone()
+
+    def _episode_length_estimate(self) -> float | None:
+        """:return: The longest episode a whole generation played (``longest_episode``, saved), None before one"""
+        return float(self.longest_episode) if self.longest_episode > 0 else None
+
+    def expected_final_challenge_cost(self) -> int | None:
+        """
+        :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of
+            ``n_champion_candidates`` challengers (and XDDPG's agent), twice for the champion and once for a new
+            champion, at the longest episode length seen (so that its episodes fit whole); None if unknown
+        """
+        length = self._episode_length_estimate()
+        if length is None:
+            return None
+        return int(np.ceil((self._n_final_challengers() + 3) * self.champion_eval_episodes * length))
+
+    def _n_final_challengers(self) -> int:
+        """:return: The most rows :meth:`final_challengers` returns"""
+        return self.n_champion_candidates
+
+    def _keeps_transitions(self) -> bool:
+        """:return: Whether held-out episodes outside a generation keep their transitions (XDDPG's genetic memory)"""
+        return False
+
+    def _final_challenge_margin(self) -> int:
+        """The steps of one step of the training loop: GA's, a generation (its expected cost)."""
+        return self.expected_generation_cost() or 0
+
+    def final_challenge_due(self, total_timesteps: int) -> bool:
+        """
+        :param total_timesteps: The budget ``learn`` works to
+        :return: Whether the final challenge is to be played now: not played yet in this ``learn``, held-out episodes
+            in use, and the next step of the loop (a GA generation, an XDDPG rollout) would leave fewer steps than
+            its cost
+        """
+        if self.final_challenge is not None or self.champion_eval_episodes == 0:
+            return False
+        cost = self.expected_final_challenge_cost()
+        return cost is not None and self.steps_left(total_timesteps) < cost + self._final_challenge_margin()
+
+    def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
+        """
+        The deployed-policy rule: :meth:`final_challengers` and the champion duel (:meth:`duel`) within the budget
+        left, whatever ``champion_budget`` says; its episodes count as environment steps. Played once per ``learn``,
+        when :meth:`final_challenge_due` (a ``learn`` that a callback stops, or whose budget never had room for it,
+        plays none).
+
+        :param total_timesteps: The budget ``learn`` works to
+        :return: What happened; also kept as ``self.final_challenge``
+        """
+        before = self.champion_params
+        previous = before.clone() if self.champion_generation >= 0 else None
+        challengers = self.final_challengers()
+        played: list[PopulationRollout] = []
+        if len(challengers):
+            played, _ = self.duel(challengers, self.steps_left(total_timesteps), self._keeps_transitions())
+        start = self.num_timesteps
+        n_steps = sum(r.n_steps for r in played)
+        self._count_evaluation_steps(0, n_steps)
+        self.final_challenge = FinalChallenge(start, played, self.champion_params is not before, previous)
+        self._advance_progress_bar(n_steps)
+        self.logger.record("ga/final_challenge_timesteps", n_steps)
+        self.logger.record("ga/final_crowned", int(self.final_challenge.crowned))
+        self.logger.record("ga/champion_fitness", float(self.champion_fitness))
+        return self.final_challenge
 
     def run_generation(
         self, injected: th.Tensor | None = None, collect_transitions: bool = False, max_steps: int | None = None
@@ -637,6 +753,8 @@ class EvolutionMixin(_Host):
         self._count_evaluation_steps(rollout.n_steps, result.n_steps - rollout.n_steps)
         self.last_generation = result
         self.last_generation_timesteps = result.n_steps
+        if not cut:
+            self.longest_episode = max(self.longest_episode, int(np.max(rollout.lengths)))
         self._record_generation(result)
         return result
 

@@ -199,8 +199,15 @@ class GA(EvolutionMixin, BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
-        while self.generation_can_start(total_timesteps):
-            result = self.run_generation(max_steps=self.steps_left(total_timesteps))
+        self.final_challenge = None  # each learn call ends with its own
+        while True:
+            if self.final_challenge_due(total_timesteps):
+                self.play_final_challenge(total_timesteps)
+                vector_to_actor(self.champion_params, self.policy.actor)
+            budget = self.generation_budget(total_timesteps)
+            if not self.generation_can_start(budget):
+                break
+            result = self.run_generation(max_steps=self.steps_left(budget))
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             # The progress bar's own on_step adds num_envs: count the rest of the generation's steps here.

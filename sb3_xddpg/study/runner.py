@@ -205,7 +205,7 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
 def final_members(model: BaseAlgorithm) -> dict[str, Any]:
     """
     :return: What a user of the trained model could deploy, by name: ``agent`` (the learner's actor, or ARS's
-        policy), ``champion`` (GA / X-DDPG: the population's champion, before X-DDPG's agent challenged it),
+        policy), ``champion`` (GA / X-DDPG: the champion the generations chose, before the final challenge),
         ``deployed`` (what the package says to deploy: ``model.champion`` for GA / X-DDPG, the agent for the others)
         and ``population_best`` (GA / X-DDPG: the last generation's fittest individual by scalar fitness, what ERL
         reports beside its agent)
@@ -220,7 +220,7 @@ def final_members(model: BaseAlgorithm) -> dict[str, Any]:
         members["deployed"] = members["agent"]
         return members
     if model.champion_generation >= 0:
-        challenge = getattr(model, "agent_challenge", None)
+        challenge = getattr(model, "final_challenge", None)
         previous = challenge.previous_champion if challenge is not None and challenge.crowned else None
         deployed = model.champion
         members["champion"] = deployed if previous is None else model.individual(previous)
@@ -362,9 +362,9 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
             )
             measured[id(member)] = _distribution_json(distribution)
         final["distributions"][name] = measured[id(member)]
-    challenge = getattr(model, "agent_challenge", None)
+    challenge = getattr(model, "final_challenge", None)
     if challenge is not None:
-        final["agent_crowned"] = bool(challenge.crowned)
+        final["final_crowned"] = bool(challenge.crowned)
     final["held_out_steps"] = int(getattr(model, "held_out_timesteps", 0))
     if isinstance(model, EvolutionMixin) and "champion" in final["distributions"]:
         final["champion_scalar_fitness"] = float(model.champion_fitness)

@@ -13,15 +13,10 @@ from stable_baselines3.td3.policies import TD3Policy
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_float, check_int
-from sb3_xddpg.common.evaluation import (
-    EnvFactory,
-    ObservationNormalizer,
-    PendingEvaluation,
-    PopulationRollout,
-    Transitions,
-)
+from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, PendingEvaluation, Transitions
 from sb3_xddpg.common.evolution import (
     EvolutionMixin,
+    FinalChallenge,
     GenerationResult,
     episode_limit,
     find_progress_bar,
@@ -46,24 +41,6 @@ class PendingGeneration:
     injected_index: int | None
     n_updates_at_submission: int
     max_steps: int
-
-
-@dataclass
-class AgentChallenge:
-    """
-    The deployed-policy rule's challenge: near the end of ``learn`` the DDPG actor challenges the champion on
-    held-out episodes, so that ``model.champion`` is no worse than the agent it could have been.
-
-    :param timesteps: ``num_timesteps`` when it was played
-    :param held_out: The held-out rollouts played (empty when none fitted the budget)
-    :param crowned: Whether the agent became the champion
-    :param previous_champion: The champion's flat parameters before the challenge (None: there was none)
-    """
-
-    timesteps: int
-    held_out: list[PopulationRollout]
-    crowned: bool
-    previous_champion: th.Tensor | None
 
 
 def check_async_settings(async_generations: bool, evaluator: str) -> None:
@@ -145,13 +122,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
     episodes (point 4), as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``; its
     ``champion_fitness`` is the mean of ``champion_returns``, episodes played after it was chosen.
 
-    **The deployed policy** is ``model.champion``, and it is never the worse of the two: when the steps left in
-    ``learn``'s budget come down to the expected cost of one more challenge (``champion_eval_episodes`` episodes
-    for the agent, twice as many for the champion and as many for a new champion, at the last generation's mean
-    episode length), the DDPG actor challenges the champion as the population's candidates do (:meth:`duel`;
-    ``agent_challenge`` records it), and is crowned if its trial mean beats the champion's pooled trial mean. Its
-    episodes count as environment steps, and the explorers take whatever the challenge leaves. With
-    ``champion_eval_episodes=0`` there are no held-out episodes, and no such challenge.
+    **The deployed policy** is ``model.champion``, and it is never the worse of the agent and the population's
+    best: near the end of ``learn`` the DDPG actor and the fittest elites challenge the champion (the final
+    challenge, :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.play_final_challenge`), and the explorers take
+    whatever it leaves.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
@@ -327,7 +301,6 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
         self.last_generation_explorer_timesteps = 0
-        self.agent_challenge: AgentChallenge | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -345,8 +318,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._setup_population()
 
     def _excluded_save_params(self) -> list[str]:
-        # An evaluation in flight is not saved, nor the record of this learn call's agent challenge.
-        return [*super()._excluded_save_params(), "_pending_generation", "agent_challenge"]
+        return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
 
     def close_population_evaluator(self) -> None:
         super().close_population_evaluator()
@@ -366,7 +338,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         if reset_num_timesteps:
             self._reset_evaluation_counters()
             self.last_generation_explorer_timesteps = 0
-        self.agent_challenge = None  # each learn call ends with its own
+        self.final_challenge = None  # each learn call ends with its own
         # The generations join the user's callbacks, after them (see GenerationCallback).
         callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
         total_timesteps, callback = super()._setup_learn(
@@ -397,7 +369,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         """
         self.last_generation_explorer_timesteps = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
-        budget = self.generation_budget()
+        budget = self.generation_budget(self._total_timesteps)
         if not self.generation_fits_budget(budget):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
@@ -415,71 +387,40 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._store_generation(result)
         return result
 
-    def generation_budget(self) -> int:
-        """
-        :return: The budget generations work to (see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`):
-            ``learn``'s, less the steps kept for the agent's challenge until it is played (its expected cost)
-        """
-        reserve = 0
-        if self.agent_challenge is None and self.champion_eval_episodes > 0:
-            reserve = self.expected_agent_challenge_cost() or 0
-        return self._total_timesteps - reserve
+    def final_challengers(self) -> th.Tensor:
+        """:return: The DDPG actor, then the population's fittest elites (see the mixin's ``final_challengers``)"""
+        agent = actor_to_vector(self.actor).detach().to("cpu", th.float32)
+        return th.cat([agent[None], super().final_challengers()])
 
-    def expected_agent_challenge_cost(self) -> int | None:
-        """
-        :return: The environment steps the agent's challenge may take (see the class docstring): its episodes at the
-            longest episode length of the last generation, or of the explorers' recent episodes before any
-            generation, so that they fit whole; None if neither is known
-        """
-        if self.last_generation is not None:
-            length = float(np.max(self.last_generation.rollout.lengths))
-        elif self.ep_info_buffer:
-            length = float(np.max([info["l"] for info in self.ep_info_buffer]))
-        else:
-            return None
-        # The agent, the champion twice and a new champion: a generation may crown a champion before it is played.
-        return int(np.ceil(4 * self.champion_eval_episodes * length))
+    def _n_final_challengers(self) -> int:
+        return super()._n_final_challengers() + 1  # the agent
 
-    def agent_challenge_due(self) -> bool:
-        """:return: Whether the agent's challenge should be played now, at the end of a rollout: not played yet in
-        this ``learn``, and the next rollout would leave fewer steps than its cost"""
-        if self.agent_challenge is not None or self.champion_eval_episodes == 0:
-            return False
-        cost = self.expected_agent_challenge_cost()
+    def _keeps_transitions(self) -> bool:
+        return self.replay_buffer.genetic is not None
+
+    def _final_challenge_margin(self) -> int:
+        """The explorer steps of one rollout: the final challenge is played before a rollout would cut into its
+        reserve."""
         train_freq = cast(TrainFreq, self.train_freq)  # SB3 converts it in _setup_model
-        rollout = self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
-        return cost is not None and self.steps_left(self._total_timesteps) < cost + rollout
+        return self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
 
-    def challenge_with_agent(self) -> AgentChallenge:
-        """
-        The deployed-policy rule: the DDPG actor challenges the champion on held-out episodes within the budget left
-        (see the class docstring); called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback` when
-        :meth:`agent_challenge_due`. A ``learn`` that a callback stops, or whose budget never has room for it, plays
-        none.
+    def _episode_length_estimate(self) -> float | None:
+        length = super()._episode_length_estimate()
+        if length is None and self.ep_info_buffer:  # before any generation: the explorers' recent episodes
+            length = float(np.max([info["l"] for info in self.ep_info_buffer]))
+        return length
 
-        :return: What happened; also kept as ``self.agent_challenge``
-        """
+    def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
-        before = self.champion_params
-        previous = before.clone() if self.champion_generation >= 0 else None
-        collect = self.replay_buffer.genetic is not None
-        agent = actor_to_vector(self.actor).detach().to("cpu", th.float32)
-        start = self.num_timesteps
-        played, _ = self.duel(agent[None], self.steps_left(self._total_timesteps), collect)
-        n_steps = sum(r.n_steps for r in played)
-        self._count_evaluation_steps(0, n_steps)
-        self.agent_challenge = AgentChallenge(start, played, self.champion_params is not before, previous)
-        parts = [r.transitions for r in played if r.transitions is not None]
+        result = super().play_final_challenge(total_timesteps)
+        parts = [r.transitions for r in result.held_out if r.transitions is not None]
         if self.replay_buffer.genetic is not None and parts:
             self.replay_buffer.add_genetic(Transitions.concatenate(parts))
-        self._train_on_generation(n_steps)  # evaluation steps: they earn genetic_updates_per_step as a generation's do
+        # Evaluation steps: they earn genetic_updates_per_step as a generation's do.
+        self._train_on_generation(sum(r.n_steps for r in result.held_out))
         self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-        self._advance_progress_bar(n_steps)
-        self.logger.record("ga/agent_challenge_timesteps", n_steps)
-        self.logger.record("ga/agent_crowned", int(self.agent_challenge.crowned))
-        self.logger.record("ga/champion_fitness", float(self.champion_fitness))
-        return self.agent_challenge
+        return result
 
     def _fold_in_generation(self) -> GenerationResult:
         """Wait for the submitted generation's evaluation and apply it as the synchronous loop would have."""
@@ -492,7 +433,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             pending.injected_index,
             self._n_updates - pending.n_updates_at_submission,
             # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
-            max_steps=min(pending.max_steps, self.steps_left(self.generation_budget())),
+            max_steps=min(pending.max_steps, self.steps_left(self.generation_budget(self._total_timesteps))),
             collect_transitions=self.replay_buffer.genetic is not None,
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)

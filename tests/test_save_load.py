@@ -1,5 +1,6 @@
 import zipfile
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -102,3 +103,39 @@ def test_replay_buffer_save_load(tmp_path, model_class):
     model.load_replay_buffer(tmp_path / "buffer.pkl")
     assert model.replay_buffer.memory_sizes() == sizes
     assert model.replay_buffer.sample(16).observations.shape == (16, 3)
+
+
+@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+def test_a_failed_save_leaves_the_previous_file_intact(tmp_path, model_class):
+    import threading
+
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    path = tmp_path / "model.zip"
+    model.save(path)
+    before = path.read_bytes()
+    model.lock = threading.Lock()  # SB3 cannot pickle it: the save raises halfway through
+    with pytest.raises(TypeError, match="pickle"):
+        model.save(path)
+    assert path.read_bytes() == before  # SB3 alone leaves a 0-byte file here
+    assert [p.name for p in tmp_path.iterdir()] == ["model.zip"]  # no temporary file left behind
+    del model.lock
+    model.save(tmp_path / "other")  # SB3's rule: a path without a suffix gets .zip
+    assert (tmp_path / "other.zip").exists()
+    model_class.load(tmp_path / "other.zip")
+
+
+def test_a_population_env_that_cannot_be_pickled_is_left_out_of_the_save_with_a_warning(tmp_path):
+    import threading
+
+    lock = threading.Lock()
+
+    def population_env():
+        assert lock is not None
+        return gym.make("Pendulum-v1")
+
+    model = GA("MlpPolicy", "Pendulum-v1", population_env=population_env, **tiny_kwargs(GA))
+    with pytest.warns(UserWarning, match=r"population_env=.* cannot be pickled.*load\(path, population_env="):
+        model.save(tmp_path / "model.zip")
+    loaded = GA.load(tmp_path / "model.zip", population_env=population_env)
+    assert loaded.population_env is population_env
+    assert th.equal(loaded.population, model.population)

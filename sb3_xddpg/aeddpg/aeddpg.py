@@ -12,6 +12,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
+from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, memory_settings
 from sb3_xddpg.common.checks import check_box_action_space, check_float, check_int
 from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
@@ -28,7 +29,7 @@ MEMORY_ARGUMENTS = (
 )
 
 
-class AEDDPG(DDPG):
+class AEDDPG(AtomicSaveMixin, DDPG):
     """
     AE-DDPG-style distributed exploration on top of SB3's DDPG (Zhang et al., 2019).
 

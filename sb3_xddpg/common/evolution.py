@@ -7,6 +7,7 @@ import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
+import cloudpickle
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -447,7 +448,19 @@ class EvolutionMixin(_Host):
 
     def _excluded_save_params(self) -> list[str]:
         # The evaluator, its workers and the last generation's rollouts are rebuilt, not saved.
+        unpicklable = []
+        if self.population_env is not None and not isinstance(self.population_env, str):
+            try:
+                cloudpickle.dumps(self.population_env)
+            except Exception as error:
+                warnings.warn(
+                    f"population_env={self.population_env!r} cannot be pickled ({type(error).__name__}: {error}): it is "
+                    f"left out of the saved model, which loads with copies of its env for the population unless you "
+                    f"pass it again: {type(self).__name__}.load(path, population_env=...)"
+                )
+                unpicklable.append("population_env")
         return [
+            *unpicklable,
             *super()._excluded_save_params(),
             "_population_evaluator",
             "_progress_bar",

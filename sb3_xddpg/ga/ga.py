@@ -9,6 +9,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
+from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.evolution import EvolutionMixin, find_progress_bar
@@ -18,7 +19,7 @@ from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPoli
 SelfGA = TypeVar("SelfGA", bound="GA")
 
 
-class GA(EvolutionMixin, BaseAlgorithm):
+class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
     """
     Genetic Algorithm over DDPG-architecture actors, without gradients: the baseline of Section 3 of
     "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with

@@ -415,11 +415,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
             self._fold_in_generation()  # it may change the champion
         result = super().play_final_challenge(total_timesteps)
         parts = [r.transitions for r in result.held_out if r.transitions is not None]
-        if self.replay_buffer.genetic is not None and parts:
-            self.replay_buffer.add_genetic(Transitions.concatenate(parts))
-        # Evaluation steps: they earn genetic_updates_per_step as a generation's do.
-        self._train_on_generation(sum(r.n_steps for r in result.held_out))
-        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+        transitions = Transitions.concatenate(parts) if parts else None
+        self._learn_from_evaluation(transitions, sum(r.n_steps for r in result.held_out))
         return result
 
     def _fold_in_generation(self) -> GenerationResult:
@@ -442,15 +439,24 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def _store_generation(self, result: GenerationResult) -> None:
         """Genetic memory, gradient steps, progress and log of a generation that has been run or folded in."""
-        transitions = result.transitions()
-        if self.replay_buffer.genetic is not None and transitions is not None:
-            self.replay_buffer.add_genetic(transitions)
-        self._train_on_generation(result.n_steps)
-        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+        self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._advance_progress_bar(result.n_steps)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()
         self.logger.dump(step=self.num_timesteps)
+
+    def _learn_from_evaluation(self, transitions: Transitions | None, n_steps: int) -> None:
+        """
+        What the learner takes from evaluation steps, a generation's or the final challenge's: their transitions in
+        the genetic memory, ``genetic_updates_per_step`` gradient steps each, and the progress.
+
+        :param transitions: The evaluation's transitions (None: none collected)
+        :param n_steps: Its environment steps
+        """
+        if self.replay_buffer.genetic is not None and transitions is not None:
+            self.replay_buffer.add_genetic(transitions)
+        self._train_on_generation(n_steps)
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
 
     def _train_on_generation(self, n_steps: int) -> None:
         """

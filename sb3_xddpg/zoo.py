@@ -23,10 +23,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, EventCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from sb3_xddpg.common.callbacks import as_callback
+from sb3_xddpg.common.callbacks import EnvStepCallback, as_callback
 from sb3_xddpg.aeddpg import AEDDPG
 from sb3_xddpg.ga import GA
 from sb3_xddpg.xddpg import XDDPG
@@ -40,41 +39,6 @@ SelfZooGA = TypeVar("SelfZooGA", bound="ZooGA")
 # sb3_xddpg/zoo_configs/), else at the root of the checkout (an editable install).
 _PACKAGE = Path(__file__).resolve().parent
 CONFIG_DIR = _PACKAGE / "zoo_configs" if (_PACKAGE / "zoo_configs").is_dir() else _PACKAGE.parent / "zoo_configs"
-
-
-class EnvStepCallback(EventCallback):
-    """
-    Calls ``callback.on_step()`` once per ``n_envs`` environment steps the model took since the last call,
-    for algorithms that call their callbacks less often than once per step (the GA calls them once per
-    generation). rl_zoo3's ``EvalCallback``, ``CheckpointCallback``, ``TrialEvalCallback`` and progress bar
-    count calls and convert ``--eval-freq`` / ``--save-freq`` into calls as ``freq // n_envs``, so with this
-    wrapper those flags mean environment steps, as for every other zoo algorithm. When one generation spans
-    several evaluation periods, the evaluation runs once per period (on the same champion). SB3's
-    ``EventCallback`` forwards the initialisation, the training start and the locals; this adds the training end.
-
-    :param callback: The callback(s) to forward to
-    """
-
-    def __init__(self, callback: BaseCallback) -> None:
-        super().__init__(callback)
-        self._forwarded_timesteps = 0
-
-    def _on_training_start(self) -> None:
-        self._forwarded_timesteps = self.model.num_timesteps
-        super()._on_training_start()
-
-    def _on_step(self) -> bool:
-        n_envs = self.model.n_envs
-        n_calls = (self.model.num_timesteps - self._forwarded_timesteps) // n_envs
-        self._forwarded_timesteps += n_calls * n_envs
-        for _ in range(n_calls):
-            if not self._on_event():
-                return False
-        return True
-
-    def _on_training_end(self) -> None:
-        if self.callback is not None:
-            self.callback.on_training_end()
 
 
 class ZooGA(GA):

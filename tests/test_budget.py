@@ -1,6 +1,7 @@
 """learn(T) spends T environment steps: it ends within 5% of T and never past it, for GA and XDDPG, whatever the env."""
 
 import signal
+import warnings
 from contextlib import contextmanager
 
 import pytest
@@ -64,3 +65,49 @@ def test_learn_returns_within_its_budget_on_an_env_whose_episodes_never_end(mode
     assert model.num_timesteps <= 3_000
     assert model.generation >= 1 and model.last_generation.cut_by_budget
     assert model.champion_generation == -1  # no cut episode counted as a finished one
+
+
+@pytest.mark.parametrize("budget", [1_900, 2_500])
+def test_an_asynchronous_generation_and_the_explorers_stepping_meanwhile_stay_within_the_budget(budget):
+    # One generation (4 episodes of 200 steps) submitted after 1,000 explorer steps; its evaluation reports "not
+    # ready" until it is waited for, as a slow population env would: the explorers must wait for it once they
+    # have taken the steps it leaves them, rather than run to the budget and fold it in past it.
+    model = XDDPG(
+        "MlpPolicy",
+        "Pendulum-v1",
+        **tiny_kwargs(XDDPG, async_generations=True, n_eval_workers=1, generation_freq=1_000, champion_eval_episodes=0),
+    )
+    submit = model.population_evaluator.submit
+
+    def slow_submit(*args, **kwargs):
+        pending = submit(*args, **kwargs)
+        pending.ready = lambda: False
+        return pending
+
+    model.population_evaluator.submit = slow_submit
+    try:
+        model.learn(budget)
+    finally:
+        model.close_population_evaluator()
+    assert model.generation == 1 and model.eval_timesteps == 800
+    assert 0.95 * budget <= model.num_timesteps <= budget
+    assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+
+
+def test_a_ga_checkpoint_callback_counted_in_generations_that_would_never_save_is_warned_about(tmp_path):
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from sb3_xddpg import EnvStepCallback
+
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    # A DDPG script's save_freq: the GA calls callbacks once per generation, and 3,000 steps make about 2.
+    with pytest.warns(UserWarning, match=r"CheckpointCallback\(save_freq=1000\) counts generations.*EnvStepCallback"):
+        model.learn(3_000, callback=CheckpointCallback(1_000, str(tmp_path / "generations")))
+    assert not list((tmp_path / "generations").glob("*.zip"))
+    # Wrapped, it counts environment steps and saves.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA)).learn(
+            3_000, callback=EnvStepCallback(CheckpointCallback(1_000, str(tmp_path / "steps")))
+        )
+    assert len(list((tmp_path / "steps").glob("*.zip"))) >= 2

@@ -288,3 +288,42 @@ def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_p
         XDDPG.load(tmp_path / "ga")
     with pytest.raises(ValueError, match="saved by another SB3 algorithm"):
         GA.load(tmp_path / "ddpg")
+
+
+class HugeRewards(gym.Env):
+    """100-step episodes whose rewards are ``1e37 * (2 + action)``: finite in float32, returns of about 1e39-1e40
+    that float32 cannot hold but float64 can."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(2, np.float32), 1e37 * (2.0 + float(action[0])), False, self.t >= 100, {}
+
+
+def test_huge_but_finite_returns_are_ranked_and_counted_as_valid():
+    from stable_baselines3.common.logger import Logger
+
+    from sb3_xddpg import GA
+
+    model = GA("MlpPolicy", HugeRewards(), population_env=HugeRewards, **tiny_kwargs(GA))
+    records = {}
+
+    class Recording(Logger):
+        def record(self, key, value, exclude=None):
+            records[key] = value
+
+    model.set_logger(Recording(None, []))
+    model.learn(1_500)
+    assert records["ga/n_invalid_fitness"] == 0
+    assert model.champion_generation >= 0, "finite returns beyond float32 were ranked as invalid"
+    result = model.run_generation()
+    assert np.isfinite(result.fitness).all() and result.fitness.max() > np.finfo(np.float32).max
+    assert int(result.elites[0]) == int(np.argmax(result.fitness)), "selection is blind to returns beyond float32"
+    assert np.isfinite(float(model.champion_fitness)) and float(model.champion_fitness) > 1e39

@@ -1,6 +1,15 @@
+import warnings
+from collections.abc import Iterator
 from typing import Any, Protocol, cast
 
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    ConvertCallback,
+    EvalCallback,
+    EventCallback,
+)
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 
@@ -59,3 +68,76 @@ class GenerationCallback(BaseCallback):
             model.run_scheduled_generation()
         if model.final_challenge_due(model._total_timesteps):
             model.play_final_challenge(model._total_timesteps)
+
+
+class EnvStepCallback(EventCallback):
+    """
+    Calls ``callback.on_step()`` once per ``n_envs`` environment steps the model took since the last call,
+    for algorithms that call their callbacks less often than once per step (the GA calls them once per
+    generation), so that SB3's step-counted callbacks (``CheckpointCallback``'s ``save_freq``, ``EvalCallback``'s
+    ``eval_freq``) count environment steps:
+    ``GA.learn(T, callback=EnvStepCallback(CheckpointCallback(10_000, path)))`` saves every 10,000 environment
+    steps. rl_zoo3's ``EvalCallback``, ``CheckpointCallback``, ``TrialEvalCallback`` and progress bar count calls
+    and convert ``--eval-freq`` / ``--save-freq`` into calls as ``freq // n_envs``, so with this wrapper those
+    flags mean environment steps, as for every other zoo algorithm. When one generation spans several periods,
+    the callback acts once per period (on the same champion). SB3's ``EventCallback`` forwards the
+    initialisation, the training start and the locals; this adds the training end.
+
+    :param callback: The callback(s) to forward to
+    """
+
+    def __init__(self, callback: BaseCallback) -> None:
+        super().__init__(callback)
+        self._forwarded_timesteps = 0
+
+    def _on_training_start(self) -> None:
+        self._forwarded_timesteps = self.model.num_timesteps
+        super()._on_training_start()
+
+    def _on_step(self) -> bool:
+        n_envs = self.model.n_envs
+        n_calls = (self.model.num_timesteps - self._forwarded_timesteps) // n_envs
+        self._forwarded_timesteps += n_calls * n_envs
+        for _ in range(n_calls):
+            if not self._on_event():
+                return False
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.callback is not None:
+            self.callback.on_training_end()
+
+
+def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
+    """:return: SB3's step-counted callbacks in ``callback`` that are not under an :class:`EnvStepCallback`, each
+    with the name and value of its frequency"""
+    if isinstance(callback, CallbackList):
+        for child in callback.callbacks:
+            yield from _step_counted(child)
+    elif isinstance(callback, CheckpointCallback):
+        yield callback, "save_freq", callback.save_freq
+    elif isinstance(callback, EvalCallback):
+        yield callback, "eval_freq", callback.eval_freq
+    elif isinstance(callback, EventCallback) and not isinstance(callback, EnvStepCallback):
+        yield from _step_counted(callback.callback)
+
+
+def warn_generation_counted_frequencies(callback: BaseCallback, n_generations: int | None, budget: int) -> None:
+    """
+    Warn about each ``CheckpointCallback`` / ``EvalCallback`` of a GA's ``learn`` whose frequency exceeds the
+    generations the budget allows: the GA calls callbacks once per generation, so such a callback never acts.
+
+    :param callback: The callbacks ``learn`` runs
+    :param n_generations: The generations the budget is expected to allow, None if unknown (no warning)
+    :param budget: The environment steps of this ``learn``
+    """
+    if n_generations is None:
+        return
+    for found, name, freq in _step_counted(callback):
+        if freq > max(n_generations, 1):
+            warnings.warn(
+                f"GA calls callbacks once per generation, so {type(found).__name__}({name}={freq}) counts "
+                f"generations, and learn({budget}) runs about {n_generations}: it would never act. Wrap it in "
+                f"sb3_xddpg.EnvStepCallback to count environment steps, or give {name} in generations.",
+                stacklevel=4,
+            )

@@ -357,9 +357,9 @@ class EvolutionMixin(_Host):
             self._population_env_factory()  # fail here, not at the first generation
         template = self.new_actor()
         self.population = initial_population(template, self.population_size)
-        self.population_fitness = th.full((self.population_size,), th.nan)
+        self.population_fitness = th.full((self.population_size,), th.nan, dtype=th.float64)
         self.champion_params = self.population[0].clone()
-        self.champion_fitness = th.tensor(-th.inf)
+        self.champion_fitness = th.tensor(-th.inf, dtype=th.float64)
         self.champion_returns = th.zeros(0, dtype=th.float64)
         self.champion_trial_returns = th.zeros(0, dtype=th.float64)
         # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
@@ -718,7 +718,7 @@ class EvolutionMixin(_Host):
         :return: What happened; also kept as ``self.last_generation``
         """
         fitness = rollout.fitness
-        ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float32))
+        ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float64))
         evaluated = self.population
         cut = rollout.n_cut > 0
         held_out: list[PopulationRollout] = []
@@ -740,9 +740,8 @@ class EvolutionMixin(_Host):
                 block_ids=self._block_ids,
             )
             self.population = next_population
-            self.population_fitness = th.cat(
-                [th.as_tensor(fitness, dtype=th.float32)[elites], th.full((self.population_size - self.n_elites,), th.nan)]
-            )
+            offspring = th.full((self.population_size - self.n_elites,), th.nan, dtype=th.float64)
+            self.population_fitness = th.cat([th.as_tensor(fitness, dtype=th.float64)[elites], offspring])
         result = GenerationResult(
             self.generation,
             evaluated.clone(),
@@ -812,7 +811,7 @@ class EvolutionMixin(_Host):
         :param collect_transitions: Whether the held-out rollouts keep their transitions
         :return: The held-out rollouts played
         """
-        ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float32))
+        ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
         if self.champion_eval_episodes == 0:
             best = int(th.argmax(ranking))
             if ranking[best] > self.champion_fitness:
@@ -860,15 +859,15 @@ class EvolutionMixin(_Host):
         trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
         if trial is None or trial.n_cut:
             return ([] if trial is None else [trial]), False
-        bar = th.tensor(-th.inf)
+        bar = th.tensor(-th.inf, dtype=th.float64)
         if has_champion:
             trial_returns = th.as_tensor(trial.returns[-2], dtype=th.float64)
             self.champion_trial_returns = th.cat([self.champion_trial_returns, trial_returns])
-            bar = rank_fitness(self.champion_trial_returns.mean().float())
+            bar = rank_fitness(self.champion_trial_returns.mean())
             # The estimate episodes decide nothing: pooled, they keep champion_fitness unbiased and make it less noisy.
             self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
-            self.champion_fitness = rank_fitness(self.champion_returns.mean().float())
-        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(challengers)], dtype=th.float32))
+            self.champion_fitness = rank_fitness(self.champion_returns.mean())
+        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(challengers)], dtype=th.float64))
         best = int(th.argmax(challenger_means))
         if not (th.isfinite(challenger_means[best]) and challenger_means[best] > bar):
             return [trial], True
@@ -917,7 +916,7 @@ class EvolutionMixin(_Host):
         self.champion_params = params.clone()
         self.champion_returns = returns.clone()
         self.champion_trial_returns = th.zeros(0, dtype=th.float64)
-        self.champion_fitness = rank_fitness(returns.mean().float())
+        self.champion_fitness = rank_fitness(returns.mean())
         self.champion_generation = self.generation
 
     def _record_generation(self, result: GenerationResult) -> None:

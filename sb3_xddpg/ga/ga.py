@@ -12,6 +12,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.checks import check_box_action_space
+from sb3_xddpg.common.callbacks import warn_generation_counted_frequencies
 from sb3_xddpg.common.evolution import EvolutionMixin, find_progress_bar
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
@@ -174,7 +175,23 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._progress_bar = find_progress_bar(callback)
+        budget = self.steps_left(total_timesteps)
+        warn_generation_counted_frequencies(callback, self._expected_generations(budget), budget)
         return total_timesteps, callback
+
+    def _expected_generations(self, budget: int) -> int | None:
+        """
+        :param budget: Environment steps
+        :return: About how many generations ``budget`` allows: at the previous generation's cost, or before the
+            first one at the training env's ``TimeLimit`` (its spec's ``max_episode_steps``) for every episode of a
+            generation; None if neither is known
+        """
+        cost = self.expected_generation_cost()
+        if cost is None and self.env is not None:
+            spec = self.env.get_attr("spec", [0])[0]
+            limit = getattr(spec, "max_episode_steps", None)
+            cost = None if limit is None else limit * self.episodes_per_generation
+        return None if cost is None else budget // cost
 
     def learn(
         self: SelfGA,

@@ -34,13 +34,27 @@ class PendingGeneration:
     :param evaluation: The handle of its evaluation
     :param injected_index: Row of the injected actor (what ``start_generation`` returned)
     :param n_updates_at_submission: The learner's gradient step count when it was submitted
-    :param max_steps: Its step budget at submission (see ``EvolutionMixin.generation_can_start``)
+    :param max_steps: The steps its evaluation and held-out episodes may take (see
+        :meth:`XDDPG.run_scheduled_generation`)
+    :param explorer_allowance: The explorer steps that may be taken while it runs: the budget left at submission
+        less ``max_steps``, so that together they never pass the budget
+    :param explorer_timesteps_at_submission: ``explorer_timesteps`` when it was submitted
     """
 
     evaluation: PendingEvaluation
     injected_index: int | None
     n_updates_at_submission: int
     max_steps: int
+    explorer_allowance: int
+    explorer_timesteps_at_submission: int
+
+    def allowance_spent(self, explorer_timesteps: int, n_envs: int) -> bool:
+        """
+        :param explorer_timesteps: The model's ``explorer_timesteps`` now
+        :param n_envs: Explorer steps one more step of the VecEnv takes
+        :return: Whether one more explorer step would pass ``explorer_allowance``
+        """
+        return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
 
 
 def check_async_settings(async_generations: bool, evaluator: str) -> None:
@@ -376,12 +390,24 @@ class XDDPG(EvolutionMixin, AEDDPG):
         collect = self.replay_buffer.genetic is not None
         max_steps = self.steps_left(budget)
         if self.async_generations:
+            # The budget left is split between the evaluation and the explorers stepping while it runs: the
+            # evaluation may take twice its expected cost (or half the budget left, if more), the explorers the rest;
+            # once they have taken it they wait for the evaluation.
+            expected = self.expected_generation_cost()
+            evaluation_steps = max_steps if expected is None else min(max_steps, max(2 * expected, max_steps // 2))
             injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
-            limit = episode_limit(max_steps, seeds.size)
+            limit = episode_limit(evaluation_steps, seeds.size)
             evaluation = self.population_evaluator.submit(
                 self.population, seeds, ObservationNormalizer.from_model(self), collect, limit
             )
-            self._pending_generation = PendingGeneration(evaluation, injected_index, self._n_updates, max_steps)
+            self._pending_generation = PendingGeneration(
+                evaluation,
+                injected_index,
+                self._n_updates,
+                evaluation_steps,
+                max_steps - evaluation_steps,
+                self.explorer_timesteps,
+            )
             return folded
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
         self._store_generation(result)
@@ -475,8 +501,12 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def _on_step(self) -> None:
         super()._on_step()
-        # Asynchronous generations: fold a finished evaluation in as soon as it is there (a poll, no waiting).
-        if self._pending_generation is not None and self._pending_generation.evaluation.ready():
+        # Asynchronous generations: fold a finished evaluation in as soon as it is there (a poll, no waiting), or
+        # wait for it once the explorers have taken the steps it left them.
+        pending = self._pending_generation
+        if pending is not None and (
+            pending.evaluation.ready() or pending.allowance_spent(self.explorer_timesteps, self.n_envs)
+        ):
             self._fold_in_generation()
 
     def learn(

@@ -101,20 +101,36 @@ def test_with_the_best_in_history_rule_there_is_no_agent_challenge():
 
 def test_the_final_challenge_crowns_an_elite_the_paced_challenges_never_tried():
     # A rare challenge (champion_budget) leaves the champion behind the population; the final one catches up.
-    model = GA("MlpPolicy", ActionBandit(), population_env=ActionBandit, champion_budget=0.01, **tiny_kwargs(GA))
+    model = GA("MlpPolicy", ActionBandit(), population_env=ActionBandit, champion_budget=0.1, **tiny_kwargs(GA))
     model.learn(200)
     give_champion(model, -0.5)
     model.population[1] = constant_policy(model, 0.7)
     model.population_fitness[:] = float("nan")
     model.population_fitness[1] = 0.7  # an elite of the last generation
-    result = model.play_final_challenge(model.num_timesteps + 100)
+    result = model.play_final_challenge(model.num_timesteps + 1_000)  # 10% of it holds the final challenge
     assert result.crowned and th.equal(model.champion_params, model.population[1])
     assert model.champion.predict(np.zeros(2, np.float32), deterministic=True)[0][0] == pytest.approx(0.7, abs=1e-5)
 
 
 def test_ga_learn_ends_with_the_final_challenge_within_the_budget():
-    model = GA("MlpPolicy", "Pendulum-v1", champion_budget=0.05, **tiny_kwargs(GA))
+    model = GA("MlpPolicy", "Pendulum-v1", champion_budget=0.2, **tiny_kwargs(GA))
     model.learn(6_000)
     challenge = model.final_challenge
     assert challenge is not None and challenge.held_out and not any(r.n_cut for r in challenge.held_out)
     assert 0.95 * 6_000 <= model.num_timesteps <= 6_000
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+def test_the_champion_rule_with_the_final_challenge_stays_within_champion_budget(model_class):
+    # 200-step episodes: a final challenge of one challenger costs 4 episodes (800 steps), which 20% of 10,000 holds
+    # beside the generations' challenges.
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, champion_budget=0.2))
+    model.learn(10_000)
+    assert model.final_challenge is not None and model.final_challenge.held_out
+    assert 0 < model.held_out_timesteps <= 0.2 * 10_000
+    # At 4,000 steps, 20% (800 steps) less the first generation's challenge holds none: it is not played, and the
+    # generations and explorers keep the whole budget.
+    small = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, champion_budget=0.2))
+    small.learn(4_000)
+    assert small.final_challenge is None and 0 < small.held_out_timesteps <= 0.2 * 4_000
+    assert small.num_timesteps >= 0.95 * 4_000

@@ -570,15 +570,15 @@ class EvolutionMixin(_Host):
             until it is played (its :meth:`expected_final_challenge_cost`)
         """
         reserve = 0
-        if self.final_challenge is None and self.champion_eval_episodes > 0:
-            reserve = self.expected_final_challenge_cost() or 0
+        if self.final_challenge is None:
+            reserve = self.expected_final_challenge_cost(total_timesteps) or 0
         return total_timesteps - reserve
 
     def final_challengers(self) -> th.Tensor:
         """
-        :return: The rows that challenge the champion at the end of ``learn``: the population's fittest elites by
-            their last scalar fitness (``population_fitness``), ``n_champion_candidates`` at most, the champion left
-            out, ``(n, n_params)``
+        :return: The rows that may challenge the champion at the end of ``learn``, best first: the population's
+            fittest elites by their last scalar fitness (``population_fitness``), ``n_champion_candidates`` at most,
+            the champion left out, ``(n, n_params)``; :meth:`final_challenge_size` says how many of them play
         """
         fitness = self.population_fitness
         order = [int(i) for i in th.argsort(fitness, descending=True, stable=True) if th.isfinite(fitness[i])]
@@ -589,16 +589,46 @@ class EvolutionMixin(_Host):
         """:return: The longest episode a whole generation played (``longest_episode``, saved), None before one"""
         return float(self.longest_episode) if self.longest_episode > 0 else None
 
-    def expected_final_challenge_cost(self) -> int | None:
+    def final_challenge_size(self, total_timesteps: int) -> int | None:
         """
-        :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of
-            ``n_champion_candidates`` challengers (and XDDPG's agent), twice for the champion and once for a new
-            champion, at the longest episode length seen (so that its episodes fit whole); None if unknown
+        The final challenge is part of the champion rule, whose held-out episodes take at most ``champion_budget``
+        of the budget: each challenger plays ``champion_eval_episodes`` episodes, the champion (if any) twice as many and a
+        new champion as many again, priced at the longest episode seen; as many of :meth:`final_challengers` play,
+        best first (XDDPG's agent first), as fit ``champion_budget * total_timesteps`` less the held-out steps
+        already played (``held_out_timesteps``).
+
+        :param total_timesteps: The budget ``learn`` works to
+        :return: How many challengers the final challenge takes (0: none fits, or no held-out episodes); None
+            before an episode length is known
         """
         length = self._episode_length_estimate()
+        if self.champion_eval_episodes == 0:
+            return 0
         if length is None:
             return None
-        return int(np.ceil((self._n_final_challengers() + 3) * self.champion_eval_episodes * length))
+        allowance = self.champion_budget * total_timesteps - self.held_out_timesteps
+        fitting = int(allowance // (self.champion_eval_episodes * length)) - self._final_champion_plays()
+        return max(0, min(self._n_final_challengers(), fitting))
+
+    def _final_champion_plays(self) -> int:
+        """:return: The rows of ``champion_eval_episodes`` episodes the final challenge plays beside its challengers:
+        the champion's trial and estimate and a new champion's estimate, or only the latter without a champion"""
+        return 3 if self.champion_generation >= 0 else 1
+
+    def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
+        """
+        :param total_timesteps: The budget ``learn`` works to
+        :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of its
+            :meth:`final_challenge_size` challengers, twice for the champion (if any) and once for a new champion, at the
+            longest episode length seen (so that its episodes fit whole); 0 without challengers; None if unknown
+        """
+        size = self.final_challenge_size(total_timesteps)
+        length = self._episode_length_estimate()
+        if size is None or length is None:
+            return None
+        if size == 0:
+            return 0
+        return int(np.ceil((size + self._final_champion_plays()) * self.champion_eval_episodes * length))
 
     def _n_final_challengers(self) -> int:
         """:return: The most rows :meth:`final_challengers` returns"""
@@ -615,28 +645,26 @@ class EvolutionMixin(_Host):
     def final_challenge_due(self, total_timesteps: int) -> bool:
         """
         :param total_timesteps: The budget ``learn`` works to
-        :return: Whether the final challenge is to be played now: not played yet in this ``learn``, held-out episodes
-            in use, and the next step of the loop (a GA generation, an XDDPG rollout) would leave fewer steps than
-            its cost
+        :return: Whether the final challenge is to be played now: not played yet in this ``learn``, a challenger
+            that fits (:meth:`final_challenge_size`), and the next step of the loop (a GA generation, an XDDPG
+            rollout) would leave fewer steps than its cost
         """
-        if self.final_challenge is not None or self.champion_eval_episodes == 0:
-            return False
-        cost = self.expected_final_challenge_cost()
-        return cost is not None and self.steps_left(total_timesteps) < cost + self._final_challenge_margin()
+        cost = self.expected_final_challenge_cost(total_timesteps) if self.final_challenge is None else None
+        return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + self._final_challenge_margin()
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
-        The deployed-policy rule: :meth:`final_challengers` and the champion duel (:meth:`duel`) within the budget
-        left, whatever ``champion_budget`` says; its episodes count as environment steps. Played once per ``learn``,
-        when :meth:`final_challenge_due` (a ``learn`` that a callback stops, or whose budget never had room for it,
-        plays none).
+        The deployed-policy rule: the first :meth:`final_challenge_size` of :meth:`final_challengers` and the
+        champion duel (:meth:`duel`) within the budget left; its episodes count as environment steps. Played once
+        per ``learn``, when :meth:`final_challenge_due` (a ``learn`` that a callback stops, or whose budget never had
+        room for it, plays none).
 
         :param total_timesteps: The budget ``learn`` works to
         :return: What happened; also kept as ``self.final_challenge``
         """
         before = self.champion_params
         previous = before.clone() if self.champion_generation >= 0 else None
-        challengers = self.final_challengers()
+        challengers = self.final_challengers()[: self.final_challenge_size(total_timesteps) or 0]
         played: list[PopulationRollout] = []
         if len(challengers):
             played, _ = self.duel(challengers, self.steps_left(total_timesteps), self._keeps_transitions())
@@ -886,11 +914,18 @@ class EvolutionMixin(_Host):
             champion's estimate included)
         :param rollout: The generation's evaluation (its mean episode length prices the challenge)
         :return: Whether the held-out steps so far plus this challenge's expected cost stay within ``champion_budget``
-            of all the evaluation steps (population and held-out) so far, this generation's included
+            of all the evaluation steps (population and held-out) so far, this generation's included, less the
+            final challenge's share: its :meth:`expected_final_challenge_cost`, set aside in proportion to the
+            budget spent, so that the held-out steps of a whole ``learn`` stay within ``champion_budget``
         """
         cost = n_contestants * self.champion_eval_episodes * float(np.mean(rollout.lengths))
         evaluation_steps = self.eval_timesteps + rollout.n_steps + cost
-        return self.held_out_timesteps + cost <= self.champion_budget * evaluation_steps
+        allowance = self.champion_budget * evaluation_steps
+        budget = self._total_timesteps
+        if self.final_challenge is None and budget > 0:
+            spent = (self.num_timesteps + rollout.n_steps + cost) / budget
+            allowance -= (self.expected_final_challenge_cost(budget) or 0) * min(1.0, spent)
+        return self.held_out_timesteps + cost <= allowance
 
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool

@@ -108,8 +108,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
     episodes are truncated to the budget left when they run longer, so ``num_timesteps`` does not pass ``T`` (a
     generation truncated that way changes neither the population nor the champion; see
     :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`). With ``async_generations`` the
-    explorers keep stepping while the last generation is evaluated, so ``num_timesteps`` may pass ``T`` by the
-    explorer steps taken during that evaluation; its held-out episodes count them and take only what is left.
+    budget left when a generation is submitted is split between its evaluation and the explorers stepping
+    meanwhile, who wait for the evaluation once they have taken their part (see :class:`PendingGeneration`).
 
     **Asynchronous generations** (``async_generations=True``): the evaluation of a generation runs in the workers
     of the evaluator while the learner keeps collecting explorer steps and taking gradient steps. The order of

@@ -166,3 +166,33 @@ def test_a_checkpoint_of_other_settings_is_refused(tmp_path):
     with pytest.raises(ValueError, match="checkpoint of a run with other settings"):
         run_one(config, "GA", 0)
     assert np.all([os.path.exists(os.path.join(run_dir, "checkpoint", f)) for f in ("model.zip", "state.pkl")])
+
+
+def test_a_checkpoint_written_before_a_setting_existed_continues_with_its_default(tmp_path):
+    import dataclasses
+
+    from sb3_xddpg.study.checkpoint import CheckpointState, RunCheckpoint, global_rng_state
+    from sb3_xddpg.study.runner import StudyConfig, _start_run
+
+    config = StudyConfig(**study_config("GA", str(tmp_path)))
+    run_dir = config.run_dir("GA", 0)
+    os.makedirs(run_dir)
+    older = dict(dataclasses.asdict(config), algorithm="GA", seed=0)
+    del older["algorithm_kwargs"]  # a config.json of a run started before algorithm_kwargs existed
+    with open(os.path.join(run_dir, "config.json"), "w") as file:
+        json.dump(older, file)
+    model = GA("MlpPolicy", "Pendulum-v1", population_size=4, n_eval_episodes=1, policy_kwargs=dict(net_arch=[16]))
+    checkpoint = RunCheckpoint(run_dir)
+    checkpoint.save(model, CheckpointState(num_timesteps=0, training_s=0.0, training_cpu_s=0.0, rng=global_rng_state()))
+    _, state = _start_run(config, "GA", 0, checkpoint)
+    assert state is not None  # continued, not refused
+    with pytest.raises(ValueError, match="checkpoint of a run with other settings"):
+        _start_run(dataclasses.replace(config, algorithm_kwargs={"GA": {"mutation_sigma": 0.1}}), "GA", 0, checkpoint)
+
+
+def test_algorithm_kwargs_reach_the_model():
+    from sb3_xddpg.study.runner import StudyConfig, make_model
+
+    config = StudyConfig(**{**study_config("XDDPG", "unused"), "algorithm_kwargs": {"XDDPG": {"mutation_sigma": 0.3}}})
+    assert make_model(config, "XDDPG", 0).mutation_sigma == 0.3
+    assert make_model(config, "GA", 0).mutation_sigma != 0.3  # XDDPG's settings only

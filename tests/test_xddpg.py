@@ -1,3 +1,4 @@
+import itertools
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -319,3 +320,34 @@ def test_genetic_updates_per_step_is_validated():
     for bad in (-0.5, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="genetic_updates_per_step"):
             XDDPG("MlpPolicy", "Pendulum-v1", genetic_updates_per_step=bad)
+
+
+def test_the_generation_interval_follows_the_learner_within_its_bounds(tmp_path):
+    from types import SimpleNamespace
+
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, generation_freq_bounds=(100, 800)))
+    intervals = []
+    for rank in (1, 1, 1, 1, 2, 4, 4, 4):  # n_elites is round(0.2 * 4) = 1: only rank 1 is a win
+        model._follow_the_learner(SimpleNamespace(injected_rank=rank, cut_by_budget=False))
+        intervals.append(model.generation_interval)
+    assert intervals == [400, 800, 800, 800, 400, 200, 100, 100]
+    model._follow_the_learner(SimpleNamespace(injected_rank=1, cut_by_budget=True))  # a cut generation says nothing
+    assert model.generation_interval == 100
+    # In learn: each generation comes generation_interval explorer steps after the previous one, and the interval
+    # is saved.
+    model.generation_interval = 400
+    seen = []  # (explorer steps at a generation, the interval it leaves)
+    store = model._store_generation
+    model._store_generation = lambda result: (
+        store(result),
+        seen.append((model.explorer_timesteps, model.generation_interval)),
+    )
+    model.learn(4_000)
+    assert len(seen) >= 2 and seen[0][0] == 400
+    for (before, interval), (after, _) in itertools.pairwise(seen):
+        assert after - before == interval and 100 <= interval <= 800
+    model.save(tmp_path / "model")
+    assert XDDPG.load(tmp_path / "model").generation_interval == model.generation_interval
+    fixed = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    fixed._follow_the_learner(SimpleNamespace(injected_rank=1, cut_by_budget=False))
+    assert fixed.generation_interval == fixed.generation_freq == 200

@@ -74,6 +74,8 @@ class StudyConfig:
     :param n_distribution_episodes: Episodes per fitness distribution (the paper: 50)
     :param checkpoint_freq: Env steps between two checkpoints of a run in progress (0: none, an interrupted run
         restarts)
+    :param algorithm_kwargs: Further constructor arguments per algorithm name (``{"XDDPG": {"mutation_sigma":
+        0.1}}``), over those above
     :param verbose: 1 prints progress lines
     """
 
@@ -105,6 +107,7 @@ class StudyConfig:
     n_curve_episodes: int = 5
     n_distribution_episodes: int = 50
     checkpoint_freq: int = 50_000
+    algorithm_kwargs: dict[str, dict[str, Any]] = field(default_factory=dict)
     verbose: int = 1
 
     def __post_init__(self) -> None:
@@ -115,6 +118,9 @@ class StudyConfig:
             raise ValueError(f"budget must be >= 1, got {self.budget}")
         if not self.seeds:
             raise ValueError("seeds must hold at least one seed")
+        unknown = set(self.algorithm_kwargs) - set(ALGORITHMS)
+        if unknown:
+            raise ValueError(f"algorithm_kwargs names unknown algorithms {sorted(unknown)}; choose from {ALGORITHMS}")
         if self.checkpoint_freq < 0:
             raise ValueError(f"checkpoint_freq must be >= 0 (0: no checkpoints), got {self.checkpoint_freq}")
 
@@ -171,35 +177,35 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
     )
     if config.common_random_numbers is not None:
         genetic["common_random_numbers"] = config.common_random_numbers
+    extra = config.algorithm_kwargs.get(algorithm, {})
     if algorithm == "GA":
-        return GA("MlpPolicy", config.env_id, policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)
+        ga_kwargs = dict(policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)
+        return GA("MlpPolicy", config.env_id, **{**ga_kwargs, **extra})
     env = make_env(config, algorithm, seed)
     if algorithm == "AEDDPG":
-        return AEDDPG("MlpPolicy", env, **gradient)
+        return AEDDPG("MlpPolicy", env, **{**gradient, **extra})
     if algorithm == "XDDPG":
-        return XDDPG(
-            "MlpPolicy",
-            env,
+        xddpg_kwargs = dict(
             generation_freq=config.generation_freq,
             genetic_updates_per_step=config.genetic_updates_per_step,
             population_env=config.env_id,
             **gradient,
             **genetic,
         )
+        return XDDPG("MlpPolicy", env, **{**xddpg_kwargs, **extra})
     if algorithm == "DDPG":
         assert env.action_space.shape is not None
         n_actions = env.action_space.shape[0]
         noise = NormalActionNoise(np.zeros(n_actions), config.ddpg_noise * np.ones(n_actions))
-        return DDPG("MlpPolicy", env, action_noise=noise, **gradient)
-    return ARS(
-        "LinearPolicy",
-        env,
+        return DDPG("MlpPolicy", env, **{**dict(action_noise=noise, **gradient), **extra})
+    ars_kwargs = dict(
         n_delta=config.ars_n_delta,
         delta_std=config.ars_delta_std,
         learning_rate=config.ars_learning_rate,
         seed=seed,
         device="cpu",
     )
+    return ARS("LinearPolicy", env, **{**ars_kwargs, **extra})
 
 
 def final_members(model: BaseAlgorithm) -> dict[str, Any]:
@@ -235,6 +241,17 @@ def _distribution_json(distribution: FitnessDistribution) -> dict[str, Any]:
     return dict(distribution.summary(), returns=[float(r) for r in distribution.returns])
 
 
+def _field_defaults() -> dict[str, Any]:
+    """:return: The default of every :class:`StudyConfig` setting that has one, as ``config.json`` writes it"""
+    defaults = {}
+    for item in dataclasses.fields(StudyConfig):
+        if item.default is not dataclasses.MISSING:
+            defaults[item.name] = item.default
+        elif item.default_factory is not dataclasses.MISSING:
+            defaults[item.name] = item.default_factory()
+    return json.loads(json.dumps(defaults))
+
+
 def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCheckpoint) -> tuple[BaseAlgorithm, Any]:
     """
     :return: The run's model and, when it continues from ``checkpoint``, the checkpoint's state (else None: a new run
@@ -249,6 +266,8 @@ def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCh
         with open(config_path) as file:
             saved = json.load(file)
         saved.pop("seeds", None)
+        for name, default in _field_defaults().items():
+            saved.setdefault(name, default)  # a setting added since the checkpoint's run: it ran with the default
         if saved != json.loads(json.dumps(settings)):
             raise ValueError(
                 f"{run_dir} holds a checkpoint of a run with other settings ({config_path}): delete the folder to "

@@ -57,6 +57,28 @@ class PendingGeneration:
         return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
 
 
+def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
+    """
+    :param bounds: ``generation_freq_bounds`` as given: None or two integers ``low <= generation_freq <= high``
+    :param generation_freq: The explorer steps before the second generation
+    :return: The bounds as a tuple of ints, or None
+    :raises ValueError: if they are not such a pair
+    """
+    if bounds is None:
+        return None
+    if isinstance(bounds, str) or len(bounds) != 2:
+        raise ValueError(f"generation_freq_bounds must be None or (low, high), got {bounds!r}")
+    low, high = bounds
+    check_int("generation_freq_bounds[0]", low, low=1)
+    check_int("generation_freq_bounds[1]", high, low=1)
+    if not low <= generation_freq <= high:
+        raise ValueError(
+            f"generation_freq_bounds=({low}, {high}) must hold generation_freq={generation_freq}: "
+            "low <= generation_freq <= high"
+        )
+    return int(low), int(high)
+
+
 def check_async_settings(async_generations: bool, evaluator: str) -> None:
     """:raises ValueError: if asynchronous generations are asked of an evaluator without workers"""
     if async_generations and evaluator == "in_process":
@@ -177,7 +199,13 @@ class XDDPG(EvolutionMixin, AEDDPG):
         individual its own start states: with X-DDPG at 300k steps on LunarLander shared ones chose no better
         champions, see docs/results.md. True is the GA's default (better champions for a GA at 100k steps) and
         was X-DDPG's in 0.4. Held-out episodes always have seeds of their own
-    :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1)
+    :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1); with
+        ``generation_freq_bounds``, those before the second generation
+    :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, around
+        ``generation_freq``, for an interval that follows the learner: doubled after a generation in which the
+        injected actor ranks among the ``max(1, n_elites)`` fittest, halved after one in which it does not, kept
+        within the bounds (``generation_interval``). So the explorers get more of the steps while the DDPG actor
+        wins in the population and fewer while the GA's individuals beat it. None: a fixed ``generation_freq``
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
         of the generation (a finite number >= 0; ERL: 1; the default 0 did better at 300k, see docs/results.md)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
@@ -241,6 +269,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         champion_budget: float = 1.0,
         common_random_numbers: bool = False,
         generation_freq: int = 5_000,
+        generation_freq_bounds: tuple[int, int] | None = None,
         genetic_updates_per_step: float = 0.0,
         genetic_buffer_size: int | None = None,
         genetic_fraction: float = 0.3,
@@ -261,6 +290,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         _init_setup_model: bool = True,
     ) -> None:
         check_int("generation_freq", generation_freq, low=1)
+        generation_freq_bounds = check_generation_freq_bounds(generation_freq_bounds, generation_freq)
         check_float("genetic_updates_per_step", genetic_updates_per_step, low=0.0)
         check_async_settings(async_generations, evaluator)
         super().__init__(
@@ -315,6 +345,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
         self.last_generation_explorer_timesteps = 0
+        self.generation_freq_bounds = generation_freq_bounds
+        self.generation_interval = generation_freq
         if _init_setup_model:
             self._setup_model()
 
@@ -328,6 +360,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def _setup_model(self) -> None:
         check_async_settings(self.async_generations, self.evaluator)  # again for load()'s custom_objects
+        self.generation_freq_bounds = check_generation_freq_bounds(self.generation_freq_bounds, self.generation_freq)
+        if self.generation_freq_bounds is None:  # a fixed interval (a 0.5 zip has no generation_interval)
+            self.generation_interval = self.generation_freq
         super()._setup_model()
         self._setup_population()
 
@@ -367,8 +402,21 @@ class XDDPG(EvolutionMixin, AEDDPG):
         return self.num_timesteps - self.eval_timesteps
 
     def generation_due(self) -> bool:
-        """:return: Whether ``generation_freq`` explorer steps have passed since the last generation."""
-        return self.explorer_timesteps - self.last_generation_explorer_timesteps >= self.generation_freq
+        """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
+        ``generation_freq_bounds`` what the last generation left) have passed since the last generation."""
+        return self.explorer_timesteps - self.last_generation_explorer_timesteps >= self.generation_interval
+
+    def _follow_the_learner(self, result: GenerationResult) -> None:
+        """With ``generation_freq_bounds``: double ``generation_interval`` if the injected actor of ``result`` ranks
+        among the ``max(1, n_elites)`` fittest, else halve it, within the bounds; a generation cut by the budget
+        changes nothing."""
+        rank = result.injected_rank
+        if self.generation_freq_bounds is None or rank is None or result.cut_by_budget:
+            return
+        low, high = self.generation_freq_bounds
+        won = rank <= max(1, self.n_elites)
+        interval = self.generation_interval * 2 if won else self.generation_interval // 2
+        self.generation_interval = min(high, max(low, interval))
 
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
@@ -464,8 +512,11 @@ class XDDPG(EvolutionMixin, AEDDPG):
         return result
 
     def _store_generation(self, result: GenerationResult) -> None:
-        """Genetic memory, gradient steps, progress and log of a generation that has been run or folded in."""
+        """Genetic memory, gradient steps, the next generation's interval, progress and log of a generation that has
+        been run or folded in."""
         self._learn_from_evaluation(result.transitions(), result.n_steps)
+        self._follow_the_learner(result)
+        self.logger.record("ga/generation_interval", self.generation_interval)
         self._advance_progress_bar(result.n_steps)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()

@@ -134,3 +134,95 @@ def test_pickle_and_device_move(tmp_path):
 def test_bad_buffer_settings(kwargs, parameter):
     with pytest.raises(ValueError, match=parameter):
         SplitReplayBuffer(100, OBS, ACT, device="cpu", **kwargs)
+
+
+def unbounded_episodic_rows(episodes, capacity, quantile):
+    """
+    What the episodic memory holds under the rule without a bound on open episodes: every transition of an episode
+    held until it ends, the kept episodes appended, the newest ``capacity`` rows kept.
+
+    :param episodes: Rewards of each explorer episode, in the order they end
+    :param capacity: Episodic memory capacity
+    :param quantile: Return quantile an episode must reach
+    :return: The rewards of the episodic memory, oldest first
+    """
+    history, rows = [], []
+    for rewards in episodes:
+        episode_return = float(sum(rewards))
+        if not history or episode_return >= np.quantile(np.asarray(history), quantile):
+            rows.extend(rewards)
+        history.append(episode_return)
+    return np.asarray(rows[-capacity:], dtype=np.float32)
+
+
+def test_episodic_memory_is_what_the_unbounded_rule_gives():
+    # Episodes shorter and longer than the 8-row episodic memory, kept and dropped; each reward is unique to its step.
+    capacity, quantile = 8, 0.5
+    lengths = [3, 12, 5, 20, 8, 9, 2, 15, 3]
+    offsets = [5, 1, 8, 2, 9, 0, 7, 3, 30]
+    rng = np.random.default_rng(0)
+    episodes = [(rng.normal(size=n) + offset).astype(np.float32).tolist() for n, offset in zip(lengths, offsets, strict=True)]
+    buffer = SplitReplayBuffer(
+        1_000,
+        OBS,
+        ACT,
+        device="cpu",
+        episodic_buffer_size=capacity,
+        episodic_fraction=0.2,
+        episodic_return_quantile=quantile,
+    )
+    episodic = buffer.episodic
+    for k, rewards in enumerate(episodes):
+        for t, reward in enumerate(rewards):
+            obs = np.full((1, 3), reward, np.float32)
+            done = np.array([t == len(rewards) - 1])
+            buffer.add(obs, obs, np.zeros((1, 2), np.float32), np.array([reward], np.float32), done, [{}])
+        expected = unbounded_episodic_rows(episodes[: k + 1], capacity, quantile)
+        order = (episodic.pos + np.arange(capacity)) % capacity if episodic.full else np.arange(episodic.pos)
+        assert np.array_equal(episodic.rewards[order, 0], expected)
+        assert np.array_equal(episodic.observations[order, 0, 0], expected)
+    assert list(buffer.recent_episode_returns) == [float(sum(rewards)) for rewards in episodes]
+
+
+def test_an_endless_explorer_episode_takes_bounded_memory(tmp_path):
+    from gymnasium.envs.classic_control import PendulumEnv
+
+    from sb3_xddpg import AEDDPG
+
+    # PendulumEnv built directly has no TimeLimit: the explorer's episode never ends.
+    model = AEDDPG(
+        "MlpPolicy",
+        PendulumEnv(),
+        buffer_size=100,
+        episodic_buffer_size=50,
+        episodic_fraction=0.2,
+        learning_starts=1_000,
+        batch_size=16,
+        policy_kwargs=dict(net_arch=[8]),
+        seed=0,
+    )
+    model.learn(600)
+    buffer = model.replay_buffer
+    assert len(buffer._open_episodes[0]) == 50
+    assert buffer._open_returns[0] < 0  # the running return of all 600 steps (Pendulum's rewards are negative)
+    small = tmp_path / "small.pkl"
+    model.save_replay_buffer(small)
+    model.learn(1_400, reset_num_timesteps=False)
+    assert len(buffer._open_episodes[0]) == 50
+    large = tmp_path / "large.pkl"
+    model.save_replay_buffer(large)
+    assert large.stat().st_size < 1.05 * small.stat().st_size
+
+
+def test_a_buffer_pickled_with_unbounded_open_episodes_loads_bounded():
+    buffer = SplitReplayBuffer(100, OBS, ACT, device="cpu", episodic_buffer_size=4, episodic_fraction=0.2)
+    state = dict(buffer.__dict__)
+    # The open episode as earlier versions kept it: every transition in a list, no running return.
+    obs = np.zeros(3, np.float32)
+    state["_open_episodes"] = [[(obs, obs, np.zeros(2, np.float32), 1.0, 0.0, 0.0)] * 6]
+    del state["_open_returns"]
+    restored = SplitReplayBuffer.__new__(SplitReplayBuffer)
+    restored.__setstate__(state)
+    assert len(restored._open_episodes[0]) == 4 and restored._open_returns == [6.0]
+    explorer_step(restored, 1.0, done=True)
+    assert restored.memory_sizes()["episodic"] == 4 and list(restored.recent_episode_returns) == [7.0]

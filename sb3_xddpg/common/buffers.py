@@ -186,10 +186,13 @@ class SplitReplayBuffer(ReplayBuffer):
         self.episodic_fraction = episodic_fraction
         self.episodic_return_quantile = episodic_return_quantile
         self.recent_episode_returns: deque[float] = deque(maxlen=episodic_window)
-        # Transitions of each explorer's current episode, until it ends and is kept or dropped, and the explorers whose
-        # current episode had a non-finite transition.
-        self._open_episodes: list[list[tuple]] = [[] for _ in range(n_envs)]
+        # The newest transitions of each explorer's current episode (at most what the episodic memory holds: only those
+        # of a kept episode enter it) and its return so far, until it ends and is kept or dropped, and the explorers
+        # whose current episode had a non-finite transition.
+        self._open_episodes: list[deque[tuple]] = []
+        self._open_returns: list[float] = []
         self._spoiled_episodes: set[int] = set()
+        self.drop_open_episodes()
         #: Non-finite transitions kept out of each memory (the episodic one takes only what the explorers' add sees).
         self.n_non_finite = {"explorer": 0, "genetic": 0}
         self._warned_non_finite = False
@@ -199,6 +202,13 @@ class SplitReplayBuffer(ReplayBuffer):
         state.setdefault("_spoiled_episodes", set())
         state.setdefault("n_non_finite", {"explorer": 0, "genetic": 0})
         state.setdefault("_warned_non_finite", False)
+        if "_open_returns" not in state:
+            # Earlier versions kept every transition of an open episode in a list, and no running return.
+            episodic = state.get("episodic")
+            capacity = episodic.buffer_size if episodic is not None else 0
+            open_episodes = state.get("_open_episodes", [])
+            state["_open_returns"] = [float(sum(step[3] for step in steps)) for steps in open_episodes]
+            state["_open_episodes"] = [deque(steps, maxlen=capacity) for steps in open_episodes]
         self.__dict__.update(state)
 
     @property
@@ -226,7 +236,16 @@ class SplitReplayBuffer(ReplayBuffer):
         Add one step of every explorer to the explorer memory (and track episodes for the episodic one). A step in
         which some explorer's transition holds a NaN or infinite value is kept out of the explorer memory for all
         explorers (one row holds them all), and that explorer's episode out of the episodic memory; the non-finite
-        transitions are counted in :attr:`n_non_finite` and the first one warns.
+        transitions are counted in :attr:`n_non_finite` and the first one warns. Of an explorer's unfinished episode
+        only the newest ``episodic_buffer_size`` transitions are held (all the episodic memory would keep of it) and
+        its return as a running sum, so an episode that never ends takes bounded memory.
+
+        :param obs: Observations of every explorer, before the step
+        :param next_obs: Observations after the step
+        :param action: Actions taken, in the policy's scale
+        :param reward: Rewards received
+        :param done: Whether each explorer's episode ended
+        :param infos: Info dicts of the step (``TimeLimit.truncated`` marks a timeout)
         """
         finite = finite_rows(self.n_envs, obs, next_obs, action, reward)
         if finite.all():
@@ -248,6 +267,7 @@ class SplitReplayBuffer(ReplayBuffer):
                     timeout,
                 )
                 self._open_episodes[i].append(step)
+                self._open_returns[i] += step[3]
             else:
                 self._spoiled_episodes.add(i)
             if done[i]:
@@ -267,14 +287,17 @@ class SplitReplayBuffer(ReplayBuffer):
 
     def drop_open_episodes(self) -> None:
         """Forget the explorers' unfinished episodes (their envs were reset): none of them enters the episodic memory."""
-        self._open_episodes = [[] for _ in range(self.n_envs)]
+        capacity = self.episodic.buffer_size if self.episodic is not None else 0
+        self._open_episodes = [deque(maxlen=capacity) for _ in range(self.n_envs)]
+        self._open_returns = [0.0] * self.n_envs
         self._spoiled_episodes = set()
 
     def _close_episode(self, env_index: int) -> None:
         assert self.episodic is not None
-        steps = self._open_episodes[env_index]
-        self._open_episodes[env_index] = []
-        episode_return = float(sum(step[3] for step in steps))
+        steps = list(self._open_episodes[env_index])
+        self._open_episodes[env_index].clear()
+        episode_return = self._open_returns[env_index]
+        self._open_returns[env_index] = 0.0
         if env_index in self._spoiled_episodes or not np.isfinite(episode_return):
             # An episode with a non-finite transition is incomplete and its return says nothing: it neither enters the
             # memory nor the returns the quantile is taken over (one NaN there would make every later test fail).

@@ -408,3 +408,50 @@ def test_save_load_round_trip(tmp_path, model_class, setup):
     loaded.learn(150, reset_num_timesteps=False)  # and it goes on learning there
     if model_class is not AEDDPG:
         assert actor_to_vector(loaded.individual(loaded.population[0])).shape == loaded.population[0].shape
+
+
+def test_wrappers_with_running_statistics_are_refused_with_the_fix():
+    from gymnasium.wrappers import FrameStackObservation, NormalizeObservation, NormalizeReward
+
+    def pendulum():
+        return gym.make("Pendulum-v1")
+
+    # In the training env: each population env would update its own copy of the statistics.
+    with pytest.raises(ValueError, match=r"training env is wrapped in gymnasium\.wrappers\.NormalizeObservation.*VecNormal"):
+        XDDPG("MlpPolicy", NormalizeObservation(pendulum()), **small(XDDPG))
+    with pytest.raises(ValueError, match=r"training env is wrapped in gymnasium\.wrappers\.NormalizeReward.*norm_obs=False"):
+        GA("MlpPolicy", DummyVecEnv([lambda: NormalizeReward(Monitor(pendulum()))]), **small(GA))
+    # In population_env, and in envs that live in other processes.
+    with pytest.raises(ValueError, match=r"population_env=.* is wrapped in gymnasium\.wrappers\.NormalizeObservation"):
+        GA("MlpPolicy", pendulum(), population_env=lambda: NormalizeObservation(pendulum()), **small(GA))
+    venv = SubprocVecEnv([lambda: NormalizeObservation(pendulum())])
+    try:
+        with pytest.raises(ValueError, match=r"NormalizeObservation"):
+            GA("MlpPolicy", venv, **small(GA))
+    finally:
+        venv.close()
+    # set_env refuses it too, and the model keeps its env.
+    model = XDDPG("MlpPolicy", pendulum(), **small(XDDPG))
+    kept = model.get_env()
+    with pytest.raises(ValueError, match=r"NormalizeObservation"):
+        model.set_env(NormalizeObservation(pendulum()))
+    assert model.get_env() is kept
+    # AE-DDPG has no population: nothing to diverge from. A wrapper whose state ends with the episode is fine.
+    AEDDPG("MlpPolicy", NormalizeObservation(pendulum()), **small(AEDDPG)).learn(60)
+    stacked = XDDPG("MlpPolicy", FrameStackObservation(BoxEnv(), 2), **small(XDDPG)).learn(300)
+    assert stacked.generation >= 1
+
+
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+def test_population_normalizes_as_the_learner_with_vec_normalize(model_class):
+    # What the refusal of NormalizeObservation points to: the population sees the learner's statistics, frozen.
+    venv = VecNormalize(DummyVecEnv([lambda: BoxEnv()]), norm_reward=False)
+    model = model_class("MlpPolicy", venv, **small(model_class)).learn(200)
+    assert model.generation >= 1
+    assert not np.allclose(venv.obs_rms.var, 1.0)  # statistics that normalize
+    reference = VecNormalize(DummyVecEnv([lambda: BoxEnv()]), training=False, norm_reward=False)
+    reference.obs_rms = venv.obs_rms.copy()
+    actor = model.individual(model.population[0])
+    seeds = [3, 4]
+    expected = predict_returns(model, actor, reference, seeds)
+    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)

@@ -26,7 +26,7 @@ from sb3_xddpg.common.evaluation import (
 )
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
-from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory
+from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
 POPULATION_VARIABLES = [
@@ -371,20 +371,22 @@ class EvolutionMixin(_Host):
         """
         :return: How to make the population's envs: ``population_env`` (None: copies of the training env) seen
             through the training env's observation wrappers (see :mod:`sb3_xddpg.common.evaluation.envs`)
-        :raises ValueError: if they cannot be made, or their spaces differ from the model's
+        :raises ValueError: if they cannot be made, their spaces differ from the model's, or they or the training
+            env keep running statistics across episodes (see :func:`check_no_running_statistics`)
         """
+        source = "copies of the training env" if self.population_env is None else f"population_env={self.population_env!r}"
+        if self.env is not None:
+            check_no_running_statistics(self.env, "The training env")
         env_fn = population_env_factory(self.population_env, self.env)
         env = env_fn()
         try:
+            check_no_running_statistics(env, f"The population's env ({source})")
             spaces = {"observation": (env.observation_space, self.observation_space)}
             spaces["action"] = (env.action_space, self.action_space)
         finally:
             env.close()
         for name, (theirs, ours) in spaces.items():
             if theirs != ours:
-                source = (
-                    "copies of the training env" if self.population_env is None else f"population_env={self.population_env!r}"
-                )
                 raise ValueError(
                     f"The population's envs ({source}) have the {name} space {theirs}, but the model's {name} space "
                     f"is {ours}: the population must be evaluated in the env it learns in"
@@ -397,7 +399,10 @@ class EvolutionMixin(_Host):
 
         :param env: The new environment, with the model's spaces
         :param force_reset: Whether to reset the env before the next ``learn`` (see SB3)
+        :raises ValueError: if it keeps running statistics across episodes (see :func:`check_no_running_statistics`);
+            the model keeps its env
         """
+        check_no_running_statistics(env, "The training env")
         super().set_env(env, force_reset)
         self.close_population_evaluator()
 

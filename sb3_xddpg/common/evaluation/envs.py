@@ -5,7 +5,9 @@ By default they are copies of the training env (its first env, with every gymnas
 ``Monitor``, which would count the population's episodes in the training log), seen through the observation
 wrappers of the training VecEnv (``VecTransposeImage``, ``VecFrameStack``, ``VecExtractDictObs``). ``VecNormalize``
 is not rebuilt: the evaluation applies a frozen copy of its statistics
-(:class:`~sb3_xddpg.common.evaluation.ObservationNormalizer`), so that evaluations never update them.
+(:class:`~sb3_xddpg.common.evaluation.ObservationNormalizer`), so that evaluations never update them. Gymnasium
+wrappers that keep running statistics across episodes (``NormalizeObservation``, ``NormalizeReward``) are refused
+(:func:`check_no_running_statistics`): each copy would update its own statistics.
 """
 
 import dataclasses
@@ -18,6 +20,7 @@ from typing import Any
 import cloudpickle
 import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import NormalizeObservation, NormalizeReward
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import (
     DummyVecEnv,
@@ -39,6 +42,13 @@ OBSERVATION_NEUTRAL_WRAPPERS = (VecMonitor, VecCheckNan, VecVideoRecorder)
 
 # A VecEnv wrapper to rebuild around each population env: its class and keyword arguments (picklable).
 WrapperSpec = tuple[type[VecEnvWrapper], dict[str, Any]]
+
+# Gymnasium wrappers whose state outlives the episode, and what they normalize: every population env would update
+# its own copy of their statistics, away from the learner's.
+RUNNING_STATISTICS_WRAPPERS: dict[type[gym.Wrapper], str] = {
+    NormalizeObservation: "observations",
+    NormalizeReward: "rewards",
+}
 
 
 def population_env_factory(population_env: str | EnvFactory | None, training_env: VecEnv | None) -> EnvFactory:
@@ -65,6 +75,47 @@ def population_env_factory(population_env: str | EnvFactory | None, training_env
         base = copy_env_factory(training_env)
     wrappers = observation_wrappers(training_env) if training_env is not None else ()
     return functools.partial(VecWrappedEnv, base, wrappers) if wrappers else base
+
+
+def running_statistics_wrappers(env: gym.Env | VecEnv) -> list[type[gym.Wrapper]]:
+    """
+    :param env: A gymnasium env (its wrapper chain is walked, into the VecEnv of a :class:`VecWrappedEnv`) or a
+        VecEnv (each of its envs is asked, in whatever process it lives)
+    :return: The classes of :data:`RUNNING_STATISTICS_WRAPPERS` that wrap it (or any of its envs)
+    """
+    if isinstance(env, VecEnv):
+        return [wrapper for wrapper in RUNNING_STATISTICS_WRAPPERS if any(env.env_is_wrapped(wrapper))]
+    found = []
+    while isinstance(env, gym.Wrapper):
+        found += [wrapper for wrapper in RUNNING_STATISTICS_WRAPPERS if isinstance(env, wrapper)]
+        env = env.env
+    if isinstance(env, VecWrappedEnv):
+        found += running_statistics_wrappers(env.venv)
+    return list(dict.fromkeys(found))
+
+
+def check_no_running_statistics(env: gym.Env | VecEnv, source: str) -> None:
+    """
+    Refuse an env the population cannot share with the learner: one wrapped in a gymnasium wrapper that keeps
+    running statistics across episodes (``NormalizeObservation``, ``NormalizeReward``). Every population env would
+    update its own statistics, so the population would be evaluated on observations or rewards normalized unlike
+    the learner's. Wrappers whose state ends with the episode (frame stacking, time limits) are fine.
+
+    :param env: The training env or a population env (see :func:`running_statistics_wrappers`)
+    :param source: What ``env`` is, as the error names it (e.g. ``"The training env"``)
+    :raises ValueError: naming the wrapper and the fix, SB3's ``VecNormalize``, whose statistics the population
+        evaluation shares frozen
+    """
+    for wrapper in running_statistics_wrappers(env):
+        normalized = RUNNING_STATISTICS_WRAPPERS[wrapper]
+        keyword = "norm_reward=False" if normalized == "observations" else "norm_obs=False"
+        raise ValueError(
+            f"{source} is wrapped in gymnasium.wrappers.{wrapper.__name__}, which keeps running statistics across "
+            f"episodes: every population env would update its own copy of them, so the population would be "
+            f"evaluated on {normalized} normalized unlike the learner's. Remove it and wrap the VecEnv in "
+            f"stable_baselines3.common.vec_env.VecNormalize instead (e.g. VecNormalize(DummyVecEnv([make_env]), "
+            f"{keyword})): the population is evaluated with the learner's statistics, frozen"
+        )
 
 
 class _MonitorlessPickler(cloudpickle.CloudPickler):

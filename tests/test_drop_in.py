@@ -14,7 +14,7 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.envs import FakeImageEnv, IdentityEnvBox
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecFrameStack, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecFrameStack, VecNormalize, VecTransposeImage
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg import AEDDPG, GA, XDDPG, DictSplitReplayBuffer, SplitReplayBuffer
@@ -95,6 +95,45 @@ def dict_env(ep_length=20):
             return self._observation(), reward - float(np.sum(self.goal)), terminated, truncated, info
 
     return DictEnv()
+
+
+def discrete_dict_env(ep_length=20, image=False):
+    """
+    A Dict-observation env with Discrete, MultiDiscrete and MultiBinary keys beside a Box vector (and a uint8 image
+    if ``image``); the reward depends on every key, so that returns tell what an actor saw.
+    """
+
+    class DiscreteDictEnv(BoxEnv):
+        def __init__(self):
+            super().__init__(action_shape=(2,), ep_length=ep_length)
+            keys = {
+                "discrete": spaces.Discrete(4),
+                "multi_discrete": spaces.MultiDiscrete([3, 2]),
+                "multi_binary": spaces.MultiBinary(3),
+                "vector": spaces.Box(-1.0, 1.0, (3,), np.float32),
+            }
+            if image:
+                keys["image"] = spaces.Box(0, 255, (36, 36, 1), np.uint8)
+            self.observation_space = spaces.Dict(keys)
+
+        def _observation(self):
+            self.last = {key: space.sample() for key, space in self.observation_space.spaces.items()}
+            return self.last
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.observation_space.seed(int(self.np_random.integers(2**31)))
+            return self._observation(), {}
+
+        def step(self, action):
+            obs = self.last
+            target = np.array([obs["discrete"] / 3 - 0.5 + obs["multi_discrete"][0] / 4, obs["multi_binary"].mean()])
+            target[1] += obs["multi_discrete"][1] / 4 + obs["vector"][0] / 4
+            _, _, terminated, truncated, info = super().step(action)
+            reward = -float(np.sum(np.square(action - target)))
+            return self._observation(), reward, terminated, truncated, info
+
+    return DiscreteDictEnv()
 
 
 def image_env():
@@ -278,6 +317,80 @@ def test_population_sees_normalized_dicts_as_the_learner(model_class):
     np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)
 
 
+DISCRETE_KEYS = {"discrete": (1,), "multi_discrete": (2,), "multi_binary": (3,)}
+
+
+@pytest.mark.parametrize("normalize", [False, True], ids=["raw", "vec_normalize"])
+@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+def test_dict_observations_with_discrete_keys(model_class, normalize):
+    def make():
+        return discrete_dict_env(image=True)
+
+    # VecNormalize normalizes Box keys only: SB3 asks for norm_obs_keys with a Dict of other spaces. It wraps the
+    # image transposition (SB3's DDPG fails with VecTransposeImage above VecNormalize, the package refuses it).
+    venv = VecTransposeImage(DummyVecEnv([make]))
+    if normalize:
+        venv = VecNormalize(venv, norm_obs_keys=["vector"])
+    policy_kwargs = dict(net_arch=[8], features_extractor_kwargs=dict(cnn_output_dim=8))
+    model = model_class("MultiInputPolicy", venv, **small(model_class, policy_kwargs=policy_kwargs)).learn(300)
+    if model_class is not GA:
+        buffer = model.replay_buffer
+        memories = {"explorer": buffer, "episodic": buffer.episodic}
+        if model_class is XDDPG:
+            memories["genetic"] = buffer.genetic
+        # Every memory stores each key as SB3's DictReplayBuffer does (get_obs_shape, the space's dtype), with the
+        # values the env gave.
+        for name, memory in memories.items():
+            size = memory.size()
+            assert size > 0, name
+            for key, shape in DISCRETE_KEYS.items():
+                space = model.observation_space[key]
+                stored = memory.observations[key]
+                assert stored.shape == (memory.buffer_size, 1, *shape) and stored.dtype == space.dtype, (name, key)
+                values = stored[:size, 0]
+                assert values.any() and all(space.contains(value.reshape(space.shape)) for value in values), (name, key)
+        batch = buffer.sample(16)
+        assert batch.observations["discrete"].shape == (16, 1) and batch.observations["multi_binary"].shape == (16, 3)
+    if model_class is AEDDPG:
+        return
+    assert model.generation >= 1
+    # The population acts as predict does on the learner's VecEnv stack (its VecNormalize statistics frozen).
+    reference = VecTransposeImage(DummyVecEnv([make]))
+    if normalize:
+        reference = VecNormalize(reference, norm_obs_keys=["vector"], training=False, norm_reward=False)
+        reference.obs_rms = {key: rms.copy() for key, rms in venv.obs_rms.items()}
+        assert not np.allclose(reference.obs_rms["vector"].var, 1.0)  # statistics that normalize
+    actor = model.individual(model.population[0])
+    seeds = [8, 9]
+    expected = predict_returns(model, actor, reference, seeds)
+    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)
+
+
+@pytest.mark.parametrize("space", [spaces.Discrete(5), spaces.MultiDiscrete([3, 4]), spaces.MultiBinary(4)], ids=str)
+@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+def test_discrete_observation_spaces(model_class, space):
+    class DiscreteEnv(BoxEnv):
+        def __init__(self):
+            super().__init__()
+            self.observation_space = space
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.observation_space.seed(seed)
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            _, reward, terminated, truncated, info = super().step(action)
+            return self.observation_space.sample(), reward, terminated, truncated, info
+
+    model = model_class("MlpPolicy", DiscreteEnv(), **small(model_class)).learn(300)
+    if model_class is not AEDDPG:
+        assert model.generation >= 1
+    if model_class is not GA:
+        for memory in (model.replay_buffer, model.replay_buffer.episodic):
+            assert memory.size() > 0 and memory.observations[: memory.size()].any()
+
+
 def test_dict_observations_in_worker_processes_equal_in_process():
     kwargs = small(GA, population_size=4, n_eval_episodes=2)
     del kwargs["evaluator"]
@@ -365,7 +478,7 @@ def test_policy_only_save_load(tmp_path, model_class, policy_class):
 
 
 @pytest.mark.parametrize("model_class", MODEL_CLASSES)
-@pytest.mark.parametrize("setup", ["instance", "image", "dict", "actions_2x2", "frame_stack"])
+@pytest.mark.parametrize("setup", ["instance", "image", "dict", "discrete_dict", "actions_2x2", "frame_stack"])
 def test_save_load_round_trip(tmp_path, model_class, setup):
     policy, kwargs = "MlpPolicy", small(model_class)
     if setup == "instance":
@@ -374,6 +487,8 @@ def test_save_load_round_trip(tmp_path, model_class, setup):
         env, policy, kwargs = image_env(), "CnnPolicy", cnn_kwargs(model_class)
     elif setup == "dict":
         env, policy = dict_env(), "MultiInputPolicy"
+    elif setup == "discrete_dict":
+        env, policy = discrete_dict_env(), "MultiInputPolicy"
     elif setup == "actions_2x2":
         env = BoxEnv(action_shape=(2, 2))
     else:

@@ -23,7 +23,8 @@ def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
     Write many transitions into a single-env :class:`ReplayBuffer` at once (circular, oldest overwritten).
 
     :param buffer: A replay buffer with ``n_envs == 1``
-    :param transitions: Rows to append; if there are more than the buffer holds, only the newest are kept
+    :param transitions: Rows to append, observations in any shape that holds the buffer's per row (a Discrete
+        observation may be a scalar); if there are more than the buffer holds, only the newest are kept
     """
     assert buffer.n_envs == 1, "extend_buffer writes into single-env buffers"
     n = len(transitions)
@@ -34,7 +35,8 @@ def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
     rows = (buffer.pos + np.arange(n)) % buffer.buffer_size
 
     def write(target: np.ndarray, values: np.ndarray) -> np.ndarray:
-        target[rows, 0] = values[start:]
+        # In the buffer's shape (SB3's get_obs_shape): Discrete observations come as (n,), are stored as (n, 1).
+        target[rows, 0] = np.asarray(values[start:]).reshape(n, *target.shape[2:])
         return target
 
     map_observations(write, buffer.observations, transitions.observations)

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.preprocessing import get_obs_shape
 
 Observations = np.ndarray | dict[str, np.ndarray]
 
@@ -47,15 +48,26 @@ def observation_arrays(observations: Any) -> list[np.ndarray]:
 
 
 def observation_dtype(space: spaces.Space) -> np.dtype:
-    """:return: The type observations of a Box are recorded in (its own: uint8 images stay uint8), float32 else"""
-    return space.dtype if isinstance(space, spaces.Box) and space.dtype is not None else np.dtype(np.float32)
+    """:return: The type observations of a space are recorded in: the space's own, as SB3's replay buffers store them
+    (uint8 images stay uint8, a Discrete is int64), float32 for a space without one"""
+    return np.dtype(space.dtype) if space.dtype is not None else np.dtype(np.float32)
+
+
+def observation_shape(space: spaces.Space) -> tuple[int, ...]:
+    """:return: The shape one observation of a space (not a Dict) is recorded in: SB3's ``get_obs_shape``, as its
+    replay buffers store it (a Discrete observation is one value, of shape ``(1,)``)"""
+    shape = get_obs_shape(space)
+    assert isinstance(shape, tuple), f"{space} has no single shape"
+    return shape
 
 
 def empty_observations(space: spaces.Space, leading: tuple[int, ...]) -> Observations:
     """
-    :param space: A Box, or a Dict of Boxes
+    :param space: A space SB3's off-policy algorithms observe: Box, Discrete, MultiDiscrete, MultiBinary, or a Dict
+        of them
     :param leading: The leading axes (e.g. time and env)
-    :return: Zeros of shape ``leading + space.shape`` (a dict of them for a Dict)
+    :return: Zeros of shape ``leading + observation_shape(space)``, in :func:`observation_dtype` (a dict of them for
+        a Dict)
     """
     if isinstance(space, spaces.Dict):
         return {key: _zeros(sub, leading) for key, sub in space.spaces.items()}
@@ -63,5 +75,4 @@ def empty_observations(space: spaces.Space, leading: tuple[int, ...]) -> Observa
 
 
 def _zeros(space: spaces.Space, leading: tuple[int, ...]) -> np.ndarray:
-    assert space.shape is not None, f"{space} has no shape"
-    return np.zeros((*leading, *space.shape), dtype=observation_dtype(space))
+    return np.zeros((*leading, *observation_shape(space)), dtype=observation_dtype(space))

@@ -58,7 +58,8 @@ def _write_rows(row: int) -> Any:
     """:return: A function writing a batch of observations into row ``row`` of a record's array (for map_observations)"""
 
     def write(target: np.ndarray, value: np.ndarray) -> np.ndarray:
-        target[row] = value
+        # In the record's shape: a batch of Discrete observations comes as (n_envs,), is recorded as (n_envs, 1).
+        target[row] = np.asarray(value).reshape(target.shape[1:])
         return target
 
     return write

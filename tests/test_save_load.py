@@ -139,3 +139,52 @@ def test_a_population_env_that_cannot_be_pickled_is_left_out_of_the_save_with_a_
     loaded = GA.load(tmp_path / "model.zip", population_env=population_env)
     assert loaded.population_env is population_env
     assert th.equal(loaded.population, model.population)
+
+
+@pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
+def test_explorer_noise_scales_survive_load_or_are_refused(tmp_path, model_class):
+    from sb3_xddpg.common.noise import ExplorerActionNoise
+
+    def envs(n):
+        return make_vec_env("Pendulum-v1", n_envs=n)
+
+    kwargs = tiny_kwargs(model_class, explorer_noise_scales=[0.1, 0.1], learning_starts=1_000)
+    model_class("MlpPolicy", envs(2), **kwargs).learn(100).save(tmp_path / "model.zip")
+    # The same number of envs: the saved scales.
+    loaded = model_class.load(tmp_path / "model.zip", env=envs(2)).learn(20)
+    assert loaded.explorer_noise_scales == [0.1, 0.1] and loaded.action_noise.scales == [0.1, 0.1]
+    # Another number: refused, naming the saved scales, the new number of envs and how to pass new scales.
+    with pytest.raises(
+        ValueError, match=r"explorer_noise_scales.*3 envs.*got \[0\.1, 0\.1\].*load\(path, env, explorer_noise_scales="
+    ):
+        model_class.load(tmp_path / "model.zip", env=envs(3))
+    # New scales given to load, as keyword or custom object, are the ones used, whatever the number of envs.
+    for n, scales in ((3, [0.2, 0.2, 0.2]), (2, [0.3, 0.3])):
+        for given in (dict(explorer_noise_scales=scales), dict(custom_objects=dict(explorer_noise_scales=scales))):
+            loaded = model_class.load(tmp_path / "model.zip", env=envs(n), **given).learn(20)
+            assert isinstance(loaded.action_noise, ExplorerActionNoise) and loaded.action_noise.scales == scales
+    loaded = model_class.load(tmp_path / "model.zip", env=envs(3), explorer_noise_scales=None).learn(20)
+    assert loaded.action_noise.scales == [0.5, 1.0, 2.0]
+    with pytest.raises(ValueError, match=r"explorer_noise_scales\[1\]"):
+        model_class.load(tmp_path / "model.zip", env=envs(2), explorer_noise_scales=[0.1, -1.0])
+    # set_env keeps the number of envs (SB3's rule, which points to load), and with it the scales.
+    model = model_class.load(tmp_path / "model.zip", env=envs(2))
+    with pytest.raises(AssertionError, match=r"number of environments.*load\(path, env\)"):
+        model.set_env(envs(3))
+    model.set_env(envs(2))
+    assert model.learn(20).action_noise.scales == [0.1, 0.1]
+
+
+def test_explorer_action_noise_given_as_action_noise_is_the_scales_setting(tmp_path):
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_xddpg.common.noise import ExplorerActionNoise
+
+    noise = ExplorerActionNoise(NormalActionNoise(np.zeros(1), np.full(1, 0.1)), [0.3, 0.6])
+    with pytest.raises(ValueError, match=r"action_noise is an ExplorerActionNoise with 2 scales.*3 envs"):
+        AEDDPG("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=3), action_noise=noise)
+    model = AEDDPG("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2), action_noise=noise, **tiny_kwargs(AEDDPG))
+    assert model.explorer_noise_scales == [0.3, 0.6]
+    model.save(tmp_path / "model.zip")
+    with pytest.raises(ValueError, match=r"explorer_noise_scales.*got \[0\.3, 0\.6\]"):
+        AEDDPG.load(tmp_path / "model.zip", env=make_vec_env("Pendulum-v1", n_envs=3))

@@ -59,7 +59,8 @@ class AEDDPG(AtomicSaveMixin, DDPG):
         transition, as DDPG's 1 with one env)
     :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
     :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
-        0.5 to 2 (1 for a single explorer)
+        0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
+        it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``
     :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
     :param episodic_fraction: Fraction of each batch from the episodic memory (rho), in [0, 1]
     :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
@@ -137,15 +138,17 @@ class AEDDPG(AtomicSaveMixin, DDPG):
             device=device,
             _init_setup_model=False,
         )
-        if explorer_noise_scales is not None:
-            if len(explorer_noise_scales) != self.n_envs:
+        if isinstance(action_noise, ExplorerActionNoise) and explorer_noise_scales is None:
+            # Noise already made per explorer: its scales are the setting, checked and saved as such.
+            if action_noise.n_envs != getattr(self, "n_envs", action_noise.n_envs):
                 raise ValueError(
-                    f"explorer_noise_scales must hold one scale per explorer ({self.n_envs}), got {explorer_noise_scales}"
+                    f"action_noise is an ExplorerActionNoise with {action_noise.n_envs} scales {action_noise.scales}, "
+                    f"but the env has {self.n_envs} envs: give it one scale per env, or pass its base noise as "
+                    "action_noise and the scales as explorer_noise_scales"
                 )
-            for i, scale in enumerate(explorer_noise_scales):
-                check_float(f"explorer_noise_scales[{i}]", scale, low=0.0)
-            explorer_noise_scales = [float(s) for s in explorer_noise_scales]
+            explorer_noise_scales = action_noise.scales
         self.explorer_noise_scales = explorer_noise_scales
+        self._check_explorer_noise()
         self.episodic_buffer_size = episodic_buffer_size
         self.episodic_fraction = episodic_fraction
         self.episodic_return_quantile = episodic_return_quantile
@@ -186,7 +189,33 @@ class AEDDPG(AtomicSaveMixin, DDPG):
             episodic_return_quantile=self.episodic_return_quantile,
         )
 
+    def _check_explorer_noise(self) -> None:
+        """
+        Check ``explorer_noise_scales`` against the number of explorers (``n_envs``), at construction and at
+        ``load``, where the env may have another number of envs than the saved model. Scales spread by default
+        (``explorer_noise_scales=None``) are spread again over the new number.
+
+        :raises ValueError: naming the setting, the number of envs and, for ``load``, how to pass new scales
+        """
+        scales = self.explorer_noise_scales
+        if scales is None:
+            return
+        if isinstance(scales, str | bytes) or not hasattr(scales, "__len__"):
+            raise ValueError(f"explorer_noise_scales must be a sequence of numbers >= 0, or None; got {scales!r}")
+        n_envs = getattr(self, "n_envs", None)  # None: no env yet, any number of scales
+        if n_envs is not None and len(scales) != n_envs:
+            raise ValueError(
+                f"explorer_noise_scales must hold one scale (>= 0) per explorer, {n_envs} for this env's {n_envs} "
+                f"envs, or be None (scales spread from 0.5 to 2); got {list(scales)} (to load a model saved with "
+                f"{len(scales)} envs on these {n_envs}, pass new scales: {type(self).__name__}.load(path, env, "
+                "explorer_noise_scales=[...] or None))"
+            )
+        for i, scale in enumerate(scales):
+            check_float(f"explorer_noise_scales[{i}]", scale, low=0.0)
+        self.explorer_noise_scales = [float(scale) for scale in scales]
+
     def _setup_model(self) -> None:
+        self._check_explorer_noise()  # again, for load()
         if self.replay_buffer_class is None:
             dict_space = isinstance(self.observation_space, spaces.Dict)
             self.replay_buffer_class = DictSplitReplayBuffer if dict_space else SplitReplayBuffer
@@ -194,21 +223,26 @@ class AEDDPG(AtomicSaveMixin, DDPG):
         super()._setup_model()
 
     def _explorer_noise(self) -> ExplorerActionNoise:
-        """:return: ``action_noise`` turned into one scaled copy per explorer (kept if it already is one)."""
+        """
+        :return: ``action_noise`` turned into one copy per explorer, scaled by ``explorer_noise_scales`` (None: the
+            default spread); kept if it already is one with these scales
+        :raises ValueError: if the scales do not fit the number of explorers (see :meth:`_check_explorer_noise`)
+        """
         assert self.env is not None, "You must set the environment before calling learn()"
+        self._check_explorer_noise()
         n_explorers = self.env.num_envs
+        scales = self.explorer_noise_scales
+        if scales is None:
+            scales = default_explorer_noise_scales(n_explorers)
         noise = self.action_noise
         if isinstance(noise, ExplorerActionNoise):
-            if noise.n_envs == n_explorers:
+            if noise.n_envs == n_explorers and noise.scales == scales:
                 return noise
-            noise = noise.unscaled_noise  # the env changed: rebuild from the base noise
+            noise = noise.unscaled_noise  # the env or the scales changed: rebuild from the base noise
         if noise is None:
             shape = self.action_space.shape  # the noise is added to actions in the space's shape
             assert shape is not None  # a Box (check_box_action_space)
             noise = RandomWalkActionNoise(np.zeros(shape), np.full(shape, 0.02), bound=0.3)
-        scales = self.explorer_noise_scales
-        if scales is None or len(scales) != n_explorers:
-            scales = default_explorer_noise_scales(n_explorers)
         return ExplorerActionNoise(noise, scales)
 
     def _setup_learn(

@@ -139,7 +139,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param gradient_steps: How many gradient steps to do after each rollout (-1: one per explorer transition)
     :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
     :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
-        0.5 to 2 (1 for a single explorer)
+        0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
+        it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``
     :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
     :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
     :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the

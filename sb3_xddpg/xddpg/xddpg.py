@@ -137,7 +137,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param gamma: the discount factor
     :param train_freq: Update the model every ``train_freq`` explorer steps (int or tuple ``(n, "step")``)
     :param gradient_steps: How many gradient steps to do after each rollout (-1: one per explorer transition)
-    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
+    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``); an
+        :class:`~sb3_xddpg.common.noise.ExplorerActionNoise` with one scale per env, without
+        ``explorer_noise_scales``, is taken as it is, its scales becoming ``explorer_noise_scales``
     :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
         0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
         it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``

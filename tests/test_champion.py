@@ -237,13 +237,13 @@ def test_the_champion_rule_spends_at_most_its_budget_on_long_episodes(champion_b
     # 1,000-step episodes and one fitness episode per individual: held-out episodes every generation cost more than
     # the population's evaluation (the issue measured 45% of the steps on Swimmer).
     kwargs = tiny_kwargs(GA, population_size=10, population_env=FixedLengthEnv)  # one held-out episode per contestant
-    model = GA("MlpPolicy", FixedLengthEnv(), champion_budget=champion_budget, **kwargs)
+    model = GA("MlpPolicy", FixedLengthEnv(), **{**kwargs, "champion_budget": champion_budget})
     challenges = []
     model.learn(200_000, callback=lambda _l, _g: challenges.append(bool(model.last_generation.held_out)) or True)
     first_challenge = model.champion_eval_episodes * (model.n_champion_candidates + 1) * 1_000  # crowns the first
     assert model.held_out_timesteps <= champion_budget * model.eval_timesteps + first_challenge
     assert model.held_out_timesteps >= 0.5 * champion_budget * model.eval_timesteps  # the budget is used
     assert 1 < sum(challenges) < len(challenges)  # the champion was challenged again, not every generation
-    every_generation = GA("MlpPolicy", FixedLengthEnv(), champion_budget=1.0, **kwargs)
+    every_generation = GA("MlpPolicy", FixedLengthEnv(), **{**kwargs, "champion_budget": 1.0})
     every_generation.learn(200_000)
     assert every_generation.held_out_timesteps > 0.25 * every_generation.eval_timesteps  # what the budget prevents

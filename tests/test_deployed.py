@@ -101,7 +101,7 @@ def test_with_the_best_in_history_rule_there_is_no_agent_challenge():
 
 def test_the_final_challenge_crowns_an_elite_the_paced_challenges_never_tried():
     # A rare challenge (champion_budget) leaves the champion behind the population; the final one catches up.
-    model = GA("MlpPolicy", ActionBandit(), population_env=ActionBandit, champion_budget=0.1, **tiny_kwargs(GA))
+    model = GA("MlpPolicy", ActionBandit(), population_env=ActionBandit, **tiny_kwargs(GA, champion_budget=0.1))
     model.learn(200)
     give_champion(model, -0.5)
     model.population[1] = constant_policy(model, 0.7)
@@ -113,7 +113,7 @@ def test_the_final_challenge_crowns_an_elite_the_paced_challenges_never_tried():
 
 
 def test_ga_learn_ends_with_the_final_challenge_within_the_budget():
-    model = GA("MlpPolicy", "Pendulum-v1", champion_budget=0.2, **tiny_kwargs(GA))
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, champion_budget=0.2))
     model.learn(6_000)
     challenge = model.final_challenge
     assert challenge is not None and challenge.held_out and not any(r.n_cut for r in challenge.held_out)

@@ -15,5 +15,6 @@ exclude_patterns = ["_build", "study_data", "study_300k"]
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"show-inheritance": True}
-html_theme = "alabaster"
+# The Read the Docs theme, as SB3 and sb3-contrib use (in the [docs] extra).
+html_theme = "sphinx_rtd_theme"
 myst_heading_anchors = 3

@@ -11,7 +11,8 @@ author = "sb3-xddpg developers"
 release = version = __version__
 extensions = ["sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode", "myst_parser"]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
-exclude_patterns = ["_build", "study_data", "study_300k"]
+# study_*/: the runners' data folders (study_data, study_300k, study_swimmer_1m, study_allocation, ...), not pages.
+exclude_patterns = ["_build", "study_*"]
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_default_options = {"show-inheritance": True}

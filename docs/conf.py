@@ -18,4 +18,6 @@ autodoc_typehints = "description"
 autodoc_default_options = {"show-inheritance": True}
 # The Read the Docs theme, as SB3 and sb3-contrib use (in the [docs] extra).
 html_theme = "sphinx_rtd_theme"
+html_static_path = ["_static"]
+html_css_files = ["custom.css"]
 myst_heading_anchors = 3

@@ -8,6 +8,7 @@ from sb3_xddpg.version import __version__
 
 project = "sb3-xddpg"
 author = "sb3-xddpg developers"
+copyright = author  # the footer said "Copyright ." without it
 release = version = __version__
 extensions = ["sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode", "myst_parser"]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

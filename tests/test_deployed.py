@@ -134,3 +134,16 @@ def test_the_champion_rule_with_the_final_challenge_stays_within_champion_budget
     small.learn(4_000)
     assert small.final_challenge is None and 0 < small.held_out_timesteps <= 0.2 * 4_000
     assert small.num_timesteps >= 0.95 * 4_000
+
+
+def test_the_champion_budget_is_a_fraction_of_every_env_step_the_explorers_included():
+    from types import SimpleNamespace
+
+    # XDDPG at 10,000 steps of which 1,000 were the population's: a challenge of 4 rows of 200-step episodes (800
+    # steps) fits 10% of the env steps, though not 10% of the evaluation steps.
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, champion_budget=0.1))
+    model.num_timesteps, model.eval_timesteps, model.held_out_timesteps, model._total_timesteps = 10_000, 1_000, 0, 0
+    generation = SimpleNamespace(lengths=np.full(4, 200), n_steps=800)
+    assert model._champion_budget_allows(4, generation)
+    model.held_out_timesteps = 400  # 400 + 800 > 10% of 11,600
+    assert not model._champion_budget_allows(4, generation)

@@ -158,7 +158,7 @@ def check_evolution_args(
     :param mutation_rate: Probability that a gene is mutated, in [0, 1]
     :param n_champion_candidates: Top individuals re-evaluated on held-out seeds, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes per candidate, at least 0 (0: the best-in-history rule)
-    :param champion_budget: Largest fraction of the evaluation steps the held-out episodes may take, in (0, 1]
+    :param champion_budget: Largest fraction of the environment steps the held-out episodes may take, in (0, 1]
     :param common_random_numbers: Whether the individuals of a generation share their reset seeds, a bool
     :raises ValueError: naming the offending parameter and the allowed range
     """
@@ -919,17 +919,17 @@ class EvolutionMixin(_Host):
             champion's estimate included)
         :param rollout: The generation's evaluation (its mean episode length prices the challenge)
         :return: Whether the held-out steps so far plus this challenge's expected cost stay within ``champion_budget``
-            of all the evaluation steps (population and held-out) so far, this generation's included, less the
-            final challenge's share: its :meth:`expected_final_challenge_cost`, set aside in proportion to the
-            budget spent, so that the held-out steps of a whole ``learn`` stay within ``champion_budget``
+            of the environment steps so far (all of them: a GA's are all evaluation steps, XDDPG's explorers' count
+            too), this generation's included, less the final challenge's share: its
+            :meth:`expected_final_challenge_cost`, set aside in proportion to the budget spent, so that the held-out
+            steps of a whole ``learn`` stay within ``champion_budget`` of its environment steps
         """
         cost = n_contestants * self.champion_eval_episodes * float(np.mean(rollout.lengths))
-        evaluation_steps = self.eval_timesteps + rollout.n_steps + cost
-        allowance = self.champion_budget * evaluation_steps
+        steps = self.num_timesteps + rollout.n_steps + cost
+        allowance = self.champion_budget * steps
         budget = self._total_timesteps
         if self.final_challenge is None and budget > 0:
-            spent = (self.num_timesteps + rollout.n_steps + cost) / budget
-            allowance -= (self.expected_final_challenge_cost(budget) or 0) * min(1.0, spent)
+            allowance -= (self.expected_final_challenge_cost(budget) or 0) * min(1.0, steps / budget)
         return self.held_out_timesteps + cost <= allowance
 
     def _held_out_rollout(

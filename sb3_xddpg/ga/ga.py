@@ -53,9 +53,9 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
         champion on held-out episodes, in [1, population_size]
     :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
         0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
-    :param champion_budget: Largest fraction of the evaluation steps (population and held-out) the champion's
-        held-out episodes may take, in (0, 1]: a generation challenges the champion only while the held-out steps
-        so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
+    :param champion_budget: Largest fraction of the environment steps the champion's held-out episodes may take,
+        the final challenge's included, in (0, 1]: a generation challenges the champion only while the held-out
+        steps so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
     :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
         reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
         it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each

@@ -6,6 +6,7 @@ zoo's Swimmer settings (zoo_configs/ddpg.yml: the MuJoCo defaults with gamma 0.9
 
     python benchmarks/swimmer_1m.py run --variant DDPG --seeds 0
     python benchmarks/swimmer_1m.py run --variant GA --seeds 0 1 2
+    python benchmarks/swimmer_1m.py run --variant XDDPG --seeds 0 1 2
 
 A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
 continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 50k env
@@ -37,14 +38,15 @@ ZOO_SWIMMER = dict(
     n_distribution_episodes=50,
     checkpoint_freq=50_000,
 )
-# The GA's settings of sb3-xddpg 0.6 (chosen by benchmarks/ga_search.py, docs/results.md "Tuning the GA"), written
+# The GA's defaults of sb3-xddpg 0.6 (chosen by benchmarks/ga_search.py, docs/results.md "Tuning the GA"), written
 # out so that a run records them whatever the defaults become.
 GA_06 = dict(n_eval_episodes=1, n_champion_candidates=2, champion_eval_episodes=3)
-GA_06_KWARGS = dict(elite_fraction=0.1, mutation_sigma=0.1, champion_budget=0.1)
+GA_06_KWARGS = dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)
 # variant: (algorithm, folder label, settings over ZOO_SWIMMER)
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "GA": ("GA", ENV_ID, dict(GA_06, algorithm_kwargs={"GA": GA_06_KWARGS})),
+    "XDDPG": ("XDDPG", ENV_ID, dict(GA_06, algorithm_kwargs={"XDDPG": GA_06_KWARGS})),
 }
 
 

@@ -1,12 +1,14 @@
 """
-The README's first command: a short, real X-DDPG training on LunarLanderContinuous-v3 with the default
-hyperparameters, then a 20-episode evaluation of the DDPG actor and of the population's champion.
+The README's first command: a short, real X-DDPG training on Swimmer-v5 (the paper's second env) with the default
+hyperparameters and a progress bar, then a 20-episode evaluation of the deployed policy (``model.champion``) and of
+the DDPG actor, beside the untrained actor's.
 
-    python -m sb3_xddpg.quickstart [--timesteps N] [--seed S] [--save PATH]
+    python -m sb3_xddpg.quickstart [--env ID] [--timesteps N] [--seed S] [--save PATH]
 """
 
 import argparse
 import time
+from typing import cast
 
 import gymnasium as gym
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -17,8 +19,8 @@ from sb3_xddpg import XDDPG
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="LunarLanderContinuous-v3", help="Gymnasium env id")
-    parser.add_argument("--timesteps", type=int, default=50_000, help="Environment steps, explorers' and evaluations'")
+    parser.add_argument("--env", default="Swimmer-v5", help="Gymnasium env id")
+    parser.add_argument("--timesteps", type=int, default=200_000, help="Environment steps, explorers' and evaluations'")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save", default="xddpg_quickstart", help="Where to save the model (.zip added)")
     args = parser.parse_args(argv)
@@ -37,16 +39,15 @@ def main(argv: list[str] | None = None) -> None:
     wall = time.perf_counter() - start
     model.save(args.save)
 
+    deployed_mean, deployed_std = evaluate_policy(model.champion, env, n_eval_episodes=20)
+    gain = cast(float, deployed_mean) - cast(float, initial_mean)  # floats without return_episode_rewards
     agent_mean, agent_std = evaluate_policy(model, env, n_eval_episodes=20)
-    champion_mean, champion_std = evaluate_policy(model.champion, env, n_eval_episodes=20)
     print(
         f"{args.env}: {model.num_timesteps} env steps ({model.explorer_timesteps} explorers, "
         f"{model.eval_timesteps} GA evaluations, {model.generation} generations) in {wall:.0f} s\n"
-        f"DDPG actor: {agent_mean:.1f} +- {agent_std:.1f} over 20 episodes "
-        f"(untrained: {initial_mean:.1f} +- {initial_std:.1f})\n"
-        f"champion (held-out fitness {float(model.champion_fitness):.1f} over {len(model.champion_returns)} episodes, "
-        f"generation {model.champion_generation}): "
-        f"{champion_mean:.1f} +- {champion_std:.1f} over 20 episodes\n"
+        f"deployed policy (model.champion): {deployed_mean:.1f} +- {deployed_std:.1f} over 20 episodes, "
+        f"{gain:+.1f} from the untrained actor's {initial_mean:.1f} +- {initial_std:.1f}\n"
+        f"DDPG actor: {agent_mean:.1f} +- {agent_std:.1f}\n"
         f"saved to {args.save}.zip"
     )
 

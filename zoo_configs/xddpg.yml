@@ -3,7 +3,8 @@
 # entries for the MuJoCo -v5 envs), except two settings of ours (untuned): n_envs is the number of explorers (4,
 # as in the README example), and gradient_steps -1 takes one gradient step per transition collected, which keeps
 # the zoo DDPG's update-to-data ratio (train_freq 1, gradient_steps 1, one env) with 4 explorers.
-# GA, generation and memory settings: the package defaults (untuned), written out so that they can be edited.
+# GA settings: the package defaults, chosen by benchmarks/ga_search.py (docs/results.md, "Tuning the GA");
+# generation and memory settings: the package defaults (not tuned yet); all written out so that they can be edited.
 # n_timesteps counts every environment step, explorers' and GA evaluations' (README, "Counting environment
 # steps"), so the zoo's DDPG budget leaves the explorers fewer steps than DDPG gets; learning_starts counts both.
 # action_noise (noise_type / noise_std) is the explorers' base noise, scaled from 0.5 to 2 across explorers.
@@ -17,14 +18,15 @@ default: &default
   gradient_steps: -1
   noise_type: 'normal'
   noise_std: 0.1
-  # GA, generation and memory settings: package defaults (untuned)
+  # GA settings: package defaults (tuned on the GA alone); generation and memory settings: package defaults
   population_size: 10
-  n_eval_episodes: 5
+  n_eval_episodes: 1
   elite_fraction: 0.2
   tournament_size: 3
   crossover_prob: 0.5
-  mutation_sigma: 0.02
+  mutation_sigma: 0.3
   mutation_rate: 0.1
+  champion_budget: 0.1
   generation_freq: 5000
   genetic_fraction: 0.3
   episodic_buffer_size: 100000

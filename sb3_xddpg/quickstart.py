@@ -1,7 +1,7 @@
 """
-The README's first command: a short, real X-DDPG training on Swimmer-v5 (the paper's second env) with the default
-hyperparameters and a progress bar, then a 20-episode evaluation of the deployed policy (``model.champion``) and of
-the DDPG actor, beside the untrained actor's.
+The README's first command: a short, real X-DDPG training on Pendulum-v1 with the default hyperparameters and a
+progress bar, then a 20-episode evaluation of the deployed policy (``model.champion``) and of the DDPG actor, beside
+the untrained actor's.
 
     python -m sb3_xddpg.quickstart [--env ID] [--timesteps N] [--seed S] [--save PATH]
 """
@@ -19,8 +19,8 @@ from sb3_xddpg import XDDPG
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="Swimmer-v5", help="Gymnasium env id")
-    parser.add_argument("--timesteps", type=int, default=200_000, help="Environment steps, explorers' and evaluations'")
+    parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium env id")
+    parser.add_argument("--timesteps", type=int, default=20_000, help="Environment steps, explorers' and evaluations'")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--save", default="xddpg_quickstart", help="Where to save the model (.zip added)")
     args = parser.parse_args(argv)

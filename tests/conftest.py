@@ -17,7 +17,8 @@ def tiny_kwargs(model_class, **overrides):
         kwargs.update(learning_starts=50, buffer_size=5_000, batch_size=32, episodic_buffer_size=2_000)
     if model_class in (GA, XDDPG):
         # One challenger and one held-out episode each: a generation costs 4 + 2 (+ 1 when the champion changes) episodes.
-        # One elite of four, and every generation challenging the champion, so that a few generations exercise both.
+        # One elite of four, every generation challenging the champion, and the small mutations the tests were written
+        # with, so that a few generations exercise all of it whatever the package defaults.
         kwargs.update(
             population_size=4,
             n_eval_episodes=1,
@@ -25,6 +26,7 @@ def tiny_kwargs(model_class, **overrides):
             champion_eval_episodes=1,
             elite_fraction=0.25,
             champion_budget=1.0,
+            mutation_sigma=0.02,
         )
     if model_class is XDDPG:
         kwargs.update(generation_freq=200)

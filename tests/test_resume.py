@@ -193,6 +193,6 @@ def test_a_checkpoint_written_before_a_setting_existed_continues_with_its_defaul
 def test_algorithm_kwargs_reach_the_model():
     from sb3_xddpg.study.runner import StudyConfig, make_model
 
-    config = StudyConfig(**{**study_config("XDDPG", "unused"), "algorithm_kwargs": {"XDDPG": {"mutation_sigma": 0.3}}})
-    assert make_model(config, "XDDPG", 0).mutation_sigma == 0.3
-    assert make_model(config, "GA", 0).mutation_sigma != 0.3  # XDDPG's settings only
+    config = StudyConfig(**{**study_config("XDDPG", "unused"), "algorithm_kwargs": {"XDDPG": {"mutation_sigma": 0.123}}})
+    assert make_model(config, "XDDPG", 0).mutation_sigma == 0.123
+    assert make_model(config, "GA", 0).mutation_sigma != 0.123  # XDDPG's settings only

@@ -1,4 +1,6 @@
+import json
 import zipfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -188,3 +190,29 @@ def test_explorer_action_noise_given_as_action_noise_is_the_scales_setting(tmp_p
     model.save(tmp_path / "model.zip")
     with pytest.raises(ValueError, match=r"explorer_noise_scales.*got \[0\.3, 0\.6\]"):
         AEDDPG.load(tmp_path / "model.zip", env=make_vec_env("Pendulum-v1", n_envs=3))
+
+
+FIXTURES = Path(__file__).parent / "data"  # made by tests/data/make_fixture.py with each version's code
+
+
+@pytest.mark.parametrize("stem", sorted(path.stem for path in FIXTURES.glob("*.zip")))
+def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
+    expected = json.loads((FIXTURES / f"{stem}.json").read_text())
+    model_class = {"ga": GA, "xddpg": XDDPG}[stem.split("_")[0]]
+    obs = np.array(expected["obs"], dtype=np.float32)
+    for env in (None, make_vec_env("Pendulum-v1")):
+        model = model_class.load(FIXTURES / f"{stem}.zip", env=env)
+        np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], expected["predict"], rtol=1e-6)
+        np.testing.assert_allclose(model.champion.predict(obs, deterministic=True)[0], expected["champion_predict"], rtol=1e-6)
+        assert model.champion_params.tolist() == expected["champion_params"]
+        assert float(model.champion_fitness) == expected["champion_fitness"]
+        assert model.champion_returns.tolist() == expected["champion_returns"]
+        assert model.champion_trial_returns.tolist() == expected["champion_trial_returns"]
+        assert model.champion_generation == expected["champion_generation"] >= 0
+        assert model.generation == expected["generation"] and model.num_timesteps == expected["num_timesteps"]
+        assert model.population.tolist() == expected["population"]
+        fitness = [None if np.isnan(f) else f for f in model.population_fitness.tolist()]
+        assert fitness == expected["population_fitness"]
+    # It keeps learning where it stopped.
+    model.learn(3_000, reset_num_timesteps=False)
+    assert model.generation > expected["generation"] and model.num_timesteps > expected["num_timesteps"]

@@ -92,6 +92,41 @@ def test_champion_fitness_is_the_mean_of_its_held_out_returns_and_is_saved(tmp_p
     assert th.equal(loaded.champion_returns, model.champion_returns)
     assert th.equal(loaded.champion_trial_returns, model.champion_trial_returns)
     assert th.equal(loaded.champion_params, model.champion_params)
+    # The champion is saved as one object, through SB3's dotted names, readable with weights_only=True.
+    with zipfile.ZipFile(tmp_path / "model.zip") as archive, archive.open("pytorch_variables.pth") as file:
+        variables = th.load(file, weights_only=True)
+    assert th.equal(variables["champion_state.returns"], model.champion_state.returns)
+    assert int(variables["champion_state._generation"]) == model.champion_state.generation == loaded.champion_generation
+    assert "champion_state" not in json.loads(zipfile.ZipFile(tmp_path / "model.zip").read("data"))
+
+
+def test_a_trial_reads_the_champions_rows_by_name_and_crowns_only_a_challenger_that_beats_its_pool():
+    from sb3_xddpg.common.champion import Champion
+
+    champion = Champion(th.zeros(3))
+    assert not champion.crowned and champion.generation == -1 and float(champion.fitness) == -np.inf
+    challengers = th.stack([th.full((3,), 1.0), th.full((3,), 2.0)])
+    # Without a champion the trial rows are the challengers, and any finite mean wins (the best).
+    assert th.equal(champion.trial_rows(challengers), challengers)
+    assert champion.challenge(2, np.array([[1.0], [-5.0]]), np.array([1.0, -5.0])) == 0
+    assert champion.challenge(2, np.array([[np.nan], [np.inf]]), np.array([np.nan, np.inf])) is None
+    champion.crown(challengers[0], th.tensor([4.0, 6.0], dtype=th.float64), generation=3)
+    assert champion.crowned and champion.generation == 3 and float(champion.fitness) == 5.0
+    assert len(champion.trial_returns) == 0 and champion.params is not challengers[0]
+    # With one, it plays twice after the challengers: its trial (pooled, the bar) and its estimate (its fitness).
+    rows = champion.trial_rows(challengers)
+    assert rows.shape == (4, 3) and th.equal(rows[2], champion.params) and th.equal(rows[3], champion.params)
+    returns = np.array([[2.0], [3.0], [2.5], [0.0]])
+    assert champion.challenge(2, returns, returns.mean(axis=1)) == 1  # 3.0 beats its trial pool of 2.5
+    assert champion.trial_returns.tolist() == [2.5] and champion.returns.tolist() == [4.0, 6.0, 0.0]
+    assert float(champion.fitness) == pytest.approx(10 / 3)
+    returns = np.array([[2.0], [3.0], [3.5], [1.0]])
+    assert champion.challenge(2, returns, returns.mean(axis=1)) is None  # its pool is now (2.5 + 3.5) / 2 = 3.0
+    # The best-in-history rule: the fitter replaces it, the less fit does not.
+    champion.crown_if_fitter(challengers[1], th.tensor([1.0], dtype=th.float64), th.tensor(1.0), generation=4)
+    assert champion.generation == 3
+    champion.crown_if_fitter(challengers[1], th.tensor([9.0], dtype=th.float64), th.tensor(9.0), generation=4)
+    assert champion.generation == 4 and th.equal(champion.params, challengers[1])
 
 
 def test_held_out_seeds_are_never_selection_seeds():

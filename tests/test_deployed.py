@@ -44,8 +44,8 @@ def bandit_model(**overrides) -> XDDPG:
 def give_champion(model, action: float) -> None:
     """Make a constant policy the champion, with returns that say so."""
     returns = th.full((10,), action, dtype=th.float64)
-    model._crown(constant_policy(model, action), returns)
-    model.champion_trial_returns = returns.clone()
+    model.champion_state.crown(constant_policy(model, action), returns, model.generation)
+    model.champion_state.trial_returns = returns.clone()
 
 
 @pytest.mark.parametrize("agent, champion, crowned", [(0.5, -0.5, True), (-0.9, 0.2, False)])

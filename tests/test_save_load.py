@@ -31,7 +31,7 @@ def test_save_load_restores_everything(tmp_path, model_class):
     has_population = model_class is not AEDDPG
     if has_population:
         model.population = th.randn_like(model.population)
-        model.champion_params = th.randn_like(model.champion_params)
+        model.champion_state.params = th.randn_like(model.champion_state.params)
     obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
     actions, _ = model.predict(obs, deterministic=True)
     params = model.get_parameters()

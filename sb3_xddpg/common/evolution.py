@@ -15,6 +15,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.td3.policies import Actor
 
+from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
+from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import check_bool, check_float, check_int
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
@@ -29,14 +31,10 @@ from sb3_xddpg.common.population import StackedActor, initial_population, vector
 from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
-POPULATION_VARIABLES = [
-    "population",
-    "population_fitness",
-    "champion_params",
-    "champion_fitness",
-    "champion_returns",
-    "champion_trial_returns",
-]
+# Zips saved before the champion had its own object hold the champion as "champion_params", "champion_fitness",
+# "champion_returns", "champion_trial_returns" and an int "champion_generation" in their data: SB3's load puts the
+# tensors back through the read-only properties of these names, and _setup_population takes the int.
+POPULATION_VARIABLES = ["population", "population_fitness", *CHAMPION_TENSORS]
 
 # Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
@@ -223,10 +221,11 @@ class EvolutionMixin(_Host):
 
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
-    offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_returns`` (the held-out
-    returns its fitness is the mean of), ``champion_trial_returns`` (those that decide whether it stays),
-    ``champion_generation``, ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the
-    generator all genetic randomness comes from).
+    offspring not evaluated yet), ``champion_state`` (the :class:`~sb3_xddpg.common.champion.Champion`: its
+    params, returns, trial returns, fitness and generation, also readable as ``champion_params``,
+    ``champion_returns``, ``champion_trial_returns``, ``champion_fitness`` and ``champion_generation``),
+    ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the generator all genetic
+    randomness comes from).
 
     **The champion** (``model.champion``, what a user deploys) is chosen on held-out episodes, never by the
     scalar fitness selection used (see :meth:`challenge_champion`); with ``champion_eval_episodes=0`` it is
@@ -251,11 +250,7 @@ class EvolutionMixin(_Host):
     eval_timeout: float | None
     population: th.Tensor
     population_fitness: th.Tensor
-    champion_params: th.Tensor
-    champion_fitness: th.Tensor
-    champion_returns: th.Tensor
-    champion_trial_returns: th.Tensor
-    champion_generation: int
+    champion_state: Champion
     generation: int
     eval_timesteps: int
     held_out_timesteps: int
@@ -313,7 +308,6 @@ class EvolutionMixin(_Host):
         self._check_evolution_settings()
         # The counters, here only: load() restores the saved ones after this and before _setup_model().
         self.generation = 0
-        self.champion_generation = -1
         self.eval_timesteps = 0
         self.held_out_timesteps = 0
         self.last_generation_timesteps = 0
@@ -358,10 +352,10 @@ class EvolutionMixin(_Host):
         template = self.new_actor()
         self.population = initial_population(template, self.population_size)
         self.population_fitness = th.full((self.population_size,), th.nan, dtype=th.float64)
-        self.champion_params = self.population[0].clone()
-        self.champion_fitness = th.tensor(-th.inf, dtype=th.float64)
-        self.champion_returns = th.zeros(0, dtype=th.float64)
-        self.champion_trial_returns = th.zeros(0, dtype=th.float64)
+        self.champion_state = Champion(self.population[0])
+        legacy_generation = self.__dict__.pop("champion_generation", None)  # a zip saved before Champion (see above)
+        if legacy_generation is not None:
+            self.champion_state._generation = th.tensor(legacy_generation, dtype=th.int64)
         # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
         if self.ga_rng is None:
             self.ga_rng = np.random.default_rng(self.seed)
@@ -521,7 +515,7 @@ class EvolutionMixin(_Host):
         ``champion_eval_episodes`` for each challenger, twice for the champion if there is one, and once for a new
         champion (see :meth:`challenge_champion`).
         """
-        contestants = self.n_champion_candidates + 1 + (2 if self.champion_generation >= 0 else 0)
+        contestants = self.n_champion_candidates + 1 + (2 if self.champion_state.crowned else 0)
         return self.population_size * self.n_eval_episodes + self.champion_eval_episodes * contestants
 
     def expected_generation_cost(self) -> int | None:
@@ -587,7 +581,7 @@ class EvolutionMixin(_Host):
         """
         fitness = self.population_fitness
         order = [int(i) for i in th.argsort(fitness, descending=True, stable=True) if th.isfinite(fitness[i])]
-        rows = [i for i in order if not th.equal(self.population[i], self.champion_params)]
+        rows = [i for i in order if not th.equal(self.population[i], self.champion_state.params)]
         return self.population[rows[: self.n_champion_candidates]].clone()
 
     def _episode_length_estimate(self) -> float | None:
@@ -618,7 +612,7 @@ class EvolutionMixin(_Host):
     def _final_champion_plays(self) -> int:
         """:return: The rows of ``champion_eval_episodes`` episodes the final challenge plays beside its challengers:
         the champion's trial and estimate and a new champion's estimate, or only the latter without a champion"""
-        return 3 if self.champion_generation >= 0 else 1
+        return 3 if self.champion_state.crowned else 1
 
     def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
         """
@@ -667,8 +661,8 @@ class EvolutionMixin(_Host):
         :param total_timesteps: The budget ``learn`` works to
         :return: What happened; also kept as ``self.final_challenge``
         """
-        before = self.champion_params
-        previous = before.clone() if self.champion_generation >= 0 else None
+        before = self.champion_state.params
+        previous = before.clone() if self.champion_state.crowned else None
         challengers = self.final_challengers()[: self.final_challenge_size(total_timesteps) or 0]
         played: list[PopulationRollout] = []
         if len(challengers):
@@ -676,11 +670,11 @@ class EvolutionMixin(_Host):
         start = self.num_timesteps
         n_steps = sum(r.n_steps for r in played)
         self._count_evaluation_steps(0, n_steps)
-        self.final_challenge = FinalChallenge(start, played, self.champion_params is not before, previous)
+        self.final_challenge = FinalChallenge(start, played, self.champion_state.params is not before, previous)
         self._advance_progress_bar(n_steps)
         self.logger.record("ga/final_challenge_timesteps", n_steps)
         self.logger.record("ga/final_crowned", int(self.final_challenge.crowned))
-        self.logger.record("ga/champion_fitness", float(self.champion_fitness))
+        self.logger.record("ga/champion_fitness", float(self.champion_state.fitness))
         return self.final_challenge
 
     def run_generation(
@@ -760,7 +754,7 @@ class EvolutionMixin(_Host):
             elites, parents = th.arange(self.population_size), th.zeros((0, 2), dtype=th.long)
         else:
             left = None if max_steps is None else max_steps - rollout.n_steps
-            held_out = self.challenge_champion(rollout, injected_index, left, collect_transitions)
+            held_out = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
             next_population, elites, parents = reproduce(
                 evaluated,
                 ranking,
@@ -787,7 +781,7 @@ class EvolutionMixin(_Host):
             held_out,
             cut,
         )
-        if cut and self.champion_generation < 0:
+        if cut and not self.champion_state.crowned:
             warnings.warn(
                 f"{type(self).__name__}: generation {self.generation} was cut by the budget ({rollout.n_cut} of its "
                 f"{rollout.returns.size} episodes truncated) and no whole generation has run yet, so there is no "
@@ -817,7 +811,12 @@ class EvolutionMixin(_Host):
         return order[: self.n_champion_candidates]
 
     def challenge_champion(
-        self, rollout: PopulationRollout, injected_index: int | None, max_steps: int | None, collect_transitions: bool
+        self,
+        rollout: PopulationRollout,
+        ranking: th.Tensor,
+        injected_index: int | None,
+        max_steps: int | None,
+        collect_transitions: bool,
     ) -> list[PopulationRollout]:
         """
         Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
@@ -839,34 +838,37 @@ class EvolutionMixin(_Host):
         Held-out episodes count as environment steps; truncated by the budget, they decide nothing.
 
         :param rollout: The generation's evaluation of ``self.population``
+        :param ranking: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
         :param injected_index: Row of the injected DDPG actor, or None
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
         :return: The held-out rollouts played
         """
-        ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
+        champion = self.champion_state
         if self.champion_eval_episodes == 0:
             best = int(th.argmax(ranking))
-            if ranking[best] > self.champion_fitness:
-                self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+            returns = self._selection_returns(rollout, best)
+            champion.crown_if_fitter(self.population[best], returns, ranking[best], self.generation)
             return []
-        has_champion = self.champion_generation >= 0
         candidates = [
             row
             for row in self.champion_candidates(ranking, injected_index)
-            if not (has_champion and th.equal(self.population[row], self.champion_params))  # it plays as the champion
+            if not (champion.crowned and th.equal(self.population[row], champion.params))  # it plays as the champion
         ]
-        if not candidates:
-            return []
         # The champion plays twice (its trial and its estimate), and a new champion once more (its estimate).
-        if has_champion and not self._champion_budget_allows(len(candidates) + 3, rollout):
+        if not candidates or (champion.crowned and not self._champion_budget_allows(len(candidates) + 3, rollout)):
             return []
         played, decided = self.duel(th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions)
-        if not decided and not has_champion:
+        if not decided and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]
-            self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+            champion.crown(self.population[best], self._selection_returns(rollout, best), self.generation)
         return played
+
+    @staticmethod
+    def _selection_returns(rollout: PopulationRollout, row: int) -> th.Tensor:
+        """:return: The returns of ``row`` in the generation's evaluation, as float64"""
+        return th.as_tensor(rollout.returns[row], dtype=th.float64)
 
     def duel(
         self, challengers: th.Tensor, max_steps: int | None, collect_transitions: bool
@@ -884,33 +886,20 @@ class EvolutionMixin(_Host):
         :return: The held-out rollouts played, and whether the trial was played whole (a trial cut by the budget, or
             one that does not fit it, decides nothing)
         """
-        has_champion = self.champion_generation >= 0
-        contestants = list(challengers)
-        if has_champion:
-            # Twice: one set of episodes for the trial that decides whether it stays, one for its estimate.
-            contestants += [self.champion_params, self.champion_params]
-        trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
+        champion = self.champion_state
+        trial = self._held_out_rollout(champion.trial_rows(challengers), max_steps, collect_transitions)
         if trial is None or trial.n_cut:
             return ([] if trial is None else [trial]), False
-        bar = th.tensor(-th.inf, dtype=th.float64)
-        if has_champion:
-            trial_returns = th.as_tensor(trial.returns[-2], dtype=th.float64)
-            self.champion_trial_returns = th.cat([self.champion_trial_returns, trial_returns])
-            bar = rank_fitness(self.champion_trial_returns.mean())
-            # The estimate episodes decide nothing: pooled, they keep champion_fitness unbiased and make it less noisy.
-            self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
-            self.champion_fitness = rank_fitness(self.champion_returns.mean())
-        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(challengers)], dtype=th.float64))
-        best = int(th.argmax(challenger_means))
-        if not (th.isfinite(challenger_means[best]) and challenger_means[best] > bar):
+        winner = champion.challenge(len(challengers), trial.returns, trial.fitness)
+        if winner is None:
             return [trial], True
-        params = challengers[best]
+        params = challengers[winner]
         left = None if max_steps is None else max_steps - trial.n_steps
         confirmation = self._held_out_rollout(params[None], left, collect_transitions)
         if confirmation is None:
             return [trial], True
         if not confirmation.n_cut:
-            self._crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64))
+            champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
         return [trial, confirmation], True
 
     def _champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
@@ -950,15 +939,6 @@ class EvolutionMixin(_Host):
         normalizer = ObservationNormalizer.from_model(self)
         return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
 
-    def _crown(self, params: th.Tensor, returns: th.Tensor) -> None:
-        """Make ``params`` the champion, with ``returns`` as the episodes its fitness is the mean of (its trial pool
-        starts empty)."""
-        self.champion_params = params.clone()
-        self.champion_returns = returns.clone()
-        self.champion_trial_returns = th.zeros(0, dtype=th.float64)
-        self.champion_fitness = rank_fitness(returns.mean())
-        self.champion_generation = self.generation
-
     def _record_generation(self, result: GenerationResult) -> None:
         logger = self.logger
         finite = result.fitness[np.isfinite(result.fitness)]
@@ -967,10 +947,11 @@ class EvolutionMixin(_Host):
         logger.record("ga/mean_fitness", float(finite.mean()) if len(finite) else float("nan"))
         logger.record("ga/std_fitness", float(finite.std()) if len(finite) else float("nan"))
         logger.record("ga/n_invalid_fitness", int(len(result.fitness) - len(finite)))
-        logger.record("ga/champion_fitness", float(self.champion_fitness))
-        logger.record("ga/champion_generation", self.champion_generation)
-        logger.record("ga/champion_episodes", len(self.champion_returns))
-        logger.record("ga/champion_trial_episodes", len(self.champion_trial_returns))
+        champion = self.champion_state
+        logger.record("ga/champion_fitness", float(champion.fitness))
+        logger.record("ga/champion_generation", champion.generation)
+        logger.record("ga/champion_episodes", len(champion.returns))
+        logger.record("ga/champion_trial_episodes", len(champion.trial_returns))
         logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
         logger.record("ga/cut_by_budget", int(result.cut_by_budget))
         logger.record("ga/eval_timesteps", self.eval_timesteps)
@@ -995,9 +976,37 @@ class EvolutionMixin(_Host):
         ``champion_returns``, held-out episodes played after it was chosen (see :meth:`challenge_champion`;
         with ``champion_eval_episodes=0``: the highest scalar fitness ever seen).
         """
-        if self.champion_generation < 0:
+        if not self.champion_state.crowned:
             raise ValueError("No generation has been evaluated yet: there is no champion (call learn() first)")
-        return self.individual(self.champion_params)
+        return self.individual(self.champion_state.params)
+
+    # What champion_state holds, under the names these had before it (read-only: the champion changes through its
+    # methods). SB3's load also puts the tensors of zips saved before champion_state back through them.
+
+    @property
+    def champion_params(self) -> th.Tensor:
+        """The champion's flat parameters (``champion_state.params``)."""
+        return self.champion_state.params
+
+    @property
+    def champion_fitness(self) -> th.Tensor:
+        """The mean of ``champion_returns`` (``champion_state.fitness``), ``-inf`` before a champion is crowned."""
+        return self.champion_state.fitness
+
+    @property
+    def champion_returns(self) -> th.Tensor:
+        """The held-out returns ``champion_fitness`` is the mean of (``champion_state.returns``)."""
+        return self.champion_state.returns
+
+    @property
+    def champion_trial_returns(self) -> th.Tensor:
+        """The champion's pooled held-out trial returns (``champion_state.trial_returns``)."""
+        return self.champion_state.trial_returns
+
+    @property
+    def champion_generation(self) -> int:
+        """The generation the champion was crowned in, -1 before any (``champion_state.generation``)."""
+        return self.champion_state.generation
 
     def individual(self, params: th.Tensor) -> Actor:
         """

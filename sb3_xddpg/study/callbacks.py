@@ -397,8 +397,8 @@ class LearningCurveCallback(BaseCallback):
             members["agent"] = actor_to_vector(actor)
         elif not isinstance(model, EvolutionMixin):  # any other SB3 policy (ARS, ...), evaluated through predict()
             members["agent"] = model.policy
-        if isinstance(model, EvolutionMixin) and model.champion_generation >= 0:
-            members["champion"] = model.champion_params.detach().cpu()
+        if isinstance(model, EvolutionMixin) and model.champion_state.crowned:
+            members["champion"] = model.champion_state.params.detach().cpu()
         return members
 
     def evaluate(self) -> None:

@@ -225,7 +225,7 @@ def final_members(model: BaseAlgorithm) -> dict[str, Any]:
     if not isinstance(model, EvolutionMixin):
         members["deployed"] = members["agent"]
         return members
-    if model.champion_generation >= 0:
+    if model.champion_state.crowned:
         challenge = getattr(model, "final_challenge", None)
         previous = challenge.previous_champion if challenge is not None and challenge.crowned else None
         deployed = model.champion

@@ -1,0 +1,122 @@
+"""
+The champion of a GA or X-DDPG: the individual the model deploys (``model.champion``), with what is known of it.
+Its episodes are played by the model (:meth:`~sb3_xddpg.common.evolution.EvolutionMixin.duel`); this module keeps
+the record and settles the trials.
+"""
+
+import numpy as np
+import torch as th
+
+from sb3_xddpg.common.genetic import rank_fitness
+
+
+class Champion:
+    """
+    The champion and its record, ``model.champion_state``. SB3's ``save`` / ``load`` keep its tensors through the
+    dotted names of :data:`SAVED_TENSORS` (``"champion_state.params"``, ...), readable with ``weights_only=True``.
+
+    - ``params``: its flat parameters (a row of the population it was chosen from);
+    - ``returns``: the held-out returns its ``fitness`` is the mean of: episodes played after it was crowned, which
+      decide nothing, so that ``fitness`` is an unbiased estimate of its mean return (with the best-in-history
+      rule, ``champion_eval_episodes=0``: the selection episodes it was crowned on);
+    - ``trial_returns``: its held-out trial returns, pooled over the trials it played as the champion, the bar a
+      challenger's trial mean must beat;
+    - ``fitness``: the mean of ``returns`` (``-inf`` before it is crowned, see
+      :func:`~sb3_xddpg.common.genetic.rank_fitness` for a non-finite mean);
+    - :attr:`generation`: the generation it was crowned in, -1 before any (:attr:`crowned` says whether it was).
+
+    :param params: The flat parameters it holds until it is crowned (a row of the initial population)
+    """
+
+    def __init__(self, params: th.Tensor) -> None:
+        self.params = params.clone()
+        self.fitness = th.tensor(-th.inf, dtype=th.float64)
+        self.returns = th.zeros(0, dtype=th.float64)
+        self.trial_returns = th.zeros(0, dtype=th.float64)
+        # A tensor, so that SB3's save and load keep it with the others (see SAVED_TENSORS); read it as generation.
+        self._generation = th.tensor(-1, dtype=th.int64)
+
+    @property
+    def generation(self) -> int:
+        """The generation it was crowned in, -1 before any."""
+        return int(self._generation)
+
+    @property
+    def crowned(self) -> bool:
+        """Whether a champion has been crowned (before, ``params`` is an untested row and ``model.champion`` refuses)."""
+        return self.generation >= 0
+
+    def crown(self, params: th.Tensor, returns: th.Tensor, generation: int) -> None:
+        """
+        Make ``params`` the champion; its trial pool starts empty.
+
+        :param params: Its flat parameters
+        :param returns: The returns its fitness is the mean of
+        :param generation: The model's generation count when it is crowned
+        """
+        self.params = params.clone()
+        self.returns = returns.clone()
+        self.trial_returns = th.zeros(0, dtype=th.float64)
+        self.fitness = rank_fitness(returns.mean())
+        self._generation = th.tensor(generation, dtype=th.int64)
+
+    def crown_if_fitter(self, params: th.Tensor, returns: th.Tensor, fitness: th.Tensor, generation: int) -> None:
+        """
+        The best-in-history rule (``champion_eval_episodes=0``): crown ``params`` if its scalar fitness beats the
+        champion's.
+
+        :param params: Flat parameters of the generation's fittest individual
+        :param returns: Its selection returns
+        :param fitness: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :param generation: The model's generation count
+        """
+        if fitness > self.fitness:
+            self.crown(params, returns, generation)
+
+    def trial_rows(self, challengers: th.Tensor) -> th.Tensor:
+        """
+        :param challengers: Flat parameters of the challengers, ``(n, n_params)``
+        :return: The rows a trial plays its held-out episodes with: the challengers, then, if there is a champion,
+            the champion twice: its trial (which decides whether it stays) and its estimate (which decides nothing),
+            read back by :meth:`challenge`
+        """
+        rows = list(challengers)
+        if self.crowned:
+            rows += [self.params, self.params]
+        return th.stack(rows)
+
+    def challenge(self, n_challengers: int, returns: np.ndarray, fitness: np.ndarray) -> int | None:
+        """
+        Settle a trial played with :meth:`trial_rows`: the champion's trial returns join its trial pool and its
+        estimate returns join ``returns`` (``fitness`` follows them).
+
+        :param n_challengers: The challengers the trial rows began with
+        :param returns: The trial's returns, one row per trial row
+        :param fitness: The trial's mean return of each row
+        :return: The challenger whose trial mean beats the champion's pooled trial mean (without a champion: any
+            finite mean), the best if several do; None if none does
+        """
+        bar = th.tensor(-th.inf, dtype=th.float64)
+        if self.crowned:
+            trial, estimate = returns[n_challengers], returns[n_challengers + 1]
+            self.trial_returns = th.cat([self.trial_returns, th.as_tensor(trial, dtype=th.float64)])
+            bar = rank_fitness(self.trial_returns.mean())
+            # The estimate episodes decide nothing: pooled, they keep fitness unbiased and make it less noisy.
+            self.returns = th.cat([self.returns, th.as_tensor(estimate, dtype=th.float64)])
+            self.fitness = rank_fitness(self.returns.mean())
+        means = rank_fitness(th.as_tensor(fitness[:n_challengers], dtype=th.float64))
+        best = int(th.argmax(means))
+        if th.isfinite(means[best]) and means[best] > bar:
+            return best
+        return None
+
+
+#: The champion's tensors as SB3 saves them (``_get_torch_save_params``), dotted paths from the model.
+SAVED_TENSORS = [
+    "champion_state.params",
+    "champion_state.fitness",
+    "champion_state.returns",
+    "champion_state.trial_returns",
+    "champion_state._generation",
+]
+

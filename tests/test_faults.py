@@ -282,12 +282,31 @@ def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_p
     XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG)).save(tmp_path / "xddpg")
     GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA)).save(tmp_path / "ga")
     DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[16])).save(tmp_path / "ddpg")
-    with pytest.raises(ValueError, match=r"saved by XDDPG, not GA: load it with XDDPG\.load"):
+    with pytest.raises(ValueError, match=r"holds an XDDPG model .*, which GA cannot load: load it with XDDPG\.load"):
         GA.load(tmp_path / "xddpg")
-    with pytest.raises(ValueError, match="saved by GA, not XDDPG"):
+    with pytest.raises(ValueError, match=r"holds a GA model .*, which XDDPG cannot load: load it with GA\.load"):
         XDDPG.load(tmp_path / "ga")
-    with pytest.raises(ValueError, match="saved by another SB3 algorithm"):
+    with pytest.raises(
+        ValueError,
+        match=r"holds a model of another SB3 algorithm \(its policy is stable_baselines3\.td3\.policies\.TD3Policy\), "
+        r"not one of XDDPG, GA, AEDDPG, so GA cannot load it: load it with the algorithm that saved it",
+    ):
         GA.load(tmp_path / "ddpg")
+
+    # Subclasses: the message names the class and what it is; a file of its own kind that fails for another reason
+    # raises that error, not a claim that another algorithm saved it.
+    class MyXDDPG(XDDPG):
+        pass
+
+    with pytest.raises(ValueError, match=r"holds a GA model .*, which MyXDDPG \(an XDDPG\) cannot load"):
+        MyXDDPG.load(tmp_path / "ga")
+    with pytest.raises(ValueError, match=r"^population_size must be an integer >= 2, got 1$"):
+        MyXDDPG.load(tmp_path / "xddpg", custom_objects=dict(population_size=1))
+    zoo = pytest.importorskip("sb3_xddpg.zoo")
+    with pytest.raises(ValueError, match=r"^population_size must be an integer >= 2, got 1$"):
+        zoo.ZooGA.load(tmp_path / "ga", custom_objects=dict(population_size=1))
+    with pytest.raises(ValueError, match=r"holds an XDDPG model .*, which ZooGA \(a GA\) cannot load"):
+        zoo.ZooGA.load(tmp_path / "xddpg")
 
 
 class HugeRewards(gym.Env):

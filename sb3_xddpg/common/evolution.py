@@ -12,7 +12,6 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
@@ -27,6 +26,7 @@ from sb3_xddpg.common.evaluation import (
     make_evaluator,
 )
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
+from sb3_xddpg.common.loading import check_loaded_population, load_failure_message
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
 from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, population_env_factory
 
@@ -414,29 +414,20 @@ class EvolutionMixin(_Host):
         """
         SB3's ``load``, then a check that the saved population fits the model's hyperparameters and architecture.
 
-        :raises ValueError: if the saved population, fitness or champion has the wrong shape
+        :raises ValueError: if the file holds another kind of model (naming it, see
+            :func:`~sb3_xddpg.common.loading.load_failure_message`), or if the saved population, fitness or champion
+            has the wrong shape
         """
         try:
             model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        except (KeyError, AttributeError, ValueError) as error:
-            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file is another algorithm's:
-            # say which one saved it.
-            saved = saved_algorithm(path)
-            if saved == cls.__name__:
+        except Exception as error:
+            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file holds another kind of
+            # model: say which. Any other failure is raised as it is.
+            message = load_failure_message(path, cls)
+            if message is None:
                 raise
-            raise ValueError(f"{path} was saved by {saved}, not {cls.__name__}: load it with {saved}.load") from error
-        n_params = len(model._block_ids)
-        expected = {
-            "population": (model.population_size, n_params),
-            "population_fitness": (model.population_size,),
-            "champion_params": (n_params,),
-        }
-        for name, shape in expected.items():
-            if tuple(getattr(model, name).shape) != shape:
-                raise ValueError(
-                    f"{path}: the saved {name} has shape {tuple(getattr(model, name).shape)}, but population_size="
-                    f"{model.population_size} individuals of this policy's {n_params} parameters need {shape}"
-                )
+            raise ValueError(message) from error
+        check_loaded_population(model, path)
         return model
 
     def close_population_evaluator(self) -> None:
@@ -1026,18 +1017,3 @@ def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
     """
     return None if max_steps is None else max(1, max_steps // n_episodes)
 
-
-def saved_algorithm(path: Any) -> str:
-    """
-    :param path: A model zip saved by SB3's ``save``
-    :return: What saved it, told from its parameters (SB3 zips do not name the algorithm): ``"XDDPG"``,
-        ``"AEDDPG"``, ``"GA"``, or the policy class of another SB3 algorithm
-    """
-    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    data = data or {}
-    if "population_size" in data:
-        return "XDDPG" if "episodic_buffer_size" in data else "GA"
-    if "episodic_buffer_size" in data:
-        return "AEDDPG"
-    policy = data.get("policy_class")
-    return f"another SB3 algorithm (policy {getattr(policy, '__name__', policy)})"

@@ -1,0 +1,92 @@
+"""
+What ``GA.load`` and ``XDDPG.load`` say when a file does not load: which kind of model the file holds, told from
+its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
+``ZooGA``, a user's) and for files of other SB3 algorithms; and the check that a loaded population fits the model.
+"""
+
+from typing import Any
+
+from stable_baselines3.common.save_util import load_from_zip_file
+
+# This package's algorithms whose files can be told apart by their data, most specific first.
+ALGORITHMS = ("XDDPG", "GA", "AEDDPG")
+
+
+def saved_family(data: dict[str, Any]) -> str | None:
+    """
+    :param data: The data of a zip saved by SB3's ``save``
+    :return: Which of :data:`ALGORITHMS` (or a subclass of it) saved it: a population and an episodic memory make
+        an XDDPG, a population alone a GA, an episodic memory alone an AEDDPG; None for another SB3 algorithm
+    """
+    if "population_size" in data:
+        return "XDDPG" if "episodic_buffer_size" in data else "GA"
+    if "episodic_buffer_size" in data:
+        return "AEDDPG"
+    return None
+
+
+def class_family(cls: type) -> str | None:
+    """
+    :param cls: An algorithm class
+    :return: The first of :data:`ALGORITHMS` that ``cls`` is or derives from, None if none
+    """
+    for base in cls.__mro__:
+        if base.__module__.startswith("sb3_xddpg.") and base.__name__ in ALGORITHMS:
+            return base.__name__
+    return None
+
+
+def _a(name: str) -> str:
+    """:return: ``name`` with its article, as it is read out: "a GA", "an XDDPG", "an AEDDPG"."""
+    return f"{'an' if name[0] in 'AEIOUX' else 'a'} {name}"
+
+
+def load_failure_message(path: Any, cls: type) -> str | None:
+    """
+    Why ``cls.load(path)`` failed, when the file holds another kind of model.
+
+    :param path: The file ``load`` was given
+    :param cls: The class whose ``load`` failed
+    :return: A message naming the kind of model in the file and the ``load`` to use; None when the file holds the
+        kind ``cls`` loads (the error is then about something else, and is the one to raise) or cannot be read
+    """
+    try:
+        data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    except Exception:
+        return None
+    family, expected = saved_family(data or {}), class_family(cls)
+    if family == expected:
+        return None
+    what = cls.__name__ if expected in (None, cls.__name__) else f"{cls.__name__} ({_a(expected)})"
+    if family is None:
+        policy = (data or {}).get("policy_class")
+        policy_name = f"{policy.__module__}.{policy.__name__}" if isinstance(policy, type) else repr(policy)
+        return (
+            f"{path} holds a model of another SB3 algorithm (its policy is {policy_name}), not one of "
+            f"{', '.join(ALGORITHMS)}, so {what} cannot load it: load it with the algorithm that saved it"
+        )
+    return (
+        f"{path} holds {_a(family)} model (saved by {family} or a subclass of it), which {what} cannot load: load it "
+        f"with {family}.load, or with the subclass that saved it"
+    )
+
+
+def check_loaded_population(model: Any, path: Any) -> None:
+    """
+    :param model: A GA or XDDPG that ``load`` has just restored
+    :param path: The file it came from
+    :raises ValueError: if the saved population, fitness or champion has a shape that does not fit the model's
+        ``population_size`` and architecture
+    """
+    n_params = len(model._block_ids)
+    expected = {
+        "population": (model.population, (model.population_size, n_params)),
+        "population_fitness": (model.population_fitness, (model.population_size,)),
+        "champion_params": (model.champion_state.params, (n_params,)),
+    }
+    for name, (tensor, shape) in expected.items():
+        if tuple(tensor.shape) != shape:
+            raise ValueError(
+                f"{path}: the saved {name} has shape {tuple(tensor.shape)}, but population_size="
+                f"{model.population_size} individuals of this policy's {n_params} parameters need {shape}"
+            )

@@ -1,11 +1,17 @@
 """
-The one place where a constructor argument is checked against its range: every error names the parameter, says
-what is allowed and shows what was given. A float must be finite (``min([nan]) < 0`` is False, so a range check
-alone lets NaN through), an integer must be an ``int`` (not a float, a string or a bool), a flag must be a bool,
-and nothing is clamped.
+The checks of the algorithms' arguments. Each error names the parameter, says what is allowed and shows what was
+given. A float must be finite (``min([nan]) < 0`` is False, so a range check alone lets NaN through), an integer
+must be an ``int`` (not a float, a string or a bool), a flag must be a bool, and nothing is clamped.
+
+Here: the range checks every module uses (:func:`check_int`, :func:`check_float`, :func:`check_bool`), the Box
+action space, the GA's arguments (:data:`GA_ARGUMENTS`, :func:`check_ga_args`) and X-DDPG's own. Three checks
+live with what they check: the evaluator settings in :func:`sb3_xddpg.common.evaluation.check_evaluator_args`
+(beside the evaluator kinds), the memory settings in :mod:`sb3_xddpg.common.buffers`, and the explorers' noise
+scales in :class:`~sb3_xddpg.AEDDPG` (they depend on the env's number of explorers).
 """
 
 import numbers
+from collections.abc import Mapping
 from typing import Any, overload
 
 import numpy as np
@@ -96,3 +102,88 @@ def check_float(name: str, value: Any, low: float | None = None, high: float | N
         valid = (low is None or value >= low) and (high is None or (value < high if high_open else value <= high))
     if not valid:
         raise ValueError(f"{name} must be a finite number {_interval(low, high, high_open)}, got {value!r}")
+
+
+#: The GA's arguments, shared by GA and XDDPG (both constructors take them), in the constructors' order. The model
+#: stores each under its own name (SB3's ``load`` and rl_zoo3 read them there); :func:`check_ga_args` checks the
+#: genetic ones, and :func:`~sb3_xddpg.common.evaluation.check_evaluator_args` the last three.
+GA_ARGUMENTS = (
+    "population_size",
+    "n_eval_episodes",
+    "elite_fraction",
+    "tournament_size",
+    "crossover_prob",
+    "mutation_sigma",
+    "mutation_rate",
+    "n_champion_candidates",
+    "champion_eval_episodes",
+    "champion_budget",
+    "common_random_numbers",
+    "population_env",
+    "evaluator",
+    "n_eval_workers",
+    "eval_timeout",
+)
+
+
+def check_ga_args(args: Mapping[str, Any]) -> None:
+    """
+    Validate the genetic ones of :data:`GA_ARGUMENTS` (their ranges: see GA's or XDDPG's docstring).
+
+    :param args: Their values by name (a constructor's ``locals()``, or ``vars(model)``)
+    :raises ValueError: naming the offending parameter and the allowed range
+    """
+    population_size, elite_fraction, champion_budget = args["population_size"], args["elite_fraction"], args["champion_budget"]
+    check_int("population_size", population_size, low=2)
+    check_int("n_eval_episodes", args["n_eval_episodes"], low=1)
+    check_float("elite_fraction", elite_fraction, 0.0, 1.0, high_open=True)
+    n_elites = round(elite_fraction * population_size)
+    if n_elites >= population_size:
+        raise ValueError(
+            f"elite_fraction={elite_fraction} keeps round({elite_fraction} * {population_size}) = {n_elites} elites "
+            f"out of population_size={population_size}, leaving no offspring: it must keep fewer than population_size"
+        )
+    check_int("tournament_size", args["tournament_size"], 1, population_size)
+    check_float("crossover_prob", args["crossover_prob"], 0.0, 1.0)
+    check_float("mutation_sigma", args["mutation_sigma"], low=0.0)
+    check_float("mutation_rate", args["mutation_rate"], 0.0, 1.0)
+    check_int("n_champion_candidates", args["n_champion_candidates"], 1, population_size)
+    check_int("champion_eval_episodes", args["champion_eval_episodes"], low=0)
+    check_float("champion_budget", champion_budget, 0.0, 1.0)
+    if champion_budget == 0.0:
+        raise ValueError(
+            "champion_budget must be a finite number in (0, 1], got 0.0: to play no held-out episode, choose the champion "
+            "by the highest scalar fitness with champion_eval_episodes=0"
+        )
+    check_bool("common_random_numbers", args["common_random_numbers"])
+
+
+def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
+    """
+    :param bounds: X-DDPG's ``generation_freq_bounds`` as given: None or two integers ``low <= generation_freq <= high``
+    :param generation_freq: The explorer steps before the second generation
+    :return: The bounds as a tuple of ints, or None
+    :raises ValueError: if they are not such a pair
+    """
+    if bounds is None:
+        return None
+    if isinstance(bounds, str) or len(bounds) != 2:
+        raise ValueError(f"generation_freq_bounds must be None or (low, high), got {bounds!r}")
+    low, high = bounds
+    check_int("generation_freq_bounds[0]", low, low=1)
+    check_int("generation_freq_bounds[1]", high, low=1)
+    if not low <= generation_freq <= high:
+        raise ValueError(
+            f"generation_freq_bounds=({low}, {high}) must hold generation_freq={generation_freq}: "
+            "low <= generation_freq <= high"
+        )
+    return int(low), int(high)
+
+
+def check_async_settings(async_generations: bool, evaluator: str) -> None:
+    """:raises ValueError: if X-DDPG's asynchronous generations are asked of an evaluator without workers"""
+    if async_generations and evaluator == "in_process":
+        raise ValueError(
+            "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
+            "(worker processes), got evaluator='in_process'"
+        )

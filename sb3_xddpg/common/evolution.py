@@ -4,6 +4,7 @@ algorithm (so SB3's save / load handle it), one generation at a time, the champi
 """
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
@@ -16,7 +17,7 @@ from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
 from sb3_xddpg.common.champion import Champion
-from sb3_xddpg.common.checks import check_bool, check_float, check_int
+from sb3_xddpg.common.checks import GA_ARGUMENTS, check_ga_args
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
@@ -129,61 +130,6 @@ class FinalChallenge:
     previous_champion: th.Tensor | None
 
 
-def check_evolution_args(
-    *,
-    population_size: int,
-    n_eval_episodes: int,
-    elite_fraction: float,
-    tournament_size: int,
-    crossover_prob: float,
-    mutation_sigma: float,
-    mutation_rate: float,
-    n_champion_candidates: int,
-    champion_eval_episodes: int,
-    champion_budget: float,
-    common_random_numbers: bool,
-) -> None:
-    """
-    Validate the GA's hyperparameters. Every one is required: the defaults live in the algorithms' constructors
-    (:class:`~sb3_xddpg.ga.GA`, :class:`~sb3_xddpg.xddpg.XDDPG`), whose docstrings describe each parameter.
-
-    :param population_size: Number of individuals, at least 2
-    :param n_eval_episodes: Episodes per individual and generation, at least 1
-    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
-    :param tournament_size: Contestants per selection tournament, in [1, population_size]
-    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
-    :param mutation_sigma: Standard deviation of the Gaussian mutation noise, at least 0
-    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
-    :param n_champion_candidates: Top individuals re-evaluated on held-out seeds, in [1, population_size]
-    :param champion_eval_episodes: Held-out episodes per candidate, at least 0 (0: the best-in-history rule)
-    :param champion_budget: Largest fraction of the evaluation steps the held-out episodes may take, in (0, 1]
-    :param common_random_numbers: Whether the individuals of a generation share their reset seeds, a bool
-    :raises ValueError: naming the offending parameter and the allowed range
-    """
-    check_int("population_size", population_size, low=2)
-    check_int("n_eval_episodes", n_eval_episodes, low=1)
-    check_float("elite_fraction", elite_fraction, 0.0, 1.0, high_open=True)
-    n_elites = round(elite_fraction * population_size)
-    if n_elites >= population_size:
-        raise ValueError(
-            f"elite_fraction={elite_fraction} keeps round({elite_fraction} * {population_size}) = {n_elites} elites "
-            f"out of population_size={population_size}, leaving no offspring: it must keep fewer than population_size"
-        )
-    check_int("tournament_size", tournament_size, 1, population_size)
-    check_float("crossover_prob", crossover_prob, 0.0, 1.0)
-    check_float("mutation_sigma", mutation_sigma, low=0.0)
-    check_float("mutation_rate", mutation_rate, 0.0, 1.0)
-    check_int("n_champion_candidates", n_champion_candidates, 1, population_size)
-    check_int("champion_eval_episodes", champion_eval_episodes, low=0)
-    check_float("champion_budget", champion_budget, 0.0, 1.0)
-    if champion_budget == 0.0:
-        raise ValueError(
-            "champion_budget must be a finite number in (0, 1], got 0.0: to play no held-out episode, choose the champion "
-            "by the highest scalar fitness with champion_eval_episodes=0"
-        )
-    check_bool("common_random_numbers", common_random_numbers)
-
-
 def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
     """:return: The ProgressBarCallback inside ``callback`` (a CallbackList tree), if any."""
     if isinstance(callback, ProgressBarCallback):
@@ -271,40 +217,15 @@ class EvolutionMixin(_Host):
         policy = cast(ActorMaker, self.policy)  # SB3 types it as a BasePolicy
         return policy.make_actor()
 
-    def _init_evolution(
-        self,
-        population_size: int,
-        n_eval_episodes: int,
-        elite_fraction: float,
-        tournament_size: int,
-        crossover_prob: float,
-        mutation_sigma: float,
-        mutation_rate: float,
-        n_champion_candidates: int,
-        champion_eval_episodes: int,
-        champion_budget: float,
-        common_random_numbers: bool,
-        population_env: Any,
-        evaluator: str,
-        n_eval_workers: int | None,
-        eval_timeout: float | None,
-    ) -> None:
-        """Store and validate the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
-        self.population_size = population_size
-        self.n_eval_episodes = n_eval_episodes
-        self.elite_fraction = elite_fraction
-        self.tournament_size = tournament_size
-        self.crossover_prob = crossover_prob
-        self.mutation_sigma = mutation_sigma
-        self.mutation_rate = mutation_rate
-        self.n_champion_candidates = n_champion_candidates
-        self.champion_eval_episodes = champion_eval_episodes
-        self.champion_budget = champion_budget
-        self.common_random_numbers = common_random_numbers
-        self.population_env = population_env
-        self.evaluator = evaluator
-        self.n_eval_workers = n_eval_workers
-        self.eval_timeout = eval_timeout
+    def _init_evolution(self, args: Mapping[str, Any]) -> None:
+        """
+        Store the GA's arguments under their own names (load and rl-zoo3 rely on it) and validate them.
+
+        :param args: The constructor's arguments by name (its ``locals()``), holding every one of
+            :data:`~sb3_xddpg.common.checks.GA_ARGUMENTS`
+        """
+        for name in GA_ARGUMENTS:
+            setattr(self, name, args[name])
         self._check_evolution_settings()
         # The counters, here only: load() restores the saved ones after this and before _setup_model().
         self.generation = 0
@@ -325,20 +246,8 @@ class EvolutionMixin(_Host):
 
         :raises ValueError: naming the offending parameter and the allowed range
         """
-        check_evolution_args(
-            population_size=self.population_size,
-            n_eval_episodes=self.n_eval_episodes,
-            elite_fraction=self.elite_fraction,
-            tournament_size=self.tournament_size,
-            crossover_prob=self.crossover_prob,
-            mutation_sigma=self.mutation_sigma,
-            mutation_rate=self.mutation_rate,
-            n_champion_candidates=self.n_champion_candidates,
-            champion_eval_episodes=self.champion_eval_episodes,
-            champion_budget=self.champion_budget,
-            common_random_numbers=self.common_random_numbers,
-        )
-        check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
+        check_ga_args(vars(self))
+        check_evaluator_args(self.evaluator, self.n_eval_workers, self.eval_timeout)
 
     @property
     def n_elites(self) -> int:

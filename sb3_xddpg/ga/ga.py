@@ -132,23 +132,7 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(spaces.Box,),
         )
-        self._init_evolution(
-            population_size,
-            n_eval_episodes,
-            elite_fraction,
-            tournament_size,
-            crossover_prob,
-            mutation_sigma,
-            mutation_rate,
-            n_champion_candidates,
-            champion_eval_episodes,
-            champion_budget,
-            common_random_numbers,
-            population_env,
-            evaluator,
-            n_eval_workers,
-            eval_timeout,
-        )
+        self._init_evolution(locals())
         if _init_setup_model:
             self._setup_model()
 

@@ -12,7 +12,7 @@ from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, PendingEvaluation, Transitions
 from sb3_xddpg.common.evolution import (
     EvolutionMixin,
@@ -55,37 +55,6 @@ class PendingGeneration:
         :return: Whether one more explorer step would pass ``explorer_allowance``
         """
         return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
-
-
-def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
-    """
-    :param bounds: ``generation_freq_bounds`` as given: None or two integers ``low <= generation_freq <= high``
-    :param generation_freq: The explorer steps before the second generation
-    :return: The bounds as a tuple of ints, or None
-    :raises ValueError: if they are not such a pair
-    """
-    if bounds is None:
-        return None
-    if isinstance(bounds, str) or len(bounds) != 2:
-        raise ValueError(f"generation_freq_bounds must be None or (low, high), got {bounds!r}")
-    low, high = bounds
-    check_int("generation_freq_bounds[0]", low, low=1)
-    check_int("generation_freq_bounds[1]", high, low=1)
-    if not low <= generation_freq <= high:
-        raise ValueError(
-            f"generation_freq_bounds=({low}, {high}) must hold generation_freq={generation_freq}: "
-            "low <= generation_freq <= high"
-        )
-    return int(low), int(high)
-
-
-def check_async_settings(async_generations: bool, evaluator: str) -> None:
-    """:raises ValueError: if asynchronous generations are asked of an evaluator without workers"""
-    if async_generations and evaluator == "in_process":
-        raise ValueError(
-            "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
-            "(worker processes), got evaluator='in_process'"
-        )
 
 
 class XDDPG(EvolutionMixin, AEDDPG):
@@ -323,23 +292,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             device=device,
             _init_setup_model=False,
         )
-        self._init_evolution(
-            population_size,
-            n_eval_episodes,
-            elite_fraction,
-            tournament_size,
-            crossover_prob,
-            mutation_sigma,
-            mutation_rate,
-            n_champion_candidates,
-            champion_eval_episodes,
-            champion_budget,
-            common_random_numbers,
-            population_env,
-            evaluator,
-            n_eval_workers,
-            eval_timeout,
-        )
+        self._init_evolution(locals())
         self.generation_freq = generation_freq
         self.genetic_updates_per_step = genetic_updates_per_step
         self.genetic_updates = 0

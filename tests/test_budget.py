@@ -111,3 +111,34 @@ def test_a_ga_checkpoint_callback_counted_in_generations_that_would_never_save_i
             3_000, callback=EnvStepCallback(CheckpointCallback(1_000, str(tmp_path / "steps")))
         )
     assert len(list((tmp_path / "steps").glob("*.zip"))) >= 2
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG])
+def test_the_progress_bar_shows_every_environment_step(model_class):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Watch(BaseCallback):
+        """What the bar lags behind num_timesteps: read at a GA's generation, or at the end of an XDDPG rollout (a
+        user's callback comes before SB3's progress bar, which adds an XDDPG explorer step after it)."""
+
+        def __init__(self):
+            super().__init__()
+            self.lags = set()
+
+        def _on_step(self):
+            if isinstance(self.model, GA):
+                self.lags.add(self.model.num_timesteps - self.model._progress_bar.pbar.n)
+            return True
+
+        def _on_rollout_end(self):
+            self.lags.add(self.model.num_timesteps - self.model._progress_bar.pbar.n)
+
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    model.learn(1_500)
+    start = model.num_timesteps
+    watch = Watch()
+    model.learn(3_000, callback=watch, reset_num_timesteps=False, progress_bar=True)
+    # The bar shows the steps of this learn, explorers' and evaluations' (held-out episodes included), all along.
+    assert watch.lags == {start}
+    assert model._progress_bar.pbar.n == model.num_timesteps - start > 0.95 * 3_000
+    assert model.eval_timesteps > 0 and model.held_out_timesteps > 0

@@ -12,9 +12,9 @@ import cloudpickle
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.td3.policies import Actor
 
+from sb3_xddpg.common.budget import BudgetMixin, episode_limit
 from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GA_ARGUMENTS, check_ga_args
@@ -130,18 +130,6 @@ class FinalChallenge:
     previous_champion: th.Tensor | None
 
 
-def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
-    """:return: The ProgressBarCallback inside ``callback`` (a CallbackList tree), if any."""
-    if isinstance(callback, ProgressBarCallback):
-        return callback
-    if isinstance(callback, CallbackList):
-        for child in callback.callbacks:
-            found = find_progress_bar(child)
-            if found is not None:
-                return found
-    return None
-
-
 class ActorMaker(Protocol):
     """A policy that makes actors of the population's architecture (SB3's ``TD3Policy``, :class:`~sb3_xddpg.ga.GAPolicy`)."""
 
@@ -154,7 +142,7 @@ else:
     _Host = object
 
 
-class EvolutionMixin(_Host):
+class EvolutionMixin(BudgetMixin):
     """
     Population state and the generation loop, mixed into an SB3 algorithm (``class GA(EvolutionMixin,
     BaseAlgorithm)``, ``class XDDPG(EvolutionMixin, AEDDPG)``).
@@ -198,14 +186,9 @@ class EvolutionMixin(_Host):
     population_fitness: th.Tensor
     champion_state: Champion
     generation: int
-    eval_timesteps: int
-    held_out_timesteps: int
-    last_generation_timesteps: int
-    longest_episode: int
     ga_rng: np.random.Generator | None
     async_generations: bool = False  # X-DDPG's option; the evaluator kind depends on it
     _population_evaluator: PopulationEvaluator | None
-    _progress_bar: ProgressBarCallback | None
 
     def _rng(self) -> np.random.Generator:
         """:return: The generator all genetic randomness comes from (``ga_rng``, made by :meth:`_setup_population`)"""
@@ -229,15 +212,11 @@ class EvolutionMixin(_Host):
         self._check_evolution_settings()
         # The counters, here only: load() restores the saved ones after this and before _setup_model().
         self.generation = 0
-        self.eval_timesteps = 0
-        self.held_out_timesteps = 0
-        self.last_generation_timesteps = 0
-        self.longest_episode = 0
+        self._init_step_counters()
         self.last_generation: GenerationResult | None = None
         self.final_challenge: FinalChallenge | None = None
         self.ga_rng = None
         self._population_evaluator = None
-        self._progress_bar = None
 
     def _check_evolution_settings(self) -> None:
         """
@@ -388,91 +367,6 @@ class EvolutionMixin(_Host):
             )
         return self._population_evaluator
 
-    def _reset_evaluation_counters(self) -> None:
-        """What ``learn(..., reset_num_timesteps=True)`` resets with ``num_timesteps``: the evaluations' step counts."""
-        self.eval_timesteps = 0
-        self.held_out_timesteps = 0
-
-    def _count_evaluation_steps(self, n_population: int, n_held_out: int) -> None:
-        """
-        Count evaluation steps, the one place that does: every one is an environment step of ``num_timesteps``.
-
-        :param n_population: Steps of the population's evaluation (scalar fitness)
-        :param n_held_out: Steps of held-out episodes (the champion rule)
-        """
-        self.eval_timesteps += n_population + n_held_out
-        self.held_out_timesteps += n_held_out
-        self.num_timesteps += n_population + n_held_out
-
-    def steps_left(self, total_timesteps: int) -> int:
-        """:return: Environment steps left in ``learn``'s budget (``total_timesteps``, SB3's ``_total_timesteps``)"""
-        return total_timesteps - self.num_timesteps
-
-    @property
-    def episodes_per_generation(self) -> int:
-        """
-        The most episodes the next generation plays: ``n_eval_episodes`` per individual, then
-        ``champion_eval_episodes`` for each challenger, twice for the champion if there is one, and once for a new
-        champion (see :meth:`challenge_champion`).
-        """
-        contestants = self.n_champion_candidates + 1 + (2 if self.champion_state.crowned else 0)
-        return self.population_size * self.n_eval_episodes + self.champion_eval_episodes * contestants
-
-    def expected_generation_cost(self) -> int | None:
-        """
-        :return: The environment steps the next generation is expected to take: the previous generation's
-            (``last_generation_timesteps``, saved with the model); before a model's first generation,
-            :attr:`episodes_per_generation` times the mean length of the training env's finished episodes (SB3's
-            ``ep_info_buffer``); None when neither is known (a GA, whose training env is never stepped, or explorers
-            that have not finished an episode yet)
-        """
-        if self.last_generation_timesteps > 0:
-            return self.last_generation_timesteps
-        lengths = [info["l"] for info in self.ep_info_buffer or []]
-        if not lengths:
-            return None
-        return int(np.ceil(np.mean(lengths) * self.episodes_per_generation))
-
-    def generation_can_start(self, total_timesteps: int) -> bool:
-        """
-        The budget rule of GA and XDDPG, in three parts. (1) A generation may start only while the budget left holds
-        a step for each of its evaluation episodes. (2) Every generation, the first included, takes at most the
-        steps left (``max_steps`` of :meth:`run_generation` is :meth:`steps_left`): its episodes are truncated to
-        fit, so ``num_timesteps`` never passes ``total_timesteps``, and a generation truncated that way changes
-        neither the population nor the champion (a cut episode is no finished episode for fitness). So the GA
-        evolves until the budget is spent, its last generation truncated, and ends within one step per evaluation
-        episode of ``total_timesteps``. (3) XDDPG's explorers use the steps a truncated generation would waste: its
-        generations also need :meth:`generation_fits_budget`.
-
-        :param total_timesteps: The budget ``learn`` works to
-        :return: Whether a generation may start now
-        """
-        return self.steps_left(total_timesteps) >= self.population_size * self.n_eval_episodes
-
-    def generation_fits_budget(self, total_timesteps: int) -> bool:
-        """
-        Part (3) of the budget rule (:meth:`generation_can_start`): a generation of XDDPG starts only if it can and
-        its :meth:`expected_generation_cost` fits the steps left (an unknown cost fits: the generation is truncated
-        to the budget if it must be). The explorers take the steps a skipped generation leaves.
-
-        :param total_timesteps: The budget ``learn`` works to
-        :return: Whether a generation fits the budget now
-        """
-        cost = self.expected_generation_cost()
-        fits = cost is None or cost <= self.steps_left(total_timesteps)
-        return fits and self.generation_can_start(total_timesteps)
-
-    def generation_budget(self, total_timesteps: int) -> int:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: The budget generations work to: ``total_timesteps``, less the steps kept for the final challenge
-            until it is played (its :meth:`expected_final_challenge_cost`)
-        """
-        reserve = 0
-        if self.final_challenge is None:
-            reserve = self.expected_final_challenge_cost(total_timesteps) or 0
-        return total_timesteps - reserve
-
     def final_challengers(self) -> th.Tensor:
         """
         :return: The rows that may challenge the champion at the end of ``learn``, best first: the population's
@@ -484,72 +378,9 @@ class EvolutionMixin(_Host):
         rows = [i for i in order if not th.equal(self.population[i], self.champion_state.params)]
         return self.population[rows[: self.n_champion_candidates]].clone()
 
-    def _episode_length_estimate(self) -> float | None:
-        """:return: The longest episode a whole generation played (``longest_episode``, saved), None before one"""
-        return float(self.longest_episode) if self.longest_episode > 0 else None
-
-    def final_challenge_size(self, total_timesteps: int) -> int | None:
-        """
-        The final challenge is part of the champion rule, whose held-out episodes take at most ``champion_budget``
-        of the budget: each challenger plays ``champion_eval_episodes`` episodes, the champion (if any) twice as many and a
-        new champion as many again, priced at the longest episode seen; as many of :meth:`final_challengers` play,
-        best first (XDDPG's agent first), as fit ``champion_budget * total_timesteps`` less the held-out steps
-        already played (``held_out_timesteps``).
-
-        :param total_timesteps: The budget ``learn`` works to
-        :return: How many challengers the final challenge takes (0: none fits, or no held-out episodes); None
-            before an episode length is known
-        """
-        length = self._episode_length_estimate()
-        if self.champion_eval_episodes == 0:
-            return 0
-        if length is None:
-            return None
-        allowance = self.champion_budget * total_timesteps - self.held_out_timesteps
-        fitting = int(allowance // (self.champion_eval_episodes * length)) - self._final_champion_plays()
-        return max(0, min(self._n_final_challengers(), fitting))
-
-    def _final_champion_plays(self) -> int:
-        """:return: The rows of ``champion_eval_episodes`` episodes the final challenge plays beside its challengers:
-        the champion's trial and estimate and a new champion's estimate, or only the latter without a champion"""
-        return 3 if self.champion_state.crowned else 1
-
-    def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of its
-            :meth:`final_challenge_size` challengers, twice for the champion (if any) and once for a new champion, at the
-            longest episode length seen (so that its episodes fit whole); 0 without challengers; None if unknown
-        """
-        size = self.final_challenge_size(total_timesteps)
-        length = self._episode_length_estimate()
-        if size is None or length is None:
-            return None
-        if size == 0:
-            return 0
-        return int(np.ceil((size + self._final_champion_plays()) * self.champion_eval_episodes * length))
-
-    def _n_final_challengers(self) -> int:
-        """:return: The most rows :meth:`final_challengers` returns"""
-        return self.n_champion_candidates
-
     def _keeps_transitions(self) -> bool:
         """:return: Whether held-out episodes outside a generation keep their transitions (XDDPG's genetic memory)"""
         return False
-
-    def _final_challenge_margin(self) -> int:
-        """The steps of one step of the training loop: GA's, a generation (its expected cost)."""
-        return self.expected_generation_cost() or 0
-
-    def final_challenge_due(self, total_timesteps: int) -> bool:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: Whether the final challenge is to be played now: not played yet in this ``learn``, a challenger
-            that fits (:meth:`final_challenge_size`), and the next step of the loop (a GA generation, an XDDPG
-            rollout) would leave fewer steps than its cost
-        """
-        cost = self.expected_final_challenge_cost(total_timesteps) if self.final_challenge is None else None
-        return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + self._final_challenge_margin()
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
@@ -571,7 +402,6 @@ class EvolutionMixin(_Host):
         n_steps = sum(r.n_steps for r in played)
         self._count_evaluation_steps(0, n_steps)
         self.final_challenge = FinalChallenge(start, played, self.champion_state.params is not before, previous)
-        self._advance_progress_bar(n_steps)
         self.logger.record("ga/final_challenge_timesteps", n_steps)
         self.logger.record("ga/final_crowned", int(self.final_challenge.crowned))
         self.logger.record("ga/champion_fitness", float(self.champion_state.fitness))
@@ -802,25 +632,6 @@ class EvolutionMixin(_Host):
             champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
         return [trial, confirmation], True
 
-    def _champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
-        """
-        :param n_contestants: Rows a challenge would play ``champion_eval_episodes`` held-out episodes for (a new
-            champion's estimate included)
-        :param rollout: The generation's evaluation (its mean episode length prices the challenge)
-        :return: Whether the held-out steps so far plus this challenge's expected cost stay within ``champion_budget``
-            of all the evaluation steps (population and held-out) so far, this generation's included, less the
-            final challenge's share: its :meth:`expected_final_challenge_cost`, set aside in proportion to the
-            budget spent, so that the held-out steps of a whole ``learn`` stay within ``champion_budget``
-        """
-        cost = n_contestants * self.champion_eval_episodes * float(np.mean(rollout.lengths))
-        evaluation_steps = self.eval_timesteps + rollout.n_steps + cost
-        allowance = self.champion_budget * evaluation_steps
-        budget = self._total_timesteps
-        if self.final_challenge is None and budget > 0:
-            spent = (self.num_timesteps + rollout.n_steps + cost) / budget
-            allowance -= (self.expected_final_challenge_cost(budget) or 0) * min(1.0, spent)
-        return self.held_out_timesteps + cost <= allowance
-
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool
     ) -> PopulationRollout | None:
@@ -862,11 +673,6 @@ class EvolutionMixin(_Host):
             logger.record("ga/injected_rank", result.injected_rank)
             logger.record("ga/injected_survived", int(bool(result.injected_survived)))
             logger.record("ga/injected_parent_count", result.injected_parent_count)
-
-    def _advance_progress_bar(self, n_steps: int) -> None:
-        # SB3's progress bar counts explorer steps only; evaluation steps are env interactions too.
-        if self._progress_bar is not None and n_steps > 0:
-            self._progress_bar.pbar.update(n_steps)
 
     @property
     def champion(self) -> Actor:
@@ -917,12 +723,4 @@ class EvolutionMixin(_Host):
         vector_to_actor(params, actor)
         return actor.eval()
 
-
-def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
-    """
-    :param max_steps: Steps an evaluation may take at most (None: no limit)
-    :param n_episodes: Episodes it plays
-    :return: The ``max_episode_steps`` that keeps ``n_episodes`` episodes within ``max_steps`` (None: no limit)
-    """
-    return None if max_steps is None else max(1, max_steps // n_episodes)
 

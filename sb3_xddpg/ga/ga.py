@@ -13,7 +13,7 @@ from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.callbacks import warn_generation_counted_frequencies
-from sb3_xddpg.common.evolution import EvolutionMixin, find_progress_bar
+from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
 
@@ -153,12 +153,9 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
-        if reset_num_timesteps:
-            self._reset_evaluation_counters()
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
-        self._progress_bar = find_progress_bar(callback)
         budget = self.steps_left(total_timesteps)
         warn_generation_counted_frequencies(callback, self._expected_generations(budget), budget)
         return total_timesteps, callback
@@ -201,7 +198,6 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
-        self.final_challenge = None  # each learn call ends with its own
         while True:
             if self.final_challenge_due(total_timesteps):
                 self.play_final_challenge(total_timesteps)
@@ -212,10 +208,10 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             result = self.run_generation(max_steps=self.steps_left(budget))
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-            # The progress bar's own on_step adds num_envs: count the rest of the generation's steps here.
-            self._advance_progress_bar(result.n_steps - self.n_envs)
             callback.update_locals(locals())
-            if not callback.on_step():
+            continue_training = callback.on_step()
+            self._show_progress()  # SB3's progress bar took the call for n_envs steps
+            if not continue_training:
                 break
             if log_interval is not None and self.generation % log_interval == 0:
                 self.dump_logs()

@@ -14,13 +14,8 @@ from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, PendingEvaluation, Transitions
-from sb3_xddpg.common.evolution import (
-    EvolutionMixin,
-    FinalChallenge,
-    GenerationResult,
-    episode_limit,
-    find_progress_bar,
-)
+from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
+from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
 from sb3_xddpg.common.population import actor_to_vector
 
 SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
@@ -340,22 +335,13 @@ class XDDPG(EvolutionMixin, AEDDPG):
         if self._pending_generation is not None:
             # Left by a learn() that was interrupted: fold it in before counters are reset.
             self._fold_in_generation()
-        if reset_num_timesteps:
-            self._reset_evaluation_counters()
-            self.last_generation_explorer_timesteps = 0
-        self.final_challenge = None  # each learn call ends with its own
         # The generations join the user's callbacks, after them (see GenerationCallback).
         callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
-        total_timesteps, callback = super()._setup_learn(
-            total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        self._progress_bar = find_progress_bar(callback)
-        return total_timesteps, callback
+        return super()._setup_learn(total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar)
 
-    @property
-    def explorer_timesteps(self) -> int:
-        """Environment steps of the explorers: ``num_timesteps`` but the evaluations' ``eval_timesteps``."""
-        return self.num_timesteps - self.eval_timesteps
+    def _reset_step_counters(self) -> None:
+        super()._reset_step_counters()
+        self.last_generation_explorer_timesteps = 0
 
     def generation_due(self) -> bool:
         """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
@@ -394,11 +380,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         collect = self.replay_buffer.genetic is not None
         max_steps = self.steps_left(budget)
         if self.async_generations:
-            # The budget left is split between the evaluation and the explorers stepping while it runs: the
-            # evaluation may take twice its expected cost (or half the budget left, if more), the explorers the rest;
-            # once they have taken it they wait for the evaluation.
-            expected = self.expected_generation_cost()
-            evaluation_steps = max_steps if expected is None else min(max_steps, max(2 * expected, max_steps // 2))
+            # The budget left is split between the evaluation and the explorers stepping while it runs.
+            evaluation_steps = async_evaluation_steps(max_steps, self.expected_generation_cost())
             injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
             limit = episode_limit(evaluation_steps, seeds.size)
             evaluation = self.population_evaluator.submit(
@@ -473,7 +456,6 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)
-        self._advance_progress_bar(result.n_steps)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()
         self.logger.dump(step=self.num_timesteps)

@@ -5,7 +5,6 @@ algorithm (so SB3's save / load handle it), one generation at a time, the champi
 
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import cloudpickle
@@ -22,14 +21,14 @@ from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
     PopulationRollout,
-    Transitions,
     check_evaluator_args,
     make_evaluator,
 )
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.loading import check_loaded_population, load_failure_message
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
-from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, population_env_factory
+from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_generation
+from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
 # Zips saved before the champion had its own object hold the champion as "champion_params", "champion_fitness",
@@ -41,93 +40,6 @@ POPULATION_VARIABLES = ["population", "population_fitness", *CHAMPION_TENSORS]
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
 SELECTION_SEEDS = (0, 2**31 - 1)
 HELD_OUT_SEEDS = (2**31, 2**32 - 1)
-
-
-@dataclass
-class GenerationResult:
-    """
-    What happened in one generation.
-
-    :param generation: Index of the generation (0 for the first)
-    :param population: The evaluated population, ``(population_size, n_params)``, before reproduction
-    :param fitness: Scalar fitness of each evaluated individual (mean return; may hold NaN)
-    :param rollout: The evaluation: episode returns, lengths, transitions, time
-    :param injected_index: Row of the injected DDPG actor in ``population``, or None
-    :param elites: Rows of ``population`` kept unchanged in the next generation
-    :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
-    :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
-        (0 for a synchronous generation; see X-DDPG's ``async_generations``)
-    :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
-        :meth:`EvolutionMixin.challenge_champion`), empty with ``champion_eval_episodes=0``
-    :param cut_by_budget: Whether the budget truncated some of the generation's episodes (the population and
-        the champion then stay as they were)
-    """
-
-    generation: int
-    population: th.Tensor
-    fitness: np.ndarray
-    rollout: PopulationRollout
-    injected_index: int | None
-    elites: th.Tensor
-    parents: th.Tensor
-    gradient_steps_during_evaluation: int = 0
-    held_out: list[PopulationRollout] = field(default_factory=list)
-    cut_by_budget: bool = False
-
-    @property
-    def n_steps(self) -> int:
-        """Environment steps of the generation: its evaluation and its held-out episodes."""
-        return self.rollout.n_steps + sum(r.n_steps for r in self.held_out)
-
-    def transitions(self) -> Transitions | None:
-        """:return: Every transition of the generation (evaluation, then held-out), or None if none was collected"""
-        parts = [r.transitions for r in (self.rollout, *self.held_out) if r.transitions is not None]
-        return Transitions.concatenate(parts) if parts else None
-
-    @property
-    def ranking_fitness(self) -> th.Tensor:
-        return rank_fitness(th.as_tensor(self.fitness))
-
-    @property
-    def injected_rank(self) -> int | None:
-        """1 for the fittest individual of the generation, ``population_size`` for the weakest."""
-        if self.injected_index is None:
-            return None
-        ranking = self.ranking_fitness
-        return int((ranking > ranking[self.injected_index]).sum()) + 1
-
-    @property
-    def injected_survived(self) -> bool | None:
-        """Whether the injected actor is an elite, i.e. enters the next generation unchanged."""
-        if self.injected_index is None:
-            return None
-        return bool((self.elites == self.injected_index).any())
-
-    @property
-    def injected_parent_count(self) -> int | None:
-        """How many times the injected actor was selected as a parent of an offspring."""
-        if self.injected_index is None:
-            return None
-        return int((self.parents == self.injected_index).sum())
-
-
-@dataclass
-class FinalChallenge:
-    """
-    The deployed-policy rule's challenge: near the end of ``learn`` the best the run has now (XDDPG's DDPG actor, the
-    population's fittest elites) challenge the champion on held-out episodes, so that ``model.champion`` is never
-    the worse of them, however rarely ``champion_budget`` let generations challenge.
-
-    :param timesteps: ``num_timesteps`` when it was played
-    :param held_out: The held-out rollouts played (empty when none fitted the budget)
-    :param crowned: Whether a challenger became the champion
-    :param previous_champion: The champion's flat parameters before the challenge (None: there was none)
-    """
-
-    timesteps: int
-    held_out: list[PopulationRollout]
-    crowned: bool
-    previous_champion: th.Tensor | None
 
 
 class ActorMaker(Protocol):
@@ -187,7 +99,6 @@ class EvolutionMixin(BudgetMixin):
     champion_state: Champion
     generation: int
     ga_rng: np.random.Generator | None
-    async_generations: bool = False  # X-DDPG's option; the evaluator kind depends on it
     _population_evaluator: PopulationEvaluator | None
 
     def _rng(self) -> np.random.Generator:
@@ -254,26 +165,10 @@ class EvolutionMixin(BudgetMixin):
         :return: How to make the population's envs: ``population_env`` (None: copies of the training env) seen
             through the training env's observation wrappers (see :mod:`sb3_xddpg.common.evaluation.envs`)
         :raises ValueError: if they cannot be made, their spaces differ from the model's, or they or the training
-            env keep running statistics across episodes (see :func:`check_no_running_statistics`)
+            env keep running statistics across episodes (see
+            :func:`~sb3_xddpg.common.evaluation.envs.checked_population_env_factory`)
         """
-        source = "copies of the training env" if self.population_env is None else f"population_env={self.population_env!r}"
-        if self.env is not None:
-            check_no_running_statistics(self.env, "The training env")
-        env_fn = population_env_factory(self.population_env, self.env)
-        env = env_fn()
-        try:
-            check_no_running_statistics(env, f"The population's env ({source})")
-            spaces = {"observation": (env.observation_space, self.observation_space)}
-            spaces["action"] = (env.action_space, self.action_space)
-        finally:
-            env.close()
-        for name, (theirs, ours) in spaces.items():
-            if theirs != ours:
-                raise ValueError(
-                    f"The population's envs ({source}) have the {name} space {theirs}, but the model's {name} space "
-                    f"is {ours}: the population must be evaluated in the env it learns in"
-                )
-        return env_fn
+        return checked_population_env_factory(self.population_env, self.env, self.observation_space, self.action_space)
 
     def set_env(self, env: Any, force_reset: bool = True) -> None:
         """
@@ -353,19 +248,14 @@ class EvolutionMixin(BudgetMixin):
 
     @property
     def population_evaluator(self) -> PopulationEvaluator:
-        """The evaluator of the population, built on first use from ``population_env``."""
+        """The evaluator of the population (the object; ``evaluator`` names its kind), built on first use."""
         if self._population_evaluator is None:
-            env_fn = self._population_env_factory()
-            timeout = getattr(self, "eval_timeout", None)  # models saved before it existed have none
-            self._population_evaluator = make_evaluator(
-                self.evaluator,
-                env_fn,
-                self.new_actor(),
-                self.n_eval_workers,
-                timeout,
-                async_generations=self.async_generations,
-            )
+            self._population_evaluator = self._make_population_evaluator(self._population_env_factory())
         return self._population_evaluator
+
+    def _make_population_evaluator(self, env_fn: EnvFactory) -> PopulationEvaluator:
+        """:return: A new evaluator of the kind ``evaluator`` names, playing the envs ``env_fn`` makes"""
+        return make_evaluator(self.evaluator, env_fn, self.new_actor(), self.n_eval_workers, self.eval_timeout)
 
     def final_challengers(self) -> th.Tensor:
         """
@@ -503,6 +393,7 @@ class EvolutionMixin(BudgetMixin):
             self.generation,
             evaluated.clone(),
             fitness,
+            ranking,
             rollout,
             injected_index,
             elites,
@@ -524,7 +415,7 @@ class EvolutionMixin(BudgetMixin):
         self.last_generation_timesteps = result.n_steps
         if not cut:
             self.longest_episode = max(self.longest_episode, int(np.max(rollout.lengths)))
-        self._record_generation(result)
+        record_generation(self.logger, result, self.champion_state, self.eval_timesteps)
         return result
 
     def champion_candidates(self, ranking: th.Tensor, injected_index: int | None) -> list[int]:
@@ -649,30 +540,6 @@ class EvolutionMixin(BudgetMixin):
         limit = episode_limit(max_steps, n_episodes)
         normalizer = ObservationNormalizer.from_model(self)
         return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
-
-    def _record_generation(self, result: GenerationResult) -> None:
-        logger = self.logger
-        finite = result.fitness[np.isfinite(result.fitness)]
-        logger.record("ga/generation", result.generation)
-        logger.record("ga/best_fitness", float(finite.max()) if len(finite) else float("nan"))
-        logger.record("ga/mean_fitness", float(finite.mean()) if len(finite) else float("nan"))
-        logger.record("ga/std_fitness", float(finite.std()) if len(finite) else float("nan"))
-        logger.record("ga/n_invalid_fitness", int(len(result.fitness) - len(finite)))
-        champion = self.champion_state
-        logger.record("ga/champion_fitness", float(champion.fitness))
-        logger.record("ga/champion_generation", champion.generation)
-        logger.record("ga/champion_episodes", len(champion.returns))
-        logger.record("ga/champion_trial_episodes", len(champion.trial_returns))
-        logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
-        logger.record("ga/cut_by_budget", int(result.cut_by_budget))
-        logger.record("ga/eval_timesteps", self.eval_timesteps)
-        logger.record("ga/eval_time_s", result.rollout.seconds)
-        logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
-        if result.injected_index is not None:
-            logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
-            logger.record("ga/injected_rank", result.injected_rank)
-            logger.record("ga/injected_survived", int(bool(result.injected_survived)))
-            logger.record("ga/injected_parent_count", result.injected_parent_count)
 
     @property
     def champion(self) -> Actor:

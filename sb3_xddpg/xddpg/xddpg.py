@@ -13,7 +13,14 @@ from stable_baselines3.td3.policies import TD3Policy
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
-from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, PendingEvaluation, Transitions
+from sb3_xddpg.common.evaluation import (
+    EnvFactory,
+    ObservationNormalizer,
+    PendingEvaluation,
+    PopulationEvaluator,
+    Transitions,
+    make_evaluator,
+)
 from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
 from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
 from sb3_xddpg.common.population import actor_to_vector
@@ -319,6 +326,17 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
+
+    def _make_population_evaluator(self, env_fn: EnvFactory) -> PopulationEvaluator:
+        """The evaluator ``evaluator`` names; with ``async_generations``, ``"auto"`` means worker processes."""
+        return make_evaluator(
+            self.evaluator,
+            env_fn,
+            self.new_actor(),
+            self.n_eval_workers,
+            self.eval_timeout,
+            async_generations=self.async_generations,
+        )
 
     def close_population_evaluator(self) -> None:
         super().close_population_evaluator()

@@ -118,6 +118,41 @@ def check_no_running_statistics(env: gym.Env | VecEnv, source: str) -> None:
         )
 
 
+
+def checked_population_env_factory(
+    population_env: str | EnvFactory | None,
+    training_env: VecEnv | None,
+    observation_space: gym.Space,
+    action_space: gym.Space,
+) -> EnvFactory:
+    """
+    :param population_env: What the algorithm was given (see :func:`population_env_factory`)
+    :param training_env: The algorithm's training env, or None
+    :param observation_space: The algorithm's observation space
+    :param action_space: The algorithm's action space
+    :return: How to make the population's envs (:func:`population_env_factory`), checked on one it made
+    :raises ValueError: if they cannot be made, their spaces differ from the algorithm's, or they or the training
+        env keep running statistics across episodes (see :func:`check_no_running_statistics`)
+    """
+    source = "copies of the training env" if population_env is None else f"population_env={population_env!r}"
+    if training_env is not None:
+        check_no_running_statistics(training_env, "The training env")
+    env_fn = population_env_factory(population_env, training_env)
+    env = env_fn()
+    try:
+        check_no_running_statistics(env, f"The population's env ({source})")
+        spaces = {"observation": (env.observation_space, observation_space)}
+        spaces["action"] = (env.action_space, action_space)
+    finally:
+        env.close()
+    for name, (theirs, ours) in spaces.items():
+        if theirs != ours:
+            raise ValueError(
+                f"The population's envs ({source}) have the {name} space {theirs}, but the model's {name} space "
+                f"is {ours}: the population must be evaluated in the env it learns in"
+            )
+    return env_fn
+
 class _MonitorlessPickler(cloudpickle.CloudPickler):
     """Pickles an env with every SB3 ``Monitor`` in its wrapper chain replaced by the env it wraps."""
 

@@ -1,0 +1,128 @@
+"""What a generation and the final challenge did, and the log of a generation."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.logger import Logger
+
+from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.evaluation import PopulationRollout, Transitions
+
+
+@dataclass
+class GenerationResult:
+    """
+    What happened in one generation.
+
+    :param generation: Index of the generation (0 for the first)
+    :param population: The evaluated population, ``(population_size, n_params)``, before reproduction
+    :param fitness: Scalar fitness of each evaluated individual (mean return; may hold NaN)
+    :param ranking_fitness: ``fitness`` as selection ranks it (:func:`~sb3_xddpg.common.genetic.rank_fitness`: a
+        non-finite fitness below every finite one), computed once by the generation
+    :param rollout: The evaluation: episode returns, lengths, transitions, time
+    :param injected_index: Row of the injected DDPG actor in ``population``, or None
+    :param elites: Rows of ``population`` kept unchanged in the next generation
+    :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
+    :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
+        (0 for a synchronous generation; see X-DDPG's ``async_generations``)
+    :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
+        :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`), empty with ``champion_eval_episodes=0``
+    :param cut_by_budget: Whether the budget truncated some of the generation's episodes (the population and
+        the champion then stay as they were)
+    """
+
+    generation: int
+    population: th.Tensor
+    fitness: np.ndarray
+    ranking_fitness: th.Tensor
+    rollout: PopulationRollout
+    injected_index: int | None
+    elites: th.Tensor
+    parents: th.Tensor
+    gradient_steps_during_evaluation: int = 0
+    held_out: list[PopulationRollout] = field(default_factory=list)
+    cut_by_budget: bool = False
+
+    @property
+    def n_steps(self) -> int:
+        """Environment steps of the generation: its evaluation and its held-out episodes."""
+        return self.rollout.n_steps + sum(r.n_steps for r in self.held_out)
+
+    def transitions(self) -> Transitions | None:
+        """:return: Every transition of the generation (evaluation, then held-out), or None if none was collected"""
+        parts = [r.transitions for r in (self.rollout, *self.held_out) if r.transitions is not None]
+        return Transitions.concatenate(parts) if parts else None
+
+    @property
+    def injected_rank(self) -> int | None:
+        """1 for the fittest individual of the generation, ``population_size`` for the weakest."""
+        if self.injected_index is None:
+            return None
+        ranking = self.ranking_fitness
+        return int((ranking > ranking[self.injected_index]).sum()) + 1
+
+    @property
+    def injected_survived(self) -> bool | None:
+        """Whether the injected actor is an elite, i.e. enters the next generation unchanged."""
+        if self.injected_index is None:
+            return None
+        return bool((self.elites == self.injected_index).any())
+
+    @property
+    def injected_parent_count(self) -> int | None:
+        """How many times the injected actor was selected as a parent of an offspring."""
+        if self.injected_index is None:
+            return None
+        return int((self.parents == self.injected_index).sum())
+
+
+@dataclass
+class FinalChallenge:
+    """
+    The deployed-policy rule's challenge: near the end of ``learn`` the best the run has now (XDDPG's DDPG actor, the
+    population's fittest elites) challenge the champion on held-out episodes, so that ``model.champion`` is never
+    the worse of them, however rarely ``champion_budget`` let generations challenge.
+
+    :param timesteps: ``num_timesteps`` when it was played
+    :param held_out: The held-out rollouts played (empty when none fitted the budget)
+    :param crowned: Whether a challenger became the champion
+    :param previous_champion: The champion's flat parameters before the challenge (None: there was none)
+    """
+
+    timesteps: int
+    held_out: list[PopulationRollout]
+    crowned: bool
+    previous_champion: th.Tensor | None
+
+
+def record_generation(logger: Logger, result: GenerationResult, champion: Champion, eval_timesteps: int) -> None:
+    """
+    Log a generation (the ``ga/`` keys).
+
+    :param logger: The model's logger
+    :param result: The generation
+    :param champion: The champion after it
+    :param eval_timesteps: The model's evaluation steps so far
+    """
+    finite = result.fitness[np.isfinite(result.fitness)]
+    logger.record("ga/generation", result.generation)
+    logger.record("ga/best_fitness", float(finite.max()) if len(finite) else float("nan"))
+    logger.record("ga/mean_fitness", float(finite.mean()) if len(finite) else float("nan"))
+    logger.record("ga/std_fitness", float(finite.std()) if len(finite) else float("nan"))
+    logger.record("ga/n_invalid_fitness", int(len(result.fitness) - len(finite)))
+    logger.record("ga/champion_fitness", float(champion.fitness))
+    logger.record("ga/champion_generation", champion.generation)
+    logger.record("ga/champion_episodes", len(champion.returns))
+    logger.record("ga/champion_trial_episodes", len(champion.trial_returns))
+    logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
+    logger.record("ga/cut_by_budget", int(result.cut_by_budget))
+    logger.record("ga/eval_timesteps", eval_timesteps)
+    logger.record("ga/eval_time_s", result.rollout.seconds)
+    logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
+    if result.injected_index is not None:
+        logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
+        logger.record("ga/injected_rank", result.injected_rank)
+        logger.record("ga/injected_survived", int(bool(result.injected_survived)))
+        logger.record("ga/injected_parent_count", result.injected_parent_count)
+

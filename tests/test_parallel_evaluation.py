@@ -211,8 +211,8 @@ def test_ray_evaluator_equals_in_process(actor, population):
 
 def learn_recording_generations(model, total_timesteps):
     """:return: Every generation ``model`` runs or folds in during ``learn(total_timesteps)``."""
-    results, store = [], model._store_generation
-    model._store_generation = lambda result: (results.append(result), store(result))
+    results, store = [], model._learn_from_generation
+    model._learn_from_generation = lambda result: (results.append(result), store(result))
     try:
         model.learn(total_timesteps)
     finally:

@@ -8,6 +8,7 @@ import pytest
 import torch as th
 from conftest import tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_xddpg import AEDDPG, GA, XDDPG
 from sb3_xddpg.common.population import actor_to_vector
@@ -213,6 +214,13 @@ def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
         assert model.population.tolist() == expected["population"]
         fitness = [None if np.isnan(f) else f for f in model.population_fitness.tolist()]
         assert fitness == expected["population_fitness"]
+        # Attributes renamed since are taken over from their old names.
+        data = load_from_zip_file(FIXTURES / f"{stem}.zip")[0]
+        assert "champion_generation" not in vars(model)
+        if model_class is XDDPG:
+            when = data["last_generation_explorer_timesteps"]
+            assert model.explorer_timesteps_at_last_generation == when > 0
+            assert "last_generation_explorer_timesteps" not in vars(model)
     # It keeps learning where it stopped.
     model.learn(3_000, reset_num_timesteps=False)
     assert model.generation > expected["generation"] and model.num_timesteps > expected["num_timesteps"]

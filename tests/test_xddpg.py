@@ -337,8 +337,8 @@ def test_the_generation_interval_follows_the_learner_within_its_bounds(tmp_path)
     # is saved.
     model.generation_interval = 400
     seen = []  # (explorer steps at a generation, the interval it leaves)
-    store = model._store_generation
-    model._store_generation = lambda result: (
+    store = model._learn_from_generation
+    model._learn_from_generation = lambda result: (
         store(result),
         seen.append((model.explorer_timesteps, model.generation_interval)),
     )

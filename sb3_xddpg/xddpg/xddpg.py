@@ -302,7 +302,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._pending_generation: PendingGeneration | None = None
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
-        self.last_generation_explorer_timesteps = 0
+        self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.generation_interval = generation_freq
         if _init_setup_model:
@@ -321,6 +321,9 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self.generation_freq_bounds = check_generation_freq_bounds(self.generation_freq_bounds, self.generation_freq)
         if self.generation_freq_bounds is None:  # a fixed interval (a 0.5 zip has no generation_interval)
             self.generation_interval = self.generation_freq
+        legacy = self.__dict__.pop("last_generation_explorer_timesteps", None)  # its name in zips saved before
+        if legacy is not None:
+            self.explorer_timesteps_at_last_generation = legacy
         super()._setup_model()
         self._setup_population()
 
@@ -359,12 +362,12 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
     def _reset_step_counters(self) -> None:
         super()._reset_step_counters()
-        self.last_generation_explorer_timesteps = 0
+        self.explorer_timesteps_at_last_generation = 0
 
     def generation_due(self) -> bool:
         """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
         ``generation_freq_bounds`` what the last generation left) have passed since the last generation."""
-        return self.explorer_timesteps - self.last_generation_explorer_timesteps >= self.generation_interval
+        return self.explorer_timesteps - self.explorer_timesteps_at_last_generation >= self.generation_interval
 
     def _follow_the_learner(self, result: GenerationResult) -> None:
         """With ``generation_freq_bounds``: double ``generation_interval`` if the injected actor of ``result`` ranks
@@ -389,7 +392,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
         :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
         """
-        self.last_generation_explorer_timesteps = self.explorer_timesteps
+        self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
         budget = self.generation_budget(self._total_timesteps)
         if not self.generation_fits_budget(budget):
@@ -415,7 +418,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             )
             return folded
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
-        self._store_generation(result)
+        self._learn_from_generation(result)
         return result
 
     def final_challengers(self) -> th.Tensor:
@@ -465,12 +468,12 @@ class XDDPG(EvolutionMixin, AEDDPG):
             collect_transitions=self.replay_buffer.genetic is not None,
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
-        self._store_generation(result)
+        self._learn_from_generation(result)
         return result
 
-    def _store_generation(self, result: GenerationResult) -> None:
-        """Genetic memory, gradient steps, the next generation's interval, progress and log of a generation that has
-        been run or folded in."""
+    def _learn_from_generation(self, result: GenerationResult) -> None:
+        """What follows a generation that has been run or folded in: its transitions in the genetic memory, its
+        gradient steps (:meth:`_learn_from_evaluation`), the next generation's interval, and the log dumped."""
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)

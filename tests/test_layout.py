@@ -58,3 +58,22 @@ def test_the_wheel_lists_every_subpackage():
         listed = set(tomllib.load(file)["tool"]["setuptools"]["packages"])
     found = {module_name(init) for init in PACKAGE.rglob("__init__.py")}
     assert found - listed == set(), "add them to [tool.setuptools] packages in pyproject.toml"
+
+
+def test_every_constructor_parameter_is_documented_once_in_order_and_the_shared_ones_alike():
+    import inspect
+    import re
+
+    from sb3_xddpg import AEDDPG, GA, XDDPG
+    from sb3_xddpg.common.checks import GA_ARGUMENTS
+
+    shared = {}
+    for cls in (GA, XDDPG, AEDDPG):
+        doc = inspect.getdoc(cls)
+        assert ".. GA parameters" not in doc
+        documented = re.findall(r"^:param (\w+):((?:.|\n    )*)", doc, re.MULTILINE)
+        assert [name for name, _ in documented] == [n for n in inspect.signature(cls.__init__).parameters if n != "self"]
+        for name, text in documented:
+            if name in GA_ARGUMENTS:
+                assert shared.setdefault(name, text) == text, f"{cls.__name__}'s {name} differs"
+    assert set(shared) == set(GA_ARGUMENTS)

@@ -13,6 +13,7 @@ from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.callbacks import warn_generation_counted_frequencies
+from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
@@ -20,6 +21,7 @@ from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPoli
 SelfGA = TypeVar("SelfGA", bound="GA")
 
 
+@with_ga_parameters
 class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
     """
     Genetic Algorithm over DDPG-architecture actors, without gradients: the baseline of Section 3 of
@@ -42,39 +44,7 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, or a :class:`GAPolicy` subclass)
     :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
-    :param population_size: Number of individuals (>= 2)
-    :param n_eval_episodes: Episodes per individual per generation; scalar fitness is their mean return (>= 1)
-    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
-    :param tournament_size: Contestants per selection tournament, in [1, population_size]
-    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
-    :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
-    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
-    :param n_champion_candidates: Individuals of each generation (the fittest by scalar fitness) that challenge the
-        champion on held-out episodes, in [1, population_size]
-    :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
-        0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
-    :param champion_budget: Largest fraction of the evaluation steps (population and held-out) the champion's
-        held-out episodes may take, in (0, 1]: a generation challenges the champion only while the held-out steps
-        so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
-    :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
-        reset seeds) for their scalar fitness, so that selection compares policies, not luck (True, the default:
-        it chose better champions in ``benchmarks/champion_bias.py``, see docs/results.md); False gives each
-        individual its own start states (sb3-xddpg < 0.4, and X-DDPG's default). Held-out episodes always have
-        seeds of their own
-    :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
-        None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
-        ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
-        training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
-        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.evaluation.envs`)
-    :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
-        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.evaluation.ProcessEvaluator`), ``"ray"``
-        (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
-        ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
-        usable cores, else in-process (measured in docs/performance.md). All give the same results.
-    :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
-    :param eval_timeout: Seconds a generation's evaluation in workers may take from its submission (None, the
-        default: no limit, since a generation's cost can grow tenfold as policies learn to survive); a worker that
-        has not answered by then is named in the error and the pool is rebuilt. The in-process evaluator has none
+    .. GA parameters: population_size to eval_timeout
     :param stats_window_size: Window size for the rollout logging (SB3)
     :param tensorboard_log: The log location for tensorboard (if None, no logging)
     :param policy_kwargs: Additional arguments to be passed to the policy on creation (e.g. ``net_arch``)

@@ -22,6 +22,7 @@ from sb3_xddpg.common.evaluation import (
     make_evaluator,
 )
 from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
+from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
 from sb3_xddpg.common.population import actor_to_vector
 
@@ -59,6 +60,7 @@ class PendingGeneration:
         return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
 
 
+@with_ga_parameters
 class XDDPG(EvolutionMixin, AEDDPG):
     """
     Explorative DDPG: a Genetic Algorithm over DDPG-architecture actors run beside an AE-DDPG learner, from
@@ -154,25 +156,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
     :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
         episodic memory, in [0, 1]
-    :param population_size: Number of individuals (>= 2)
-    :param n_eval_episodes: Episodes per individual per generation; scalar fitness is their mean return (>= 1)
-    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
-    :param tournament_size: Contestants per selection tournament, in [1, population_size]
-    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
-    :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
-    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
-    :param n_champion_candidates: Individuals of each generation that challenge the champion on held-out
-        episodes: the injected actor and the fittest others, in [1, population_size]
-    :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
-        0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
-    :param champion_budget: Largest fraction of the evaluation steps (population and held-out) the champion's
-        held-out episodes may take, in (0, 1]: a generation challenges the champion only while the held-out steps
-        so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
-    :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
-        reset seeds) for their scalar fitness. False (the default since 0.5, ERL's rule) gives each
-        individual its own start states: with X-DDPG at 300k steps on LunarLander shared ones chose no better
-        champions, see docs/results.md. True is the GA's default (better champions for a GA at 100k steps) and
-        was X-DDPG's in 0.4. Held-out episodes always have seeds of their own
+    .. GA parameters: population_size to common_random_numbers
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1); with
         ``generation_freq_bounds``, those before the second generation
     :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, around
@@ -181,24 +165,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
         within the bounds (``generation_interval``). So the explorers get more of the steps while the DDPG actor
         wins in the population and fewer while the GA's individuals beat it. None: a fixed ``generation_freq``
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
-        of the generation (a finite number >= 0; ERL: 1; the default 0 did better at 300k, see docs/results.md)
+        of the generation (a finite number >= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
-    :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
-        None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
-        ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
-        training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
-        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.evaluation.envs`)
-    :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
-        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.evaluation.ProcessEvaluator`), ``"ray"``
-        (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
-        ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
-        usable cores, else in-process (measured in docs/performance.md); with ``async_generations``, worker
-        processes. All give the same results.
-    :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
-    :param eval_timeout: Seconds a generation's evaluation in workers may take from its submission (None, the
-        default: no limit, since a generation's cost can grow tenfold as policies learn to survive); a worker that
-        has not answered by then is named in the error and the pool is rebuilt. The in-process evaluator has none
+    .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
     :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or

@@ -16,7 +16,9 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 def as_callback(callback: MaybeCallback) -> BaseCallback | None:
     """
     One callback object for what ``learn`` accepts (None, a callback, a list of them, or a function), as SB3's
-    ``_init_callback`` would build it.
+    ``_init_callback`` builds it, so that XDDPG can hand SB3 the list ``[user's callback, GenerationCallback()]``.
+    SB3 has no such conversion apart from ``_init_callback``, which also initialises the callback: wrapping what
+    it returns in a ``CallbackList`` would initialise the user's callbacks twice.
 
     :param callback: What the user passed to ``learn``
     :return: The equivalent single callback, or None

@@ -25,8 +25,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-
 import zoo_budget
+
 from sb3_xddpg.common.evolution import HELD_OUT_SEEDS, EvolutionMixin
 from sb3_xddpg.study.distribution import estimate_fitness_distribution, rollout_policy
 from sb3_xddpg.study.runner import run_one

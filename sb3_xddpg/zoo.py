@@ -25,8 +25,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from sb3_xddpg.common.callbacks import EnvStepCallback, as_callback
 from sb3_xddpg.aeddpg import AEDDPG
+from sb3_xddpg.common.callbacks import EnvStepCallback, as_callback
 from sb3_xddpg.ga import GA
 from sb3_xddpg.xddpg import XDDPG
 

@@ -20,8 +20,8 @@ from stable_baselines3.td3.policies import TD3Policy
 from sb3_xddpg import AEDDPG, GA, XDDPG, DictSplitReplayBuffer, SplitReplayBuffer
 from sb3_xddpg.common.checks import UnsupportedSpaceError
 from sb3_xddpg.common.evaluation import ObservationNormalizer
-from sb3_xddpg.common.population import StackedActor, actor_to_vector
 from sb3_xddpg.common.evaluation.envs import population_env_factory
+from sb3_xddpg.common.population import StackedActor, actor_to_vector
 from sb3_xddpg.ga.policies import GAPolicy
 
 MODEL_CLASSES = [GA, AEDDPG, XDDPG]

@@ -5,9 +5,9 @@ import torch as th
 from stable_baselines3 import DDPG
 from torch import nn
 
+from sb3_xddpg.common import population as population_module
 from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, rollout_population
 from sb3_xddpg.common.evaluation.in_process import transition_layout
-from sb3_xddpg.common import population as population_module
 from sb3_xddpg.common.population import StackedActor, actor_to_vector, initial_population, vector_to_actor
 
 

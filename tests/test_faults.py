@@ -11,8 +11,7 @@ from conftest import tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_xddpg import AEDDPG, XDDPG, SplitReplayBuffer
-from sb3_xddpg.common.evaluation import InProcessEvaluator
-from sb3_xddpg.common.evaluation import ProcessEvaluator
+from sb3_xddpg.common.evaluation import InProcessEvaluator, ProcessEvaluator
 
 
 class Faulty(gym.Wrapper):

@@ -15,12 +15,13 @@ import torch as th
 from stable_baselines3 import DDPG
 
 from sb3_xddpg.common.evaluation import (
+    EvaluationWorkerError,
     InProcessEvaluator,
+    ProcessEvaluator,
     check_evaluator_args,
     make_evaluator,
     resolve_evaluator,
 )
-from sb3_xddpg.common.evaluation import EvaluationWorkerError, ProcessEvaluator
 from sb3_xddpg.common.evaluation.workers import split_population, usable_cores
 from sb3_xddpg.common.population import initial_population
 

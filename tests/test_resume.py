@@ -48,7 +48,11 @@ model.learn({budget}, callback=[checkpoint, Die()])
 
 def train_and_die(name: str, path: str) -> None:
     script = TRAIN_AND_DIE.format(
-        tests=os.path.dirname(__file__), name=name, kill_at=KILL_AT[name], save_freq=SAVE_FREQ[name], path=path,
+        tests=os.path.dirname(__file__),
+        name=name,
+        kill_at=KILL_AT[name],
+        save_freq=SAVE_FREQ[name],
+        path=path,
         budget=BUDGET[name],
     )
     process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)

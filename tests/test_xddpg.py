@@ -1,4 +1,5 @@
 import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest

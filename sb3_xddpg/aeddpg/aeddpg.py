@@ -4,18 +4,17 @@ from typing import Any, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3 import DDPG
-from stable_baselines3 import HerReplayBuffer
+from stable_baselines3 import DDPG, HerReplayBuffer
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, memory_settings
 from sb3_xddpg.common.checks import check_box_action_space, check_float, check_int
 from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
+from sb3_xddpg.common.persistence import AtomicSaveMixin
 
 SelfAEDDPG = TypeVar("SelfAEDDPG", bound="AEDDPG")
 

@@ -119,4 +119,3 @@ SAVED_TENSORS = [
     "champion_state.trial_returns",
     "champion_state._generation",
 ]
-

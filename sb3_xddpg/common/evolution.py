@@ -24,11 +24,11 @@ from sb3_xddpg.common.evaluation import (
     check_evaluator_args,
     make_evaluator,
 )
+from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.loading import check_loaded_population, load_failure_message
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_generation
-from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
 # Zips saved before the champion had its own object hold the champion as "champion_params", "champion_fitness",
@@ -589,5 +589,3 @@ class EvolutionMixin(BudgetMixin):
         actor = self.new_actor().to(self.device)
         vector_to_actor(params, actor)
         return actor.eval()
-
-

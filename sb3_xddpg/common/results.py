@@ -125,4 +125,3 @@ def record_generation(logger: Logger, result: GenerationResult, champion: Champi
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))
         logger.record("ga/injected_parent_count", result.injected_parent_count)
-

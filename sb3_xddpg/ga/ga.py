@@ -9,12 +9,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
-from sb3_xddpg.common.persistence import AtomicSaveMixin
-from sb3_xddpg.common.evaluation.envs import EnvFactory
-from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.callbacks import warn_generation_counted_frequencies
+from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.docstrings import with_ga_parameters
+from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
 

@@ -25,10 +25,10 @@ from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.study.distribution import (
     QUANTILES,
     FitnessDistribution,
-    env_factory,
-    learner_actor,
     distribution_seeds,
+    env_factory,
     estimate_population_distributions,
+    learner_actor,
     rollout_policy,
 )
 

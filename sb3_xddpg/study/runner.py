@@ -30,9 +30,9 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock
 from sb3_xddpg.study.checkpoint import CheckpointCallback, CheckpointState, RunCheckpoint, global_rng_state
-from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution, learner_actor
 
 ALGORITHMS = ("GA", "XDDPG", "AEDDPG", "DDPG", "ARS")

@@ -11,8 +11,10 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
+from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
+from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import (
     EnvFactory,
     ObservationNormalizer,
@@ -21,8 +23,6 @@ from sb3_xddpg.common.evaluation import (
     Transitions,
     make_evaluator,
 )
-from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
-from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
 from sb3_xddpg.common.population import actor_to_vector
 

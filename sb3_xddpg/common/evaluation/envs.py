@@ -118,7 +118,6 @@ def check_no_running_statistics(env: gym.Env | VecEnv, source: str) -> None:
         )
 
 
-
 def checked_population_env_factory(
     population_env: str | EnvFactory | None,
     training_env: VecEnv | None,
@@ -152,6 +151,7 @@ def checked_population_env_factory(
                 f"is {ours}: the population must be evaluated in the env it learns in"
             )
     return env_fn
+
 
 class _MonitorlessPickler(cloudpickle.CloudPickler):
     """Pickles an env with every SB3 ``Monitor`` in its wrapper chain replaced by the env it wraps."""

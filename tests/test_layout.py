@@ -1,6 +1,7 @@
 """The package's imports point one way: no module imports, even inside a function, a module that imports it back."""
 
 import ast
+import re
 from pathlib import Path
 
 import sb3_xddpg
@@ -47,6 +48,50 @@ def test_the_import_graph_has_no_circle():
 
     for module in sorted(graph):
         visit(module, [])
+
+
+# The layers of docs/architecture.md, bottom first: a module imports from its own layer (its own subpackage only)
+# or the layers below it.
+LAYERS = [
+    ("sb3_xddpg.version", "sb3_xddpg.common"),
+    ("sb3_xddpg.ga", "sb3_xddpg.aeddpg"),
+    ("sb3_xddpg.xddpg",),
+    ("sb3_xddpg",),
+    ("sb3_xddpg.study", "sb3_xddpg.zoo", "sb3_xddpg.cli", "sb3_xddpg.quickstart"),
+    ("sb3_xddpg.__main__",),  # python -m sb3_xddpg: the cli
+]
+
+
+def layer_of(module: str) -> tuple[int, str]:
+    """:return: The module's layer and the part of the package it belongs to (its entry in LAYERS)"""
+    for index, parts in enumerate(LAYERS):
+        for part in parts:
+            if module == part or (part != "sb3_xddpg" and module.startswith(part + ".")):
+                return index, part
+    raise AssertionError(f"{module} is in no layer of LAYERS: add it (and to docs/architecture.md)")
+
+
+def test_imports_point_down_the_layers():
+    for path in PACKAGE.rglob("*.py"):
+        module = module_name(path)
+        level, part = layer_of(module)
+        for target in imports_of(path):
+            target_level, target_part = layer_of(target)
+            assert target_level < level or target_part == part, f"{module} imports {target}: up or sideways"
+
+
+def test_the_architecture_table_lists_every_common_module_in_import_order():
+    # docs/architecture.md's table lists common/'s modules so that each imports only modules above it.
+    table = (PACKAGE.parent / "docs" / "architecture.md").read_text()
+    rows = re.findall(r"^\| `(common/[\w/]+)\.py` \|", table, re.MULTILINE)
+    listed = ["sb3_xddpg." + row.replace("/", ".") for row in rows]
+    found = {module_name(path) for path in (PACKAGE / "common").rglob("*.py") if path.name != "__init__.py"}
+    assert sorted(listed) == sorted(found), "docs/architecture.md's table and common/ differ"
+    for index, module in enumerate(listed):
+        path = PACKAGE.parent / (module.replace(".", "/") + ".py")
+        below = {target for target in imports_of(path) if target.startswith("sb3_xddpg.common.")}
+        below = {target for target in below if target != "sb3_xddpg.common.evaluation"}  # its __init__: the package
+        assert below <= set(listed[:index]), f"{module} imports {sorted(below - set(listed[:index]))}, listed below it"
 
 
 def test_the_wheel_lists_every_subpackage():

@@ -1,6 +1,8 @@
 """
-The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG`: population state on the
-algorithm (so SB3's save / load handle it), one generation at a time, the champion, and their logging.
+The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG`: the generation and its state,
+kept on the algorithm (so SB3's save / load handle it), and the challenges of the champion. What it may spend is
+:mod:`~sb3_xddpg.common.budget`'s, the champion's record :mod:`~sb3_xddpg.common.champion`'s, what a generation did
+and its log :mod:`~sb3_xddpg.common.results`'s, and what ``load`` says :mod:`~sb3_xddpg.common.loading`'s.
 """
 
 import warnings
@@ -70,8 +72,8 @@ class EvolutionMixin(BudgetMixin):
     offspring not evaluated yet), ``champion_state`` (the :class:`~sb3_xddpg.common.champion.Champion`: its
     params, returns, trial returns, fitness and generation, also readable as ``champion_params``,
     ``champion_returns``, ``champion_trial_returns``, ``champion_fitness`` and ``champion_generation``),
-    ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the generator all genetic
-    randomness comes from).
+    ``generation``, ``ga_rng`` (the generator all genetic randomness comes from), and the step counts of
+    :class:`~sb3_xddpg.common.budget.BudgetMixin`.
 
     **The champion** (``model.champion``, what a user deploys) is chosen on held-out episodes, never by the
     scalar fitness selection used (see :meth:`challenge_champion`); with ``champion_eval_episodes=0`` it is

@@ -15,12 +15,13 @@ import torch as th
 from stable_baselines3 import DDPG
 
 from sb3_xddpg.common.evaluation import (
+    EvaluationWorkerError,
     InProcessEvaluator,
+    ProcessEvaluator,
     check_evaluator_args,
     make_evaluator,
     resolve_evaluator,
 )
-from sb3_xddpg.common.evaluation import EvaluationWorkerError, ProcessEvaluator
 from sb3_xddpg.common.evaluation.workers import split_population, usable_cores
 from sb3_xddpg.common.population import initial_population
 
@@ -211,8 +212,8 @@ def test_ray_evaluator_equals_in_process(actor, population):
 
 def learn_recording_generations(model, total_timesteps):
     """:return: Every generation ``model`` runs or folds in during ``learn(total_timesteps)``."""
-    results, store = [], model._store_generation
-    model._store_generation = lambda result: (results.append(result), store(result))
+    results, store = [], model._learn_from_generation
+    model._learn_from_generation = lambda result: (results.append(result), store(result))
     try:
         model.learn(total_timesteps)
     finally:

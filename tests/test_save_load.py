@@ -1,4 +1,6 @@
+import json
 import zipfile
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -6,6 +8,7 @@ import pytest
 import torch as th
 from conftest import tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_xddpg import AEDDPG, GA, XDDPG
 from sb3_xddpg.common.population import actor_to_vector
@@ -29,7 +32,7 @@ def test_save_load_restores_everything(tmp_path, model_class):
     has_population = model_class is not AEDDPG
     if has_population:
         model.population = th.randn_like(model.population)
-        model.champion_params = th.randn_like(model.champion_params)
+        model.champion_state.params = th.randn_like(model.champion_state.params)
     obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
     actions, _ = model.predict(obs, deterministic=True)
     params = model.get_parameters()
@@ -188,3 +191,36 @@ def test_explorer_action_noise_given_as_action_noise_is_the_scales_setting(tmp_p
     model.save(tmp_path / "model.zip")
     with pytest.raises(ValueError, match=r"explorer_noise_scales.*got \[0\.3, 0\.6\]"):
         AEDDPG.load(tmp_path / "model.zip", env=make_vec_env("Pendulum-v1", n_envs=3))
+
+
+FIXTURES = Path(__file__).parent / "data"  # made by tests/data/make_fixture.py with each version's code
+
+
+@pytest.mark.parametrize("stem", sorted(path.stem for path in FIXTURES.glob("*.zip")))
+def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
+    expected = json.loads((FIXTURES / f"{stem}.json").read_text())
+    model_class = {"ga": GA, "xddpg": XDDPG}[stem.split("_")[0]]
+    obs = np.array(expected["obs"], dtype=np.float32)
+    for env in (None, make_vec_env("Pendulum-v1")):
+        model = model_class.load(FIXTURES / f"{stem}.zip", env=env)
+        np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], expected["predict"], rtol=1e-6)
+        np.testing.assert_allclose(model.champion.predict(obs, deterministic=True)[0], expected["champion_predict"], rtol=1e-6)
+        assert model.champion_params.tolist() == expected["champion_params"]
+        assert float(model.champion_fitness) == expected["champion_fitness"]
+        assert model.champion_returns.tolist() == expected["champion_returns"]
+        assert model.champion_trial_returns.tolist() == expected["champion_trial_returns"]
+        assert model.champion_generation == expected["champion_generation"] >= 0
+        assert model.generation == expected["generation"] and model.num_timesteps == expected["num_timesteps"]
+        assert model.population.tolist() == expected["population"]
+        fitness = [None if np.isnan(f) else f for f in model.population_fitness.tolist()]
+        assert fitness == expected["population_fitness"]
+        # Attributes renamed since are taken over from their old names.
+        data = load_from_zip_file(FIXTURES / f"{stem}.zip")[0]
+        assert "champion_generation" not in vars(model)
+        if model_class is XDDPG:
+            when = data["last_generation_explorer_timesteps"]
+            assert model.explorer_timesteps_at_last_generation == when > 0
+            assert "last_generation_explorer_timesteps" not in vars(model)
+    # It keeps learning where it stopped.
+    model.learn(3_000, reset_num_timesteps=False)
+    assert model.generation > expected["generation"] and model.num_timesteps > expected["num_timesteps"]

@@ -1,201 +1,47 @@
 """
-The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG`: population state on the
-algorithm (so SB3's save / load handle it), one generation at a time, the champion, and their logging.
+The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG`: the generation and its state,
+kept on the algorithm (so SB3's save / load handle it), and the challenges of the champion. What it may spend is
+:mod:`~sb3_xddpg.common.budget`'s, the champion's record :mod:`~sb3_xddpg.common.champion`'s, what a generation did
+and its log :mod:`~sb3_xddpg.common.results`'s, and what ``load`` says :mod:`~sb3_xddpg.common.loading`'s.
 """
 
 import warnings
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import cloudpickle
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.checks import check_bool, check_float, check_int
+from sb3_xddpg.common.budget import BudgetMixin, episode_limit
+from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
+from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.checks import GA_ARGUMENTS, check_ga_args
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
     PopulationRollout,
-    Transitions,
     check_evaluator_args,
     make_evaluator,
 )
+from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
+from sb3_xddpg.common.loading import check_loaded_population, load_failure_message
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
-from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, population_env_factory
+from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_generation
 
 # Torch variables of the genetic search, saved in ``pytorch_variables.pth`` (loadable with weights_only=True).
-POPULATION_VARIABLES = [
-    "population",
-    "population_fitness",
-    "champion_params",
-    "champion_fitness",
-    "champion_returns",
-    "champion_trial_returns",
-]
+# Zips saved before the champion had its own object hold the champion as "champion_params", "champion_fitness",
+# "champion_returns", "champion_trial_returns" and an int "champion_generation" in their data: SB3's load puts the
+# tensors back through the read-only properties of these names, and _setup_population takes the int.
+POPULATION_VARIABLES = ["population", "population_fitness", *CHAMPION_TENSORS]
 
 # Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
 SELECTION_SEEDS = (0, 2**31 - 1)
 HELD_OUT_SEEDS = (2**31, 2**32 - 1)
-
-
-@dataclass
-class GenerationResult:
-    """
-    What happened in one generation.
-
-    :param generation: Index of the generation (0 for the first)
-    :param population: The evaluated population, ``(population_size, n_params)``, before reproduction
-    :param fitness: Scalar fitness of each evaluated individual (mean return; may hold NaN)
-    :param rollout: The evaluation: episode returns, lengths, transitions, time
-    :param injected_index: Row of the injected DDPG actor in ``population``, or None
-    :param elites: Rows of ``population`` kept unchanged in the next generation
-    :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
-    :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
-        (0 for a synchronous generation; see X-DDPG's ``async_generations``)
-    :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
-        :meth:`EvolutionMixin.challenge_champion`), empty with ``champion_eval_episodes=0``
-    :param cut_by_budget: Whether the budget truncated some of the generation's episodes (the population and
-        the champion then stay as they were)
-    """
-
-    generation: int
-    population: th.Tensor
-    fitness: np.ndarray
-    rollout: PopulationRollout
-    injected_index: int | None
-    elites: th.Tensor
-    parents: th.Tensor
-    gradient_steps_during_evaluation: int = 0
-    held_out: list[PopulationRollout] = field(default_factory=list)
-    cut_by_budget: bool = False
-
-    @property
-    def n_steps(self) -> int:
-        """Environment steps of the generation: its evaluation and its held-out episodes."""
-        return self.rollout.n_steps + sum(r.n_steps for r in self.held_out)
-
-    def transitions(self) -> Transitions | None:
-        """:return: Every transition of the generation (evaluation, then held-out), or None if none was collected"""
-        parts = [r.transitions for r in (self.rollout, *self.held_out) if r.transitions is not None]
-        return Transitions.concatenate(parts) if parts else None
-
-    @property
-    def ranking_fitness(self) -> th.Tensor:
-        return rank_fitness(th.as_tensor(self.fitness))
-
-    @property
-    def injected_rank(self) -> int | None:
-        """1 for the fittest individual of the generation, ``population_size`` for the weakest."""
-        if self.injected_index is None:
-            return None
-        ranking = self.ranking_fitness
-        return int((ranking > ranking[self.injected_index]).sum()) + 1
-
-    @property
-    def injected_survived(self) -> bool | None:
-        """Whether the injected actor is an elite, i.e. enters the next generation unchanged."""
-        if self.injected_index is None:
-            return None
-        return bool((self.elites == self.injected_index).any())
-
-    @property
-    def injected_parent_count(self) -> int | None:
-        """How many times the injected actor was selected as a parent of an offspring."""
-        if self.injected_index is None:
-            return None
-        return int((self.parents == self.injected_index).sum())
-
-
-@dataclass
-class FinalChallenge:
-    """
-    The deployed-policy rule's challenge: near the end of ``learn`` the best the run has now (XDDPG's DDPG actor, the
-    population's fittest elites) challenge the champion on held-out episodes, so that ``model.champion`` is never
-    the worse of them, however rarely ``champion_budget`` let generations challenge.
-
-    :param timesteps: ``num_timesteps`` when it was played
-    :param held_out: The held-out rollouts played (empty when none fitted the budget)
-    :param crowned: Whether a challenger became the champion
-    :param previous_champion: The champion's flat parameters before the challenge (None: there was none)
-    """
-
-    timesteps: int
-    held_out: list[PopulationRollout]
-    crowned: bool
-    previous_champion: th.Tensor | None
-
-
-def check_evolution_args(
-    *,
-    population_size: int,
-    n_eval_episodes: int,
-    elite_fraction: float,
-    tournament_size: int,
-    crossover_prob: float,
-    mutation_sigma: float,
-    mutation_rate: float,
-    n_champion_candidates: int,
-    champion_eval_episodes: int,
-    champion_budget: float,
-    common_random_numbers: bool,
-) -> None:
-    """
-    Validate the GA's hyperparameters. Every one is required: the defaults live in the algorithms' constructors
-    (:class:`~sb3_xddpg.ga.GA`, :class:`~sb3_xddpg.xddpg.XDDPG`), whose docstrings describe each parameter.
-
-    :param population_size: Number of individuals, at least 2
-    :param n_eval_episodes: Episodes per individual and generation, at least 1
-    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
-    :param tournament_size: Contestants per selection tournament, in [1, population_size]
-    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
-    :param mutation_sigma: Standard deviation of the Gaussian mutation noise, at least 0
-    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
-    :param n_champion_candidates: Top individuals re-evaluated on held-out seeds, in [1, population_size]
-    :param champion_eval_episodes: Held-out episodes per candidate, at least 0 (0: the best-in-history rule)
-    :param champion_budget: Largest fraction of the environment steps the held-out episodes may take, in (0, 1]
-    :param common_random_numbers: Whether the individuals of a generation share their reset seeds, a bool
-    :raises ValueError: naming the offending parameter and the allowed range
-    """
-    check_int("population_size", population_size, low=2)
-    check_int("n_eval_episodes", n_eval_episodes, low=1)
-    check_float("elite_fraction", elite_fraction, 0.0, 1.0, high_open=True)
-    n_elites = round(elite_fraction * population_size)
-    if n_elites >= population_size:
-        raise ValueError(
-            f"elite_fraction={elite_fraction} keeps round({elite_fraction} * {population_size}) = {n_elites} elites "
-            f"out of population_size={population_size}, leaving no offspring: it must keep fewer than population_size"
-        )
-    check_int("tournament_size", tournament_size, 1, population_size)
-    check_float("crossover_prob", crossover_prob, 0.0, 1.0)
-    check_float("mutation_sigma", mutation_sigma, low=0.0)
-    check_float("mutation_rate", mutation_rate, 0.0, 1.0)
-    check_int("n_champion_candidates", n_champion_candidates, 1, population_size)
-    check_int("champion_eval_episodes", champion_eval_episodes, low=0)
-    check_float("champion_budget", champion_budget, 0.0, 1.0)
-    if champion_budget == 0.0:
-        raise ValueError(
-            "champion_budget must be a finite number in (0, 1], got 0.0: to play no held-out episode, choose the champion "
-            "by the highest scalar fitness with champion_eval_episodes=0"
-        )
-    check_bool("common_random_numbers", common_random_numbers)
-
-
-def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
-    """:return: The ProgressBarCallback inside ``callback`` (a CallbackList tree), if any."""
-    if isinstance(callback, ProgressBarCallback):
-        return callback
-    if isinstance(callback, CallbackList):
-        for child in callback.callbacks:
-            found = find_progress_bar(child)
-            if found is not None:
-                return found
-    return None
 
 
 class ActorMaker(Protocol):
@@ -210,7 +56,7 @@ else:
     _Host = object
 
 
-class EvolutionMixin(_Host):
+class EvolutionMixin(BudgetMixin):
     """
     Population state and the generation loop, mixed into an SB3 algorithm (``class GA(EvolutionMixin,
     BaseAlgorithm)``, ``class XDDPG(EvolutionMixin, AEDDPG)``).
@@ -223,10 +69,11 @@ class EvolutionMixin(_Host):
 
     State kept on the algorithm (saved and restored by SB3's ``save`` / ``load``): ``population``
     ``(population_size, n_params)``, ``population_fitness`` (last scalar fitness of each row, NaN for an
-    offspring not evaluated yet), ``champion_params``, ``champion_fitness``, ``champion_returns`` (the held-out
-    returns its fitness is the mean of), ``champion_trial_returns`` (those that decide whether it stays),
-    ``champion_generation``, ``generation``, ``eval_timesteps``, ``last_generation_timesteps`` and ``ga_rng`` (the
-    generator all genetic randomness comes from).
+    offspring not evaluated yet), ``champion_state`` (the :class:`~sb3_xddpg.common.champion.Champion`: its
+    params, returns, trial returns, fitness and generation, also readable as ``champion_params``,
+    ``champion_returns``, ``champion_trial_returns``, ``champion_fitness`` and ``champion_generation``),
+    ``generation``, ``ga_rng`` (the generator all genetic randomness comes from), and the step counts of
+    :class:`~sb3_xddpg.common.budget.BudgetMixin`.
 
     **The champion** (``model.champion``, what a user deploys) is chosen on held-out episodes, never by the
     scalar fitness selection used (see :meth:`challenge_champion`); with ``champion_eval_episodes=0`` it is
@@ -251,20 +98,10 @@ class EvolutionMixin(_Host):
     eval_timeout: float | None
     population: th.Tensor
     population_fitness: th.Tensor
-    champion_params: th.Tensor
-    champion_fitness: th.Tensor
-    champion_returns: th.Tensor
-    champion_trial_returns: th.Tensor
-    champion_generation: int
+    champion_state: Champion
     generation: int
-    eval_timesteps: int
-    held_out_timesteps: int
-    last_generation_timesteps: int
-    longest_episode: int
     ga_rng: np.random.Generator | None
-    async_generations: bool = False  # X-DDPG's option; the evaluator kind depends on it
     _population_evaluator: PopulationEvaluator | None
-    _progress_bar: ProgressBarCallback | None
 
     def _rng(self) -> np.random.Generator:
         """:return: The generator all genetic randomness comes from (``ga_rng``, made by :meth:`_setup_population`)"""
@@ -276,53 +113,23 @@ class EvolutionMixin(_Host):
         policy = cast(ActorMaker, self.policy)  # SB3 types it as a BasePolicy
         return policy.make_actor()
 
-    def _init_evolution(
-        self,
-        population_size: int,
-        n_eval_episodes: int,
-        elite_fraction: float,
-        tournament_size: int,
-        crossover_prob: float,
-        mutation_sigma: float,
-        mutation_rate: float,
-        n_champion_candidates: int,
-        champion_eval_episodes: int,
-        champion_budget: float,
-        common_random_numbers: bool,
-        population_env: Any,
-        evaluator: str,
-        n_eval_workers: int | None,
-        eval_timeout: float | None,
-    ) -> None:
-        """Store and validate the genetic hyperparameters, each under its own name (load and rl-zoo3 rely on it)."""
-        self.population_size = population_size
-        self.n_eval_episodes = n_eval_episodes
-        self.elite_fraction = elite_fraction
-        self.tournament_size = tournament_size
-        self.crossover_prob = crossover_prob
-        self.mutation_sigma = mutation_sigma
-        self.mutation_rate = mutation_rate
-        self.n_champion_candidates = n_champion_candidates
-        self.champion_eval_episodes = champion_eval_episodes
-        self.champion_budget = champion_budget
-        self.common_random_numbers = common_random_numbers
-        self.population_env = population_env
-        self.evaluator = evaluator
-        self.n_eval_workers = n_eval_workers
-        self.eval_timeout = eval_timeout
+    def _init_evolution(self, args: Mapping[str, Any]) -> None:
+        """
+        Store the GA's arguments under their own names (load and rl-zoo3 rely on it) and validate them.
+
+        :param args: The constructor's arguments by name (its ``locals()``), holding every one of
+            :data:`~sb3_xddpg.common.checks.GA_ARGUMENTS`
+        """
+        for name in GA_ARGUMENTS:
+            setattr(self, name, args[name])
         self._check_evolution_settings()
         # The counters, here only: load() restores the saved ones after this and before _setup_model().
         self.generation = 0
-        self.champion_generation = -1
-        self.eval_timesteps = 0
-        self.held_out_timesteps = 0
-        self.last_generation_timesteps = 0
-        self.longest_episode = 0
+        self._init_step_counters()
         self.last_generation: GenerationResult | None = None
         self.final_challenge: FinalChallenge | None = None
         self.ga_rng = None
         self._population_evaluator = None
-        self._progress_bar = None
 
     def _check_evolution_settings(self) -> None:
         """
@@ -331,20 +138,8 @@ class EvolutionMixin(_Host):
 
         :raises ValueError: naming the offending parameter and the allowed range
         """
-        check_evolution_args(
-            population_size=self.population_size,
-            n_eval_episodes=self.n_eval_episodes,
-            elite_fraction=self.elite_fraction,
-            tournament_size=self.tournament_size,
-            crossover_prob=self.crossover_prob,
-            mutation_sigma=self.mutation_sigma,
-            mutation_rate=self.mutation_rate,
-            n_champion_candidates=self.n_champion_candidates,
-            champion_eval_episodes=self.champion_eval_episodes,
-            champion_budget=self.champion_budget,
-            common_random_numbers=self.common_random_numbers,
-        )
-        check_evaluator_args(self.evaluator, self.n_eval_workers, getattr(self, "eval_timeout", None))
+        check_ga_args(vars(self))
+        check_evaluator_args(self.evaluator, self.n_eval_workers, self.eval_timeout)
 
     @property
     def n_elites(self) -> int:
@@ -358,10 +153,10 @@ class EvolutionMixin(_Host):
         template = self.new_actor()
         self.population = initial_population(template, self.population_size)
         self.population_fitness = th.full((self.population_size,), th.nan, dtype=th.float64)
-        self.champion_params = self.population[0].clone()
-        self.champion_fitness = th.tensor(-th.inf, dtype=th.float64)
-        self.champion_returns = th.zeros(0, dtype=th.float64)
-        self.champion_trial_returns = th.zeros(0, dtype=th.float64)
+        self.champion_state = Champion(self.population[0])
+        legacy_generation = self.__dict__.pop("champion_generation", None)  # a zip saved before Champion (see above)
+        if legacy_generation is not None:
+            self.champion_state._generation = th.tensor(legacy_generation, dtype=th.int64)
         # Kept when load() restored it before calling _setup_model(), so a loaded run continues its sequence.
         if self.ga_rng is None:
             self.ga_rng = np.random.default_rng(self.seed)
@@ -372,26 +167,10 @@ class EvolutionMixin(_Host):
         :return: How to make the population's envs: ``population_env`` (None: copies of the training env) seen
             through the training env's observation wrappers (see :mod:`sb3_xddpg.common.evaluation.envs`)
         :raises ValueError: if they cannot be made, their spaces differ from the model's, or they or the training
-            env keep running statistics across episodes (see :func:`check_no_running_statistics`)
+            env keep running statistics across episodes (see
+            :func:`~sb3_xddpg.common.evaluation.envs.checked_population_env_factory`)
         """
-        source = "copies of the training env" if self.population_env is None else f"population_env={self.population_env!r}"
-        if self.env is not None:
-            check_no_running_statistics(self.env, "The training env")
-        env_fn = population_env_factory(self.population_env, self.env)
-        env = env_fn()
-        try:
-            check_no_running_statistics(env, f"The population's env ({source})")
-            spaces = {"observation": (env.observation_space, self.observation_space)}
-            spaces["action"] = (env.action_space, self.action_space)
-        finally:
-            env.close()
-        for name, (theirs, ours) in spaces.items():
-            if theirs != ours:
-                raise ValueError(
-                    f"The population's envs ({source}) have the {name} space {theirs}, but the model's {name} space "
-                    f"is {ours}: the population must be evaluated in the env it learns in"
-                )
-        return env_fn
+        return checked_population_env_factory(self.population_env, self.env, self.observation_space, self.action_space)
 
     def set_env(self, env: Any, force_reset: bool = True) -> None:
         """
@@ -420,29 +199,20 @@ class EvolutionMixin(_Host):
         """
         SB3's ``load``, then a check that the saved population fits the model's hyperparameters and architecture.
 
-        :raises ValueError: if the saved population, fitness or champion has the wrong shape
+        :raises ValueError: if the file holds another kind of model (naming it, see
+            :func:`~sb3_xddpg.common.loading.load_failure_message`), or if the saved population, fitness or champion
+            has the wrong shape
         """
         try:
             model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        except (KeyError, AttributeError, ValueError) as error:
-            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file is another algorithm's:
-            # say which one saved it.
-            saved = saved_algorithm(path)
-            if saved == cls.__name__:
+        except Exception as error:
+            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file holds another kind of
+            # model: say which. Any other failure is raised as it is.
+            message = load_failure_message(path, cls)
+            if message is None:
                 raise
-            raise ValueError(f"{path} was saved by {saved}, not {cls.__name__}: load it with {saved}.load") from error
-        n_params = len(model._block_ids)
-        expected = {
-            "population": (model.population_size, n_params),
-            "population_fitness": (model.population_size,),
-            "champion_params": (n_params,),
-        }
-        for name, shape in expected.items():
-            if tuple(getattr(model, name).shape) != shape:
-                raise ValueError(
-                    f"{path}: the saved {name} has shape {tuple(getattr(model, name).shape)}, but population_size="
-                    f"{model.population_size} individuals of this policy's {n_params} parameters need {shape}"
-                )
+            raise ValueError(message) from error
+        check_loaded_population(model, path)
         return model
 
     def close_population_evaluator(self) -> None:
@@ -480,104 +250,14 @@ class EvolutionMixin(_Host):
 
     @property
     def population_evaluator(self) -> PopulationEvaluator:
-        """The evaluator of the population, built on first use from ``population_env``."""
+        """The evaluator of the population (the object; ``evaluator`` names its kind), built on first use."""
         if self._population_evaluator is None:
-            env_fn = self._population_env_factory()
-            timeout = getattr(self, "eval_timeout", None)  # models saved before it existed have none
-            self._population_evaluator = make_evaluator(
-                self.evaluator,
-                env_fn,
-                self.new_actor(),
-                self.n_eval_workers,
-                timeout,
-                async_generations=self.async_generations,
-            )
+            self._population_evaluator = self._make_population_evaluator(self._population_env_factory())
         return self._population_evaluator
 
-    def _reset_evaluation_counters(self) -> None:
-        """What ``learn(..., reset_num_timesteps=True)`` resets with ``num_timesteps``: the evaluations' step counts."""
-        self.eval_timesteps = 0
-        self.held_out_timesteps = 0
-
-    def _count_evaluation_steps(self, n_population: int, n_held_out: int) -> None:
-        """
-        Count evaluation steps, the one place that does: every one is an environment step of ``num_timesteps``.
-
-        :param n_population: Steps of the population's evaluation (scalar fitness)
-        :param n_held_out: Steps of held-out episodes (the champion rule)
-        """
-        self.eval_timesteps += n_population + n_held_out
-        self.held_out_timesteps += n_held_out
-        self.num_timesteps += n_population + n_held_out
-
-    def steps_left(self, total_timesteps: int) -> int:
-        """:return: Environment steps left in ``learn``'s budget (``total_timesteps``, SB3's ``_total_timesteps``)"""
-        return total_timesteps - self.num_timesteps
-
-    @property
-    def episodes_per_generation(self) -> int:
-        """
-        The most episodes the next generation plays: ``n_eval_episodes`` per individual, then
-        ``champion_eval_episodes`` for each challenger, twice for the champion if there is one, and once for a new
-        champion (see :meth:`challenge_champion`).
-        """
-        contestants = self.n_champion_candidates + 1 + (2 if self.champion_generation >= 0 else 0)
-        return self.population_size * self.n_eval_episodes + self.champion_eval_episodes * contestants
-
-    def expected_generation_cost(self) -> int | None:
-        """
-        :return: The environment steps the next generation is expected to take: the previous generation's
-            (``last_generation_timesteps``, saved with the model); before a model's first generation,
-            :attr:`episodes_per_generation` times the mean length of the training env's finished episodes (SB3's
-            ``ep_info_buffer``); None when neither is known (a GA, whose training env is never stepped, or explorers
-            that have not finished an episode yet)
-        """
-        if self.last_generation_timesteps > 0:
-            return self.last_generation_timesteps
-        lengths = [info["l"] for info in self.ep_info_buffer or []]
-        if not lengths:
-            return None
-        return int(np.ceil(np.mean(lengths) * self.episodes_per_generation))
-
-    def generation_can_start(self, total_timesteps: int) -> bool:
-        """
-        The budget rule of GA and XDDPG, in three parts. (1) A generation may start only while the budget left holds
-        a step for each of its evaluation episodes. (2) Every generation, the first included, takes at most the
-        steps left (``max_steps`` of :meth:`run_generation` is :meth:`steps_left`): its episodes are truncated to
-        fit, so ``num_timesteps`` never passes ``total_timesteps``, and a generation truncated that way changes
-        neither the population nor the champion (a cut episode is no finished episode for fitness). So the GA
-        evolves until the budget is spent, its last generation truncated, and ends within one step per evaluation
-        episode of ``total_timesteps``. (3) XDDPG's explorers use the steps a truncated generation would waste: its
-        generations also need :meth:`generation_fits_budget`.
-
-        :param total_timesteps: The budget ``learn`` works to
-        :return: Whether a generation may start now
-        """
-        return self.steps_left(total_timesteps) >= self.population_size * self.n_eval_episodes
-
-    def generation_fits_budget(self, total_timesteps: int) -> bool:
-        """
-        Part (3) of the budget rule (:meth:`generation_can_start`): a generation of XDDPG starts only if it can and
-        its :meth:`expected_generation_cost` fits the steps left (an unknown cost fits: the generation is truncated
-        to the budget if it must be). The explorers take the steps a skipped generation leaves.
-
-        :param total_timesteps: The budget ``learn`` works to
-        :return: Whether a generation fits the budget now
-        """
-        cost = self.expected_generation_cost()
-        fits = cost is None or cost <= self.steps_left(total_timesteps)
-        return fits and self.generation_can_start(total_timesteps)
-
-    def generation_budget(self, total_timesteps: int) -> int:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: The budget generations work to: ``total_timesteps``, less the steps kept for the final challenge
-            until it is played (its :meth:`expected_final_challenge_cost`)
-        """
-        reserve = 0
-        if self.final_challenge is None:
-            reserve = self.expected_final_challenge_cost(total_timesteps) or 0
-        return total_timesteps - reserve
+    def _make_population_evaluator(self, env_fn: EnvFactory) -> PopulationEvaluator:
+        """:return: A new evaluator of the kind ``evaluator`` names, playing the envs ``env_fn`` makes"""
+        return make_evaluator(self.evaluator, env_fn, self.new_actor(), self.n_eval_workers, self.eval_timeout)
 
     def final_challengers(self) -> th.Tensor:
         """
@@ -587,75 +267,12 @@ class EvolutionMixin(_Host):
         """
         fitness = self.population_fitness
         order = [int(i) for i in th.argsort(fitness, descending=True, stable=True) if th.isfinite(fitness[i])]
-        rows = [i for i in order if not th.equal(self.population[i], self.champion_params)]
+        rows = [i for i in order if not th.equal(self.population[i], self.champion_state.params)]
         return self.population[rows[: self.n_champion_candidates]].clone()
-
-    def _episode_length_estimate(self) -> float | None:
-        """:return: The longest episode a whole generation played (``longest_episode``, saved), None before one"""
-        return float(self.longest_episode) if self.longest_episode > 0 else None
-
-    def final_challenge_size(self, total_timesteps: int) -> int | None:
-        """
-        The final challenge is part of the champion rule, whose held-out episodes take at most ``champion_budget``
-        of the budget: each challenger plays ``champion_eval_episodes`` episodes, the champion (if any) twice as many and a
-        new champion as many again, priced at the longest episode seen; as many of :meth:`final_challengers` play,
-        best first (XDDPG's agent first), as fit ``champion_budget * total_timesteps`` less the held-out steps
-        already played (``held_out_timesteps``).
-
-        :param total_timesteps: The budget ``learn`` works to
-        :return: How many challengers the final challenge takes (0: none fits, or no held-out episodes); None
-            before an episode length is known
-        """
-        length = self._episode_length_estimate()
-        if self.champion_eval_episodes == 0:
-            return 0
-        if length is None:
-            return None
-        allowance = self.champion_budget * total_timesteps - self.held_out_timesteps
-        fitting = int(allowance // (self.champion_eval_episodes * length)) - self._final_champion_plays()
-        return max(0, min(self._n_final_challengers(), fitting))
-
-    def _final_champion_plays(self) -> int:
-        """:return: The rows of ``champion_eval_episodes`` episodes the final challenge plays beside its challengers:
-        the champion's trial and estimate and a new champion's estimate, or only the latter without a champion"""
-        return 3 if self.champion_generation >= 0 else 1
-
-    def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of its
-            :meth:`final_challenge_size` challengers, twice for the champion (if any) and once for a new champion, at the
-            longest episode length seen (so that its episodes fit whole); 0 without challengers; None if unknown
-        """
-        size = self.final_challenge_size(total_timesteps)
-        length = self._episode_length_estimate()
-        if size is None or length is None:
-            return None
-        if size == 0:
-            return 0
-        return int(np.ceil((size + self._final_champion_plays()) * self.champion_eval_episodes * length))
-
-    def _n_final_challengers(self) -> int:
-        """:return: The most rows :meth:`final_challengers` returns"""
-        return self.n_champion_candidates
 
     def _keeps_transitions(self) -> bool:
         """:return: Whether held-out episodes outside a generation keep their transitions (XDDPG's genetic memory)"""
         return False
-
-    def _final_challenge_margin(self) -> int:
-        """The steps of one step of the training loop: GA's, a generation (its expected cost)."""
-        return self.expected_generation_cost() or 0
-
-    def final_challenge_due(self, total_timesteps: int) -> bool:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: Whether the final challenge is to be played now: not played yet in this ``learn``, a challenger
-            that fits (:meth:`final_challenge_size`), and the next step of the loop (a GA generation, an XDDPG
-            rollout) would leave fewer steps than its cost
-        """
-        cost = self.expected_final_challenge_cost(total_timesteps) if self.final_challenge is None else None
-        return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + self._final_challenge_margin()
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
@@ -667,8 +284,8 @@ class EvolutionMixin(_Host):
         :param total_timesteps: The budget ``learn`` works to
         :return: What happened; also kept as ``self.final_challenge``
         """
-        before = self.champion_params
-        previous = before.clone() if self.champion_generation >= 0 else None
+        before = self.champion_state.params
+        previous = before.clone() if self.champion_state.crowned else None
         challengers = self.final_challengers()[: self.final_challenge_size(total_timesteps) or 0]
         played: list[PopulationRollout] = []
         if len(challengers):
@@ -676,11 +293,10 @@ class EvolutionMixin(_Host):
         start = self.num_timesteps
         n_steps = sum(r.n_steps for r in played)
         self._count_evaluation_steps(0, n_steps)
-        self.final_challenge = FinalChallenge(start, played, self.champion_params is not before, previous)
-        self._advance_progress_bar(n_steps)
+        self.final_challenge = FinalChallenge(start, played, self.champion_state.params is not before, previous)
         self.logger.record("ga/final_challenge_timesteps", n_steps)
         self.logger.record("ga/final_crowned", int(self.final_challenge.crowned))
-        self.logger.record("ga/champion_fitness", float(self.champion_fitness))
+        self.logger.record("ga/champion_fitness", float(self.champion_state.fitness))
         return self.final_challenge
 
     def run_generation(
@@ -760,7 +376,7 @@ class EvolutionMixin(_Host):
             elites, parents = th.arange(self.population_size), th.zeros((0, 2), dtype=th.long)
         else:
             left = None if max_steps is None else max_steps - rollout.n_steps
-            held_out = self.challenge_champion(rollout, injected_index, left, collect_transitions)
+            held_out = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
             next_population, elites, parents = reproduce(
                 evaluated,
                 ranking,
@@ -779,6 +395,7 @@ class EvolutionMixin(_Host):
             self.generation,
             evaluated.clone(),
             fitness,
+            ranking,
             rollout,
             injected_index,
             elites,
@@ -787,7 +404,7 @@ class EvolutionMixin(_Host):
             held_out,
             cut,
         )
-        if cut and self.champion_generation < 0:
+        if cut and not self.champion_state.crowned:
             warnings.warn(
                 f"{type(self).__name__}: generation {self.generation} was cut by the budget ({rollout.n_cut} of its "
                 f"{rollout.returns.size} episodes truncated) and no whole generation has run yet, so there is no "
@@ -800,7 +417,7 @@ class EvolutionMixin(_Host):
         self.last_generation_timesteps = result.n_steps
         if not cut:
             self.longest_episode = max(self.longest_episode, int(np.max(rollout.lengths)))
-        self._record_generation(result)
+        record_generation(self.logger, result, self.champion_state, self.eval_timesteps)
         return result
 
     def champion_candidates(self, ranking: th.Tensor, injected_index: int | None) -> list[int]:
@@ -817,7 +434,12 @@ class EvolutionMixin(_Host):
         return order[: self.n_champion_candidates]
 
     def challenge_champion(
-        self, rollout: PopulationRollout, injected_index: int | None, max_steps: int | None, collect_transitions: bool
+        self,
+        rollout: PopulationRollout,
+        ranking: th.Tensor,
+        injected_index: int | None,
+        max_steps: int | None,
+        collect_transitions: bool,
     ) -> list[PopulationRollout]:
         """
         Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
@@ -839,34 +461,37 @@ class EvolutionMixin(_Host):
         Held-out episodes count as environment steps; truncated by the budget, they decide nothing.
 
         :param rollout: The generation's evaluation of ``self.population``
+        :param ranking: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
         :param injected_index: Row of the injected DDPG actor, or None
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
         :return: The held-out rollouts played
         """
-        ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
+        champion = self.champion_state
         if self.champion_eval_episodes == 0:
             best = int(th.argmax(ranking))
-            if ranking[best] > self.champion_fitness:
-                self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+            returns = self._selection_returns(rollout, best)
+            champion.crown_if_fitter(self.population[best], returns, ranking[best], self.generation)
             return []
-        has_champion = self.champion_generation >= 0
         candidates = [
             row
             for row in self.champion_candidates(ranking, injected_index)
-            if not (has_champion and th.equal(self.population[row], self.champion_params))  # it plays as the champion
+            if not (champion.crowned and th.equal(self.population[row], champion.params))  # it plays as the champion
         ]
-        if not candidates:
-            return []
         # The champion plays twice (its trial and its estimate), and a new champion once more (its estimate).
-        if has_champion and not self._champion_budget_allows(len(candidates) + 3, rollout):
+        if not candidates or (champion.crowned and not self._champion_budget_allows(len(candidates) + 3, rollout)):
             return []
         played, decided = self.duel(th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions)
-        if not decided and not has_champion:
+        if not decided and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]
-            self._crown(self.population[best], th.as_tensor(rollout.returns[best], dtype=th.float64))
+            champion.crown(self.population[best], self._selection_returns(rollout, best), self.generation)
         return played
+
+    @staticmethod
+    def _selection_returns(rollout: PopulationRollout, row: int) -> th.Tensor:
+        """:return: The returns of ``row`` in the generation's evaluation, as float64"""
+        return th.as_tensor(rollout.returns[row], dtype=th.float64)
 
     def duel(
         self, challengers: th.Tensor, max_steps: int | None, collect_transitions: bool
@@ -884,53 +509,21 @@ class EvolutionMixin(_Host):
         :return: The held-out rollouts played, and whether the trial was played whole (a trial cut by the budget, or
             one that does not fit it, decides nothing)
         """
-        has_champion = self.champion_generation >= 0
-        contestants = list(challengers)
-        if has_champion:
-            # Twice: one set of episodes for the trial that decides whether it stays, one for its estimate.
-            contestants += [self.champion_params, self.champion_params]
-        trial = self._held_out_rollout(th.stack(contestants), max_steps, collect_transitions)
+        champion = self.champion_state
+        trial = self._held_out_rollout(champion.trial_rows(challengers), max_steps, collect_transitions)
         if trial is None or trial.n_cut:
             return ([] if trial is None else [trial]), False
-        bar = th.tensor(-th.inf, dtype=th.float64)
-        if has_champion:
-            trial_returns = th.as_tensor(trial.returns[-2], dtype=th.float64)
-            self.champion_trial_returns = th.cat([self.champion_trial_returns, trial_returns])
-            bar = rank_fitness(self.champion_trial_returns.mean())
-            # The estimate episodes decide nothing: pooled, they keep champion_fitness unbiased and make it less noisy.
-            self.champion_returns = th.cat([self.champion_returns, th.as_tensor(trial.returns[-1], dtype=th.float64)])
-            self.champion_fitness = rank_fitness(self.champion_returns.mean())
-        challenger_means = rank_fitness(th.as_tensor(trial.fitness[: len(challengers)], dtype=th.float64))
-        best = int(th.argmax(challenger_means))
-        if not (th.isfinite(challenger_means[best]) and challenger_means[best] > bar):
+        winner = champion.challenge(len(challengers), trial.returns, trial.fitness)
+        if winner is None:
             return [trial], True
-        params = challengers[best]
+        params = challengers[winner]
         left = None if max_steps is None else max_steps - trial.n_steps
         confirmation = self._held_out_rollout(params[None], left, collect_transitions)
         if confirmation is None:
             return [trial], True
         if not confirmation.n_cut:
-            self._crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64))
+            champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
         return [trial, confirmation], True
-
-    def _champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
-        """
-        :param n_contestants: Rows a challenge would play ``champion_eval_episodes`` held-out episodes for (a new
-            champion's estimate included)
-        :param rollout: The generation's evaluation (its mean episode length prices the challenge)
-        :return: Whether the held-out steps so far plus this challenge's expected cost stay within ``champion_budget``
-            of the environment steps so far (all of them: a GA's are all evaluation steps, XDDPG's explorers' count
-            too), this generation's included, less the final challenge's share: its
-            :meth:`expected_final_challenge_cost`, set aside in proportion to the budget spent, so that the held-out
-            steps of a whole ``learn`` stay within ``champion_budget`` of its environment steps
-        """
-        cost = n_contestants * self.champion_eval_episodes * float(np.mean(rollout.lengths))
-        steps = self.num_timesteps + rollout.n_steps + cost
-        allowance = self.champion_budget * steps
-        budget = self._total_timesteps
-        if self.final_challenge is None and budget > 0:
-            allowance -= (self.expected_final_challenge_cost(budget) or 0) * min(1.0, steps / budget)
-        return self.held_out_timesteps + cost <= allowance
 
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool
@@ -950,43 +543,6 @@ class EvolutionMixin(_Host):
         normalizer = ObservationNormalizer.from_model(self)
         return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
 
-    def _crown(self, params: th.Tensor, returns: th.Tensor) -> None:
-        """Make ``params`` the champion, with ``returns`` as the episodes its fitness is the mean of (its trial pool
-        starts empty)."""
-        self.champion_params = params.clone()
-        self.champion_returns = returns.clone()
-        self.champion_trial_returns = th.zeros(0, dtype=th.float64)
-        self.champion_fitness = rank_fitness(returns.mean())
-        self.champion_generation = self.generation
-
-    def _record_generation(self, result: GenerationResult) -> None:
-        logger = self.logger
-        finite = result.fitness[np.isfinite(result.fitness)]
-        logger.record("ga/generation", result.generation)
-        logger.record("ga/best_fitness", float(finite.max()) if len(finite) else float("nan"))
-        logger.record("ga/mean_fitness", float(finite.mean()) if len(finite) else float("nan"))
-        logger.record("ga/std_fitness", float(finite.std()) if len(finite) else float("nan"))
-        logger.record("ga/n_invalid_fitness", int(len(result.fitness) - len(finite)))
-        logger.record("ga/champion_fitness", float(self.champion_fitness))
-        logger.record("ga/champion_generation", self.champion_generation)
-        logger.record("ga/champion_episodes", len(self.champion_returns))
-        logger.record("ga/champion_trial_episodes", len(self.champion_trial_returns))
-        logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
-        logger.record("ga/cut_by_budget", int(result.cut_by_budget))
-        logger.record("ga/eval_timesteps", self.eval_timesteps)
-        logger.record("ga/eval_time_s", result.rollout.seconds)
-        logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
-        if result.injected_index is not None:
-            logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
-            logger.record("ga/injected_rank", result.injected_rank)
-            logger.record("ga/injected_survived", int(bool(result.injected_survived)))
-            logger.record("ga/injected_parent_count", result.injected_parent_count)
-
-    def _advance_progress_bar(self, n_steps: int) -> None:
-        # SB3's progress bar counts explorer steps only; evaluation steps are env interactions too.
-        if self._progress_bar is not None and n_steps > 0:
-            self._progress_bar.pbar.update(n_steps)
-
     @property
     def champion(self) -> Actor:
         """
@@ -995,9 +551,37 @@ class EvolutionMixin(_Host):
         ``champion_returns``, held-out episodes played after it was chosen (see :meth:`challenge_champion`;
         with ``champion_eval_episodes=0``: the highest scalar fitness ever seen).
         """
-        if self.champion_generation < 0:
+        if not self.champion_state.crowned:
             raise ValueError("No generation has been evaluated yet: there is no champion (call learn() first)")
-        return self.individual(self.champion_params)
+        return self.individual(self.champion_state.params)
+
+    # What champion_state holds, under the names these had before it (read-only: the champion changes through its
+    # methods). SB3's load also puts the tensors of zips saved before champion_state back through them.
+
+    @property
+    def champion_params(self) -> th.Tensor:
+        """The champion's flat parameters (``champion_state.params``)."""
+        return self.champion_state.params
+
+    @property
+    def champion_fitness(self) -> th.Tensor:
+        """The mean of ``champion_returns`` (``champion_state.fitness``), ``-inf`` before a champion is crowned."""
+        return self.champion_state.fitness
+
+    @property
+    def champion_returns(self) -> th.Tensor:
+        """The held-out returns ``champion_fitness`` is the mean of (``champion_state.returns``)."""
+        return self.champion_state.returns
+
+    @property
+    def champion_trial_returns(self) -> th.Tensor:
+        """The champion's pooled held-out trial returns (``champion_state.trial_returns``)."""
+        return self.champion_state.trial_returns
+
+    @property
+    def champion_generation(self) -> int:
+        """The generation the champion was crowned in, -1 before any (``champion_state.generation``)."""
+        return self.champion_state.generation
 
     def individual(self, params: th.Tensor) -> Actor:
         """
@@ -1007,28 +591,3 @@ class EvolutionMixin(_Host):
         actor = self.new_actor().to(self.device)
         vector_to_actor(params, actor)
         return actor.eval()
-
-
-def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
-    """
-    :param max_steps: Steps an evaluation may take at most (None: no limit)
-    :param n_episodes: Episodes it plays
-    :return: The ``max_episode_steps`` that keeps ``n_episodes`` episodes within ``max_steps`` (None: no limit)
-    """
-    return None if max_steps is None else max(1, max_steps // n_episodes)
-
-
-def saved_algorithm(path: Any) -> str:
-    """
-    :param path: A model zip saved by SB3's ``save``
-    :return: What saved it, told from its parameters (SB3 zips do not name the algorithm): ``"XDDPG"``,
-        ``"AEDDPG"``, ``"GA"``, or the policy class of another SB3 algorithm
-    """
-    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    data = data or {}
-    if "population_size" in data:
-        return "XDDPG" if "episodic_buffer_size" in data else "GA"
-    if "episodic_buffer_size" in data:
-        return "AEDDPG"
-    policy = data.get("policy_class")
-    return f"another SB3 algorithm (policy {getattr(policy, '__name__', policy)})"

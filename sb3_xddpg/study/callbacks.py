@@ -25,10 +25,10 @@ from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.study.distribution import (
     QUANTILES,
     FitnessDistribution,
-    env_factory,
-    learner_actor,
     distribution_seeds,
+    env_factory,
     estimate_population_distributions,
+    learner_actor,
     rollout_policy,
 )
 
@@ -397,8 +397,8 @@ class LearningCurveCallback(BaseCallback):
             members["agent"] = actor_to_vector(actor)
         elif not isinstance(model, EvolutionMixin):  # any other SB3 policy (ARS, ...), evaluated through predict()
             members["agent"] = model.policy
-        if isinstance(model, EvolutionMixin) and model.champion_generation >= 0:
-            members["champion"] = model.champion_params.detach().cpu()
+        if isinstance(model, EvolutionMixin) and model.champion_state.crowned:
+            members["champion"] = model.champion_state.params.detach().cpu()
         return members
 
     def evaluate(self) -> None:

@@ -11,16 +11,19 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.aeddpg.aeddpg import AEDDPG
+from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import check_float, check_int
-from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, PendingEvaluation, Transitions
-from sb3_xddpg.common.evolution import (
-    EvolutionMixin,
-    FinalChallenge,
-    GenerationResult,
-    episode_limit,
-    find_progress_bar,
+from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
+from sb3_xddpg.common.docstrings import with_ga_parameters
+from sb3_xddpg.common.evaluation import (
+    EnvFactory,
+    ObservationNormalizer,
+    PendingEvaluation,
+    PopulationEvaluator,
+    Transitions,
+    make_evaluator,
 )
+from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
 from sb3_xddpg.common.population import actor_to_vector
 
 SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
@@ -57,37 +60,7 @@ class PendingGeneration:
         return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
 
 
-def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
-    """
-    :param bounds: ``generation_freq_bounds`` as given: None or two integers ``low <= generation_freq <= high``
-    :param generation_freq: The explorer steps before the second generation
-    :return: The bounds as a tuple of ints, or None
-    :raises ValueError: if they are not such a pair
-    """
-    if bounds is None:
-        return None
-    if isinstance(bounds, str) or len(bounds) != 2:
-        raise ValueError(f"generation_freq_bounds must be None or (low, high), got {bounds!r}")
-    low, high = bounds
-    check_int("generation_freq_bounds[0]", low, low=1)
-    check_int("generation_freq_bounds[1]", high, low=1)
-    if not low <= generation_freq <= high:
-        raise ValueError(
-            f"generation_freq_bounds=({low}, {high}) must hold generation_freq={generation_freq}: "
-            "low <= generation_freq <= high"
-        )
-    return int(low), int(high)
-
-
-def check_async_settings(async_generations: bool, evaluator: str) -> None:
-    """:raises ValueError: if asynchronous generations are asked of an evaluator without workers"""
-    if async_generations and evaluator == "in_process":
-        raise ValueError(
-            "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
-            "(worker processes), got evaluator='in_process'"
-        )
-
-
+@with_ga_parameters
 class XDDPG(EvolutionMixin, AEDDPG):
     """
     Explorative DDPG: a Genetic Algorithm over DDPG-architecture actors run beside an AE-DDPG learner, from
@@ -183,25 +156,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
     :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
     :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
         episodic memory, in [0, 1]
-    :param population_size: Number of individuals (>= 2)
-    :param n_eval_episodes: Episodes per individual per generation; scalar fitness is their mean return (>= 1)
-    :param elite_fraction: Fraction of the population kept unchanged, in [0, 1), leaving at least one offspring
-    :param tournament_size: Contestants per selection tournament, in [1, population_size]
-    :param crossover_prob: Probability that an offspring is a crossover of two parents, in [0, 1]
-    :param mutation_sigma: Standard deviation of the Gaussian mutation noise (>= 0)
-    :param mutation_rate: Probability that a gene is mutated, in [0, 1]
-    :param n_champion_candidates: Individuals of each generation that challenge the champion on held-out
-        episodes: the injected actor and the fittest others, in [1, population_size]
-    :param champion_eval_episodes: Held-out episodes each challenger and the champion play per generation (>= 0);
-        0 chooses the champion by the highest scalar fitness ever seen instead (the paper's rule, an overestimate)
-    :param champion_budget: Largest fraction of the environment steps the champion's held-out episodes may take,
-        the final challenge's included, in (0, 1]: a generation challenges the champion only while the held-out
-        steps so far plus the challenge's expected cost stay within it (1.0: every generation challenges)
-    :param common_random_numbers: Whether all individuals of a generation play the same start states (the same
-        reset seeds) for their scalar fitness. False (the default since 0.5, ERL's rule) gives each
-        individual its own start states: with X-DDPG at 300k steps on LunarLander shared ones chose no better
-        champions, see docs/results.md. True is the GA's default (better champions for a GA at 100k steps) and
-        was X-DDPG's in 0.4. Held-out episodes always have seeds of their own
+    .. GA parameters: population_size to common_random_numbers
     :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1); with
         ``generation_freq_bounds``, those before the second generation
     :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, around
@@ -210,24 +165,10 @@ class XDDPG(EvolutionMixin, AEDDPG):
         within the bounds (``generation_interval``). So the explorers get more of the steps while the DDPG actor
         wins in the population and fewer while the GA's individuals beat it. None: a fixed ``generation_freq``
     :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
-        of the generation (a finite number >= 0; ERL: 1; the default 0 did better at 300k, see docs/results.md)
+        of the generation (a finite number >= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
-    :param population_env: Env the population is evaluated in: an env id, a function returning a new env, or
-        None for copies of the training env (its first env with its wrappers, SB3's ``Monitor`` left out; envs of a
-        ``SubprocVecEnv`` are rebuilt from their registered spec). Either way the population sees it through the
-        training env's observation wrappers (``VecTransposeImage``, ``VecFrameStack``, ...) and ``VecNormalize``'s
-        frozen statistics, as the learner does (:mod:`sb3_xddpg.common.evaluation.envs`)
-    :param evaluator: Where the population is evaluated: ``"in_process"`` (batched rollouts in this process),
-        ``"processes"`` (local worker processes, :class:`~sb3_xddpg.common.evaluation.ProcessEvaluator`), ``"ray"``
-        (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) or
-        ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4
-        usable cores, else in-process (measured in docs/performance.md); with ``async_generations``, worker
-        processes. All give the same results.
-    :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
-    :param eval_timeout: Seconds a generation's evaluation in workers may take from its submission (None, the
-        default: no limit, since a generation's cost can grow tenfold as policies learn to survive); a worker that
-        has not answered by then is named in the error and the pool is rebuilt. The in-process evaluator has none
+    .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
     :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
@@ -323,23 +264,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             device=device,
             _init_setup_model=False,
         )
-        self._init_evolution(
-            population_size,
-            n_eval_episodes,
-            elite_fraction,
-            tournament_size,
-            crossover_prob,
-            mutation_sigma,
-            mutation_rate,
-            n_champion_candidates,
-            champion_eval_episodes,
-            champion_budget,
-            common_random_numbers,
-            population_env,
-            evaluator,
-            n_eval_workers,
-            eval_timeout,
-        )
+        self._init_evolution(locals())
         self.generation_freq = generation_freq
         self.genetic_updates_per_step = genetic_updates_per_step
         self.genetic_updates = 0
@@ -347,7 +272,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self._pending_generation: PendingGeneration | None = None
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
-        self.last_generation_explorer_timesteps = 0
+        self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.generation_interval = generation_freq
         if _init_setup_model:
@@ -366,11 +291,25 @@ class XDDPG(EvolutionMixin, AEDDPG):
         self.generation_freq_bounds = check_generation_freq_bounds(self.generation_freq_bounds, self.generation_freq)
         if self.generation_freq_bounds is None:  # a fixed interval (a 0.5 zip has no generation_interval)
             self.generation_interval = self.generation_freq
+        legacy = self.__dict__.pop("last_generation_explorer_timesteps", None)  # its name in zips saved before
+        if legacy is not None:
+            self.explorer_timesteps_at_last_generation = legacy
         super()._setup_model()
         self._setup_population()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
+
+    def _make_population_evaluator(self, env_fn: EnvFactory) -> PopulationEvaluator:
+        """The evaluator ``evaluator`` names; with ``async_generations``, ``"auto"`` means worker processes."""
+        return make_evaluator(
+            self.evaluator,
+            env_fn,
+            self.new_actor(),
+            self.n_eval_workers,
+            self.eval_timeout,
+            async_generations=self.async_generations,
+        )
 
     def close_population_evaluator(self) -> None:
         super().close_population_evaluator()
@@ -387,27 +326,18 @@ class XDDPG(EvolutionMixin, AEDDPG):
         if self._pending_generation is not None:
             # Left by a learn() that was interrupted: fold it in before counters are reset.
             self._fold_in_generation()
-        if reset_num_timesteps:
-            self._reset_evaluation_counters()
-            self.last_generation_explorer_timesteps = 0
-        self.final_challenge = None  # each learn call ends with its own
         # The generations join the user's callbacks, after them (see GenerationCallback).
         callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
-        total_timesteps, callback = super()._setup_learn(
-            total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        self._progress_bar = find_progress_bar(callback)
-        return total_timesteps, callback
+        return super()._setup_learn(total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar)
 
-    @property
-    def explorer_timesteps(self) -> int:
-        """Environment steps of the explorers: ``num_timesteps`` but the evaluations' ``eval_timesteps``."""
-        return self.num_timesteps - self.eval_timesteps
+    def _reset_step_counters(self) -> None:
+        super()._reset_step_counters()
+        self.explorer_timesteps_at_last_generation = 0
 
     def generation_due(self) -> bool:
         """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
         ``generation_freq_bounds`` what the last generation left) have passed since the last generation."""
-        return self.explorer_timesteps - self.last_generation_explorer_timesteps >= self.generation_interval
+        return self.explorer_timesteps - self.explorer_timesteps_at_last_generation >= self.generation_interval
 
     def _follow_the_learner(self, result: GenerationResult) -> None:
         """With ``generation_freq_bounds``: double ``generation_interval`` if the injected actor of ``result`` ranks
@@ -432,7 +362,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
 
         :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
         """
-        self.last_generation_explorer_timesteps = self.explorer_timesteps
+        self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
         budget = self.generation_budget(self._total_timesteps)
         if not self.generation_fits_budget(budget):
@@ -441,11 +371,8 @@ class XDDPG(EvolutionMixin, AEDDPG):
         collect = self.replay_buffer.genetic is not None
         max_steps = self.steps_left(budget)
         if self.async_generations:
-            # The budget left is split between the evaluation and the explorers stepping while it runs: the
-            # evaluation may take twice its expected cost (or half the budget left, if more), the explorers the rest;
-            # once they have taken it they wait for the evaluation.
-            expected = self.expected_generation_cost()
-            evaluation_steps = max_steps if expected is None else min(max_steps, max(2 * expected, max_steps // 2))
+            # The budget left is split between the evaluation and the explorers stepping while it runs.
+            evaluation_steps = async_evaluation_steps(max_steps, self.expected_generation_cost())
             injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
             limit = episode_limit(evaluation_steps, seeds.size)
             evaluation = self.population_evaluator.submit(
@@ -461,7 +388,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
             )
             return folded
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
-        self._store_generation(result)
+        self._learn_from_generation(result)
         return result
 
     def final_challengers(self) -> th.Tensor:
@@ -511,16 +438,15 @@ class XDDPG(EvolutionMixin, AEDDPG):
             collect_transitions=self.replay_buffer.genetic is not None,
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
-        self._store_generation(result)
+        self._learn_from_generation(result)
         return result
 
-    def _store_generation(self, result: GenerationResult) -> None:
-        """Genetic memory, gradient steps, the next generation's interval, progress and log of a generation that has
-        been run or folded in."""
+    def _learn_from_generation(self, result: GenerationResult) -> None:
+        """What follows a generation that has been run or folded in: its transitions in the genetic memory, its
+        gradient steps (:meth:`_learn_from_evaluation`), the next generation's interval, and the log dumped."""
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)
-        self._advance_progress_bar(result.n_steps)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()
         self.logger.dump(step=self.num_timesteps)

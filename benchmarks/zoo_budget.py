@@ -2,13 +2,14 @@
 X-DDPG against DDPG at the rl-baselines3-zoo budget: LunarLanderContinuous-v3, 300,000 environment steps, the zoo's
 DDPG settings for every gradient method ([400, 300], gamma 0.98, buffer 200k, learning_starts 10k, lr 1e-3,
 batch 256, one env; Gaussian noise 0.1 for DDPG), run with the study runner (resumable: a finished run is
-skipped, an unfinished one restarts) into ``docs/study_300k``::
+skipped, an unfinished one continues from its last checkpoint, written every 50k env steps) into ``docs/study_300k``::
 
     python benchmarks/zoo_budget.py run --variant DDPG --seeds 0 1 2
     python benchmarks/zoo_budget.py run --variant XDDPG_g1 --seeds 0      # genetic_updates_per_step=1 (ERL)
     python benchmarks/zoo_budget.py run --variant XDDPG_g0 --seeds 0 1 2  # genetic_updates_per_step=0
     python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.3.0 --seeds 0  # the same, run with sb3-xddpg 0.3.0
     python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.4.0 --seeds 0  # ... with 0.4.0 (common random numbers)
+    python benchmarks/zoo_budget.py run --variant XDDPG_0.6 --seeds 0 1 2 3 4  # the defaults of 0.6
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -58,6 +59,18 @@ VARIANTS = {
     "XDDPG_g0_0.3.0": ("XDDPG", f"{ENV_ID}_g0_0.3.0", dict(genetic_updates_per_step=0.0, common_random_numbers=False)),
     # The defaults of sb3-xddpg 0.4.0: common random numbers in selection.
     "XDDPG_g0_0.4.0": ("XDDPG", f"{ENV_ID}_g0_0.4.0", dict(genetic_updates_per_step=0.0, common_random_numbers=True)),
+    # The defaults of sb3-xddpg 0.6 (the GA's chosen by benchmarks/ga_search.py), written out so that the runs record
+    # them whatever the defaults become: the tuning issue's proof runs.
+    "XDDPG_0.6": (
+        "XDDPG",
+        f"{ENV_ID}_0.6",
+        dict(
+            n_eval_episodes=1,
+            n_champion_candidates=2,
+            champion_eval_episodes=3,
+            algorithm_kwargs={"XDDPG": dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)},
+        ),
+    ),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"

@@ -62,12 +62,35 @@ def test_the_better_of_agent_and_champion_is_deployed(agent, champion, crowned):
     assert th.equal(result.previous_champion, constant_policy(model, champion))
     deployed = model.champion.predict(np.zeros(2, np.float32), deterministic=True)[0][0]
     assert deployed == pytest.approx(max(agent, champion), abs=1e-5)
-    # Its episodes are environment steps: the agent's trial, the champion's trial and estimate, a new champion's estimate.
+    # Its episodes are environment steps: the agent's trial, the champion's trial and estimate (lengthened by the
+    # rounds champion_budget allows), a new champion's estimate.
     played = model.num_timesteps - steps
-    assert played == sum(r.n_steps for r in result.held_out) == 5 * (4 if crowned else 3)
+    assert result.trial_episodes > 5
+    assert played == sum(r.n_steps for r in result.held_out) == 3 * result.trial_episodes + (5 if crowned else 0)
     assert model.held_out_timesteps >= played
     if crowned:  # a new champion's fitness rests on fresh episodes, not on the trial that crowned it
         assert len(model.champion_returns) == 5 and abs(float(model.champion_fitness) - agent) < 0.1
+
+
+@pytest.mark.parametrize("champion_budget", [0.05, 0.3])
+def test_the_final_trial_takes_the_rounds_what_is_left_of_champion_budget_holds(champion_budget):
+    model = bandit_model(champion_budget=champion_budget)
+    model.learn(300)
+    give_champion(model, 0.45)
+    vector_to_actor(constant_policy(model, 0.5), model.actor)
+    model.population_fitness[:] = float("nan")  # the agent against the champion: three trial rows
+    total = model.num_timesteps + 1_000
+    model._total_timesteps = total
+    held_out = model.held_out_timesteps
+    allowance = int(champion_budget * total) - held_out
+    result = model.play_final_challenge(total)
+    # Rounds of one episode per row while a round (3 steps) fits what is left after a new champion's 5 episodes.
+    expected = 5 + max(0, (allowance - 5 - 3 * 5) // 3)
+    assert result.trial_episodes == expected
+    assert model.held_out_timesteps - held_out == 3 * expected + (5 if result.crowned else 0) <= max(allowance, 20)
+    assert model.held_out_timesteps <= max(champion_budget * total, held_out + 20)
+    # 0.5 against 0.45 with noise 0.05: the agent wins its trial and is crowned on 5 fresh episodes.
+    assert result.crowned and len(model.champion_returns) == 5
 
 
 def test_learn_ends_with_the_agent_challenge_within_the_budget():

@@ -277,9 +277,10 @@ class EvolutionMixin(BudgetMixin):
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
         The deployed-policy rule: the first :meth:`final_challenge_size` of :meth:`final_challengers` and the
-        champion duel (:meth:`duel`) within the budget left; its episodes count as environment steps. Played once
-        per ``learn``, when :meth:`final_challenge_due` (a ``learn`` that a callback stops, or whose budget never had
-        room for it, plays none).
+        champion duel (:meth:`duel`) within the budget left, their trial lengthened by rounds of one more episode
+        each while what is left of ``champion_budget * total_timesteps`` allows; its episodes count as environment
+        steps. Played once per ``learn``, when :meth:`final_challenge_due` (a ``learn`` that a callback stops, or
+        whose budget never had room for it, plays none).
 
         :param total_timesteps: The budget ``learn`` works to
         :return: What happened; also kept as ``self.final_challenge``
@@ -288,13 +289,18 @@ class EvolutionMixin(BudgetMixin):
         previous = before.clone() if self.champion_state.crowned else None
         challengers = self.final_challengers()[: self.final_challenge_size(total_timesteps) or 0]
         played: list[PopulationRollout] = []
+        trial_episodes = 0
         if len(challengers):
-            played, _ = self.duel(challengers, self.steps_left(total_timesteps), self._keeps_transitions())
+            steps_left = self.steps_left(total_timesteps)
+            allowance = min(steps_left, int(self.champion_budget * total_timesteps) - self.held_out_timesteps)
+            played, trial_episodes = self.duel(challengers, steps_left, self._keeps_transitions(), allowance)
         start = self.num_timesteps
         n_steps = sum(r.n_steps for r in played)
         self._count_evaluation_steps(0, n_steps)
-        self.final_challenge = FinalChallenge(start, played, self.champion_state.params is not before, previous)
+        crowned = self.champion_state.params is not before
+        self.final_challenge = FinalChallenge(start, played, crowned, previous, trial_episodes)
         self.logger.record("ga/final_challenge_timesteps", n_steps)
+        self.logger.record("ga/final_trial_episodes", trial_episodes)
         self.logger.record("ga/final_crowned", int(self.final_challenge.crowned))
         self.logger.record("ga/champion_fitness", float(self.champion_state.fitness))
         return self.final_challenge
@@ -481,8 +487,10 @@ class EvolutionMixin(BudgetMixin):
         # The champion plays twice (its trial and its estimate), and a new champion once more (its estimate).
         if not candidates or (champion.crowned and not self._champion_budget_allows(len(candidates) + 3, rollout)):
             return []
-        played, decided = self.duel(th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions)
-        if not decided and not champion.crowned:  # (a trial that decides nothing crowns no one)
+        played, trial_episodes = self.duel(
+            th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions
+        )
+        if not trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]
             champion.crown(self.population[best], self._selection_returns(rollout, best), self.generation)
@@ -494,8 +502,12 @@ class EvolutionMixin(BudgetMixin):
         return th.as_tensor(rollout.returns[row], dtype=th.float64)
 
     def duel(
-        self, challengers: th.Tensor, max_steps: int | None, collect_transitions: bool
-    ) -> tuple[list[PopulationRollout], bool]:
+        self,
+        challengers: th.Tensor,
+        max_steps: int | None,
+        collect_transitions: bool,
+        allowance: int | None = None,
+    ) -> tuple[list[PopulationRollout], int]:
         """
         The challengers and the champion (if there is one) play ``champion_eval_episodes`` held-out trial episodes
         each, and the champion plays as many estimate episodes; the champion's trial and estimate returns are pooled
@@ -503,27 +515,81 @@ class EvolutionMixin(BudgetMixin):
         pooled trial mean (any finite mean when there is no champion), after ``champion_eval_episodes`` fresh
         episodes that start its ``champion_returns`` (see :meth:`challenge_champion`).
 
+        With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per
+        row while a round, priced at the longest episode of the trial so far, fits the allowance left after the
+        new champion's ``champion_eval_episodes`` (priced at :meth:`_episode_length_estimate`); a round that the
+        budget cuts decides nothing and ends the trial.
+
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
-        :return: The held-out rollouts played, and whether the trial was played whole (a trial cut by the budget, or
-            one that does not fit it, decides nothing)
+        :param allowance: Held-out steps the whole duel may take for its longer trial (None: no round beyond
+            ``champion_eval_episodes``)
+        :return: The held-out rollouts played, and the trial episodes each row played whole: 0 when the trial decided
+            nothing (cut by the budget, or not fitting it)
         """
         champion = self.champion_state
-        trial = self._held_out_rollout(champion.trial_rows(challengers), max_steps, collect_transitions)
+        rows = champion.trial_rows(challengers)
+        trial = self._held_out_rollout(rows, max_steps, collect_transitions)
         if trial is None or trial.n_cut:
-            return ([] if trial is None else [trial]), False
-        winner = champion.challenge(len(challengers), trial.returns, trial.fitness)
+            return ([] if trial is None else [trial]), 0
+        played = [trial]
+        returns = np.asarray(trial.returns, dtype=np.float64)
+        if allowance is not None:
+            rounds = self._extra_trial_rounds(rows, trial, allowance, max_steps, collect_transitions)
+            played += rounds
+            whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
+            returns = np.concatenate([returns, *whole], axis=1)
+        winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
+        n_episodes = returns.shape[1]
         if winner is None:
-            return [trial], True
+            return played, n_episodes
         params = challengers[winner]
-        left = None if max_steps is None else max_steps - trial.n_steps
+        left = None if max_steps is None else max_steps - sum(r.n_steps for r in played)
         confirmation = self._held_out_rollout(params[None], left, collect_transitions)
         if confirmation is None:
-            return [trial], True
+            return played, n_episodes
         if not confirmation.n_cut:
             champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
-        return [trial, confirmation], True
+        return [*played, confirmation], n_episodes
+
+    def _extra_trial_rounds(
+        self,
+        rows: th.Tensor,
+        trial: PopulationRollout,
+        allowance: int,
+        max_steps: int | None,
+        collect_transitions: bool,
+    ) -> list[PopulationRollout]:
+        """
+        :param rows: The trial's rows (:meth:`~sb3_xddpg.common.champion.Champion.trial_rows`)
+        :param trial: Their first ``champion_eval_episodes`` episodes, played whole
+        :param allowance: Held-out steps the duel may take, the trial's included
+        :param max_steps: Steps its held-out episodes may take (None: no limit)
+        :param collect_transitions: Whether the rollouts keep their transitions
+        :return: The rounds of one more episode per row, each on fresh held-out seeds; only the last may have been
+            cut by the budget (it then decides nothing)
+        """
+        longest = int(np.max(trial.lengths))
+        confirmation = self.champion_eval_episodes * max(longest, int(self._episode_length_estimate() or 0))
+        spent = trial.n_steps
+        rounds: list[PopulationRollout] = []
+        while True:
+            room = allowance - confirmation - spent
+            if max_steps is not None:
+                room = min(room, max_steps - confirmation - spent)
+            if room < len(rows) * longest:
+                return rounds
+            seeds = self._rng().integers(*HELD_OUT_SEEDS, size=(len(rows), 1))
+            normalizer = ObservationNormalizer.from_model(self)
+            played = self.population_evaluator.evaluate(
+                rows, seeds, normalizer, collect_transitions, episode_limit(room, len(rows))
+            )
+            spent += played.n_steps
+            rounds.append(played)
+            if played.n_cut:
+                return rounds
+            longest = max(longest, int(np.max(played.lengths)))
 
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool

@@ -88,12 +88,14 @@ class FinalChallenge:
     :param held_out: The held-out rollouts played (empty when none fitted the budget)
     :param crowned: Whether a challenger became the champion
     :param previous_champion: The champion's flat parameters before the challenge (None: there was none)
+    :param trial_episodes: The held-out trial episodes each contestant played whole (0: the trial decided nothing)
     """
 
     timesteps: int
     held_out: list[PopulationRollout]
     crowned: bool
     previous_champion: th.Tensor | None
+    trial_episodes: int = 0
 
 
 def record_generation(logger: Logger, result: GenerationResult, champion: Champion, eval_timesteps: int) -> None:

@@ -384,6 +384,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
     challenge = getattr(model, "final_challenge", None)
     if challenge is not None:
         final["final_crowned"] = bool(challenge.crowned)
+        final["final_trial_episodes"] = int(challenge.trial_episodes)
     final["held_out_steps"] = int(getattr(model, "held_out_timesteps", 0))
     if isinstance(model, EvolutionMixin) and "champion" in final["distributions"]:
         final["champion_scalar_fitness"] = float(model.champion_fitness)

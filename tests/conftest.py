@@ -9,13 +9,15 @@ def _one_torch_thread():
 
 
 def tiny_kwargs(model_class, **overrides):
-    """Smallest settings that exercise every part of a model class on Pendulum-v1 (200-step episodes)."""
-    from sb3_xddpg import GA, XDDPG
+    """Smallest settings that exercise every part of a model class (or a subclass of one) on Pendulum-v1 (200-step
+    episodes)."""
+    from sb3_xddpg import GA, XTD3
+    from sb3_xddpg.common.evolution import EvolutionMixin
 
     kwargs = dict(policy_kwargs=dict(net_arch=[16, 16]), seed=0)
-    if model_class is not GA:
+    if not issubclass(model_class, GA):
         kwargs.update(learning_starts=50, buffer_size=5_000, batch_size=32, episodic_buffer_size=2_000)
-    if model_class in (GA, XDDPG):
+    if issubclass(model_class, EvolutionMixin):
         # One challenger and one held-out episode each: a generation costs 4 + 2 (+ 1 when the champion changes) episodes.
         # One elite of four, every generation challenging the champion, and the small mutations the tests were written
         # with, so that a few generations exercise all of it whatever the package defaults.
@@ -28,7 +30,7 @@ def tiny_kwargs(model_class, **overrides):
             champion_budget=1.0,
             mutation_sigma=0.02,
         )
-    if model_class is XDDPG:
+    if issubclass(model_class, XTD3):  # XTD3 and XDDPG
         kwargs.update(generation_freq=200)
     kwargs.update(overrides)
     return kwargs

@@ -54,7 +54,8 @@ def test_the_import_graph_has_no_circle():
 # or the layers below it.
 LAYERS = [
     ("sb3_xddpg.version", "sb3_xddpg.common"),
-    ("sb3_xddpg.ga", "sb3_xddpg.aeddpg"),
+    ("sb3_xddpg.ga", "sb3_xddpg.aetd3"),
+    ("sb3_xddpg.aeddpg", "sb3_xddpg.xtd3"),
     ("sb3_xddpg.xddpg",),
     ("sb3_xddpg",),
     ("sb3_xddpg.study", "sb3_xddpg.zoo", "sb3_xddpg.cli", "sb3_xddpg.quickstart"),
@@ -109,11 +110,11 @@ def test_every_constructor_parameter_is_documented_once_in_order_and_the_shared_
     import inspect
     import re
 
-    from sb3_xddpg import AEDDPG, GA, XDDPG
+    from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
     from sb3_xddpg.common.checks import GA_ARGUMENTS
 
     shared = {}
-    for cls in (GA, XDDPG, AEDDPG):
+    for cls in (GA, XTD3, XDDPG, AETD3, AEDDPG):
         doc = inspect.getdoc(cls)
         assert ".. GA parameters" not in doc
         documented = re.findall(r"^:param (\w+):((?:.|\n    )*)", doc, re.MULTILINE)

@@ -1,86 +1,27 @@
 from collections.abc import Sequence
 from typing import Any, TypeVar
 
-import numpy as np
 import torch as th
-from gymnasium import spaces
-from stable_baselines3 import DDPG, HerReplayBuffer
+from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, memory_settings
-from sb3_xddpg.common.checks import check_box_action_space, check_float, check_int
-from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
-from sb3_xddpg.common.persistence import AtomicSaveMixin
+from sb3_xddpg.aetd3 import AETD3
+from sb3_xddpg.common.docstrings import as_special_case_of
+from sb3_xddpg.common.learner import DDPG_SETTINGS, with_one_critic
 
 SelfAEDDPG = TypeVar("SelfAEDDPG", bound="AEDDPG")
 
-# Keys of the SplitReplayBuffer that AE-DDPG / X-DDPG set from their own constructor arguments.
-MEMORY_ARGUMENTS = (
-    "genetic_buffer_size",
-    "genetic_fraction",
-    "episodic_buffer_size",
-    "episodic_fraction",
-    "episodic_return_quantile",
-)
 
-
-class AEDDPG(AtomicSaveMixin, DDPG):
+@as_special_case_of(AETD3)
+class AEDDPG(AETD3, DDPG):
     """
-    AE-DDPG-style distributed exploration on top of SB3's DDPG (Zhang et al., 2019).
-
-    Every environment of the VecEnv is an explorer acting with the current actor plus its own action noise:
-    explorer ``i`` gets an independent copy of ``action_noise`` multiplied by ``explorer_noise_scales[i]``
-    (default: a :class:`~sb3_xddpg.common.noise.RandomWalkActionNoise` and scales spread geometrically from 0.5
-    to 2). Use ``make_vec_env(env_id, n_envs=N, vec_env_cls=SubprocVecEnv)`` to run explorers in parallel.
-    The replay buffer is a :class:`~sb3_xddpg.SplitReplayBuffer`: besides the explorer memory, an episodic
-    memory keeps whole explorer episodes with a high return (at least the ``episodic_return_quantile``
-    quantile of the recent ones), and a fraction ``episodic_fraction`` (AE-DDPG's rho) of each batch comes
-    from it.
-
-    All other parameters are DDPG's, with its defaults, but ``gradient_steps=-1``: one gradient step per explorer
-    transition whatever the number of explorers (DDPG's ``gradient_steps=1`` is one step per VecEnv step, i.e. per
-    ``n_envs`` transitions).
-
-    :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
-    :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: learning rate for adam optimizer, constant or a function of the remaining progress
-    :param buffer_size: size of the explorer memory
-    :param learning_starts: how many steps of the model to collect transitions for before learning starts
-    :param batch_size: Minibatch size for each gradient update
-    :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
-    :param gamma: the discount factor
-    :param train_freq: Update the model every ``train_freq`` steps (int or tuple ``(n, "step")``)
-    :param gradient_steps: How many gradient steps to do after each rollout (-1, the default: one per explorer
-        transition, as DDPG's 1 with one env)
-    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``); an
-        :class:`~sb3_xddpg.common.noise.ExplorerActionNoise` with one scale per env, without
-        ``explorer_noise_scales``, is taken as it is, its scales becoming ``explorer_noise_scales``
-    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
-        0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
-        it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``
-    :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
-    :param episodic_fraction: Fraction of each batch from the episodic memory (rho), in [0, 1]
-    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
-        episodic memory, in [0, 1]
-    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
-        :class:`~sb3_xddpg.common.buffers.DictSplitReplayBuffer` for a Dict observation space)
-    :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (the memory settings above are
-        constructor arguments and may not be given here)
-    :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
-    :param n_steps: Must be 1 (SplitReplayBuffer stores single-step transitions)
-    :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation
-    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
-    :param seed: Seed for the pseudo random generators
-    :param device: Device (cpu, cuda, ...) on which the code should be run
-    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    AE-DDPG-style distributed exploration on top of SB3's DDPG (Zhang et al., 2019): :class:`~sb3_xddpg.AETD3` with
+    SB3's DDPG as the learner, one critic and no policy delay nor target policy smoothing, fixed as SB3's ``DDPG``
+    fixes them of ``TD3`` (its constructor takes none of TD3's own arguments). A subclass of SB3's ``DDPG`` too.
     """
-
-    replay_buffer: SplitReplayBuffer
 
     def __init__(
         self,
@@ -110,12 +51,6 @@ class AEDDPG(AtomicSaveMixin, DDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_int("buffer_size", buffer_size, low=1)
-        check_int("batch_size", batch_size, low=1)
-        check_int("learning_starts", learning_starts, low=0)
-        # The memory sizes, fractions and quantile are the buffer's to check, when _setup_model builds it.
-        self._check_buffer_arguments(replay_buffer_class, replay_buffer_kwargs, n_steps)
-        env = check_box_action_space(env, verbose)
         super().__init__(
             policy=policy,
             env=env,
@@ -128,7 +63,11 @@ class AEDDPG(AtomicSaveMixin, DDPG):
             train_freq=train_freq,
             gradient_steps=gradient_steps,
             action_noise=action_noise,
-            replay_buffer_class=replay_buffer_class,  # None: chosen in _setup_model, once the spaces are known
+            explorer_noise_scales=explorer_noise_scales,
+            episodic_buffer_size=episodic_buffer_size,
+            episodic_fraction=episodic_fraction,
+            episodic_return_quantile=episodic_return_quantile,
+            replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
             n_steps=n_steps,
@@ -137,159 +76,12 @@ class AEDDPG(AtomicSaveMixin, DDPG):
             verbose=verbose,
             seed=seed,
             device=device,
+            **DDPG_SETTINGS,
             _init_setup_model=False,
         )
-        if isinstance(action_noise, ExplorerActionNoise) and explorer_noise_scales is None:
-            # Noise already made per explorer: its scales are the setting, checked and saved as such.
-            if action_noise.n_envs != getattr(self, "n_envs", action_noise.n_envs):
-                raise ValueError(
-                    f"action_noise is an ExplorerActionNoise with {action_noise.n_envs} scales {action_noise.scales}, "
-                    f"but the env has {self.n_envs} envs: give it one scale per env, or pass its base noise as "
-                    "action_noise and the scales as explorer_noise_scales"
-                )
-            explorer_noise_scales = action_noise.scales
-        self.explorer_noise_scales = explorer_noise_scales
-        self._check_explorer_noise()
-        self.episodic_buffer_size = episodic_buffer_size
-        self.episodic_fraction = episodic_fraction
-        self.episodic_return_quantile = episodic_return_quantile
+        with_one_critic(self.policy_kwargs)
         if _init_setup_model:
             self._setup_model()
-
-    @staticmethod
-    def _check_buffer_arguments(
-        replay_buffer_class: type[ReplayBuffer] | None,
-        replay_buffer_kwargs: dict[str, Any] | None,
-        n_steps: int,
-    ) -> None:
-        if replay_buffer_class is not None and issubclass(replay_buffer_class, HerReplayBuffer):
-            raise ValueError(
-                "replay_buffer_class=HerReplayBuffer is not supported: the replay of AE-DDPG and X-DDPG is a "
-                "SplitReplayBuffer (explorer, episodic and genetic memories), and none of its memories relabels goals. "
-                "For goal-conditioned tasks use SB3's DDPG or TD3 with HerReplayBuffer"
-            )
-        if replay_buffer_class is not None and not issubclass(replay_buffer_class, SplitReplayBuffer):
-            raise ValueError(
-                f"replay_buffer_class must be SplitReplayBuffer or a subclass, got {replay_buffer_class.__name__}"
-            )
-        duplicated = sorted(set(replay_buffer_kwargs or {}) & set(MEMORY_ARGUMENTS))
-        if duplicated:
-            raise ValueError(
-                f"{duplicated} are constructor arguments of the algorithm; pass them there, not in replay_buffer_kwargs"
-            )
-        if n_steps != 1:
-            raise ValueError(f"n_steps must be 1 (SplitReplayBuffer stores one-step transitions), got {n_steps}")
-
-    def _memory_kwargs(self) -> dict[str, Any]:
-        """:return: The SplitReplayBuffer arguments that come from the constructor."""
-        return dict(
-            genetic_buffer_size=0,
-            genetic_fraction=0.0,
-            episodic_buffer_size=self.episodic_buffer_size,
-            episodic_fraction=self.episodic_fraction,
-            episodic_return_quantile=self.episodic_return_quantile,
-        )
-
-    def _check_explorer_noise(self) -> None:
-        """
-        Check ``explorer_noise_scales`` against the number of explorers (``n_envs``), at construction and at
-        ``load``, where the env may have another number of envs than the saved model. Scales spread by default
-        (``explorer_noise_scales=None``) are spread again over the new number.
-
-        :raises ValueError: naming the setting, the number of envs and, for ``load``, how to pass new scales
-        """
-        scales = self.explorer_noise_scales
-        if scales is None:
-            return
-        if isinstance(scales, str | bytes) or not hasattr(scales, "__len__"):
-            raise ValueError(f"explorer_noise_scales must be a sequence of numbers >= 0, or None; got {scales!r}")
-        n_envs = getattr(self, "n_envs", None)  # None: no env yet, any number of scales
-        if n_envs is not None and len(scales) != n_envs:
-            raise ValueError(
-                f"explorer_noise_scales must hold one scale (>= 0) per explorer, {n_envs} for this env's {n_envs} "
-                f"envs, or be None (scales spread from 0.5 to 2); got {list(scales)} (to load a model saved with "
-                f"{len(scales)} envs on these {n_envs}, pass new scales: {type(self).__name__}.load(path, env, "
-                "explorer_noise_scales=[...] or None))"
-            )
-        for i, scale in enumerate(scales):
-            check_float(f"explorer_noise_scales[{i}]", scale, low=0.0)
-        self.explorer_noise_scales = [float(scale) for scale in scales]
-
-    def _setup_model(self) -> None:
-        self._check_explorer_noise()  # again, for load()
-        if self.replay_buffer_class is None:
-            dict_space = isinstance(self.observation_space, spaces.Dict)
-            self.replay_buffer_class = DictSplitReplayBuffer if dict_space else SplitReplayBuffer
-        self.replay_buffer_kwargs.update(self._memory_kwargs())
-        super()._setup_model()
-
-    def _explorer_noise(self) -> ExplorerActionNoise:
-        """
-        :return: ``action_noise`` turned into one copy per explorer, scaled by ``explorer_noise_scales`` (None: the
-            default spread); kept if it already is one with these scales
-        :raises ValueError: if the scales do not fit the number of explorers (see :meth:`_check_explorer_noise`)
-        """
-        assert self.env is not None, "You must set the environment before calling learn()"
-        self._check_explorer_noise()
-        n_explorers = self.env.num_envs
-        scales = self.explorer_noise_scales
-        if scales is None:
-            scales = default_explorer_noise_scales(n_explorers)
-        noise = self.action_noise
-        if isinstance(noise, ExplorerActionNoise):
-            if noise.n_envs == n_explorers and noise.scales == scales:
-                return noise
-            noise = noise.unscaled_noise  # the env or the scales changed: rebuild from the base noise
-        if noise is None:
-            shape = self.action_space.shape  # the noise is added to actions in the space's shape
-            assert shape is not None  # a Box (check_box_action_space)
-            noise = RandomWalkActionNoise(np.zeros(shape), np.full(shape, 0.02), bound=0.3)
-        return ExplorerActionNoise(noise, scales)
-
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
-        assert self.env is not None, "You must set the environment before calling learn()"
-        self.action_noise = self._explorer_noise()
-        if reset_num_timesteps or self._last_obs is None:
-            # SB3 resets the envs: the episodes the episodic memory was following end here, unfinished.
-            self.replay_buffer.drop_open_episodes()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-
-    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
-        """
-        SB3's ``load_replay_buffer``, refusing a buffer whose memory settings differ from the model's (its batch
-        fractions would silently replace the model's): the model keeps its buffer and the error names both settings.
-
-        :param path: Path to the pickled replay buffer
-        :param truncate_last_traj: See SB3 (HER only)
-        :raises ValueError: if the loaded buffer is not a SplitReplayBuffer with the model's memory settings
-        """
-        current = self.replay_buffer
-        super().load_replay_buffer(path, truncate_last_traj)
-        loaded, self.replay_buffer = self.replay_buffer, current
-        found = loaded.memory_settings() if isinstance(loaded, SplitReplayBuffer) else type(loaded).__name__
-        wanted = memory_settings(**self._memory_kwargs())
-        if found != wanted:
-            raise ValueError(
-                f"The replay buffer in {path} does not have this model's memory settings: it has {found}, the model "
-                f"{wanted}. The model keeps its own buffer; build it with the buffer's settings to use it"
-            )
-        self.replay_buffer = loaded
-
-    def _record_memory_sizes(self) -> None:
-        for name, size in self.replay_buffer.memory_sizes().items():
-            self.logger.record(f"memory/{name}_size", size)
-        self.logger.record("memory/non_finite_dropped", sum(self.replay_buffer.n_non_finite.values()))
-
-    def dump_logs(self) -> None:
-        self._record_memory_sizes()
-        super().dump_logs()
 
     def learn(
         self: SelfAEDDPG,

@@ -7,7 +7,7 @@ Here: the range checks every module uses (:func:`check_int`, :func:`check_float`
 action space, the GA's arguments (:data:`GA_ARGUMENTS`, :func:`check_ga_args`) and X-DDPG's own. Three checks
 live with what they check: the evaluator settings in :func:`sb3_xddpg.common.evaluation.check_evaluator_args`
 (beside the evaluator kinds), the memory settings in :mod:`sb3_xddpg.common.buffers`, and the explorers' noise
-scales in :class:`~sb3_xddpg.AEDDPG` (they depend on the env's number of explorers).
+scales in :class:`~sb3_xddpg.AETD3` (they depend on the env's number of explorers).
 """
 
 import numbers

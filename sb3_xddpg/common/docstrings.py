@@ -1,11 +1,15 @@
 """
-The docs of the parameters GA and XDDPG share (:data:`~sb3_xddpg.common.checks.GA_ARGUMENTS`), written once.
-:func:`with_ga_parameters` puts them into a class docstring at each line ``.. GA parameters: <first> to <last>``
-(a reST comment, so a docstring without the decorator still renders).
+Parameter docs written once. The docs of the parameters GA, XTD3 and XDDPG share
+(:data:`~sb3_xddpg.common.checks.GA_ARGUMENTS`): :func:`with_ga_parameters` puts them into a class docstring at each
+line ``.. GA parameters: <first> to <last>`` (a reST comment, so a docstring without the decorator still renders).
+The docstring of a DDPG special case (AEDDPG of AETD3, XDDPG of XTD3): :func:`as_special_case_of` follows the class's
+own introduction with its TD3 version's description and parameters, less those the special case does not take.
 """
 
+import inspect
 import re
 import textwrap
+from collections.abc import Callable
 from typing import TypeVar
 
 from sb3_xddpg.common.checks import GA_ARGUMENTS
@@ -20,7 +24,7 @@ GA_PARAMETER_DOCS = {
     "mutation_rate": "Probability that a gene is mutated, in [0, 1]",
     "n_champion_candidates": (
         "Individuals of each generation that challenge the champion on held-out episodes, in [1, population_size]: "
-        "the fittest by scalar fitness (with X-DDPG, the injected DDPG actor first, then the fittest others)"
+        "the fittest by scalar fitness (with XDDPG and XTD3, the injected learner's actor first, then the fittest others)"
     ),
     "champion_eval_episodes": (
         "Held-out episodes each challenger and the champion play per generation (>= 0); 0 chooses the champion by "
@@ -92,3 +96,38 @@ def with_ga_parameters(cls: SomeClass) -> SomeClass:
     if cls.__doc__:
         cls.__doc__ = _MARKER.sub(lambda m: ga_parameters(m["first"], m["last"], m["indent"]), cls.__doc__)
     return cls
+
+
+_PARAMETER = re.compile(r"^:param (\w+):")
+
+
+def as_special_case_of(general: type) -> Callable[[SomeClass], SomeClass]:
+    """
+    A class decorator for a special case of ``general`` whose constructor takes fewer arguments (AEDDPG of AETD3,
+    XDDPG of XTD3, as SB3's DDPG of TD3): the class's docstring, its own introduction, is followed by ``general``'s
+    docstring after its first paragraph (the description and the parameters), less the ``:param`` entries of the
+    arguments the class's constructor does not take.
+
+    :param general: The class whose description and parameter docs the special case shares
+    :return: The decorator
+    """
+
+    def decorate(cls: SomeClass) -> SomeClass:
+        taken = set(inspect.signature(cls).parameters)
+        _, shared = inspect.cleandoc(general.__doc__ or "").split("\n\n", 1)
+        lines, keep, documented = [], True, set()
+        for line in shared.splitlines():
+            match = _PARAMETER.match(line)
+            if match:
+                keep = match[1] in taken
+                documented.add(match[1])
+            elif not line.startswith(" "):  # not a continuation of a parameter's text
+                keep = True
+            if keep:
+                lines.append(line)
+        missing = taken - documented
+        assert not missing, f"{general.__name__}'s docstring does not document {sorted(missing)} of {cls.__name__}"
+        cls.__doc__ = inspect.cleandoc(cls.__doc__ or "") + "\n\n" + "\n".join(lines)
+        return cls
+
+    return decorate

@@ -1,5 +1,5 @@
 """
-The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XDDPG`: the generation and its state,
+The genetic search shared by :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XTD3` (so XDDPG): the generation and its state,
 kept on the algorithm (so SB3's save / load handle it), and the challenges of the champion. What it may spend is
 :mod:`~sb3_xddpg.common.budget`'s, the champion's record :mod:`~sb3_xddpg.common.champion`'s, what a generation did
 and its log :mod:`~sb3_xddpg.common.results`'s, and what ``load`` says :mod:`~sb3_xddpg.common.loading`'s.
@@ -59,7 +59,7 @@ else:
 class EvolutionMixin(BudgetMixin):
     """
     Population state and the generation loop, mixed into an SB3 algorithm (``class GA(EvolutionMixin,
-    BaseAlgorithm)``, ``class XDDPG(EvolutionMixin, AEDDPG)``).
+    BaseAlgorithm)``, ``class XTD3(EvolutionMixin, AETD3)``, which XDDPG specializes).
 
     **The contract with the host class.** The host is a ``BaseAlgorithm`` (the mixin uses its ``num_timesteps``,
     ``env``, ``seed``, ``device``, ``logger``, spaces, ``_vec_normalize_env``, ``set_env`` and ``load``), and its

@@ -1,187 +1,29 @@
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any, TypeVar, cast
+from typing import Any, TypeVar
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg.aeddpg.aeddpg import AEDDPG
-from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
-from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
-from sb3_xddpg.common.docstrings import with_ga_parameters
-from sb3_xddpg.common.evaluation import (
-    EnvFactory,
-    ObservationNormalizer,
-    PendingEvaluation,
-    PopulationEvaluator,
-    Transitions,
-    make_evaluator,
-)
-from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
-from sb3_xddpg.common.population import actor_to_vector
+from sb3_xddpg.aeddpg import AEDDPG
+from sb3_xddpg.common.docstrings import as_special_case_of
+from sb3_xddpg.common.evaluation import EnvFactory
+from sb3_xddpg.common.learner import DDPG_SETTINGS, with_one_critic
+from sb3_xddpg.xtd3 import XTD3
 
 SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
 
 
-@dataclass
-class PendingGeneration:
-    """
-    A generation whose evaluation runs in the workers (``async_generations``) and is folded in later.
-
-    :param evaluation: The handle of its evaluation
-    :param injected_index: Row of the injected actor (what ``start_generation`` returned)
-    :param n_updates_at_submission: The learner's gradient step count when it was submitted
-    :param max_steps: The steps its evaluation and held-out episodes may take (see
-        :meth:`XDDPG.run_scheduled_generation`)
-    :param explorer_allowance: The explorer steps that may be taken while it runs: the budget left at submission
-        less ``max_steps``, so that together they never pass the budget
-    :param explorer_timesteps_at_submission: ``explorer_timesteps`` when it was submitted
-    """
-
-    evaluation: PendingEvaluation
-    injected_index: int | None
-    n_updates_at_submission: int
-    max_steps: int
-    explorer_allowance: int
-    explorer_timesteps_at_submission: int
-
-    def allowance_spent(self, explorer_timesteps: int, n_envs: int) -> bool:
-        """
-        :param explorer_timesteps: The model's ``explorer_timesteps`` now
-        :param n_envs: Explorer steps one more step of the VecEnv takes
-        :return: Whether one more explorer step would pass ``explorer_allowance``
-        """
-        return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
-
-
-@with_ga_parameters
-class XDDPG(EvolutionMixin, AEDDPG):
+@as_special_case_of(XTD3)
+class XDDPG(XTD3, AEDDPG):
     """
     Explorative DDPG: a Genetic Algorithm over DDPG-architecture actors run beside an AE-DDPG learner, from
     "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
-    Reinforcement Learning".
-
-    Every ``generation_freq`` explorer steps one generation runs, at the end of SB3's rollout (a
-    :class:`~sb3_xddpg.common.callbacks.GenerationCallback` after the user's callbacks: the rollout's transitions
-    are stored first, and no generation runs after a callback stopped training):
-
-    1. **Gradient Bias**: a copy of the current DDPG actor replaces the last row of the population (the
-       offspring of the weakest selected parent; elites are never replaced);
-    2. every individual plays ``n_eval_episodes`` episodes without noise, with observations normalized as the
-       learner's (VecNormalize statistics, not updated by evaluations); scalar fitness = mean return. A NaN or
-       infinite fitness ranks below every finite one and is never the champion;
-    3. the ``round(elite_fraction * population_size)`` fittest survive unchanged; the others are replaced by
-       offspring of tournament winners (neuron-wise uniform crossover with probability ``crossover_prob``,
-       Gaussian mutation);
-    4. the champion is challenged on held-out episodes: the injected actor and the fittest individuals play
-       ``champion_eval_episodes`` episodes each, on seeds selection never uses, and the best of them replaces
-       the champion if it beats the champion's pooled trial mean; ``champion_fitness`` is the mean of fresh
-       episodes that decide nothing (see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`);
-    5. the transitions of all these episodes go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`,
-       from which ``genetic_fraction`` of each batch is drawn (explorers' transitions go to the explorer memory),
-       and the learner takes ``round(genetic_updates_per_step * n)`` gradient steps for the generation's ``n``
-       environment steps (ERL's rule is 1; steps before ``learning_starts`` earn none).
-
-    Updates: the explorers earn one gradient step per transition (``gradient_steps=-1``: SB3 then takes as many
-    steps as the VecEnv's envs collected, whatever ``n_envs`` is), and each generation earns the steps of
-    point 5, taken at once when the generation ends. ``train/explorer_updates`` and ``train/genetic_updates``
-    count them.
-
-    Accounting: ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)``
-    means T environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
-    ``eval_timesteps`` hold the two parts. This is where XDDPG departs from SB3's DDPG: callbacks' ``on_step``
-    runs once per explorer step (VecEnv step), so a callback's ``n_calls`` is smaller than ``num_timesteps`` even
-    with one env, and ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer
-    steps. A generation is skipped when the budget left is smaller than its expected cost (the previous
-    generation's, or before the first one the explorers' mean episode length times the episodes it plays), and its
-    episodes are truncated to the budget left when they run longer, so ``num_timesteps`` does not pass ``T`` (a
-    generation truncated that way changes neither the population nor the champion; see
-    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`). With ``async_generations`` the
-    budget left when a generation is submitted is split between its evaluation and the explorers stepping
-    meanwhile, who wait for the evaluation once they have taken their part (see :class:`PendingGeneration`).
-
-    **Asynchronous generations** (``async_generations=True``): the evaluation of a generation runs in the workers
-    of the evaluator while the learner keeps collecting explorer steps and taking gradient steps. The order of
-    events changes from the synchronous loop (which stays the default and the reference) as follows:
-
-    - synchronous: at a generation point the learner stops; inject the current actor, evaluate, select and
-      reproduce, add the transitions to the genetic memory, count the evaluation steps; then training resumes;
-    - asynchronous: at a generation point the current actor is injected and the evaluation is submitted, and
-      training resumes at once. The first explorer step after the evaluation has finished folds it in: fitness,
-      champion (its held-out episodes are played then, synchronously), selection and reproduction, genetic
-      memory, the generation's gradient steps and ``num_timesteps``. If it has not finished by the
-      next generation point, the learner waits for it there (never more than one generation in flight), and
-      ``learn`` waits for the last one before it returns. So the gradient steps taken meanwhile do not see that
-      generation's transitions yet, the injected actor is the one of the submission (older than the learner by
-      the time the generation is folded in), and ``num_timesteps`` (hence the budget, ``learning_starts`` and
-      the progress) counts the evaluation steps when they are folded in. The GA's random draws come in the same
-      order as in the synchronous loop. ``GenerationResult.gradient_steps_during_evaluation`` (logged as
-      ``ga/gradient_steps_during_eval``) says how many gradient steps overlapped the evaluation. It needs
-      workers: ``evaluator="auto"`` then means worker processes, one per usable core but one (at least one),
-      leaving a core to the learner; ``evaluator="in_process"`` is refused. A model saved while an
-      evaluation is running saves the population with the injected actor; that evaluation is not saved.
-
-    ``predict`` acts with the DDPG actor, as in SB3; ``model.champion`` is the individual chosen on held-out
-    episodes (point 4), as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``; its
-    ``champion_fitness`` is the mean of ``champion_returns``, episodes played after it was chosen.
-
-    **The deployed policy** is ``model.champion``, and it is never the worse of the agent and the population's
-    best: near the end of ``learn`` the DDPG actor and the fittest elites challenge the champion (the final
-    challenge, :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.play_final_challenge`), and the explorers take
-    whatever it leaves.
-
-    :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
-    :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
-    :param learning_rate: learning rate for adam optimizer, constant or a function of the remaining progress
-    :param buffer_size: size of the explorer memory
-    :param learning_starts: how many transitions (explorers' and evaluations') to collect before learning
-    :param batch_size: Minibatch size for each gradient update
-    :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
-    :param gamma: the discount factor
-    :param train_freq: Update the model every ``train_freq`` explorer steps (int or tuple ``(n, "step")``)
-    :param gradient_steps: How many gradient steps to do after each rollout (-1: one per explorer transition)
-    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``); an
-        :class:`~sb3_xddpg.common.noise.ExplorerActionNoise` with one scale per env, without
-        ``explorer_noise_scales``, is taken as it is, its scales becoming ``explorer_noise_scales``
-    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
-        0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
-        it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``
-    :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
-    :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
-    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
-        episodic memory, in [0, 1]
-    .. GA parameters: population_size to common_random_numbers
-    :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1); with
-        ``generation_freq_bounds``, those before the second generation
-    :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, around
-        ``generation_freq``, for an interval that follows the learner: doubled after a generation in which the
-        injected actor ranks among the ``max(1, n_elites)`` fittest, halved after one in which it does not, kept
-        within the bounds (``generation_interval``). So the explorers get more of the steps while the DDPG actor
-        wins in the population and fewer while the GA's individuals beat it. None: a fixed ``generation_freq``
-    :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
-        of the generation (a finite number >= 0; ERL's rule is 1)
-    :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
-    :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
-    .. GA parameters: population_env to eval_timeout
-    :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
-        its fitness and transitions in when they arrive (see above); False: the synchronous loop
-    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
-        :class:`~sb3_xddpg.common.buffers.DictSplitReplayBuffer` for a Dict observation space)
-    :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
-    :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
-    :param n_steps: Must be 1 (SplitReplayBuffer stores one-step transitions)
-    :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation
-    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
-    :param seed: Seed for the pseudo random generators
-    :param device: Device (cpu, cuda, ...) of the learner; the population is always evaluated on the CPU
-    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    Reinforcement Learning". It is :class:`~sb3_xddpg.XTD3` with SB3's DDPG as the learner: one critic and no policy
+    delay nor target policy smoothing, fixed as SB3's ``DDPG`` fixes them of ``TD3`` (its constructor takes none of
+    TD3's own arguments); a subclass of :class:`~sb3_xddpg.AEDDPG` and of SB3's ``DDPG`` too.
     """
 
     def __init__(
@@ -233,10 +75,6 @@ class XDDPG(EvolutionMixin, AEDDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_int("generation_freq", generation_freq, low=1)
-        generation_freq_bounds = check_generation_freq_bounds(generation_freq_bounds, generation_freq)
-        check_float("genetic_updates_per_step", genetic_updates_per_step, low=0.0)
-        check_async_settings(async_generations, evaluator)
         super().__init__(
             policy=policy,
             env=env,
@@ -253,6 +91,27 @@ class XDDPG(EvolutionMixin, AEDDPG):
             episodic_buffer_size=episodic_buffer_size,
             episodic_fraction=episodic_fraction,
             episodic_return_quantile=episodic_return_quantile,
+            population_size=population_size,
+            n_eval_episodes=n_eval_episodes,
+            elite_fraction=elite_fraction,
+            tournament_size=tournament_size,
+            crossover_prob=crossover_prob,
+            mutation_sigma=mutation_sigma,
+            mutation_rate=mutation_rate,
+            n_champion_candidates=n_champion_candidates,
+            champion_eval_episodes=champion_eval_episodes,
+            champion_budget=champion_budget,
+            common_random_numbers=common_random_numbers,
+            generation_freq=generation_freq,
+            generation_freq_bounds=generation_freq_bounds,
+            genetic_updates_per_step=genetic_updates_per_step,
+            genetic_buffer_size=genetic_buffer_size,
+            genetic_fraction=genetic_fraction,
+            population_env=population_env,
+            evaluator=evaluator,
+            n_eval_workers=n_eval_workers,
+            eval_timeout=eval_timeout,
+            async_generations=async_generations,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
@@ -262,232 +121,12 @@ class XDDPG(EvolutionMixin, AEDDPG):
             verbose=verbose,
             seed=seed,
             device=device,
+            **DDPG_SETTINGS,
             _init_setup_model=False,
         )
-        self._init_evolution(locals())
-        self.generation_freq = generation_freq
-        self.genetic_updates_per_step = genetic_updates_per_step
-        self.genetic_updates = 0
-        self.async_generations = async_generations
-        self._pending_generation: PendingGeneration | None = None
-        self.genetic_buffer_size = genetic_buffer_size
-        self.genetic_fraction = genetic_fraction
-        self.explorer_timesteps_at_last_generation = 0
-        self.generation_freq_bounds = generation_freq_bounds
-        self.generation_interval = generation_freq
+        with_one_critic(self.policy_kwargs)
         if _init_setup_model:
             self._setup_model()
-
-    def _memory_kwargs(self) -> dict[str, Any]:
-        kwargs = super()._memory_kwargs()
-        kwargs.update(
-            genetic_buffer_size=self.genetic_buffer_size,  # None: the buffer takes buffer_size
-            genetic_fraction=self.genetic_fraction,
-        )
-        return kwargs
-
-    def _setup_model(self) -> None:
-        check_async_settings(self.async_generations, self.evaluator)  # again for load()'s custom_objects
-        self.generation_freq_bounds = check_generation_freq_bounds(self.generation_freq_bounds, self.generation_freq)
-        if self.generation_freq_bounds is None:  # a fixed interval (a 0.5 zip has no generation_interval)
-            self.generation_interval = self.generation_freq
-        legacy = self.__dict__.pop("last_generation_explorer_timesteps", None)  # its name in zips saved before
-        if legacy is not None:
-            self.explorer_timesteps_at_last_generation = legacy
-        super()._setup_model()
-        self._setup_population()
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
-
-    def _make_population_evaluator(self, env_fn: EnvFactory) -> PopulationEvaluator:
-        """The evaluator ``evaluator`` names; with ``async_generations``, ``"auto"`` means worker processes."""
-        return make_evaluator(
-            self.evaluator,
-            env_fn,
-            self.new_actor(),
-            self.n_eval_workers,
-            self.eval_timeout,
-            async_generations=self.async_generations,
-        )
-
-    def close_population_evaluator(self) -> None:
-        super().close_population_evaluator()
-        self._pending_generation = None  # an evaluation still running in the closed workers is dropped
-
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
-        if self._pending_generation is not None:
-            # Left by a learn() that was interrupted: fold it in before counters are reset.
-            self._fold_in_generation()
-        # The generations join the user's callbacks, after them (see GenerationCallback).
-        callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
-        return super()._setup_learn(total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar)
-
-    def _reset_step_counters(self) -> None:
-        super()._reset_step_counters()
-        self.explorer_timesteps_at_last_generation = 0
-
-    def generation_due(self) -> bool:
-        """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
-        ``generation_freq_bounds`` what the last generation left) have passed since the last generation."""
-        return self.explorer_timesteps - self.explorer_timesteps_at_last_generation >= self.generation_interval
-
-    def _follow_the_learner(self, result: GenerationResult) -> None:
-        """With ``generation_freq_bounds``: double ``generation_interval`` if the injected actor of ``result`` ranks
-        among the ``max(1, n_elites)`` fittest, else halve it, within the bounds; a generation cut by the budget
-        changes nothing."""
-        rank = result.injected_rank
-        if self.generation_freq_bounds is None or rank is None or result.cut_by_budget:
-            return
-        low, high = self.generation_freq_bounds
-        won = rank <= max(1, self.n_elites)
-        interval = self.generation_interval * 2 if won else self.generation_interval // 2
-        self.generation_interval = min(high, max(low, interval))
-
-    def run_scheduled_generation(self) -> GenerationResult | None:
-        """
-        Run one generation with the current DDPG actor injected, store its transitions in the genetic memory and
-        take its gradient steps; called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`. Skipped
-        (returns None) when its expected cost does not fit :meth:`generation_budget`.
-
-        With ``async_generations``: first fold in the generation still running, if any (waiting for it), then
-        submit the next one and return without waiting for it.
-
-        :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
-        """
-        self.explorer_timesteps_at_last_generation = self.explorer_timesteps
-        folded = self._fold_in_generation() if self._pending_generation is not None else None
-        budget = self.generation_budget(self._total_timesteps)
-        if not self.generation_fits_budget(budget):
-            self.logger.record("ga/skipped_for_budget", 1)
-            return folded
-        collect = self.replay_buffer.genetic is not None
-        max_steps = self.steps_left(budget)
-        if self.async_generations:
-            # The budget left is split between the evaluation and the explorers stepping while it runs.
-            evaluation_steps = async_evaluation_steps(max_steps, self.expected_generation_cost())
-            injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
-            limit = episode_limit(evaluation_steps, seeds.size)
-            evaluation = self.population_evaluator.submit(
-                self.population, seeds, ObservationNormalizer.from_model(self), collect, limit
-            )
-            self._pending_generation = PendingGeneration(
-                evaluation,
-                injected_index,
-                self._n_updates,
-                evaluation_steps,
-                max_steps - evaluation_steps,
-                self.explorer_timesteps,
-            )
-            return folded
-        result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
-        self._learn_from_generation(result)
-        return result
-
-    def final_challengers(self) -> th.Tensor:
-        """:return: The DDPG actor, then the population's fittest elites (see the mixin's ``final_challengers``)"""
-        agent = actor_to_vector(self.actor).detach().to("cpu", th.float32)
-        return th.cat([agent[None], super().final_challengers()])
-
-    def _n_final_challengers(self) -> int:
-        return super()._n_final_challengers() + 1  # the agent
-
-    def _keeps_transitions(self) -> bool:
-        return self.replay_buffer.genetic is not None
-
-    def _final_challenge_margin(self) -> int:
-        """The explorer steps of one rollout: the final challenge is played before a rollout would cut into its
-        reserve."""
-        train_freq = cast(TrainFreq, self.train_freq)  # SB3 converts it in _setup_model
-        return self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
-
-    def _episode_length_estimate(self) -> float | None:
-        length = super()._episode_length_estimate()
-        if length is None and self.ep_info_buffer:  # before any generation: the explorers' recent episodes
-            length = float(np.max([info["l"] for info in self.ep_info_buffer]))
-        return length
-
-    def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
-        if self._pending_generation is not None:
-            self._fold_in_generation()  # it may change the champion
-        result = super().play_final_challenge(total_timesteps)
-        parts = [r.transitions for r in result.held_out if r.transitions is not None]
-        transitions = Transitions.concatenate(parts) if parts else None
-        self._learn_from_evaluation(transitions, sum(r.n_steps for r in result.held_out))
-        return result
-
-    def _fold_in_generation(self) -> GenerationResult:
-        """Wait for the submitted generation's evaluation and apply it as the synchronous loop would have."""
-        pending = self._pending_generation
-        assert pending is not None
-        self._pending_generation = None
-        rollout = pending.evaluation.result()
-        result = self.finish_generation(
-            rollout,
-            pending.injected_index,
-            self._n_updates - pending.n_updates_at_submission,
-            # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
-            max_steps=min(pending.max_steps, self.steps_left(self.generation_budget(self._total_timesteps))),
-            collect_transitions=self.replay_buffer.genetic is not None,
-        )
-        self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
-        self._learn_from_generation(result)
-        return result
-
-    def _learn_from_generation(self, result: GenerationResult) -> None:
-        """What follows a generation that has been run or folded in: its transitions in the genetic memory, its
-        gradient steps (:meth:`_learn_from_evaluation`), the next generation's interval, and the log dumped."""
-        self._learn_from_evaluation(result.transitions(), result.n_steps)
-        self._follow_the_learner(result)
-        self.logger.record("ga/generation_interval", self.generation_interval)
-        self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
-        self._record_memory_sizes()
-        self.logger.dump(step=self.num_timesteps)
-
-    def _learn_from_evaluation(self, transitions: Transitions | None, n_steps: int) -> None:
-        """
-        What the learner takes from evaluation steps, a generation's or the final challenge's: their transitions in
-        the genetic memory, ``genetic_updates_per_step`` gradient steps each, and the progress.
-
-        :param transitions: The evaluation's transitions (None: none collected)
-        :param n_steps: Its environment steps
-        """
-        if self.replay_buffer.genetic is not None and transitions is not None:
-            self.replay_buffer.add_genetic(transitions)
-        self._train_on_generation(n_steps)
-        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-
-    def _train_on_generation(self, n_steps: int) -> None:
-        """
-        The learner's gradient steps for a generation's ``n_steps`` environment steps:
-        ``round(genetic_updates_per_step * n)``, where ``n`` counts the steps taken after ``learning_starts``
-        (the rule SB3 applies to explorer steps: none earns an update before learning starts).
-        """
-        counted = min(n_steps, self.num_timesteps - self.learning_starts)
-        n_updates = round(self.genetic_updates_per_step * max(0, counted))
-        if n_updates > 0:
-            self.train(gradient_steps=n_updates, batch_size=self.batch_size)
-            self.policy.set_training_mode(False)  # back to acting, as collect_rollouts left it
-            self.genetic_updates += n_updates
-        self.logger.record("train/genetic_updates", self.genetic_updates)
-        self.logger.record("train/explorer_updates", self._n_updates - self.genetic_updates)
-
-    def _on_step(self) -> None:
-        super()._on_step()
-        # Asynchronous generations: fold a finished evaluation in as soon as it is there (a poll, no waiting), or
-        # wait for it once the explorers have taken the steps it left them.
-        pending = self._pending_generation
-        if pending is not None and (
-            pending.evaluation.ready() or pending.allowance_spent(self.explorer_timesteps, self.n_envs)
-        ):
-            self._fold_in_generation()
 
     def learn(
         self: SelfXDDPG,
@@ -498,7 +137,7 @@ class XDDPG(EvolutionMixin, AEDDPG):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfXDDPG:
-        super().learn(
+        return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
             log_interval=log_interval,
@@ -506,6 +145,3 @@ class XDDPG(EvolutionMixin, AEDDPG):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
-        if self._pending_generation is not None:
-            self._fold_in_generation()  # learn() returns with every submitted generation applied
-        return self

@@ -1,0 +1,3 @@
+from sb3_xddpg.xtd3.xtd3 import XTD3
+
+__all__ = ["XTD3"]

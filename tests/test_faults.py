@@ -288,9 +288,25 @@ def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_p
     with pytest.raises(
         ValueError,
         match=r"holds a model of another SB3 algorithm \(its policy is stable_baselines3\.td3\.policies\.TD3Policy\), "
-        r"not one of XDDPG, GA, AEDDPG, so GA cannot load it: load it with the algorithm that saved it",
+        r"not one of XDDPG, XTD3, GA, AEDDPG, AETD3, so GA cannot load it: load it with the algorithm that saved it",
     ):
         GA.load(tmp_path / "ddpg")
+    # The TD3 versions' files are told from the DDPG ones' by their learner's settings.
+    from sb3_xddpg import AETD3, XTD3
+
+    XTD3("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XTD3)).save(tmp_path / "xtd3")
+    AETD3("MlpPolicy", "Pendulum-v1", **tiny_kwargs(AETD3)).save(tmp_path / "aetd3")
+    with pytest.raises(ValueError, match=r"holds an XTD3 model .*, which GA cannot load: load it with XTD3\.load"):
+        GA.load(tmp_path / "xtd3")
+    with pytest.raises(ValueError, match=r"holds an AETD3 model .*, which GA cannot load: load it with AETD3\.load"):
+        GA.load(tmp_path / "aetd3")
+    with pytest.raises(ValueError, match=r"holds a GA model .*, which XTD3 cannot load: load it with GA\.load"):
+        XTD3.load(tmp_path / "ga")
+    # A DDPG version loads its TD3 version's files and the other way round, as SB3's DDPG and TD3 do: the learner's
+    # settings come from the file, and an error of another kind is raised as it is.
+    assert XTD3.load(tmp_path / "xddpg").policy_delay == 1
+    with pytest.raises(ValueError, match=r"^population_size must be an integer >= 2, got 1$"):
+        XDDPG.load(tmp_path / "xtd3", custom_objects=dict(population_size=1))
 
     # Subclasses: the message names the class and what it is; a file of its own kind that fails for another reason
     # raises that error, not a claim that another algorithm saved it.

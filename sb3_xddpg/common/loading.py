@@ -1,27 +1,46 @@
 """
-What ``GA.load`` and ``XDDPG.load`` say when a file does not load: which kind of model the file holds, told from
-its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
+What the ``load`` of GA, XTD3 and XDDPG says when a file does not load: which kind of model the file holds, told
+from its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
 ``ZooGA``, a user's) and for files of other SB3 algorithms; and the check that a loaded population fits the model.
+
+A file's kind is what its data holds (a population, an episodic memory, or both) and its learner's settings
+(:func:`~sb3_xddpg.common.learner.has_ddpg_learner`: DDPG's, or TD3's). A class loads the files of its own kind and
+those of its DDPG or TD3 counterpart, whose learner settings then come from the file, as SB3's ``DDPG.load`` takes a
+TD3's file and ``TD3.load`` a DDPG's.
 """
 
 from typing import Any
 
 from stable_baselines3.common.save_util import load_from_zip_file
 
+from sb3_xddpg.common.learner import has_ddpg_learner
+
 # This package's algorithms whose files can be told apart by their data, most specific first.
-ALGORITHMS = ("XDDPG", "GA", "AEDDPG")
+ALGORITHMS = ("XDDPG", "XTD3", "GA", "AEDDPG", "AETD3")
+
+# What the files of each hold, so which classes load them (the learner's settings come from the file).
+CONTENTS = {
+    "XDDPG": "population and memories",
+    "XTD3": "population and memories",
+    "GA": "population",
+    "AEDDPG": "memories",
+    "AETD3": "memories",
+}
 
 
 def saved_family(data: dict[str, Any]) -> str | None:
     """
     :param data: The data of a zip saved by SB3's ``save``
     :return: Which of :data:`ALGORITHMS` (or a subclass of it) saved it: a population and an episodic memory make
-        an XDDPG, a population alone a GA, an episodic memory alone an AEDDPG; None for another SB3 algorithm
+        an XDDPG or an XTD3, a population alone a GA, an episodic memory alone an AEDDPG or an AETD3, the DDPG
+        version when the learner's settings are DDPG's (an XTD3 given them saves what an XDDPG saves); None for
+        another SB3 algorithm
     """
+    learner = "DDPG" if has_ddpg_learner(data) else "TD3"
     if "population_size" in data:
-        return "XDDPG" if "episodic_buffer_size" in data else "GA"
+        return f"X{learner}" if "episodic_buffer_size" in data else "GA"
     if "episodic_buffer_size" in data:
-        return "AEDDPG"
+        return f"AE{learner}"
     return None
 
 
@@ -55,7 +74,7 @@ def load_failure_message(path: Any, cls: type) -> str | None:
     except Exception:
         return None
     family, expected = saved_family(data or {}), class_family(cls)
-    if family == expected:
+    if family == expected or (family is not None and expected is not None and CONTENTS[family] == CONTENTS[expected]):
         return None
     what = cls.__name__ if expected in (None, cls.__name__) else f"{cls.__name__} ({_a(expected)})"
     if family is None:
@@ -66,14 +85,14 @@ def load_failure_message(path: Any, cls: type) -> str | None:
             f"{', '.join(ALGORITHMS)}, so {what} cannot load it: load it with the algorithm that saved it"
         )
     return (
-        f"{path} holds {_a(family)} model (saved by {family} or a subclass of it), which {what} cannot load: load it "
+        f"{path} holds {_a(family)} model (what {family} or a subclass of it saves), which {what} cannot load: load it "
         f"with {family}.load, or with the subclass that saved it"
     )
 
 
 def check_loaded_population(model: Any, path: Any) -> None:
     """
-    :param model: A GA or XDDPG that ``load`` has just restored
+    :param model: A GA, XTD3 or XDDPG that ``load`` has just restored
     :param path: The file it came from
     :raises ValueError: if the saved population, fitness or champion has a shape that does not fit the model's
         ``population_size`` and architecture

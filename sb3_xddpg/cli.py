@@ -1,15 +1,16 @@
 """
-``xddpg`` / ``python -m sb3_xddpg``: rl-baselines3-zoo's train, enjoy and tune with X-DDPG registered.
+``xddpg`` / ``python -m sb3_xddpg``: rl-baselines3-zoo's train, enjoy and tune with this package's algorithms
+registered (xddpg, aeddpg, xtd3, aetd3, ga).
 
     xddpg train [rl_zoo3 train flags]     # e.g. --algo xddpg --env Pendulum-v1 -n 5000 --seed 0
     xddpg enjoy [rl_zoo3 enjoy flags] [--champion] [--record]
     xddpg tune  [rl_zoo3 train flags]     # train with -optimize: --n-trials, --sampler, --pruner, ...
 
 Every rl_zoo3 flag passes through unchanged; the defaults that differ from the zoo's: ``--algo`` is ``xddpg``,
-``-conf`` is this package's ``zoo_configs/<algo>.yml`` when there is one (xddpg, aeddpg, ga, ddpg), and
-enjoy's ``-f`` is ``logs`` (where train writes). ``enjoy --champion`` acts with the population's best
-individual instead of the DDPG agent; ``enjoy --record`` records a video with the zoo's ``record_video``
-(its flags: ``-o`` output folder, ``-n`` video length, ...).
+``-conf`` is this package's ``zoo_configs/<algo>.yml`` when there is one (xddpg, aeddpg, xtd3, aetd3, ga, ddpg,
+td3), and enjoy's ``-f`` is ``logs`` (where train writes). ``enjoy --champion`` acts with the population's best
+individual (xddpg, xtd3, ga) instead of the learner's agent; ``enjoy --record`` records a video with the zoo's
+``record_video`` (its flags: ``-o`` output folder, ``-n`` video length, ...).
 """
 
 import argparse
@@ -100,7 +101,7 @@ def enjoy(argv: Sequence[str]) -> None:
     :param argv: rl_zoo3 enjoy (or record_video) flags, plus ``--champion`` and ``--record``
     """
     parser = argparse.ArgumentParser(prog="xddpg enjoy", add_help=False)
-    parser.add_argument("--champion", action="store_true", help="Act with the population's champion (xddpg, ga)")
+    parser.add_argument("--champion", action="store_true", help="Act with the population's champion (xddpg, xtd3, ga)")
     parser.add_argument("--record", action="store_true", help="Record a video with rl_zoo3's record_video")
     ours, rest = parser.parse_known_args(argv)
     args = zoo_arguments("enjoy", rest)

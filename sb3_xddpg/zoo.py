@@ -1,5 +1,6 @@
 """
-rl-baselines3-zoo (``rl_zoo3``) integration: the one place that registers ``xddpg``, ``aeddpg`` and ``ga``.
+rl-baselines3-zoo (``rl_zoo3``) integration: the one place that registers ``xddpg``, ``aeddpg``, ``xtd3``,
+``aetd3`` and ``ga``.
 
 Importing this module registers them (:func:`register`, idempotent), so rl_zoo3's own entry points work once a
 process has imported it before they build their argument parsers::
@@ -26,9 +27,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_xddpg.aeddpg import AEDDPG
+from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.callbacks import EnvStepCallback, as_callback
 from sb3_xddpg.ga import GA
 from sb3_xddpg.xddpg import XDDPG
+from sb3_xddpg.xtd3 import XTD3
 
 if TYPE_CHECKING:
     import optuna
@@ -71,10 +74,10 @@ class ZooGA(GA):
         )
 
 
-ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"xddpg": XDDPG, "aeddpg": AEDDPG, "ga": ZooGA}
+ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"xddpg": XDDPG, "aeddpg": AEDDPG, "xtd3": XTD3, "aetd3": AETD3, "ga": ZooGA}
 """The names this package registers in rl_zoo3 and the classes behind them."""
 
-POPULATION_ALGOS = ("xddpg", "ga")
+POPULATION_ALGOS = ("xddpg", "xtd3", "ga")
 """The registered algorithms that have a population, hence a champion."""
 
 # Search spaces of the genetic part. Population of 10 and elite fractions of 0.1-0.3 are ERL's and CEM-RL's
@@ -86,8 +89,8 @@ GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
 
 def config_path(algo: str) -> Path:
     """
-    :param algo: An algorithm name of the zoo (``xddpg``, ``aeddpg``, ``ga``, ``ddpg``, ...)
-    :return: This package's YAML for it in ``zoo_configs/`` (may not exist: only ours and ``ddpg`` do)
+    :param algo: An algorithm name of the zoo (``xddpg``, ``aeddpg``, ``xtd3``, ``aetd3``, ``ga``, ``ddpg``, ...)
+    :return: This package's YAML for it in ``zoo_configs/`` (may not exist: only ours, ``ddpg`` and ``td3`` do)
     """
     return CONFIG_DIR / f"{algo}.yml"
 
@@ -135,11 +138,32 @@ def _sample_memory_params(trial: "optuna.Trial", genetic: bool) -> dict[str, Any
     return params
 
 
-def _sample_ddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+def _sample_learner_params(
+    learner: str, trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict
+) -> dict[str, Any]:
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 
-    # The zoo's own DDPG sampler (rl_zoo3 maps "ddpg" to its TD3 sampler), looked up at call time.
-    return HYPERPARAMS_SAMPLER["ddpg"](trial, n_actions, n_envs, additional_args)
+    # The zoo's own sampler of the learner, "ddpg" or "td3" (rl_zoo3 maps both to its TD3 sampler), looked up at
+    # call time.
+    return HYPERPARAMS_SAMPLER[learner](trial, n_actions, n_envs, additional_args)
+
+
+def _sample_ae_params(
+    learner: str, trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict
+) -> dict[str, Any]:
+    params = _sample_learner_params(learner, trial, n_actions, n_envs, additional_args)
+    params.update(_sample_memory_params(trial, genetic=False))
+    return params
+
+
+def _sample_x_params(
+    learner: str, trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict
+) -> dict[str, Any]:
+    params = _sample_learner_params(learner, trial, n_actions, n_envs, additional_args)
+    params.update(sample_ga_params(trial, n_actions, n_envs, additional_args))
+    params["generation_freq"] = trial.suggest_categorical("generation_freq", GENERATION_FREQS)
+    params.update(_sample_memory_params(trial, genetic=True))
+    return params
 
 
 def sample_aeddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
@@ -153,9 +177,16 @@ def sample_aeddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, add
     :param additional_args: The zoo's extra arguments (HER settings)
     :return: Constructor arguments of :class:`~sb3_xddpg.AEDDPG`
     """
-    params = _sample_ddpg_params(trial, n_actions, n_envs, additional_args)
-    params.update(_sample_memory_params(trial, genetic=False))
-    return params
+    return _sample_ae_params("ddpg", trial, n_actions, n_envs, additional_args)
+
+
+def sample_aetd3_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of AE-TD3: as :func:`sample_aeddpg_params`, with the zoo's TD3 sampler.
+
+    :return: Constructor arguments of :class:`~sb3_xddpg.AETD3`
+    """
+    return _sample_ae_params("td3", trial, n_actions, n_envs, additional_args)
 
 
 def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
@@ -169,17 +200,23 @@ def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
     :param additional_args: The zoo's extra arguments (HER settings)
     :return: Constructor arguments of :class:`~sb3_xddpg.XDDPG`
     """
-    params = _sample_ddpg_params(trial, n_actions, n_envs, additional_args)
-    params.update(sample_ga_params(trial, n_actions, n_envs, additional_args))
-    params["generation_freq"] = trial.suggest_categorical("generation_freq", GENERATION_FREQS)
-    params.update(_sample_memory_params(trial, genetic=True))
-    return params
+    return _sample_x_params("ddpg", trial, n_actions, n_envs, additional_args)
+
+
+def sample_xtd3_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    Optuna sampler of X-TD3: as :func:`sample_xddpg_params`, with the zoo's TD3 sampler.
+
+    :return: Constructor arguments of :class:`~sb3_xddpg.XTD3`
+    """
+    return _sample_x_params("td3", trial, n_actions, n_envs, additional_args)
 
 
 def convert_aeddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    :param sampled_params: Parameters of a stored trial of :func:`sample_aeddpg_params`
-    :return: Constructor arguments (the DDPG part converted by the zoo's off-policy converter)
+    :param sampled_params: Parameters of a stored trial of :func:`sample_aeddpg_params` or
+        :func:`sample_aetd3_params`
+    :return: Constructor arguments (the learner's part converted by the zoo's off-policy converter)
     """
     from rl_zoo3.hyperparams_opt import convert_offpolicy_params
 
@@ -188,21 +225,35 @@ def convert_aeddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
 
 def convert_xddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    :param sampled_params: Parameters of a stored trial of :func:`sample_xddpg_params`
-    :return: Constructor arguments (DDPG part by the zoo's off-policy converter, GA part by :func:`convert_ga_params`)
+    :param sampled_params: Parameters of a stored trial of :func:`sample_xddpg_params` or :func:`sample_xtd3_params`
+    :return: Constructor arguments (the learner's part by the zoo's off-policy converter, the GA part by
+        :func:`convert_ga_params`)
     """
     return convert_ga_params(convert_aeddpg_params(sampled_params))
 
 
-SAMPLERS = {"xddpg": sample_xddpg_params, "aeddpg": sample_aeddpg_params, "ga": sample_ga_params}
-CONVERTERS = {"xddpg": convert_xddpg_params, "aeddpg": convert_aeddpg_params, "ga": convert_ga_params}
+SAMPLERS = {
+    "xddpg": sample_xddpg_params,
+    "aeddpg": sample_aeddpg_params,
+    "xtd3": sample_xtd3_params,
+    "aetd3": sample_aetd3_params,
+    "ga": sample_ga_params,
+}
+CONVERTERS = {
+    "xddpg": convert_xddpg_params,
+    "aeddpg": convert_aeddpg_params,
+    "xtd3": convert_xddpg_params,  # the same conversion: only the learner's sampler differs
+    "aetd3": convert_aeddpg_params,
+    "ga": convert_ga_params,
+}
 
 
 def register() -> None:
     """
-    Add ``xddpg``, ``aeddpg`` and ``ga`` to rl_zoo3's algorithm table and to its optuna sampler and converter
-    tables, in place (every rl_zoo3 module holds references to these same dicts). Idempotent; call it (or import
-    this module) before rl_zoo3 builds an argument parser, since ``--algo`` choices are read from the table then.
+    Add ``xddpg``, ``aeddpg``, ``xtd3``, ``aetd3`` and ``ga`` to rl_zoo3's algorithm table and to its optuna sampler
+    and converter tables, in place (every rl_zoo3 module holds references to these same dicts). Idempotent; call it
+    (or import this module) before rl_zoo3 builds an argument parser, since ``--algo`` choices are read from the
+    table then.
 
     :raises ImportError: if rl_zoo3 is not installed
     """
@@ -219,7 +270,7 @@ class EnjoyLoader:
     """
     Stands in for an algorithm class in rl_zoo3's table while its ``enjoy`` / ``record_video`` scripts run: their
     ``ALGOS[algo].load(path, **kwargs)`` then loads the model with tiny replay memories (nothing is trained) and
-    returns either the model (its DDPG agent, or the GA's champion for ``ga``) or the population's champion.
+    returns either the model (its learner's agent, or the GA's champion for ``ga``) or the population's champion.
 
     :param algo_class: The registered class
     :param champion: Whether to return ``model.champion`` instead of the model
@@ -236,15 +287,15 @@ class EnjoyLoader:
         :param kwargs: What the zoo passes to ``load`` (seed, device, env, custom_objects, ...)
         :return: The model, or its champion (an SB3 ``Actor`` with ``predict``)
         """
-        if issubclass(self.algo_class, AEDDPG):
+        if issubclass(self.algo_class, AETD3):
             # Watching a policy needs no replay: keep the memories (up to three of buffer_size) from being allocated.
             kwargs.update(buffer_size=1, episodic_buffer_size=1)
-            if issubclass(self.algo_class, XDDPG):
+            if issubclass(self.algo_class, XTD3):
                 kwargs.update(genetic_buffer_size=1)
         model = self.algo_class.load(path, **kwargs)
         if not self.champion:
             return model
-        assert isinstance(model, (XDDPG, GA)), f"{self.algo_class.__name__} has no population"
+        assert isinstance(model, (XTD3, GA)), f"{self.algo_class.__name__} has no population"
         return model.champion
 
 

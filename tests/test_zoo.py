@@ -24,16 +24,18 @@ import rl_zoo3.utils
 import torch as th
 import yaml
 from rl_zoo3.exp_manager import ExperimentManager
-from stable_baselines3 import DDPG
+from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg import AEDDPG, GA, XDDPG, cli, zoo
+from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3, cli, zoo
 from sb3_xddpg.common.noise import ExplorerActionNoise
 
 REQUIRED_ENVS = ["LunarLanderContinuous-v3", "Swimmer-v5", "Pendulum-v1", "HalfCheetah-v5", "Hopper-v5"]
 CONFIG_FILES = sorted(zoo.CONFIG_DIR.glob("*.yml"))
-CONFIG_CLASSES = {"xddpg": XDDPG, "aeddpg": AEDDPG, "ga": zoo.ZooGA, "ddpg": DDPG}
+CONFIG_CLASSES = {"xddpg": XDDPG, "aeddpg": AEDDPG, "xtd3": XTD3, "aetd3": AETD3, "ga": zoo.ZooGA, "ddpg": DDPG, "td3": TD3}
+# Each config's learner part is the zoo's tuned entry of this algorithm, for the same env (its -v4 ids for -v5).
+ZOO_LEARNER = {"xddpg": "ddpg", "aeddpg": "ddpg", "ddpg": "ddpg", "xtd3": "td3", "aetd3": "td3", "td3": "td3"}
 # Small enough for a few seconds of training on 2 loaded cores; -params overrides the config's values.
 TINY = ["policy_kwargs:dict(net_arch=[16, 16])", "learning_starts:300", "batch_size:32", "buffer_size:5000"]
 # No held-out champion episodes: a generation costs exactly 4 x 1 x 200 steps, which the step counts below rely on.
@@ -62,7 +64,7 @@ def test_register_is_idempotent_and_reaches_every_table():
     # rl_zoo3's modules hold the same dict objects, so all of them see the entries.
     for module in (rl_zoo3.train, rl_zoo3.exp_manager, rl_zoo3.enjoy):
         assert module.ALGOS is rl_zoo3.utils.ALGOS
-    assert {name: rl_zoo3.utils.ALGOS[name] for name in ("xddpg", "aeddpg", "ga")} == zoo.ZOO_ALGOS
+    assert {name: rl_zoo3.utils.ALGOS[name] for name in ("xddpg", "aeddpg", "xtd3", "aetd3", "ga")} == zoo.ZOO_ALGOS
     assert rl_zoo3.exp_manager.HYPERPARAMS_SAMPLER["xddpg"] is zoo.sample_xddpg_params
     assert rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER["ga"] is zoo.convert_ga_params
     assert issubclass(zoo.ZooGA, GA)
@@ -77,7 +79,19 @@ def test_configs_name_the_envs_and_say_where_values_come_from(config_file):
     for i, line in enumerate(lines):
         if line and not line[0].isspace() and not line.startswith("#"):
             assert lines[i - 1].startswith("#"), f"{config_file.name}: entry {line!r} has no comment on its source"
-    assert {"xddpg.yml", "aeddpg.yml", "ga.yml", "ddpg.yml"} <= {path.name for path in CONFIG_FILES}
+    assert {f"{name}.yml" for name in CONFIG_CLASSES} <= {path.name for path in CONFIG_FILES}
+
+
+@pytest.mark.parametrize("algo", sorted(ZOO_LEARNER))
+def test_configs_take_the_learner_part_from_the_zoos_tuned_entries(algo):
+    ours = yaml.safe_load(zoo.config_path(algo).read_text())
+    theirs = yaml.safe_load((Path(rl_zoo3.__file__).parent / "hyperparams" / f"{ZOO_LEARNER[algo]}.yml").read_text())
+    for env_id, entry in ours.items():
+        tuned = theirs[env_id.replace("-v5", "-v4")]
+        # Ours: n_envs is the number of explorers, and gradient_steps -1 keeps one update per transition with them.
+        for key, value in tuned.items():
+            if key not in ("n_envs", "gradient_steps") or algo in ("ddpg", "td3"):
+                assert entry.get(key) == value, f"{algo}.yml {env_id}: {key}"
 
 
 @pytest.mark.parametrize("config_file", CONFIG_FILES, ids=lambda path: path.name)
@@ -156,6 +170,20 @@ def test_train_enjoy_record_and_continue(tmp_path, monkeypatch, capsys):
     assert isinstance(continued.action_noise, ExplorerActionNoise)  # the zoo's noise became the explorers' base
 
 
+def test_the_td3_versions_train_and_enjoy(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    logs = tmp_path / "logs"
+    run_cli(
+        "train", "--algo", "xtd3", "--env", "Pendulum-v1", "-n", 1_200, "--seed", 0, "--eval-freq", -1, "-f", logs,
+        "--num-threads", 1, "-params", "n_envs:1", "champion_eval_episodes:1", *TINY_XDDPG,
+    )  # fmt: skip
+    model = XTD3.load(run_dir(logs, "xtd3") / "Pendulum-v1.zip")
+    assert model.generation >= 1 and model.policy_delay == 2 and len(model.critic.q_networks) == 2  # TD3's, from xtd3.yml
+    capsys.readouterr()
+    run_cli("enjoy", "--algo", "xtd3", "--env", "Pendulum-v1", "--no-render", "-n", 200, "--champion", "--num-threads", 1)
+    assert len(mean_rewards(capsys.readouterr().out)) == 1
+
+
 def test_ga_callbacks_count_environment_steps(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     # Each generation is 4 x 1 x 200 = 800 steps; --eval-freq 1000 must give an evaluation in steps, not generations.
@@ -185,18 +213,18 @@ def test_rl_zoo3_entry_points_after_import(tmp_path, monkeypatch, capsys):
 
 def test_samplers_give_valid_models_and_convert_back():
     rng = np.random.default_rng(0)
-    for algo, model_class in (("xddpg", XDDPG), ("aeddpg", AEDDPG), ("ga", GA)):
+    for algo, model_class in (("xddpg", XDDPG), ("aeddpg", AEDDPG), ("xtd3", XTD3), ("aetd3", AETD3), ("ga", GA)):
         for _ in range(3):
             study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=int(rng.integers(1 << 30))))
             trial = study.ask()
             params = rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER[algo](trial, 1, 1, {"using_her_replay_buffer": False})
             if algo != "ga":
-                assert {"gamma", "learning_rate", "tau", "batch_size", "policy_kwargs"} <= set(params)  # zoo's DDPG part
+                assert {"gamma", "learning_rate", "tau", "batch_size", "policy_kwargs"} <= set(params)  # the learner's
                 assert 0.0 <= params["episodic_fraction"] <= 0.25
-            if algo != "aeddpg":
+            if algo not in ("aeddpg", "aetd3"):
                 assert params["population_size"] in zoo.POPULATION_SIZES and 1 <= params["n_eval_episodes"] <= 5
                 assert {"elite_fraction", "mutation_sigma", "mutation_rate"} <= set(params)
-            if algo == "xddpg":
+            if algo in ("xddpg", "xtd3"):
                 assert params["generation_freq"] in zoo.GENERATION_FREQS and 0.0 <= params["genetic_fraction"] <= 0.5
             # A copy: SB3's DDPG adds n_critics to the policy_kwargs dict it is given.
             small_buffer = {"buffer_size": 10} if algo != "ga" else {}
@@ -273,7 +301,7 @@ def test_env_missing_from_config_gives_the_zoos_error(tmp_path, monkeypatch):
 def test_bad_command_line_of_ours(capsys):
     with pytest.raises(SystemExit, match=r"unknown command 'fit'; choose one of \['train', 'enjoy', 'tune'\]"):
         run_cli("fit")
-    with pytest.raises(ValueError, match=r"--champion needs an algorithm with a population, one of \['xddpg', 'ga'\]"):
+    with pytest.raises(ValueError, match=r"--champion needs an algorithm with a population, one of \['xddpg', 'xtd3', 'ga'\]"):
         run_cli("enjoy", "--algo", "aeddpg", "--env", "Pendulum-v1", "--champion")
 
 

@@ -258,3 +258,45 @@ def test_study_common_random_numbers_default_to_each_algorithms_own(flag, expect
     )
     for algorithm, value in expected.items():
         assert make_model(config, algorithm, seed=0).common_random_numbers is value
+
+
+def test_study_runs_the_td3_versions_when_asked_for(tmp_path):
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_xddpg import AETD3, XTD3
+    from sb3_xddpg.study import PAPER_ALGORITHMS
+
+    assert StudyConfig(env_id="Pendulum-v1", budget=1, seeds=[0]).algorithms == list(PAPER_ALGORITHMS)
+    config = StudyConfig(
+        env_id="Pendulum-v1",
+        budget=1_600,
+        seeds=[0],
+        algorithms=["XTD3"],
+        out=str(tmp_path / "results"),
+        net_arch=[8],
+        population_size=4,
+        n_eval_episodes=1,
+        n_champion_candidates=1,
+        champion_eval_episodes=1,
+        generation_freq=200,
+        n_explorers=2,
+        learning_starts=1_400,
+        batch_size=16,
+        buffer_size=2_000,
+        eval_freq=10_000,
+        n_curve_episodes=1,
+        n_distribution_episodes=2,
+        checkpoint_freq=0,
+        verbose=0,
+    )
+    # Each as its DDPG counterpart: the hybrid's population settings and explorers, the explorers, SB3's noise.
+    for algorithm, model_class, n_envs in (("XTD3", XTD3, 2), ("AETD3", AETD3, 2), ("TD3", TD3, 1)):
+        model = make_model(config, algorithm, seed=0)
+        assert type(model) is model_class and model.n_envs == n_envs and model.policy_delay == 2
+    assert make_model(config, "XTD3", seed=0).population_size == 4
+    assert isinstance(make_model(config, "TD3", seed=0).action_noise, NormalActionNoise)
+    (final,) = run_study(config)
+    assert final["algorithm"] == "XTD3" and final["generations"] >= 1 and {"agent", "deployed"} <= set(final["distributions"])
+    # The population's records, as for X-DDPG.
+    assert os.path.getsize(os.path.join(config.run_dir("XTD3", 0), "generations.csv")) > 0

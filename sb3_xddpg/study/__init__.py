@@ -8,7 +8,8 @@ The Generalization Limit study (see ``docs/results.md``).
   last population), logs the overestimation gap and writes every record to CSV;
 - :class:`LearningCurveCallback`: periodic noise-free evaluation of any SB3 algorithm (env steps and
   wall-clock), measurement kept out of the budget;
-- :func:`run_study` / ``python -m sb3_xddpg.study``: GA, X-DDPG, AE-DDPG, DDPG and ARS at one env-step budget;
+- :func:`run_study` / ``python -m sb3_xddpg.study``: GA, X-DDPG, AE-DDPG, DDPG and ARS at one env-step budget
+  (X-TD3, AE-TD3 and TD3 too when asked for);
   :func:`write_report` (in ``sb3_xddpg.study.plots``, needs matplotlib and pandas): the four figures and the table.
 """
 
@@ -19,10 +20,11 @@ from sb3_xddpg.study.distribution import (
     estimate_fitness_distributions,
     estimate_population_distributions,
 )
-from sb3_xddpg.study.runner import ALGORITHMS, StudyConfig, run_study
+from sb3_xddpg.study.runner import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig, run_study
 
 __all__ = [
     "ALGORITHMS",
+    "PAPER_ALGORITHMS",
     "FitnessDistribution",
     "FitnessDistributionCallback",
     "LearningCurveCallback",

@@ -11,7 +11,7 @@ cut short); ``report`` draws the four figures and writes the table from whatever
 import argparse
 import sys
 
-from sb3_xddpg.study.runner import ALGORITHMS, StudyConfig, run_study
+from sb3_xddpg.study.runner import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig, run_study
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,7 +22,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--env", required=True, help="Gymnasium env id")
     run.add_argument("--budget", type=int, required=True, help="environment steps per run, all steps counted")
     run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    run.add_argument("--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS)
+    run.add_argument(
+        "--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), choices=ALGORITHMS, help="default: the paper's five"
+    )
     run.add_argument("--out", default=defaults.out, help="results folder")
     run.add_argument("--label", default=None, help="name of the env's folder (default: env id [+ gamma])")
     run.add_argument("--net-arch", type=int, nargs="+", default=defaults.net_arch, help="hidden layers of every net")

@@ -27,6 +27,10 @@ COLORS = {
     ("DDPG", "agent"): "tab:green",
     ("ARS", "agent"): "tab:purple",
     ("GA", "champion"): "tab:gray",
+    ("XTD3", "agent"): "tab:brown",
+    ("XTD3", "champion"): "tab:pink",
+    ("AETD3", "agent"): "tab:cyan",
+    ("TD3", "agent"): "tab:olive",
 }
 LABELS = {
     ("XDDPG", "agent"): "X-DDPG DDPG agent",
@@ -35,6 +39,10 @@ LABELS = {
     ("DDPG", "agent"): "DDPG (SB3)",
     ("ARS", "agent"): "ARS (sb3-contrib)",
     ("GA", "champion"): "GA champion",
+    ("XTD3", "agent"): "X-TD3 TD3 agent",
+    ("XTD3", "champion"): "X-TD3 champion",
+    ("AETD3", "agent"): "AE-TD3",
+    ("TD3", "agent"): "TD3 (SB3)",
 }
 SEED_MARKERS = "osD^vP*X"
 
@@ -372,7 +380,7 @@ def results_table(data: dict[str, pd.DataFrame]) -> str:
     if not len(finals):
         return header
     lines = []
-    order = {name: i for i, name in enumerate(["XDDPG", "GA", "AEDDPG", "DDPG", "ARS"])}
+    order = {name: i for i, name in enumerate(["XDDPG", "GA", "AEDDPG", "DDPG", "ARS", "XTD3", "AETD3", "TD3"])}
     keys = sorted(finals.groupby(["env", "algorithm", "member"]).groups, key=lambda k: (k[0], order.get(k[1], 99), k[2]))
     for env, algorithm, member in keys:
         rows = finals[(finals["env"] == env) & (finals["algorithm"] == algorithm) & (finals["member"] == member)]

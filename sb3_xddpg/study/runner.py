@@ -1,7 +1,8 @@
 """
-The Generalization Limit study: GA, X-DDPG, AE-DDPG, SB3's DDPG and sb3-contrib's ARS trained on one env with the
-same budget of environment steps (every step counted, GA evaluations included), with learning curves, fitness
-distributions and a final 50-episode estimate of each run's champion / agent, written as the runs go.
+The Generalization Limit study: GA, X-DDPG, AE-DDPG, SB3's DDPG and sb3-contrib's ARS (and, when asked for, their
+TD3 counterparts: X-TD3, AE-TD3 and SB3's TD3) trained on one env with the same budget of environment steps (every
+step counted, GA evaluations included), with learning curves, fitness distributions and a final 50-episode estimate
+of each run's champion / agent, written as the runs go.
 
 Layout of the results folder: ``<out>/<env label>/<algorithm>/seed_<seed>/`` holds ``config.json``,
 ``curve.csv`` (:class:`~sb3_xddpg.study.callbacks.LearningCurveCallback`), ``distributions.csv`` and
@@ -24,18 +25,27 @@ from typing import Any
 import numpy as np
 import torch as th
 from sb3_contrib import ARS
-from stable_baselines3 import DDPG
+from stable_baselines3 import DDPG, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 
-from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
 from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock
 from sb3_xddpg.study.checkpoint import CheckpointCallback, CheckpointState, RunCheckpoint, global_rng_state
 from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution, learner_actor
 
-ALGORITHMS = ("GA", "XDDPG", "AEDDPG", "DDPG", "ARS")
+PAPER_ALGORITHMS = ("GA", "XDDPG", "AEDDPG", "DDPG", "ARS")
+"""The paper's algorithms: a study's default."""
+ALGORITHMS = (*PAPER_ALGORITHMS, "XTD3", "AETD3", "TD3")
+"""Every algorithm a study can run: the paper's and the TD3 counterparts of its gradient methods."""
+HYBRIDS = ("XDDPG", "XTD3")
+"""The GA + learner hybrids: the population's settings, several explorers and ``generation_freq``."""
+EXPLORER_LEARNERS = ("AEDDPG", "AETD3")
+"""The AE learners alone: several explorers."""
+PLAIN_LEARNERS = ("DDPG", "TD3")
+"""SB3's learners, with Gaussian action noise."""
 
 
 @dataclass
@@ -46,12 +56,13 @@ class StudyConfig:
     :param env_id: Gymnasium env id
     :param budget: Environment steps per run (``learn(budget)``; all steps counted)
     :param seeds: One run per seed and algorithm
-    :param algorithms: Subset of :data:`ALGORITHMS`
+    :param algorithms: Subset of :data:`ALGORITHMS` (default: :data:`PAPER_ALGORITHMS`)
     :param out: Results folder
     :param label: Name of the env's folder (default: the env id, with the gamma when it is not 0.99)
     :param net_arch: Hidden layers of every actor and critic (the paper: DDPG's [400, 300])
     :param gamma: Discount factor of the gradient methods
-    :param population_size: GA / X-DDPG population size
+    :param population_size: GA / X-DDPG population size (X-TD3's too; what says X-DDPG below holds for X-TD3, and
+        what says AE-DDPG or DDPG for AE-TD3 or TD3)
     :param n_eval_episodes: Episodes per scalar fitness (the paper: 5)
     :param generation_freq: X-DDPG explorer steps between generations
     :param genetic_updates_per_step: X-DDPG gradient steps per environment step of a generation
@@ -63,7 +74,7 @@ class StudyConfig:
     :param learning_starts: Steps before the gradient methods learn
     :param batch_size: Minibatch size of the gradient methods
     :param buffer_size: Replay capacity of the gradient methods
-    :param ddpg_noise: Std of DDPG's Gaussian action noise (as in rl-baselines3-zoo)
+    :param ddpg_noise: Std of the Gaussian action noise of SB3's DDPG and TD3 (as in rl-baselines3-zoo)
     :param ars_n_delta: ARS perturbations per update
     :param ars_delta_std: ARS perturbation std
     :param ars_learning_rate: ARS step size
@@ -82,7 +93,7 @@ class StudyConfig:
     env_id: str
     budget: int
     seeds: list[int]
-    algorithms: list[str] = field(default_factory=lambda: list(ALGORITHMS))
+    algorithms: list[str] = field(default_factory=lambda: list(PAPER_ALGORITHMS))
     out: str = "study_results"
     label: str | None = None
     net_arch: list[int] = field(default_factory=lambda: [400, 300])
@@ -134,7 +145,9 @@ class StudyConfig:
         return os.path.join(self.out, self.env_label, algorithm, f"seed_{seed}")
 
 
-MODEL_CLASSES: dict[str, type[BaseAlgorithm]] = dict(GA=GA, XDDPG=XDDPG, AEDDPG=AEDDPG, DDPG=DDPG, ARS=ARS)
+MODEL_CLASSES: dict[str, type[BaseAlgorithm]] = dict(
+    GA=GA, XDDPG=XDDPG, AEDDPG=AEDDPG, DDPG=DDPG, ARS=ARS, XTD3=XTD3, AETD3=AETD3, TD3=TD3
+)
 
 
 def make_env(config: StudyConfig, algorithm: str, seed: int) -> Any:
@@ -142,10 +155,10 @@ def make_env(config: StudyConfig, algorithm: str, seed: int) -> Any:
     :param config: The study settings
     :param algorithm: One of :data:`ALGORITHMS`
     :param seed: Seed of the env's episodes
-    :return: The training env of ``algorithm``: ``n_explorers`` envs for AE-DDPG and X-DDPG (stepped one after the
-        other, DummyVecEnv: the study's processes are one core each), one env for the others
+    :return: The training env of ``algorithm``: ``n_explorers`` envs for the AE learners and the hybrids (stepped one
+        after the other, DummyVecEnv: the study's processes are one core each), one env for the others
     """
-    n_envs = config.n_explorers if algorithm in ("XDDPG", "AEDDPG") else 1
+    n_envs = config.n_explorers if algorithm in HYBRIDS + EXPLORER_LEARNERS else 1
     return make_vec_env(config.env_id, n_envs=n_envs, seed=seed)
 
 
@@ -182,22 +195,23 @@ def make_model(config: StudyConfig, algorithm: str, seed: int) -> BaseAlgorithm:
         ga_kwargs = dict(policy_kwargs=policy_kwargs, seed=seed, device="cpu", **genetic)
         return GA("MlpPolicy", config.env_id, **{**ga_kwargs, **extra})
     env = make_env(config, algorithm, seed)
-    if algorithm == "AEDDPG":
-        return AEDDPG("MlpPolicy", env, **{**gradient, **extra})
-    if algorithm == "XDDPG":
-        xddpg_kwargs = dict(
+    model_class = MODEL_CLASSES[algorithm]
+    if algorithm in EXPLORER_LEARNERS:
+        return model_class("MlpPolicy", env, **{**gradient, **extra})
+    if algorithm in HYBRIDS:
+        hybrid_kwargs = dict(
             generation_freq=config.generation_freq,
             genetic_updates_per_step=config.genetic_updates_per_step,
             population_env=config.env_id,
             **gradient,
             **genetic,
         )
-        return XDDPG("MlpPolicy", env, **{**xddpg_kwargs, **extra})
-    if algorithm == "DDPG":
+        return model_class("MlpPolicy", env, **{**hybrid_kwargs, **extra})
+    if algorithm in PLAIN_LEARNERS:
         assert env.action_space.shape is not None
         n_actions = env.action_space.shape[0]
         noise = NormalActionNoise(np.zeros(n_actions), config.ddpg_noise * np.ones(n_actions))
-        return DDPG("MlpPolicy", env, **{**dict(action_noise=noise, **gradient), **extra})
+        return model_class("MlpPolicy", env, **{**dict(action_noise=noise, **gradient), **extra})
     ars_kwargs = dict(
         n_delta=config.ars_n_delta,
         delta_std=config.ars_delta_std,
@@ -314,7 +328,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
             verbose=config.verbose,
         )
     ]
-    if algorithm in ("GA", "XDDPG"):
+    if algorithm in ("GA", *HYBRIDS):
         measuring.insert(
             0,
             FitnessDistributionCallback(

@@ -2,7 +2,7 @@ import pytest
 from conftest import tiny_kwargs
 from stable_baselines3.common.buffers import ReplayBuffer
 
-from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
 from sb3_xddpg.common.noise import RandomWalkActionNoise, ScaledActionNoise
 
 GENETIC_CASES = [
@@ -68,27 +68,28 @@ XDDPG_CASES = [
 ]
 
 
-@pytest.mark.parametrize("model_class", [GA, XDDPG])
+@pytest.mark.parametrize("model_class", [GA, XDDPG, XTD3])
 @pytest.mark.parametrize("kwargs, parameter", GENETIC_CASES)
 def test_bad_genetic_settings(model_class, kwargs, parameter):
     with pytest.raises(ValueError, match=parameter):
         model_class("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(model_class), **kwargs})
 
 
-@pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
+@pytest.mark.parametrize("model_class", [AEDDPG, XDDPG, AETD3, XTD3])
 @pytest.mark.parametrize("kwargs, parameter", MEMORY_CASES)
 def test_bad_memory_settings(model_class, kwargs, parameter):
     with pytest.raises(ValueError, match=parameter):
         model_class("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(model_class), **kwargs})
 
 
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
 @pytest.mark.parametrize("kwargs, parameter", XDDPG_CASES)
-def test_bad_xddpg_settings(kwargs, parameter):
+def test_bad_xddpg_settings(model_class, kwargs, parameter):
     with pytest.raises(ValueError, match=parameter):
-        XDDPG("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(XDDPG), **kwargs})
+        model_class("MlpPolicy", "Pendulum-v1", **{**tiny_kwargs(model_class), **kwargs})
 
 
-@pytest.mark.parametrize("model_class", [GA, AEDDPG, XDDPG])
+@pytest.mark.parametrize("model_class", [GA, AEDDPG, XDDPG, AETD3, XTD3])
 def test_non_box_action_space(model_class):
     with pytest.raises(ValueError, match=r"action space must be a gymnasium\.spaces\.Box"):
         model_class("MlpPolicy", "CartPole-v1")

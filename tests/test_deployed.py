@@ -8,7 +8,7 @@ import torch as th
 from conftest import tiny_kwargs
 from gymnasium import spaces
 
-from sb3_xddpg import GA, XDDPG
+from sb3_xddpg import GA, XDDPG, XTD3
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 
 
@@ -36,9 +36,10 @@ def constant_policy(model, action: float) -> th.Tensor:
     return actor_to_vector(actor)
 
 
-def bandit_model(**overrides) -> XDDPG:
-    kwargs = tiny_kwargs(XDDPG, **{**dict(champion_eval_episodes=5, generation_freq=20, learning_starts=50), **overrides})
-    return XDDPG("MlpPolicy", ActionBandit(), population_env=ActionBandit, **kwargs)
+def bandit_model(model_class=XDDPG, **overrides) -> XTD3:
+    defaults = dict(champion_eval_episodes=5, generation_freq=20, learning_starts=50)
+    kwargs = tiny_kwargs(model_class, **{**defaults, **overrides})
+    return model_class("MlpPolicy", ActionBandit(), population_env=ActionBandit, **kwargs)
 
 
 def give_champion(model, action: float) -> None:
@@ -48,9 +49,11 @@ def give_champion(model, action: float) -> None:
     model.champion_state.trial_returns = returns.clone()
 
 
+# The agent is the learner's actor: XTD3's is TD3's, trained with a delay, the one the final challenge must take.
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
 @pytest.mark.parametrize("agent, champion, crowned", [(0.5, -0.5, True), (-0.9, 0.2, False)])
-def test_the_better_of_agent_and_champion_is_deployed(agent, champion, crowned):
-    model = bandit_model()
+def test_the_better_of_agent_and_champion_is_deployed(model_class, agent, champion, crowned):
+    model = bandit_model(model_class)
     model.learn(300)
     give_champion(model, champion)
     vector_to_actor(constant_policy(model, agent), model.actor)

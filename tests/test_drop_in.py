@@ -1,6 +1,7 @@
 """
-XDDPG, AEDDPG and GA where SB3's DDPG works: env instances without a registered spec, image observations and
-VecEnv observation wrappers, multi-dimensional and float64 action spaces, set_env, policy-only save / load.
+XDDPG, AEDDPG and GA, and the TD3 versions XTD3 and AETD3, where SB3's DDPG and TD3 work: env instances without a
+registered spec, image observations and VecEnv observation wrappers, multi-dimensional and float64 action spaces,
+set_env, policy-only save / load.
 """
 
 import threading
@@ -17,15 +18,25 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecFrameStack, VecNormalize, VecTransposeImage
 from stable_baselines3.td3.policies import TD3Policy
 
-from sb3_xddpg import AEDDPG, GA, XDDPG, DictSplitReplayBuffer, SplitReplayBuffer
+from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3, DictSplitReplayBuffer, SplitReplayBuffer
 from sb3_xddpg.common.checks import UnsupportedSpaceError
 from sb3_xddpg.common.evaluation import ObservationNormalizer
 from sb3_xddpg.common.evaluation.envs import population_env_factory
+from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.common.population import StackedActor, actor_to_vector
 from sb3_xddpg.ga.policies import GAPolicy
 
 MODEL_CLASSES = [GA, AEDDPG, XDDPG]
 POPULATION_CLASSES = [GA, XDDPG]
+# The TD3 versions run every line the DDPG ones run but their learner's update (twin critics, a delayed actor,
+# smoothed targets). XTD3, which runs AETD3's code too, takes the cases where the learner's networks meet dicts and
+# action shapes, and the save round trips (images among them); AETD3 the action shapes and the checks.
+LEARNER_CASES = [*MODEL_CLASSES, XTD3]
+ALL_CLASSES = [*MODEL_CLASSES, AETD3, XTD3]
+
+
+def has_population(model_class):
+    return issubclass(model_class, EvolutionMixin)
 
 
 def small(model_class, **overrides):
@@ -33,10 +44,10 @@ def small(model_class, **overrides):
     kwargs = dict(policy_kwargs=dict(net_arch=[8]), seed=0)
     if model_class is not GA:
         kwargs.update(learning_starts=40, buffer_size=2_000, batch_size=16, episodic_buffer_size=500)
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         kwargs.update(population_size=3, n_eval_episodes=1, n_champion_candidates=1, champion_eval_episodes=1)
         kwargs.update(evaluator="in_process")
-    if model_class is XDDPG:
+    if issubclass(model_class, XTD3):
         kwargs.update(generation_freq=60)
     kwargs.update(overrides)
     return kwargs
@@ -178,7 +189,7 @@ def test_env_instance_without_spec(model_class):
         assert 0.95 * 300 <= model.num_timesteps <= 300
     else:
         assert model.num_timesteps == 300
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert model.generation >= 1
         # The copies play the training env's episodes: 20 steps each.
         assert set(model.run_generation().rollout.lengths.ravel()) == {20}
@@ -232,9 +243,9 @@ def test_subprocess_envs_are_rebuilt_from_their_spec_or_named():
 def test_image_observations(model_class):
     model = model_class("CnnPolicy", image_env(), **cnn_kwargs(model_class)).learn(200)
     assert model.observation_space.shape == (3, 36, 36)  # SB3 transposed it: so must the population
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert model.generation >= 1
-    if model_class is XDDPG:
+    if issubclass(model_class, XTD3):
         genetic = model.replay_buffer.genetic
         assert genetic.size() > 0 and genetic.observations.dtype == np.uint8
         assert genetic.observations[: genetic.size()].any()
@@ -285,10 +296,10 @@ def test_frame_stack_above_vec_normalize_is_refused_with_the_fix():
     XDDPG("MlpPolicy", VecNormalize(VecFrameStack(DummyVecEnv([lambda: BoxEnv()]), n_stack=2)), **small(XDDPG)).learn(150)
 
 
-@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+@pytest.mark.parametrize("model_class", LEARNER_CASES)
 def test_dict_observations(model_class):
     model = model_class("MultiInputPolicy", dict_env(), **small(model_class)).learn(300)
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert model.generation >= 1
     if model_class is not GA:
         buffer = model.replay_buffer
@@ -297,7 +308,7 @@ def test_dict_observations(model_class):
         assert sizes["explorer"] > 0 and sizes["episodic"] > 0
         batch = buffer.sample(16)
         assert set(batch.observations) == {"position", "goal"} and batch.observations["goal"].shape == (16, 2)
-    if model_class is XDDPG:
+    if issubclass(model_class, XTD3):
         genetic = model.replay_buffer.genetic
         goals = genetic.observations["goal"][: genetic.size(), 0]
         assert genetic.size() > 0 and (goals > 0).all()  # real observations, not the zeros of an empty row
@@ -336,7 +347,7 @@ def test_dict_observations_with_discrete_keys(model_class, normalize):
     if model_class is not GA:
         buffer = model.replay_buffer
         memories = {"explorer": buffer, "episodic": buffer.episodic}
-        if model_class is XDDPG:
+        if issubclass(model_class, XTD3):
             memories["genetic"] = buffer.genetic
         # Every memory stores each key as SB3's DictReplayBuffer does (get_obs_shape, the space's dtype), with the
         # values the env gave.
@@ -351,7 +362,7 @@ def test_dict_observations_with_discrete_keys(model_class, normalize):
                 assert values.any() and all(space.contains(value.reshape(space.shape)) for value in values), (name, key)
         batch = buffer.sample(16)
         assert batch.observations["discrete"].shape == (16, 1) and batch.observations["multi_binary"].shape == (16, 3)
-    if model_class is AEDDPG:
+    if not has_population(model_class):
         return
     assert model.generation >= 1
     # The population acts as predict does on the learner's VecEnv stack (its VecNormalize statistics frozen).
@@ -384,7 +395,7 @@ def test_discrete_observation_spaces(model_class, space):
             return self.observation_space.sample(), reward, terminated, truncated, info
 
     model = model_class("MlpPolicy", DiscreteEnv(), **small(model_class)).learn(300)
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert model.generation >= 1
     if model_class is not GA:
         for memory in (model.replay_buffer, model.replay_buffer.episodic):
@@ -410,15 +421,15 @@ def test_a_split_buffer_for_the_wrong_space_is_refused_with_the_right_one():
         XDDPG("MultiInputPolicy", dict_env(), replay_buffer_class=SplitReplayBuffer, **small(XDDPG))
 
 
-@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+@pytest.mark.parametrize("model_class", ALL_CLASSES)
 def test_multi_dimensional_actions(model_class):
     model = model_class("MlpPolicy", BoxEnv(action_shape=(2, 2)), **small(model_class)).learn(300)
     action, _ = model.predict(np.zeros(3, dtype=np.float32), deterministic=True)
     assert action.shape == (2, 2)
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert model.generation >= 1
         assert model.champion.predict(np.zeros(3, dtype=np.float32))[0].shape == (2, 2)
-    if model_class is XDDPG:
+    if issubclass(model_class, XTD3):
         # The genetic memory holds the actions the rollouts took, flat as SB3's buffers store them.
         genetic = model.replay_buffer.genetic
         actions = genetic.actions[: genetic.size(), 0]
@@ -452,7 +463,7 @@ def test_her_is_refused_with_the_reason():
         XDDPG("MlpPolicy", BoxEnv(), replay_buffer_class=HerReplayBuffer)
 
 
-@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+@pytest.mark.parametrize("model_class", ALL_CLASSES)
 def test_unsupported_action_space_is_an_assertion_error_too(model_class):
     env = gym.make("CartPole-v1")
     for caught in (AssertionError, ValueError):
@@ -462,7 +473,10 @@ def test_unsupported_action_space_is_an_assertion_error_too(model_class):
         model_class("MlpPolicy", env)
 
 
-@pytest.mark.parametrize(("model_class", "policy_class"), [(GA, GAPolicy), (AEDDPG, TD3Policy), (XDDPG, TD3Policy)])
+@pytest.mark.parametrize(
+    ("model_class", "policy_class"),
+    [(GA, GAPolicy), (AEDDPG, TD3Policy), (XDDPG, TD3Policy), (AETD3, TD3Policy), (XTD3, TD3Policy)],
+)
 def test_policy_only_save_load(tmp_path, model_class, policy_class):
     model = model_class("MlpPolicy", BoxEnv(action_shape=(2, 2)), **small(model_class))
     with th.no_grad():
@@ -477,7 +491,7 @@ def test_policy_only_save_load(tmp_path, model_class, policy_class):
     )
 
 
-@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+@pytest.mark.parametrize("model_class", LEARNER_CASES)
 @pytest.mark.parametrize("setup", ["instance", "image", "dict", "discrete_dict", "actions_2x2", "frame_stack"])
 def test_save_load_round_trip(tmp_path, model_class, setup):
     policy, kwargs = "MlpPolicy", small(model_class)
@@ -502,7 +516,7 @@ def test_save_load_round_trip(tmp_path, model_class, setup):
         model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = model_class.load(tmp_path / "model.zip", env=model.get_env())
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], actions, rtol=1e-6)
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert th.equal(loaded.population, model.population)
         assert th.equal(loaded.champion_params, model.champion_params)
         np.testing.assert_allclose(
@@ -512,7 +526,7 @@ def test_save_load_round_trip(tmp_path, model_class, setup):
         loaded.load_replay_buffer(tmp_path / "buffer.pkl")
         assert loaded.replay_buffer.memory_sizes() == model.replay_buffer.memory_sizes()
         pairs = [(model.replay_buffer, loaded.replay_buffer), (model.replay_buffer.episodic, loaded.replay_buffer.episodic)]
-        if model_class is XDDPG:
+        if issubclass(model_class, XTD3):
             pairs.append((model.replay_buffer.genetic, loaded.replay_buffer.genetic))
         for ours, theirs in pairs:
             for field in ("observations", "next_observations", "actions", "rewards"):
@@ -521,7 +535,7 @@ def test_save_load_round_trip(tmp_path, model_class, setup):
                     expected = mine if key is None else mine[key]
                     np.testing.assert_array_equal(other if key is None else other[key], expected)
     loaded.learn(150, reset_num_timesteps=False)  # and it goes on learning there
-    if model_class is not AEDDPG:
+    if has_population(model_class):
         assert actor_to_vector(loaded.individual(loaded.population[0])).shape == loaded.population[0].shape
 
 

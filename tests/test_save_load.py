@@ -10,26 +10,31 @@ from conftest import tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from sb3_xddpg import AEDDPG, GA, XDDPG
+from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
+from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.common.population import actor_to_vector
 
 MODEL_CLASSES = [GA, AEDDPG, XDDPG]
+# TD3's own settings, none of them TD3's defaults: a load that fell back to the class's defaults would be caught.
+TD3_SETTINGS = dict(policy_delay=3, target_policy_noise=0.3, target_noise_clip=0.4)
 
 
-def learned(model_class, steps=2_400):
-    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+def learned(model_class, steps=2_400, **overrides):
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, **overrides))
     model.learn(steps)
     return model
 
 
-@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+# The TD3 versions run the code of the DDPG ones but their learner's: XTD3 for both (AETD3's run is AEDDPG's cost).
+@pytest.mark.parametrize("model_class", [*MODEL_CLASSES, XTD3])
 def test_save_load_restores_everything(tmp_path, model_class):
-    model = learned(model_class)
+    td3 = dict(TD3_SETTINGS, policy_kwargs=dict(net_arch=[16, 16], n_critics=3)) if model_class is XTD3 else {}
+    model = learned(model_class, **td3)
     # Randomize the parameters so that a load that silently re-initialised something would be caught.
     with th.no_grad():
         for param in model.policy.parameters():
             param.add_(th.randn_like(param))
-    has_population = model_class is not AEDDPG
+    has_population = issubclass(model_class, EvolutionMixin)
     if has_population:
         model.population = th.randn_like(model.population)
         model.champion_state.params = th.randn_like(model.champion_state.params)
@@ -51,8 +56,11 @@ def test_save_load_restores_everything(tmp_path, model_class):
         else:
             for key, tensor in state.items():
                 assert th.equal(tensor, new_params[name][key]), f"{name}.{key}"
-    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], actions, rtol=1e-6)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], actions)  # the same, bit for bit
     assert loaded.num_timesteps == model.num_timesteps
+    if td3:
+        assert {name: getattr(loaded, name) for name in TD3_SETTINGS} == TD3_SETTINGS
+        assert len(loaded.critic.q_networks) == len(loaded.critic_target.q_networks) == 3
 
     if has_population:
         assert th.equal(loaded.population, model.population)
@@ -61,7 +69,7 @@ def test_save_load_restores_everything(tmp_path, model_class):
         assert float(loaded.champion_fitness) == float(model.champion_fitness)
         assert loaded.generation == model.generation and loaded.champion_generation == model.champion_generation
         assert loaded.ga_rng.bit_generator.state == model.ga_rng.bit_generator.state
-        assert np.allclose(loaded.champion.predict(obs)[0], model.champion.predict(obs)[0])
+        np.testing.assert_array_equal(loaded.champion.predict(obs)[0], model.champion.predict(obs)[0])
         # The population is stored as plain tensors, readable with weights_only=True.
         with zipfile.ZipFile(tmp_path / "model.zip") as archive, archive.open("pytorch_variables.pth") as f:
             variables = th.load(f, weights_only=True)
@@ -108,7 +116,7 @@ def test_replay_buffer_save_load(tmp_path, model_class):
     assert model.replay_buffer.sample(16).observations.shape == (16, 3)
 
 
-@pytest.mark.parametrize("model_class", MODEL_CLASSES)
+@pytest.mark.parametrize("model_class", [*MODEL_CLASSES, AETD3, XTD3])
 def test_a_failed_save_leaves_the_previous_file_intact(tmp_path, model_class):
     import threading
 

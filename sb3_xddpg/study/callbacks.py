@@ -214,7 +214,7 @@ class FitnessDistributionCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         if not isinstance(self.model, EvolutionMixin):
-            raise TypeError(f"FitnessDistributionCallback needs a GA or XDDPG, got {type(self.model).__name__}")
+            raise TypeError(f"FitnessDistributionCallback needs a GA, XTD3 or XDDPG, got {type(self.model).__name__}")
         self._rng = np.random.default_rng(self.seed)
         if self._restored_rng is not None:
             self._rng.bit_generator.state = self._restored_rng

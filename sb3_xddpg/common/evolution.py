@@ -291,9 +291,10 @@ class EvolutionMixin(BudgetMixin):
         played: list[PopulationRollout] = []
         trial_episodes = 0
         if len(challengers):
-            steps_left = self.steps_left(total_timesteps)
-            allowance = min(steps_left, int(self.champion_budget * total_timesteps) - self.held_out_timesteps)
-            played, trial_episodes = self.duel(challengers, steps_left, self._keeps_transitions(), allowance)
+            allowance = int(self.champion_budget * total_timesteps) - self.held_out_timesteps
+            played, trial_episodes = self.duel(
+                challengers, self.steps_left(total_timesteps), self._keeps_transitions(), allowance
+            )
         start = self.num_timesteps
         n_steps = sum(r.n_steps for r in played)
         self._count_evaluation_steps(0, n_steps)
@@ -580,11 +581,8 @@ class EvolutionMixin(BudgetMixin):
                 room = min(room, max_steps - confirmation - spent)
             if room < len(rows) * longest:
                 return rounds
-            seeds = self._rng().integers(*HELD_OUT_SEEDS, size=(len(rows), 1))
-            normalizer = ObservationNormalizer.from_model(self)
-            played = self.population_evaluator.evaluate(
-                rows, seeds, normalizer, collect_transitions, episode_limit(room, len(rows))
-            )
+            played = self._held_out_rollout(rows, room, collect_transitions, n_episodes=1)
+            assert played is not None  # room holds an episode per row
             spent += played.n_steps
             rounds.append(played)
             if played.n_cut:
@@ -592,20 +590,21 @@ class EvolutionMixin(BudgetMixin):
             longest = max(longest, int(np.max(played.lengths)))
 
     def _held_out_rollout(
-        self, params: th.Tensor, max_steps: int | None, collect_transitions: bool
+        self, params: th.Tensor, max_steps: int | None, collect_transitions: bool, n_episodes: int | None = None
     ) -> PopulationRollout | None:
         """
         :param params: Rows to evaluate, ``(n, n_params)``
         :param max_steps: Steps the episodes may take (None: no limit)
         :param collect_transitions: Whether to keep the transitions
-        :return: ``champion_eval_episodes`` held-out episodes of each row, None if they cannot fit ``max_steps``
-            (not played)
+        :param n_episodes: Held-out episodes per row (None: ``champion_eval_episodes``)
+        :return: ``n_episodes`` held-out episodes of each row, None if they cannot fit ``max_steps`` (not played)
         """
-        n_episodes = len(params) * self.champion_eval_episodes
-        if max_steps is not None and max_steps < n_episodes:
+        per_row = self.champion_eval_episodes if n_episodes is None else n_episodes
+        total = len(params) * per_row
+        if max_steps is not None and max_steps < total:
             return None
-        seeds = self._rng().integers(*HELD_OUT_SEEDS, size=(len(params), self.champion_eval_episodes))
-        limit = episode_limit(max_steps, n_episodes)
+        seeds = self._rng().integers(*HELD_OUT_SEEDS, size=(len(params), per_row))
+        limit = episode_limit(max_steps, total)
         normalizer = ObservationNormalizer.from_model(self)
         return self.population_evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
 

@@ -324,6 +324,33 @@ def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_p
         zoo.ZooGA.load(tmp_path / "xddpg")
 
 
+@pytest.mark.parametrize(
+    "saved, loading, message",
+    [
+        ("AEDDPG", "XDDPG", r"holds an AEDDPG model .*, which XDDPG cannot load: load it with AEDDPG\.load"),
+        ("AETD3", "XTD3", r"holds an AETD3 model .*, which XTD3 cannot load: load it with AETD3\.load"),
+        ("XDDPG", "AEDDPG", r"holds an XDDPG model .*, which AEDDPG cannot load: load it with XDDPG\.load"),
+        ("XTD3", "AETD3", r"holds an XTD3 model .*, which AETD3 cannot load: load it with XTD3\.load"),
+        ("DDPG", "XDDPG", r"holds a model of another SB3 algorithm .*, so XDDPG cannot load it"),
+        ("TD3", "AETD3", r"holds a model of another SB3 algorithm .*, so AETD3 cannot load it"),
+    ],
+)
+def test_a_file_that_sb3_would_load_with_defaults_for_what_it_lacks_is_refused(tmp_path, saved, loading, message):
+    # SB3's load fills what the file lacks from the constructor: an XDDPG would get a random population and no
+    # champion from an AEDDPG's file, an AEDDPG would carry an XDDPG's population settings as dead attributes.
+    import stable_baselines3
+
+    import sb3_xddpg
+
+    saved_class = getattr(sb3_xddpg, saved, None) or getattr(stable_baselines3, saved)
+    kwargs = (
+        tiny_kwargs(saved_class) if saved_class.__module__.startswith("sb3_xddpg") else dict(policy_kwargs=dict(net_arch=[16]))
+    )
+    saved_class("MlpPolicy", "Pendulum-v1", **kwargs).save(tmp_path / "model")
+    with pytest.raises(ValueError, match=message):
+        getattr(sb3_xddpg, loading).load(tmp_path / "model")
+
+
 class HugeRewards(gym.Env):
     """100-step episodes whose rewards are ``1e37 * (2 + action)``: finite in float32, returns of about 1e39-1e40
     that float32 cannot hold but float64 can."""

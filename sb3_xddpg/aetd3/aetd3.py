@@ -13,6 +13,7 @@ from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.common.buffers import DictSplitReplayBuffer, SplitReplayBuffer, memory_settings
 from sb3_xddpg.common.checks import check_box_action_space, check_float, check_int
+from sb3_xddpg.common.loading import CheckedLoadMixin
 from sb3_xddpg.common.noise import ExplorerActionNoise, RandomWalkActionNoise, default_explorer_noise_scales
 from sb3_xddpg.common.persistence import AtomicSaveMixin
 
@@ -28,7 +29,7 @@ MEMORY_ARGUMENTS = (
 )
 
 
-class AETD3(AtomicSaveMixin, TD3):
+class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
     """
     AE-TD3: AE-DDPG's distributed exploration and episodic memory (Zhang et al., 2019) on SB3's TD3. TD3's own
     arguments (``policy_delay``, ``target_policy_noise``, ``target_noise_clip``, ``n_critics`` in ``policy_kwargs``)

@@ -28,7 +28,7 @@ from sb3_xddpg.common.evaluation import (
 )
 from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
-from sb3_xddpg.common.loading import check_loaded_population, load_failure_message
+from sb3_xddpg.common.loading import CheckedLoadMixin, check_loaded_population
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_generation
 
@@ -56,7 +56,7 @@ else:
     _Host = object
 
 
-class EvolutionMixin(BudgetMixin):
+class EvolutionMixin(BudgetMixin, CheckedLoadMixin):
     """
     Population state and the generation loop, mixed into an SB3 algorithm (``class GA(EvolutionMixin,
     BaseAlgorithm)``, ``class XTD3(EvolutionMixin, AETD3)``, which XDDPG specializes).
@@ -197,21 +197,14 @@ class EvolutionMixin(BudgetMixin):
         **kwargs: Any,
     ) -> Any:
         """
-        SB3's ``load``, then a check that the saved population fits the model's hyperparameters and architecture.
+        SB3's ``load`` (refusing a file of another kind of model, see
+        :class:`~sb3_xddpg.common.loading.CheckedLoadMixin`), then a check that the saved population fits the model's
+        hyperparameters and architecture.
 
-        :raises ValueError: if the file holds another kind of model (naming it, see
-            :func:`~sb3_xddpg.common.loading.load_failure_message`), or if the saved population, fitness or champion
-            has the wrong shape
+        :raises ValueError: if the file holds another kind of model (naming it), or if the saved population, fitness
+            or champion has the wrong shape
         """
-        try:
-            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        except Exception as error:
-            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file holds another kind of
-            # model: say which. Any other failure is raised as it is.
-            message = load_failure_message(path, cls)
-            if message is None:
-                raise
-            raise ValueError(message) from error
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         check_loaded_population(model, path)
         return model
 

@@ -1,7 +1,9 @@
 """
-What the ``load`` of GA, XTD3 and XDDPG says when a file does not load: which kind of model the file holds, told
-from its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
-``ZooGA``, a user's) and for files of other SB3 algorithms; and the check that a loaded population fits the model.
+What the ``load`` of this package's algorithms says when a file holds another kind of model: which kind it holds,
+told from its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
+``ZooGA``, a user's) and for files of other SB3 algorithms, whether SB3's ``load`` failed on the file or would have
+filled what the file lacks with defaults (an XDDPG from an AEDDPG's file: a random population, no champion); and
+the check that a loaded population fits the model.
 
 A file's kind is what its data holds (a population, an episodic memory, or both) and its learner's settings
 (:func:`~sb3_xddpg.common.learner.has_ddpg_learner`: DDPG's, or TD3's). A class loads the files of its own kind and
@@ -9,8 +11,9 @@ those of its DDPG or TD3 counterpart, whose learner settings then come from the 
 TD3's file and ``TD3.load`` a DDPG's.
 """
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_xddpg.common.learner import has_ddpg_learner
@@ -62,7 +65,7 @@ def _a(name: str) -> str:
 
 def load_failure_message(path: Any, cls: type) -> str | None:
     """
-    Why ``cls.load(path)`` failed, when the file holds another kind of model.
+    Why ``cls.load(path)`` refuses the file, when it holds another kind of model.
 
     :param path: The file ``load`` was given
     :param cls: The class whose ``load`` failed
@@ -109,3 +112,46 @@ def check_loaded_population(model: Any, path: Any) -> None:
                 f"{path}: the saved {name} has shape {tuple(tensor.shape)}, but population_size="
                 f"{model.population_size} individuals of this policy's {n_params} parameters need {shape}"
             )
+
+
+if TYPE_CHECKING:
+    _Host = BaseAlgorithm
+else:
+    _Host = object
+
+
+class CheckedLoadMixin(_Host):
+    """SB3's ``load``, refusing a file that holds another kind of model than the class loads, with a message naming
+    it (:func:`load_failure_message`)."""
+
+    @classmethod
+    def load(
+        cls,
+        path: Any,
+        env: Any = None,
+        device: Any = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> Any:
+        """
+        SB3's ``load`` (see its parameters).
+
+        :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
+            the class's own kind is raised as it is
+        """
+        try:
+            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        except Exception as error:
+            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file holds another kind of
+            # model: say which. Any other failure is raised as it is.
+            message = load_failure_message(path, cls)
+            if message is None:
+                raise
+            raise ValueError(message) from error
+        # SB3 also loads a file that lacks what the class keeps, leaving the defaults in its place.
+        message = load_failure_message(path, cls)
+        if message is not None:
+            raise ValueError(message)
+        return model

@@ -7,6 +7,7 @@ zoo's Swimmer settings (zoo_configs/ddpg.yml: the MuJoCo defaults with gamma 0.9
     python benchmarks/swimmer_1m.py run --variant DDPG --seeds 0
     python benchmarks/swimmer_1m.py run --variant GA --seeds 0 1 2
     python benchmarks/swimmer_1m.py run --variant XDDPG --seeds 0 1 2
+    python benchmarks/swimmer_1m.py run --variant XTD3 --seeds 0          # and TD3: the X-TD3 issue's runs
 
 A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
 continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 50k env
@@ -47,6 +48,9 @@ VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "GA": ("GA", ENV_ID, dict(GA_06, algorithm_kwargs={"GA": GA_06_KWARGS})),
     "XDDPG": ("XDDPG", ENV_ID, dict(GA_06, algorithm_kwargs={"XDDPG": GA_06_KWARGS})),
+    # The X-TD3 issue's runs: the zoo's TD3 Swimmer entry is the same as its DDPG one, with TD3's own defaults.
+    "TD3": ("TD3", ENV_ID, {}),
+    "XTD3": ("XTD3", ENV_ID, dict(GA_06, algorithm_kwargs={"XTD3": GA_06_KWARGS})),
 }
 
 

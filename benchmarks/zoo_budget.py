@@ -10,6 +10,8 @@ skipped, an unfinished one continues from its last checkpoint, written every 50k
     python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.3.0 --seeds 0  # the same, run with sb3-xddpg 0.3.0
     python benchmarks/zoo_budget.py run --variant XDDPG_g0_0.4.0 --seeds 0  # ... with 0.4.0 (common random numbers)
     python benchmarks/zoo_budget.py run --variant XDDPG_0.6 --seeds 0 1 2 3 4  # the defaults of 0.6
+    python benchmarks/zoo_budget.py run --variant TD3 --seeds 0                # SB3 TD3, the zoo's settings
+    python benchmarks/zoo_budget.py run --variant XTD3_0.6 --seeds 0           # X-TD3 with the defaults of 0.6
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -71,6 +73,19 @@ VARIANTS = {
             algorithm_kwargs={"XDDPG": dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)},
         ),
     ),
+    # X-TD3 against SB3's TD3 (the X-TD3 issue): the zoo's TD3 entry for this env is its DDPG one with TD3's own
+    # defaults (zoo_configs/td3.yml), the GA part that of XDDPG_0.6.
+    "TD3": ("TD3", ENV_ID, {}),
+    "XTD3_0.6": (
+        "XTD3",
+        f"{ENV_ID}_0.6",
+        dict(
+            n_eval_episodes=1,
+            n_champion_candidates=2,
+            champion_eval_episodes=3,
+            algorithm_kwargs={"XTD3": dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)},
+        ),
+    ),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"
@@ -123,10 +138,11 @@ def _k(steps: int | None) -> str:
 def report(figure: str | None) -> None:
     rows = load_runs()
     print(
-        "| variant | seed | agent (50 ep.) | champion (50 ep.) | champion_fitness (episodes) | gradient steps "
-        "| genetic | env steps | steps to 200 (agent / champion) | train wall (s) |"
+        "| variant | seed | deployed (50 ep.) | agent (50 ep.) | champion (50 ep.) | champion_fitness (episodes) "
+        "| GA share | held-out share | gradient steps | genetic | env steps | steps to 200 (agent / champion) "
+        "| train wall (s) |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for row in rows:
         final, dists = row["final"], row["final"]["distributions"]
         agent, champion = dists.get("agent", {}), dists.get("champion")
@@ -138,11 +154,15 @@ def report(figure: str | None) -> None:
                 f"{champion['mean']:.1f} +- {champion['std']:.1f}",
                 f"{final['champion_scalar_fitness']:.1f} ({final.get('champion_fitness_episodes', '')})",
             ]
+        deployed = dists.get("deployed")
         cells = [
             row["variant"],
             final["seed"],
+            f"{deployed['mean']:.1f} +- {deployed['std']:.1f}" if deployed else "",
             f"{agent.get('mean', float('nan')):.1f} +- {agent.get('std', 0):.1f}",
             *champion_cells,
+            f"{final['eval_steps'] / final['env_steps']:.0%}" if "eval_steps" in final else "",
+            f"{final['held_out_steps'] / final['env_steps']:.1%}" if "held_out_steps" in final else "",
             final.get("gradient_steps", ""),
             final.get("genetic_gradient_steps", ""),
             final["env_steps"],
@@ -151,10 +171,11 @@ def report(figure: str | None) -> None:
         ]
         print("| " + " | ".join(str(c) for c in cells) + " |")
     print(
-        "\n| variant | runs | agent mean over seeds | champion mean over seeds | curve mean (agent / champion) "
-        "| final population: mean, individuals below 50 | gradient steps | train wall (s) |"
+        "\n| variant | runs | deployed mean over seeds | deployed - max(agent, champion) | agent mean over seeds "
+        "| champion mean over seeds | curve mean (agent / champion) | final population: mean, individuals below 50 "
+        "| gradient steps | train wall (s) |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for variant in VARIANTS:
         runs = [r for r in rows if r["variant"] == variant]
         if not runs:
@@ -173,7 +194,14 @@ def report(figure: str | None) -> None:
         recorded = [f["gradient_steps"] for f in mine if "gradient_steps" in f]  # runs before it was recorded: blank
         updates = f"{np.mean(recorded):,.0f}" if recorded else ""
         wall = np.mean([f["train_wall_s"] for f in mine])
-        cells = [variant, len(mine), f"{agent:.1f}", champion, curve_means, population, updates, f"{wall:,.0f}"]
+        deployed, gaps = "", ""
+        with_deployed = [f["distributions"] for f in mine if "deployed" in f["distributions"]]
+        if with_deployed:
+            deployed = f"{np.mean([d['deployed']['mean'] for d in with_deployed]):.1f}"
+            gap = [d["deployed"]["mean"] - max(d["agent"]["mean"], d["champion"]["mean"]) for d in with_deployed]
+            gaps = f"{np.mean(gap):+.1f}" if all("champion" in d for d in with_deployed) else ""
+        cells = [variant, len(mine), deployed, gaps, f"{agent:.1f}", champion, curve_means, population, updates]
+        cells.append(f"{wall:,.0f}")
         print("| " + " | ".join(str(c) for c in cells) + " |")
     print(f"\nrl-baselines3-zoo's published DDPG on LunarLanderContinuous: {ZOO_PUBLISHED}")
     if figure:
@@ -195,6 +223,9 @@ def draw(rows: list[dict], path: str) -> None:
         "XDDPG_g0.3": "tab:purple",
         "XDDPG_g0_0.3.0": "tab:brown",
         "XDDPG_g0_0.4.0": "tab:pink",
+        "XDDPG_0.6": "tab:olive",
+        "TD3": "tab:cyan",
+        "XTD3_0.6": "tab:gray",
     }
     for variant in VARIANTS:
         for member, style in (("agent", "-"), ("champion", "--")):

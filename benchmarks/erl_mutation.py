@@ -20,9 +20,9 @@ import os
 
 import numpy as np
 import torch as th
+from ga_search import run_trial
 
 import sb3_xddpg.common.genetic as genetic
-from ga_search import run_trial
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "erl_mutation.jsonl")
 

@@ -68,7 +68,7 @@ def load_failure_message(path: Any, cls: type) -> str | None:
     Why ``cls.load(path)`` refuses the file, when it holds another kind of model.
 
     :param path: The file ``load`` was given
-    :param cls: The class whose ``load`` failed
+    :param cls: The class whose ``load`` was called
     :return: A message naming the kind of model in the file and the ``load`` to use; None when the file holds the
         kind ``cls`` loads (the error is then about something else, and is the one to raise) or cannot be read
     """
@@ -136,8 +136,16 @@ class CheckedLoadMixin(_Host):
         **kwargs: Any,
     ) -> Any:
         """
-        SB3's ``load`` (see its parameters).
+        SB3's ``load``.
 
+        :param path: The file to load (a path, or a file object)
+        :param env: The env to run the loaded model in (None: none, as SB3)
+        :param device: Device to load onto
+        :param custom_objects: Saved values to replace, by name (see SB3)
+        :param print_system_info: Whether to print the system info the file was saved with
+        :param force_reset: Whether the env is reset before the next ``learn`` (see SB3)
+        :param kwargs: Attributes to set on the loaded model (see SB3)
+        :return: The loaded model
         :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
             the class's own kind is raised as it is
         """

@@ -1,8 +1,8 @@
 """
 What the ``load`` of this package's algorithms says when a file holds another kind of model: which kind it holds,
 told from its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
-``ZooGA``, a user's) and for files of other SB3 algorithms, whether SB3's ``load`` failed on the file or would have
-filled what the file lacks with defaults (an XDDPG from an AEDDPG's file: a random population, no champion); and
+``ZooGA``, a user's) and for files of other SB3 algorithms, before SB3's ``load`` would fail on the file or fill
+what the file lacks with defaults (an XDDPG from an AEDDPG's file: a random population, no champion); and
 the check that a loaded population fits the model.
 
 A file's kind is what its data holds (a population, an episodic memory, or both) and its learner's settings
@@ -11,10 +11,13 @@ those of its DDPG or TD3 counterpart, whose learner settings then come from the 
 TD3's file and ``TD3.load`` a DDPG's.
 """
 
+import os
+import warnings
+import zipfile
 from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.save_util import json_to_data, open_path
 
 from sb3_xddpg.common.learner import has_ddpg_learner
 
@@ -63,25 +66,49 @@ def _a(name: str) -> str:
     return f"{'an' if name[0] in 'AEIOUX' else 'a'} {name}"
 
 
-def load_failure_message(path: Any, cls: type) -> str | None:
+def saved_data(path: Any, custom_objects: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """
+    :param path: A zip saved by SB3's ``save`` (a path, with or without its ``.zip``, or a file object)
+    :param custom_objects: Saved values to replace, by name, as SB3's ``load`` takes them
+    :return: Its data (the class parameters, not the network weights: only the ``data`` entry is read), ``{}`` if
+        it has none, None if it cannot be read; SB3's warnings about values it cannot deserialize are not repeated
+        (its ``load`` gives them)
+    """
+    try:
+        file = open_path(path, "r", suffix="zip")
+        try:
+            with zipfile.ZipFile(file) as archive:
+                if "data" not in archive.namelist():
+                    return {}
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    return json_to_data(archive.read("data").decode(), custom_objects=custom_objects)
+        finally:
+            if isinstance(path, str | os.PathLike):
+                file.close()  # a file object given stays open, as SB3 leaves it
+    except Exception:
+        return None
+
+
+def load_failure_message(path: Any, cls: type, custom_objects: dict[str, Any] | None = None) -> str | None:
     """
     Why ``cls.load(path)`` refuses the file, when it holds another kind of model.
 
     :param path: The file ``load`` was given
     :param cls: The class whose ``load`` was called
+    :param custom_objects: The ``custom_objects`` it was given
     :return: A message naming the kind of model in the file and the ``load`` to use; None when the file holds the
-        kind ``cls`` loads (the error is then about something else, and is the one to raise) or cannot be read
+        kind ``cls`` loads (SB3's ``load`` then decides) or cannot be read
     """
-    try:
-        data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    except Exception:
+    data = saved_data(path, custom_objects)
+    if data is None:
         return None
-    family, expected = saved_family(data or {}), class_family(cls)
+    family, expected = saved_family(data), class_family(cls)
     if family == expected or (family is not None and expected is not None and CONTENTS[family] == CONTENTS[expected]):
         return None
     what = cls.__name__ if expected in (None, cls.__name__) else f"{cls.__name__} ({_a(expected)})"
     if family is None:
-        policy = (data or {}).get("policy_class")
+        policy = data.get("policy_class")
         policy_name = f"{policy.__module__}.{policy.__name__}" if isinstance(policy, type) else repr(policy)
         return (
             f"{path} holds a model of another SB3 algorithm (its policy is {policy_name}), not one of "
@@ -149,17 +176,9 @@ class CheckedLoadMixin(_Host):
         :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
             the class's own kind is raised as it is
         """
-        try:
-            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        except Exception as error:
-            # SB3 fails deep inside (or GA refuses another algorithm's policy) when the file holds another kind of
-            # model: say which. Any other failure is raised as it is.
-            message = load_failure_message(path, cls)
-            if message is None:
-                raise
-            raise ValueError(message) from error
-        # SB3 also loads a file that lacks what the class keeps, leaving the defaults in its place.
-        message = load_failure_message(path, cls)
+        # Checked before SB3's load, which fails deep inside on another kind of model, or completes it with the
+        # class's defaults for what the file lacks.
+        message = load_failure_message(path, cls, custom_objects)
         if message is not None:
             raise ValueError(message)
-        return model
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)

@@ -10,7 +10,7 @@ issue's goal is an average of at least -10. It prints, per rule, the mean of tha
 each env, the share of cases whose mean is within 10 (``within 10``), the share of single challenges that deploy
 a policy more than 10 below (``missed``), and the trial episodes each contestant plays::
 
-    python benchmarks/deployed_rule.py --episodes 35 --trials 4000
+    python benchmarks/deployed_rule.py --trials 2000   # the table in docs/results.md
 
 Rules (``layout/criterion``): ``all`` plays the agent, the elites and the champion (its trial and its estimate
 rows, as the package does); ``pair`` plays only the agent and the champion. Both split the same ``--episodes``
@@ -71,7 +71,7 @@ def main() -> None:
     parser.add_argument("--root", default=os.path.join(os.path.dirname(__file__), "..", "docs"))
     parser.add_argument("--episodes", type=int, default=35, help="trial episodes of the final challenge, all rows")
     parser.add_argument("--pool", type=int, default=3, help="the champion's trial returns before the final challenge")
-    parser.add_argument("--trials", type=int, default=4000)
+    parser.add_argument("--trials", type=int, default=2000, help="replays per run and rule")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--verbose", action="store_true", help="print each run's result and picks")
     args = parser.parse_args()

@@ -40,7 +40,7 @@ ZOO_SWIMMER = dict(
     checkpoint_freq=50_000,
 )
 # The GA's defaults of sb3-xddpg 0.6 (chosen by benchmarks/ga_search.py, docs/results.md "Tuning the GA"), written
-# out so that a run records them whatever the defaults become.
+# out so that a run records them whatever the defaults become (zoo_budget.py's 0.6 variants take them too).
 GA_06 = dict(n_eval_episodes=1, n_champion_candidates=2, champion_eval_episodes=3)
 GA_06_KWARGS = dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)
 # variant: (algorithm, folder label, settings over ZOO_SWIMMER)

@@ -27,6 +27,7 @@ import json
 import os
 
 import numpy as np
+from swimmer_1m import GA_06, GA_06_KWARGS  # the 0.6 defaults, written out once for both envs' proof runs
 
 from sb3_xddpg.study.runner import StudyConfig, run_study
 
@@ -63,29 +64,11 @@ VARIANTS = {
     "XDDPG_g0_0.4.0": ("XDDPG", f"{ENV_ID}_g0_0.4.0", dict(genetic_updates_per_step=0.0, common_random_numbers=True)),
     # The defaults of sb3-xddpg 0.6 (the GA's chosen by benchmarks/ga_search.py), written out so that the runs record
     # them whatever the defaults become: the tuning issue's proof runs.
-    "XDDPG_0.6": (
-        "XDDPG",
-        f"{ENV_ID}_0.6",
-        dict(
-            n_eval_episodes=1,
-            n_champion_candidates=2,
-            champion_eval_episodes=3,
-            algorithm_kwargs={"XDDPG": dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)},
-        ),
-    ),
+    "XDDPG_0.6": ("XDDPG", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XDDPG": GA_06_KWARGS})),
     # X-TD3 against SB3's TD3 (the X-TD3 issue): the zoo's TD3 entry for this env is its DDPG one with TD3's own
     # defaults (zoo_configs/td3.yml), the GA part that of XDDPG_0.6.
     "TD3": ("TD3", ENV_ID, {}),
-    "XTD3_0.6": (
-        "XTD3",
-        f"{ENV_ID}_0.6",
-        dict(
-            n_eval_episodes=1,
-            n_champion_candidates=2,
-            champion_eval_episodes=3,
-            algorithm_kwargs={"XTD3": dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)},
-        ),
-    ),
+    "XTD3_0.6": ("XTD3", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XTD3": GA_06_KWARGS})),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"

@@ -99,7 +99,7 @@ saves = []
 def save_then_die(self, model, state):
     save(self, model, state)
     saves.append(model.num_timesteps)
-    if len(saves) == 2:
+    if {die_when}:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
@@ -130,7 +130,7 @@ def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
 
     killed, whole = str(tmp_path / "killed"), str(tmp_path / "whole")
     config = study_config(algorithm, killed)
-    script = textwrap.dedent(STUDY_AND_DIE).format(config=config)
+    script = textwrap.dedent(STUDY_AND_DIE).format(config=config, die_when="len(saves) == 2")
     process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert process.returncode == -signal.SIGKILL, process.stderr
     run_dir = os.path.join(killed, "Pendulum-v1", algorithm, "seed_0")
@@ -154,6 +154,26 @@ def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
             mine = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(os.path.join(run_dir, name))]
             theirs = read_rows(os.path.join(whole, "Pendulum-v1", algorithm, "seed_0", name))
             assert mine == [{k: v for k, v in r.items() if k != "wall_s"} for r in theirs], name
+
+
+def test_a_generation_just_before_the_checkpoint_keeps_its_row(tmp_path):
+    # XDDPG runs a generation at the end of a rollout and the checkpoint is written at the start of the next one:
+    # the generation's row must be in the files the checkpoint keeps, or the resumed run never writes it.
+    from sb3_xddpg.study.runner import StudyConfig, run_study
+
+    config = study_config("XDDPG", str(tmp_path))
+    just_after_a_generation = (
+        "model.generation >= 1 and model.explorer_timesteps == model.explorer_timesteps_at_last_generation"
+    )
+    script = textwrap.dedent(STUDY_AND_DIE).format(config=config, die_when=just_after_a_generation)
+    process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert process.returncode == -signal.SIGKILL, process.stderr
+
+    th.set_num_threads(1)
+    final = run_study(StudyConfig(**config))[0]
+    assert final["resumed"]
+    rows = read_rows(os.path.join(str(tmp_path), "Pendulum-v1", "XDDPG", "seed_0", "generations.csv"))
+    assert [int(r["generation"]) for r in rows] == list(range(final["generations"]))
 
 
 def test_a_checkpoint_of_other_settings_is_refused(tmp_path):

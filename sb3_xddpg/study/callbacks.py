@@ -169,7 +169,9 @@ class FitnessDistributionCallback(BaseCallback):
     ``num_timesteps``.
 
     Works with ``GA`` (``on_step`` once per generation) and ``XDDPG`` (``on_step`` once per explorer step; a
-    new generation is seen from ``model.generation`` changing).
+    new generation is seen from ``model.generation`` changing). XDDPG runs its generations at the end of a rollout,
+    and this callback records one at the start of the next, so a checkpoint written there by a callback after
+    this one (the study runner's :class:`~sb3_xddpg.study.checkpoint.CheckpointCallback`) keeps its row.
 
     :param n_episodes: Episodes per distribution (the paper: 50)
     :param csv_path: CSV file of the distribution records (None: none written)
@@ -247,6 +249,9 @@ class FitnessDistributionCallback(BaseCallback):
         self.best_fitness = state["best_fitness"]
         self._population_done = set(state["population_done"])
         self._restored_rng = state["rng"]
+
+    def _on_rollout_start(self) -> None:
+        self._check_generation()  # before a checkpoint written at this rollout's start takes the files' sizes
 
     def _on_step(self) -> bool:
         self._check_generation()

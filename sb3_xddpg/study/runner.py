@@ -353,7 +353,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
             rng=global_rng_state(),
         )
 
-    callbacks = list(measuring)
+    callbacks = list(measuring)  # the checkpoint last: what the measuring callbacks wrote is in its CSV sizes
     if config.checkpoint_freq:
         callbacks.append(CheckpointCallback(checkpoint, config.checkpoint_freq, checkpoint_state))
     start = time.perf_counter()

@@ -1,6 +1,13 @@
 import pytest
 import torch as th
 
+# Tolerances float32 holds on any CPU and BLAS kernel, for a number computed here against a recorded one or against
+# another code path (a batched forward pass, a worker process): their sums of products round differently, by an ulp
+# or a few (a recorded action of -0.08579385 came out as -0.08579373 on another CPU). OUTPUT: what a network gives
+# (an action); RETURN: an episode return or fitness, a sum over many steps of such outputs.
+OUTPUT_TOLERANCE = dict(rtol=1e-5, atol=1e-5)
+RETURN_TOLERANCE = dict(rtol=1e-4, atol=1e-3)
+
 
 @pytest.fixture(autouse=True)
 def _one_torch_thread():

@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import OUTPUT_TOLERANCE, RETURN_TOLERANCE
 from gymnasium import spaces
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.envs import FakeImageEnv, IdentityEnvBox
@@ -257,7 +258,7 @@ def test_population_sees_images_as_the_learner(model_class):
     actor = model.individual(model.population[0])
     seeds = [3, 4]
     expected = predict_returns(model, actor, model.env, seeds)
-    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)
+    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, **RETURN_TOLERANCE)
 
 
 def test_batched_forward_scales_images_as_the_actor():
@@ -283,7 +284,7 @@ def test_population_sees_stacked_frames_as_the_learner(model_class):
     actor = model.individual(model.population[1])
     seeds = [5, 6, 7]
     expected = predict_returns(model, actor, make(), seeds)
-    np.testing.assert_allclose(population_returns(model, model.population[1], seeds), expected, rtol=1e-6)
+    np.testing.assert_allclose(population_returns(model, model.population[1], seeds), expected, **RETURN_TOLERANCE)
     model.learn(200)
     assert model.generation >= 1
 
@@ -325,7 +326,7 @@ def test_population_sees_normalized_dicts_as_the_learner(model_class):
     actor = model.individual(model.population[0])
     seeds = [8, 9]
     expected = predict_returns(model, actor, reference, seeds)
-    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)
+    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, **RETURN_TOLERANCE)
 
 
 DISCRETE_KEYS = {"discrete": (1,), "multi_discrete": (2,), "multi_binary": (3,)}
@@ -374,7 +375,7 @@ def test_dict_observations_with_discrete_keys(model_class, normalize):
     actor = model.individual(model.population[0])
     seeds = [8, 9]
     expected = predict_returns(model, actor, reference, seeds)
-    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)
+    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, **RETURN_TOLERANCE)
 
 
 @pytest.mark.parametrize("space", [spaces.Discrete(5), spaces.MultiDiscrete([3, 4]), spaces.MultiBinary(4)], ids=str)
@@ -410,7 +411,7 @@ def test_dict_observations_in_worker_processes_equal_in_process():
     try:
         model.learn(400)
         assert model.generation == reference.generation >= 2
-        np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, rtol=1e-6)
+        np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, **RETURN_TOLERANCE)
         np.testing.assert_array_equal(model.population, reference.population)
     finally:
         model.close_population_evaluator()
@@ -444,7 +445,7 @@ def test_population_acts_as_predict_with_float64_actions(model_class):
         model, model.individual(model.population[2]), DummyVecEnv([lambda: BoxEnv((2,), np.float64)]), seeds
     )
     # BoxEnv asserts that every action it gets is float64 and of its shape; the returns are predict's.
-    np.testing.assert_allclose(population_returns(model, model.population[2], seeds), expected, rtol=1e-6)
+    np.testing.assert_allclose(population_returns(model, model.population[2], seeds), expected, **RETURN_TOLERANCE)
     model.learn(200)
 
 
@@ -487,7 +488,7 @@ def test_policy_only_save_load(tmp_path, model_class, policy_class):
     loaded = policy_class.load(tmp_path / "policy.zip")
     assert isinstance(loaded, BasePolicy)
     np.testing.assert_allclose(
-        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0], rtol=1e-6
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0], **OUTPUT_TOLERANCE
     )
 
 
@@ -515,12 +516,14 @@ def test_save_load_round_trip(tmp_path, model_class, setup):
     if model_class is not GA:
         model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = model_class.load(tmp_path / "model.zip", env=model.get_env())
-    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], actions, rtol=1e-6)
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], actions, **OUTPUT_TOLERANCE)
     if has_population(model_class):
         assert th.equal(loaded.population, model.population)
         assert th.equal(loaded.champion_params, model.champion_params)
         np.testing.assert_allclose(
-            loaded.champion.predict(obs, deterministic=True)[0], model.champion.predict(obs, deterministic=True)[0]
+            loaded.champion.predict(obs, deterministic=True)[0],
+            model.champion.predict(obs, deterministic=True)[0],
+            **OUTPUT_TOLERANCE,
         )
     if model_class is not GA:
         loaded.load_replay_buffer(tmp_path / "buffer.pkl")

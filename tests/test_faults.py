@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import tiny_kwargs
+from conftest import RETURN_TOLERANCE, tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_xddpg import AEDDPG, XDDPG, SplitReplayBuffer
@@ -156,7 +156,7 @@ def test_interrupted_process_evaluation_does_not_feed_a_later_one():
         signal.signal(signal.SIGALRM, previous)
         evaluator.close()
     expected = InProcessEvaluator(env_fn, actor).evaluate(population_b, seeds_b, collect_transitions=False)
-    np.testing.assert_allclose(rollout.fitness, expected.fitness, rtol=1e-6)
+    np.testing.assert_allclose(rollout.fitness, expected.fitness, **RETURN_TOLERANCE)
 
 
 class CounterEnv(gym.Env):
@@ -270,7 +270,7 @@ def test_hung_worker_times_out_named_and_is_replaced():
     finally:
         evaluator.close()
     expected = InProcessEvaluator(env_fn, actor).evaluate(population, good, collect_transitions=False)
-    np.testing.assert_allclose(rollout.fitness, expected.fitness, rtol=1e-6)
+    np.testing.assert_allclose(rollout.fitness, expected.fitness, **RETURN_TOLERANCE)
 
 
 def test_loading_another_algorithms_file_names_the_algorithm_that_saved_it(tmp_path):

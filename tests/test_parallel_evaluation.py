@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import RETURN_TOLERANCE
 from stable_baselines3 import DDPG
 
 from sb3_xddpg.common.evaluation import (
@@ -57,9 +58,9 @@ def make_actor(net_arch=(16,)):
 
 def assert_same_rollout(rollout, expected):
     np.testing.assert_array_equal(rollout.lengths, expected.lengths)
-    np.testing.assert_allclose(rollout.returns, expected.returns, rtol=1e-6)
+    np.testing.assert_allclose(rollout.returns, expected.returns, **RETURN_TOLERANCE)
     for name in expected.transitions.__dataclass_fields__:
-        np.testing.assert_allclose(getattr(rollout.transitions, name), getattr(expected.transitions, name), rtol=1e-6)
+        np.testing.assert_allclose(getattr(rollout.transitions, name), getattr(expected.transitions, name), **RETURN_TOLERANCE)
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +108,7 @@ def test_processes_equal_in_process(processes, actor, population):
     single_wave = InProcessEvaluator(faulty_env_fn, actor).evaluate(population, seeds, collect_transitions=False)
     again = processes.evaluate(population, seeds, collect_transitions=False)
     assert again.transitions is None
-    np.testing.assert_allclose(again.returns, single_wave.returns, rtol=1e-6)
+    np.testing.assert_allclose(again.returns, single_wave.returns, **RETURN_TOLERANCE)
     # submit() returns at once; result() gives the same evaluation; one evaluation at a time.
     pending = processes.submit(population, seeds)
     with pytest.raises(RuntimeError, match="already running"):
@@ -181,7 +182,7 @@ def test_ga_with_worker_processes_equals_in_process():
         model.learn(4_000)
         assert isinstance(model.population_evaluator, ProcessEvaluator)
         assert model.generation == reference.generation >= 2
-        np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, rtol=1e-6)
+        np.testing.assert_allclose(model.last_generation.fitness, reference.last_generation.fitness, **RETURN_TOLERANCE)
         assert th.equal(model.population, reference.population)
     finally:
         model.close_population_evaluator()
@@ -247,7 +248,7 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps
     # Until the first submission both runs are the same; the GA draws its randomness in the same order, so the
     # second generation differs only by the injected actor (trained on different transitions meanwhile).
-    np.testing.assert_allclose(generations[0].fitness, reference[0].fitness, rtol=1e-6)
+    np.testing.assert_allclose(generations[0].fitness, reference[0].fitness, **RETURN_TOLERANCE)
     assert (generations[0].population == reference[0].population).all()
     assert (generations[1].population[:-1] == reference[1].population[:-1]).all()
     assert not (generations[1].population[-1] == reference[1].population[-1]).all()

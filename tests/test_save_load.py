@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import tiny_kwargs
+from conftest import OUTPUT_TOLERANCE, tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
 
@@ -211,8 +211,9 @@ def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
     obs = np.array(expected["obs"], dtype=np.float32)
     for env in (None, make_vec_env("Pendulum-v1")):
         model = model_class.load(FIXTURES / f"{stem}.zip", env=env)
-        np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], expected["predict"], rtol=1e-6)
-        np.testing.assert_allclose(model.champion.predict(obs, deterministic=True)[0], expected["champion_predict"], rtol=1e-6)
+        np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], expected["predict"], **OUTPUT_TOLERANCE)
+        champion_actions = model.champion.predict(obs, deterministic=True)[0]
+        np.testing.assert_allclose(champion_actions, expected["champion_predict"], **OUTPUT_TOLERANCE)
         assert model.champion_params.tolist() == expected["champion_params"]
         assert float(model.champion_fitness) == expected["champion_fitness"]
         assert model.champion_returns.tolist() == expected["champion_returns"]

@@ -586,4 +586,86 @@ def test_population_normalizes_as_the_learner_with_vec_normalize(model_class):
     actor = model.individual(model.population[0])
     seeds = [3, 4]
     expected = predict_returns(model, actor, reference, seeds)
-    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, rtol=1e-6)
+    np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, **RETURN_TOLERANCE)
+
+
+REWARD_SCALE = 1.0  # read by the wrapper of test_copying_the_env_leaves_the_users_classes_as_they_are
+
+
+@pytest.mark.parametrize(
+    "model_class, evaluator", [(GA, "in_process"), (XDDPG, "in_process"), (GA, "processes")], ids=["GA", "XDDPG", "GA-workers"]
+)
+def test_copying_the_env_leaves_the_users_classes_as_they_are(monkeypatch, model_class, evaluator):
+    # Issue 32: the copies of the training env were unpickled in this process, and cloudpickle, unpickling a class
+    # it had pickled by value, overwrote that class's methods with copies whose globals were frozen.
+
+    # Made in a function, so that cloudpickle pickles it by value, as it pickles a class of a user's __main__.
+    class Scaled(gym.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            return obs, reward * REWARD_SCALE, terminated, truncated, info
+
+    original_step = Scaled.step
+    venv = DummyVecEnv([lambda: Monitor(Scaled(BoxEnv()))])
+    settings = small(model_class, evaluator=evaluator) | ({"n_eval_workers": 1} if evaluator == "processes" else {})
+    model = model_class("MlpPolicy", venv, **settings)
+    try:
+        model.learn(300)
+        assert model.generation >= 1
+        assert (model.last_generation.fitness < 0).all()  # the population played with the scale at 1
+    finally:
+        model.close_population_evaluator()
+    monkeypatch.setitem(globals(), "REWARD_SCALE", 0.0)
+    assert Scaled.step is original_step
+    action = np.zeros(1, np.float32)
+    for env in Scaled(BoxEnv()), population_env_factory(None, venv)():  # a new instance, and a new copy
+        env.reset(seed=0)
+        assert env.step(action)[1] == 0.0
+
+
+@pytest.mark.parametrize("evaluator", ["processes", "ray"])
+def test_worker_sends_back_an_env_error_of_a_class_sent_by_value(evaluator):
+    # A worker's error of a class cloudpickle sent by value (a class of the user's __main__) has no name there: it
+    # comes back as its type's name and message, neither lost (pickle, which sends it, finds classes by name) nor
+    # sent by value (Ray would, and unpickled here it would overwrite the user's class).
+    import sys
+
+    from sb3_xddpg.common.evaluation import EvaluationWorkerError, ProcessEvaluator, RayEvaluator
+
+    ray = None
+    if evaluator == "ray":
+        ray = pytest.importorskip("ray", reason="Ray is not installed (pip install sb3-xddpg[ray])")
+
+    class EnvError(RuntimeError):
+        def __str__(self):
+            return "boom from the env"
+
+    class Failing(gym.Wrapper):
+        def step(self, action):
+            raise EnvError()
+
+    original_str = EnvError.__str__
+    if ray is not None:  # Ray's workers cannot import this test module: send it by value
+        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        venv = DummyVecEnv([lambda: Monitor(Failing(BoxEnv()))])
+        model = GA("MlpPolicy", venv, **small(GA))
+        # The env's function itself is sent (Ray sends it with its own cloudpickle, which then knows EnvError).
+        env_fn, actor = (lambda: Failing(BoxEnv())), model.individual(model.population[0])
+        if ray is None:
+            population_evaluator = ProcessEvaluator(env_fn, actor, n_workers=1)
+        else:
+            ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+            population_evaluator = RayEvaluator(env_fn, actor, n_workers=1)
+        try:
+            expected = r"raised while evaluating individual 0 \(episode reset with seed 5\): EnvError: boom from the env"
+            with pytest.raises(EvaluationWorkerError, match=expected):
+                population_evaluator.evaluate(model.population[:1], np.array([[5]]), collect_transitions=False)
+        finally:
+            population_evaluator.close()
+            if ray is not None:
+                ray.shutdown()
+    finally:
+        if ray is not None:
+            ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert EnvError.__str__ is original_str

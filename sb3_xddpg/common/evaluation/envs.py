@@ -10,6 +10,7 @@ wrappers that keep running statistics across episodes (``NormalizeObservation``,
 (:func:`check_no_running_statistics`): each copy would update its own statistics.
 """
 
+import copy
 import dataclasses
 import functools
 import io
@@ -170,12 +171,59 @@ def _load_copy(blob: bytes) -> gym.Env:
     return cloudpickle.loads(blob)
 
 
+def _monitorless_copy(env: gym.Env) -> gym.Env:
+    """
+    :param env: A gymnasium env
+    :return: A deep copy of ``env`` with every SB3 ``Monitor`` of its wrapper chain replaced by (the copy of) the
+        env it wraps; classes and functions are shared, not copied (``copy.deepcopy`` never rebuilds them)
+    """
+    monitors = []
+    wrapper = env
+    while isinstance(wrapper, gym.Wrapper):
+        if isinstance(wrapper, Monitor):
+            monitors.append(wrapper)
+        wrapper = wrapper.env
+    memo: dict[int, Any] = {}
+    for monitor in reversed(monitors):  # innermost first: an outer Monitor's copy finds the inner one's in memo
+        memo[id(monitor)] = copy.deepcopy(monitor.env, memo)
+    return copy.deepcopy(env, memo)
+
+
+class EnvCopies:
+    """
+    Returns copies of one env: deep copies in this process, unpickled copies in a process it is pickled to (a
+    worker's).
+
+    A by-value pickle of the env is never unpickled in the process that made it. cloudpickle pickles the classes
+    it cannot import by name (those of ``__main__``, of a function's body, of modules registered by value) by
+    value, and unpickles one in a process where that class lives by overwriting the class's attributes: its
+    methods would become copies whose globals are frozen as they were at pickling, so the user's own classes
+    would change. ``copy.deepcopy`` shares classes and functions instead of rebuilding them. Pickled, an
+    ``EnvCopies`` travels as ``blob``, which the receiving process unpickles once per copy.
+
+    :param env: The env to copy (a copy of its own, which the copies are made of)
+    :param blob: The same env pickled by cloudpickle, for the processes this factory is sent to
+    """
+
+    def __init__(self, env: gym.Env, blob: bytes) -> None:
+        self.env = env
+        self.blob = blob
+
+    def __call__(self) -> gym.Env:
+        """:return: A new copy of the env"""
+        return copy.deepcopy(self.env)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return functools.partial, (_load_copy, self.blob)
+
+
 def copy_env_factory(training_env: VecEnv) -> EnvFactory:
     """
-    Copies of the training env: its first env pickled (cloudpickle) with its gymnasium wrappers, SB3's
-    ``Monitor`` left out, when the VecEnv holds its envs in this process (``DummyVecEnv``). Envs in other
-    processes (``SubprocVecEnv``) cannot be copied whole: they are rebuilt from their registered spec (the
-    wrappers ``gym.make`` applied; others are lost).
+    Copies of the training env: its first env with its gymnasium wrappers, SB3's ``Monitor`` left out, when the
+    VecEnv holds its envs in this process (``DummyVecEnv``): deep copies in this process and, sent to a worker,
+    copies unpickled there (cloudpickle; see :class:`EnvCopies`), so the env must be picklable and deep-copyable.
+    Envs in other processes (``SubprocVecEnv``) cannot be copied whole: they are rebuilt from their registered
+    spec (the wrappers ``gym.make`` applied; others are lost).
 
     :param training_env: The algorithm's VecEnv
     :return: A function returning a new copy
@@ -190,7 +238,10 @@ def copy_env_factory(training_env: VecEnv) -> EnvFactory:
         except Exception as error:  # what cannot be pickled fails in many ways
             reason = f"it cannot be pickled ({type(error).__name__}: {error})"
         else:
-            return functools.partial(_load_copy, buffer.getvalue())
+            try:
+                return EnvCopies(_monitorless_copy(inner.envs[0]), buffer.getvalue())
+            except Exception as error:  # and so does what cannot be deep-copied
+                reason = f"it cannot be deep-copied ({type(error).__name__}: {error})"
     spec = training_env.get_attr("spec", [0])[0]
     if spec is None:
         raise ValueError(

@@ -17,6 +17,7 @@ import copy
 import importlib.util
 import multiprocessing as mp
 import os
+import pickle
 import time
 import traceback
 from abc import abstractmethod
@@ -144,6 +145,44 @@ class BlockWorker:
         self.evaluator.close()
 
 
+class RayBlockWorker(BlockWorker):
+    """
+    A :class:`BlockWorker` as a Ray actor: what it raises is made sendable first (see :func:`_sendable`), since
+    Ray would send it back with cloudpickle, by value, to be unpickled in the learner's process.
+
+    :param env_fn: Returns a new environment
+    :param actor: Actor with the population's architecture
+    :param max_envs: Upper bound on the environments the worker keeps alive at once
+    """
+
+    def evaluate(
+        self,
+        population: np.ndarray,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_episode_steps: int | None,
+    ) -> PopulationRollout:
+        """
+        Evaluate one block, as :meth:`BlockWorker.evaluate`.
+
+        :param population: The block's parameter rows
+        :param seeds: Their episodes' reset seeds
+        :param normalizer: The learner's frozen observation statistics, or None
+        :param collect_transitions: Whether to record the transitions
+        :param max_episode_steps: Steps after which an episode is cut (None: no limit)
+        :return: The block's rollout
+        :raises Exception: what the evaluation raised, made sendable
+        """
+        try:
+            return super().evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
+        except Exception as error:
+            sendable = _sendable(error)
+            if sendable is error:
+                raise
+            raise sendable from error
+
+
 class BlockParallelEvaluator(PopulationEvaluator):
     """
     The work shared by the process and Ray evaluators: split the population into blocks, hand block ``w`` to
@@ -164,7 +203,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
         check_int("n_workers", n_workers, low=1)
         check_int("max_envs", max_envs, low=1)
         if timeout is not None:
-            check_float("timeout (or None)", timeout, low=0.0)
+            check_float("timeout (or None: no limit)", timeout, low=0.0, low_open=True)  # 0: every evaluation times out
         self.timeout = timeout
         self._deadline: float | None = None
         self.env_fn = env_fn
@@ -255,11 +294,11 @@ class BlockParallelEvaluator(PopulationEvaluator):
             individual = rows.start + error.individual
             message = (
                 f"{failure.worker} raised while evaluating individual {individual} "
-                f"(episode reset with seed {error.seed}): {type(error.error).__name__}: {error.error}"
+                f"(episode reset with seed {error.seed}): {_describe_error(error.error)}"
             )
             concerned = [individual]
         else:
-            detail = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+            detail = error if isinstance(error, str) else _describe_error(error)
             what = "timed out" if failure.timed_out else "died" if failure.died else "raised"
             message = f"{failure.worker} {what} while evaluating {_describe(rows, cols)}: {detail}"
             concerned = list(range(rows.start, rows.stop))
@@ -287,13 +326,58 @@ class BlockParallelEvaluator(PopulationEvaluator):
         return merged.take(order)
 
 
-def _picklable(error: BaseException) -> BaseException | str:
-    """:return: ``error`` if it survives pickling, else its text (a worker must always be able to answer)."""
+class RemoteError(RuntimeError):
+    """
+    What a worker raised, as its type's name and its message, when the error cannot travel back as it is.
+
+    An error travels back pickled by pickle, which finds classes by their names; a class the worker got by value
+    (one of ``__main__``, or of a function's body, sent with the env by cloudpickle) has no name there. Pickled
+    by value instead, it would overwrite the user's own class when unpickled in the learner's process.
+
+    :param description: The error's type's name and its message (``"ValueError: boom"``)
+    """
+
+    def __init__(self, description: str) -> None:
+        super().__init__(description)
+
+
+def _describe_error(error: BaseException) -> str:
+    """
+    :param error: An error, or the :class:`RemoteError` that stands for one
+    :return: ``"ValueError: boom"`` for ``ValueError("boom")``: the error's type's name and its message
+    """
+    return str(error) if isinstance(error, RemoteError) else f"{type(error).__name__}: {error}"
+
+
+def _round_trips(error: BaseException) -> bool:
+    """
+    :param error: What a worker raised
+    :return: Whether pickle, which pickles classes by name only, can send ``error`` and read it back
+    """
     try:
-        cloudpickle.loads(cloudpickle.dumps(error))
-        return error
+        pickle.loads(pickle.dumps(error))
     except Exception:
-        return f"{type(error).__name__}: {error}"
+        return False
+    return True
+
+
+def _sendable(error: BaseException) -> BaseException:
+    """
+    :param error: What a worker raised
+    :return: ``error`` itself if it travels back by pickle as it is; else an
+        :class:`~sb3_xddpg.common.evaluation.IndividualEvaluationError` of the same individual and seed around
+        a :class:`RemoteError` of the env's error; else a :class:`RemoteError` of ``error``. Never something that
+        would have to be pickled by value (see :class:`RemoteError`): a worker must always be able to answer,
+        and the learner's process never unpickles a class by value
+    """
+    if _round_trips(error):
+        return error
+    if isinstance(error, IndividualEvaluationError):
+        inner = error.error if _round_trips(error.error) else RemoteError(_describe_error(error.error))
+        wrapped = IndividualEvaluationError(error.individual, error.seed, inner)
+        if _round_trips(wrapped):
+            return wrapped
+    return RemoteError(_describe_error(error))
 
 
 def _process_worker(remote: Connection, parent_remote: Connection, payload: bytes) -> None:
@@ -310,11 +394,11 @@ def _process_worker(remote: Connection, parent_remote: Connection, payload: byte
             try:
                 remote.send(("ok", worker.evaluate(*data)))
             except Exception as error:
-                remote.send(("error", (_picklable(error), traceback.format_exc())))
+                remote.send(("error", (_sendable(error), traceback.format_exc())))
     except (EOFError, KeyboardInterrupt, BrokenPipeError):
         pass  # the parent went away: nobody to answer
     except Exception as error:
-        remote.send(("error", (_picklable(error), traceback.format_exc())))
+        remote.send(("error", (_sendable(error), traceback.format_exc())))
     finally:
         if worker is not None:
             worker.close()
@@ -509,7 +593,7 @@ class RayEvaluator(BlockParallelEvaluator):
         if n_workers is None:
             n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         super().__init__(env_fn, actor, n_workers, max_envs, timeout)
-        self.remote_class = ray.remote(num_cpus=1)(BlockWorker)
+        self.remote_class = ray.remote(num_cpus=1)(RayBlockWorker)
         self.workers: list[Any] = [None] * n_workers
         self.names = [f"Ray worker {w}" for w in range(n_workers)]
         self.refs: list[Any] = []  # results of the running evaluation, one per block

@@ -11,19 +11,63 @@ import time
 from typing import cast
 
 import gymnasium as gym
+import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_xddpg import XDDPG
 
 
+#: Envs the quickstart runs on as installed (Box actions), for its error messages.
+EXAMPLE_ENVS = "Pendulum-v1 (the default), MountainCarContinuous-v0 or LunarLanderContinuous-v3"
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """The module's docstring as written, and every option's default in ``--help``."""
+
+
+def check_env_id(parser: argparse.ArgumentParser, env_id: str) -> None:
+    """
+    Exit through ``parser.error`` (status 2, the usage and the message) unless ``env_id`` makes an env X-DDPG trains on.
+
+    :param parser: The quickstart's parser
+    :param env_id: What ``--env`` was given
+    """
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as error:  # unknown id, namespace or version, a missing dependency, a malformed id
+        parser.error(
+            f"--env {env_id!r} is not an env this Gymnasium can make ({error}); allowed: the id of a registered "
+            f"Gymnasium env with a Box (continuous) action space, such as {EXAMPLE_ENVS}"
+        )
+    action_space = env.action_space
+    env.close()
+    if not isinstance(action_space, spaces.Box):
+        parser.error(
+            f"--env {env_id!r} has the action space {action_space}: X-DDPG needs a Box (continuous) action space; "
+            f"allowed: the id of such an env, as {EXAMPLE_ENVS}"
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium env id")
+    """
+    Train, save and evaluate as the module's docstring says.
+
+    :param argv: The command line's arguments (None: ``sys.argv[1:]``)
+    """
+    # One torch thread: the small networks gain nothing from more, and two threads contending for the one core another
+    # process leaves free made the default run take 779 s instead of 135 s on 2 cores.
+    th.set_num_threads(1)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=_HelpFormatter)
+    parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium env id, with a Box (continuous) action space")
     parser.add_argument("--timesteps", type=int, default=20_000, help="Environment steps, explorers' and evaluations'")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="Seed of the model and its envs, in [0, 2**32 - 1]")
     parser.add_argument("--save", default="xddpg_quickstart", help="Where to save the model (.zip added)")
     args = parser.parse_args(argv)
+    if not 0 <= args.seed < 2**32:
+        parser.error(f"--seed must be an integer in [0, 2**32 - 1] (numpy's seeds), got {args.seed}")
+    check_env_id(parser, args.env)
 
     model = XDDPG("MlpPolicy", args.env, seed=args.seed, verbose=0)
     if args.timesteps <= model.generation_freq:

@@ -128,3 +128,96 @@ def test_the_command_line_without_the_zoo_says_how_to_install_it(monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "rl_zoo3" else real_find_spec(name, *a))
     with pytest.raises(SystemExit, match=r"pip install 'sb3-xddpg\[zoo\]'"):
         cli.main(["train", "--env", "Pendulum-v1"])
+
+
+@pytest.mark.parametrize(
+    "key, reason",
+    [("n_critics", "a GA has no critic"), ("optimizer_class", "no gradient steps"), ("net_archh", "no such argument")],
+)
+def test_ga_refuses_a_policy_kwargs_key_its_policy_does_not_take(key, reason):
+    # XDDPG's policy_kwargs may hold n_critics (as SB3's DDPG's): a GA given the same refuses it by name, not with a
+    # TypeError from the policy's constructor, and does not drop it silently.
+    policy_kwargs = dict(net_arch=[16], **{key: 1})
+    with pytest.raises(ValueError, match=rf"policy_kwargs\['{key}'\] is not an argument of the GA's policy: .*{reason}"):
+        GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, policy_kwargs=policy_kwargs))
+
+
+# Every setting load takes is checked as the constructor checks it (issue 32): a value given to load as a keyword or in
+# custom_objects bypasses the constructor, and must be refused as the constructor refuses it, by name.
+POPULATION_CLASSES = (GA, XDDPG, XTD3)
+LEARNER_CLASSES = (AEDDPG, AETD3, XDDPG, XTD3)
+HYBRID_CLASSES = (XDDPG, XTD3)
+LOAD_CASES = [
+    (POPULATION_CLASSES, "population_size", 1, "population_size"),
+    (POPULATION_CLASSES, "eval_timeout", 0.0, "eval_timeout"),
+    (POPULATION_CLASSES, "n_eval_workers", 0, "n_eval_workers"),
+    (LEARNER_CLASSES, "batch_size", 0, "batch_size"),
+    (LEARNER_CLASSES, "learning_starts", -1, "learning_starts"),
+    (LEARNER_CLASSES, "buffer_size", 0, "buffer_size must be"),
+    (LEARNER_CLASSES, "n_steps", 3, "n_steps"),
+    (LEARNER_CLASSES, "replay_buffer_class", ReplayBuffer, "replay_buffer_class"),
+    (LEARNER_CLASSES, "episodic_fraction", 1.2, "episodic_fraction"),
+    (LEARNER_CLASSES, "explorer_noise_scales", [-1.0], "explorer_noise_scales"),
+    (HYBRID_CLASSES, "generation_freq", 0, "generation_freq"),
+    (HYBRID_CLASSES, "generation_freq", 2.5, "generation_freq"),
+    (HYBRID_CLASSES, "genetic_updates_per_step", -1.0, "genetic_updates_per_step"),
+    (HYBRID_CLASSES, "generation_freq_bounds", (0, 800), r"generation_freq_bounds\[0\]"),
+    (HYBRID_CLASSES, "async_generations", "yes", "async_generations"),
+    (HYBRID_CLASSES, "genetic_fraction", 1.1, "genetic_fraction"),
+]
+
+
+@pytest.fixture(scope="module")
+def saved_models(tmp_path_factory):
+    """:return: A function giving the path of a saved model of a class (made once per class)"""
+    paths = {}
+
+    def saved(model_class):
+        if model_class not in paths:
+            paths[model_class] = tmp_path_factory.mktemp(model_class.__name__) / "model.zip"
+            model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class)).save(paths[model_class])
+        return paths[model_class]
+
+    return saved
+
+
+@pytest.mark.parametrize("given", ["keyword", "custom_objects"])
+@pytest.mark.parametrize(
+    "model_class, name, value, parameter",
+    [(cls, name, value, parameter) for classes, name, value, parameter in LOAD_CASES for cls in classes],
+    ids=lambda x: x.__name__ if isinstance(x, type) else None if isinstance(x, str) else repr(x),
+)
+def test_load_checks_every_setting_as_the_constructor(saved_models, given, model_class, name, value, parameter):
+    import gymnasium as gym
+
+    from sb3_xddpg import SplitReplayBuffer
+
+    path = saved_models(model_class)
+    settings = {name: value} if given == "keyword" else {"custom_objects": {name: value}}
+    with pytest.raises(ValueError, match=parameter):
+        model_class.load(path, env=gym.make("Pendulum-v1"), **settings)
+    # The same file loads with a good value, given the same way.
+    good = dict(population_size=4, eval_timeout=5.0, n_eval_workers=1, batch_size=8, learning_starts=0)
+    good.update(buffer_size=1_000, n_steps=1, replay_buffer_class=SplitReplayBuffer, episodic_fraction=0.2)
+    good.update(explorer_noise_scales=[1.5], generation_freq=300, genetic_updates_per_step=0.5)
+    good.update(generation_freq_bounds=(100, 800), async_generations=False, genetic_fraction=0.2)
+    settings = {name: good[name]} if given == "keyword" else {"custom_objects": {name: good[name]}}
+    assert getattr(model_class.load(path, env=gym.make("Pendulum-v1"), **settings), name) == good[name]
+
+
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+def test_eval_timeout_of_zero_is_refused(model_class):
+    # eval_timeout=0.0 was taken, and then every evaluation in workers timed out.
+    with pytest.raises(ValueError, match=r"eval_timeout \(or None: no limit\) must be a finite number > 0"):
+        model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, eval_timeout=0.0))
+    model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, eval_timeout=1e-3))  # any positive time
+
+
+def test_worker_evaluator_timeout_of_zero_is_refused():
+    from stable_baselines3 import DDPG
+
+    from sb3_xddpg.common.evaluation import ProcessEvaluator
+
+    actor = DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[4])).policy.make_actor()
+    with pytest.raises(ValueError, match=r"timeout \(or None: no limit\) must be a finite number > 0"):
+        ProcessEvaluator(lambda: None, actor, n_workers=1, timeout=0.0)

@@ -1,11 +1,13 @@
 import pickle
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import tiny_kwargs
 from gymnasium import spaces
 
-from sb3_xddpg import SplitReplayBuffer
+from sb3_xddpg import XDDPG, SplitReplayBuffer
 from sb3_xddpg.common.evaluation import Transitions
 
 OBS = spaces.Box(-10, 10, (3,), np.float32)
@@ -226,3 +228,33 @@ def test_a_buffer_pickled_with_unbounded_open_episodes_loads_bounded():
     assert len(restored._open_episodes[0]) == 4 and restored._open_returns == [6.0]
     explorer_step(restored, 1.0, done=True)
     assert restored.memory_sizes()["episodic"] == 4 and list(restored.recent_episode_returns) == [7.0]
+
+
+class NanReward(gym.Wrapper):
+    """An env whose every reward is NaN."""
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        return obs, float("nan"), terminated, truncated, info
+
+
+def test_sampling_memories_emptied_by_non_finite_rewards_says_why():
+    # Every explorer transition before learning_starts is dropped: the first gradient step finds the memories empty.
+    model = XDDPG("MlpPolicy", NanReward(gym.make("Pendulum-v1")), population_env="Pendulum-v1", **tiny_kwargs(XDDPG))
+    with pytest.warns(RuntimeWarning, match="NaN or infinite rewards"), pytest.raises(ValueError) as error:
+        model.learn(300)
+    dropped = model.replay_buffer.n_non_finite["explorer"]
+    assert dropped > 0 and model.replay_buffer.non_finite_fields == {"rewards"}
+    message = str(error.value)
+    assert f"dropped as non-finite: {dropped} transition(s) held NaN or infinite rewards" in message
+    assert "VecCheckNan" in message
+
+
+def test_sampling_memories_emptied_by_non_finite_observations_names_them():
+    buffer = SplitReplayBuffer(100, OBS, ACT, device="cpu", genetic_fraction=0.5)
+    with pytest.raises(ValueError, match="no memory holds a transition yet"):
+        buffer.sample(4)
+    with pytest.warns(RuntimeWarning, match="observations, next observations or rewards"):
+        buffer.add_genetic(transitions(5, float("inf")))
+    with pytest.raises(ValueError, match=r"5 transition\(s\) held NaN or infinite observations, next observations or rewards"):
+        buffer.sample(4)

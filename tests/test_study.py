@@ -300,3 +300,21 @@ def test_study_runs_the_td3_versions_when_asked_for(tmp_path):
     assert final["algorithm"] == "XTD3" and final["generations"] >= 1 and {"agent", "deployed"} <= set(final["distributions"])
     # The population's records, as for X-DDPG.
     assert os.path.getsize(os.path.join(config.run_dir("XTD3", 0), "generations.csv")) > 0
+
+
+@pytest.mark.parametrize("sizes", [["0"], ["64", "-1"]])
+def test_study_command_refuses_a_non_positive_layer_size(sizes, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(["run", "--env", "Pendulum-v1", "--budget", "1", "--net-arch", *sizes])
+    assert exit_.value.code == 2
+    error = capsys.readouterr().err
+    assert "argument --net-arch: a hidden layer size must be a positive integer" in error and repr(sizes[-1]) in error
+
+
+@pytest.mark.parametrize(
+    "net_arch, message",
+    [([0], r"net_arch\[0\] .* must be an integer >= 1, got 0"), ([64, -1], r"net_arch\[1\]"), (64, "net_arch must be a list")],
+)
+def test_study_config_refuses_a_non_positive_layer_size(net_arch, message):
+    with pytest.raises(ValueError, match=message):
+        StudyConfig(env_id="Pendulum-v1", budget=1, seeds=[0], net_arch=net_arch)

@@ -1,4 +1,4 @@
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -27,6 +27,37 @@ MEMORY_ARGUMENTS = (
     "episodic_fraction",
     "episodic_return_quantile",
 )
+
+
+def check_learner_args(args: Mapping[str, Any]) -> None:
+    """
+    Validate what the AE learners (and the hybrids) require of SB3's off-policy arguments: ``buffer_size``,
+    ``batch_size``, ``learning_starts``, ``replay_buffer_class`` (a :class:`SplitReplayBuffer`, or None for the
+    default) and ``n_steps`` (1). The memory settings are the buffer's to check, the noise scales
+    :meth:`AETD3._check_explorer_noise`'s.
+
+    :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
+        them)
+    :raises ValueError: naming the offending parameter and what is allowed
+    """
+    check_int("buffer_size", args["buffer_size"], low=1)
+    check_int("batch_size", args["batch_size"], low=1)
+    check_int("learning_starts", args["learning_starts"], low=0)
+    replay_buffer_class = args["replay_buffer_class"]
+    if isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, HerReplayBuffer):
+        raise ValueError(
+            "replay_buffer_class=HerReplayBuffer is not supported: the replay of the AE learners and the hybrids is a "
+            "SplitReplayBuffer (explorer, episodic and genetic memories), and none of its memories relabels goals. "
+            "For goal-conditioned tasks use SB3's DDPG or TD3 with HerReplayBuffer"
+        )
+    if replay_buffer_class is not None and not (
+        isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, SplitReplayBuffer)
+    ):
+        name = replay_buffer_class.__name__ if isinstance(replay_buffer_class, type) else repr(replay_buffer_class)
+        raise ValueError(f"replay_buffer_class must be SplitReplayBuffer or a subclass, got {name}")
+    n_steps = args["n_steps"]
+    if isinstance(n_steps, bool) or n_steps != 1:
+        raise ValueError(f"n_steps must be 1 (SplitReplayBuffer stores one-step transitions), got {n_steps!r}")
 
 
 class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
@@ -125,11 +156,9 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_int("buffer_size", buffer_size, low=1)
-        check_int("batch_size", batch_size, low=1)
-        check_int("learning_starts", learning_starts, low=0)
+        check_learner_args(locals())  # and again in _setup_model, for load()
         # The memory sizes, fractions and quantile are the buffer's to check, when _setup_model builds it.
-        self._check_buffer_arguments(replay_buffer_class, replay_buffer_kwargs, n_steps)
+        self._check_buffer_kwargs(replay_buffer_kwargs)
         env = check_box_action_space(env, verbose)
         # TD3's constructor by name: in AEDDPG's MRO the next class is SB3's DDPG, whose constructor takes none of
         # TD3's own arguments (AEDDPG passes DDPG's settings here instead).
@@ -179,28 +208,20 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
             self._setup_model()
 
     @staticmethod
-    def _check_buffer_arguments(
-        replay_buffer_class: type[ReplayBuffer] | None,
-        replay_buffer_kwargs: dict[str, Any] | None,
-        n_steps: int,
-    ) -> None:
-        if replay_buffer_class is not None and issubclass(replay_buffer_class, HerReplayBuffer):
-            raise ValueError(
-                "replay_buffer_class=HerReplayBuffer is not supported: the replay of the AE learners and the hybrids is a "
-                "SplitReplayBuffer (explorer, episodic and genetic memories), and none of its memories relabels goals. "
-                "For goal-conditioned tasks use SB3's DDPG or TD3 with HerReplayBuffer"
-            )
-        if replay_buffer_class is not None and not issubclass(replay_buffer_class, SplitReplayBuffer):
-            raise ValueError(
-                f"replay_buffer_class must be SplitReplayBuffer or a subclass, got {replay_buffer_class.__name__}"
-            )
+    def _check_buffer_kwargs(replay_buffer_kwargs: dict[str, Any] | None) -> None:
+        """
+        Refuse the memory settings in ``replay_buffer_kwargs``: they are constructor arguments. A constructor check
+        only: ``_setup_model`` writes the model's own settings into ``replay_buffer_kwargs``, which ``save`` keeps,
+        so a loaded model holds them there, overwritten by the model's at every ``_setup_model``.
+
+        :param replay_buffer_kwargs: The constructor's ``replay_buffer_kwargs``
+        :raises ValueError: naming the memory settings it holds
+        """
         duplicated = sorted(set(replay_buffer_kwargs or {}) & set(MEMORY_ARGUMENTS))
         if duplicated:
             raise ValueError(
                 f"{duplicated} are constructor arguments of the algorithm; pass them there, not in replay_buffer_kwargs"
             )
-        if n_steps != 1:
-            raise ValueError(f"n_steps must be 1 (SplitReplayBuffer stores one-step transitions), got {n_steps}")
 
     def _memory_kwargs(self) -> dict[str, Any]:
         """:return: The SplitReplayBuffer arguments that come from the constructor."""
@@ -238,7 +259,9 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
         self.explorer_noise_scales = [float(scale) for scale in scales]
 
     def _setup_model(self) -> None:
-        self._check_explorer_noise()  # again, for load()
+        # Again, as the constructor checks them, for what load() restored or was given (keywords, custom_objects).
+        check_learner_args(vars(self))
+        self._check_explorer_noise()
         if self.replay_buffer_class is None:
             dict_space = isinstance(self.observation_space, spaces.Dict)
             self.replay_buffer_class = DictSplitReplayBuffer if dict_space else SplitReplayBuffer

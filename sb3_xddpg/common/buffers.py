@@ -64,6 +64,28 @@ def finite_rows(n: int, *arrays: Any) -> np.ndarray:
     return finite
 
 
+#: The fields of a transition that :meth:`SplitReplayBuffer.add` and :meth:`~SplitReplayBuffer.add_genetic` check, in
+#: the order the messages name them.
+CHECKED_FIELDS = ("observations", "next_observations", "actions", "rewards")
+
+
+def which_non_finite(n: int, **fields: Any) -> list[str]:
+    """
+    :param n: Number of rows
+    :param fields: Arrays (or dicts of them) whose first axis has ``n`` rows, by name
+    :return: The names of those that hold a NaN or infinite value, in the order given
+    """
+    return [name for name, array in fields.items() if not finite_rows(n, array).all()]
+
+
+def _name_fields(fields: Any) -> str:
+    """:return: ``fields`` (a collection of :data:`CHECKED_FIELDS`) as words, in that order ("rewards", "...")"""
+    names = [name.replace("_", " ") for name in CHECKED_FIELDS if name in fields]
+    if not names:
+        return "values"
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+
+
 def _row(observations: Any, i: int) -> Any:
     """:return: A copy of row ``i`` of a batch of observations (a dict of them for Dict spaces)"""
     return map_observations(lambda array: np.array(array[i]), observations)
@@ -197,6 +219,8 @@ class SplitReplayBuffer(ReplayBuffer):
         self.drop_open_episodes()
         #: Non-finite transitions kept out of each memory (the episodic one takes only what the explorers' add sees).
         self.n_non_finite = {"explorer": 0, "genetic": 0}
+        #: Which fields of those transitions held the non-finite values (names of :data:`CHECKED_FIELDS`).
+        self.non_finite_fields: set[str] = set()
         self._warned_non_finite = False
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -204,6 +228,7 @@ class SplitReplayBuffer(ReplayBuffer):
         state.setdefault("_spoiled_episodes", set())
         state.setdefault("n_non_finite", {"explorer": 0, "genetic": 0})
         state.setdefault("_warned_non_finite", False)
+        state.setdefault("non_finite_fields", set())
         if "_open_returns" not in state:
             # Earlier versions kept every transition of an open episode in a list, and no running return.
             episodic = state.get("episodic")
@@ -253,7 +278,10 @@ class SplitReplayBuffer(ReplayBuffer):
         if finite.all():
             super().add(obs, next_obs, action, reward, done, infos)
         else:
-            self._count_non_finite("explorer", int((~finite).sum()))
+            fields = which_non_finite(
+                self.n_envs, observations=obs, next_observations=next_obs, actions=action, rewards=reward
+            )
+            self._count_non_finite("explorer", int((~finite).sum()), fields)
         if self.episodic is None:
             return
         action = action.reshape((self.n_envs, self.action_dim))
@@ -275,11 +303,19 @@ class SplitReplayBuffer(ReplayBuffer):
             if done[i]:
                 self._close_episode(i)
 
-    def _count_non_finite(self, memory: str, n: int) -> None:
+    def _count_non_finite(self, memory: str, n: int, fields: list[str]) -> None:
+        """
+        Count transitions kept out of a memory for their non-finite values, warning the first time.
+
+        :param memory: The memory they were kept out of ("explorer" or "genetic")
+        :param n: How many
+        :param fields: Which of :data:`CHECKED_FIELDS` held the non-finite values
+        """
+        self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
             warnings.warn(
-                f"SplitReplayBuffer: {n} transition(s) with a NaN or infinite observation, action or reward were kept "
+                f"SplitReplayBuffer: {n} transition(s) with NaN or infinite {_name_fields(fields)} were kept "
                 f"out of the {memory} memory; every such transition is dropped and counted (memory/non_finite_dropped). "
                 "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from.",
                 RuntimeWarning,
@@ -337,7 +373,14 @@ class SplitReplayBuffer(ReplayBuffer):
             n, transitions.observations, transitions.next_observations, transitions.actions, transitions.rewards
         )
         if not finite.all():
-            self._count_non_finite("genetic", int(n - finite.sum()))
+            fields = which_non_finite(
+                n,
+                observations=transitions.observations,
+                next_observations=transitions.next_observations,
+                actions=transitions.actions,
+                rewards=transitions.rewards,
+            )
+            self._count_non_finite("genetic", int(n - finite.sum()), fields)
             transitions = transitions.take(np.flatnonzero(finite))
         extend_buffer(self.genetic, transitions)
 
@@ -373,8 +416,23 @@ class SplitReplayBuffer(ReplayBuffer):
             # Every memory with a share is empty: draw from whichever holds data.
             weights = np.array([sizes[name] > 0 for name in MEMORY_NAMES], dtype=float)
         if weights.sum() == 0:
-            raise ValueError("Cannot sample from an empty SplitReplayBuffer")
+            raise ValueError(self._empty_message())
         return dict(zip(MEMORY_NAMES, _largest_remainder(batch_size, weights).tolist(), strict=True))
+
+    def _empty_message(self) -> str:
+        """:return: Why every memory is empty, and what to do, for the error of sampling from them"""
+        dropped = sum(self.n_non_finite.values())
+        if dropped == 0:
+            return "Cannot sample from an empty SplitReplayBuffer: no memory holds a transition yet"
+        sources = {"explorer": "from the explorers", "genetic": "from the population's rollouts"}
+        counts = ", ".join(f"{n} {sources[memory]}" for memory, n in self.n_non_finite.items() if n > 0)
+        return (
+            "Cannot sample from an empty SplitReplayBuffer: every memory is empty because what was added was dropped as "
+            f"non-finite: {dropped} transition(s) held NaN or infinite {_name_fields(self.non_finite_fields)} ({counts}; "
+            "counted in n_non_finite, logged as memory/non_finite_dropped). The env must give finite values: wrap it in "
+            "stable_baselines3.common.vec_env.VecCheckNan(env, raise_exception=True) to find the first step that gives one, "
+            "and fix the env (or its reward wrapper) there."
+        )
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> Any:
         """

@@ -4,10 +4,16 @@ given. A float must be finite (``min([nan]) < 0`` is False, so a range check alo
 must be an ``int`` (not a float, a string or a bool), a flag must be a bool, and nothing is clamped.
 
 Here: the range checks every module uses (:func:`check_int`, :func:`check_float`, :func:`check_bool`), the Box
-action space, the GA's arguments (:data:`GA_ARGUMENTS`, :func:`check_ga_args`) and X-DDPG's own. Three checks
-live with what they check: the evaluator settings in :func:`sb3_xddpg.common.evaluation.check_evaluator_args`
-(beside the evaluator kinds), the memory settings in :mod:`sb3_xddpg.common.buffers`, and the explorers' noise
-scales in :class:`~sb3_xddpg.AETD3` (they depend on the env's number of explorers).
+action space, the GA's arguments (:data:`GA_ARGUMENTS`, :func:`check_ga_args`) and X-DDPG's own
+(:func:`check_xtd3_args`). Four checks live with what they check: the evaluator settings in
+:func:`sb3_xddpg.common.evaluation.check_evaluator_args` (beside the evaluator kinds), the memory settings in
+:mod:`sb3_xddpg.common.buffers`, and, in :mod:`sb3_xddpg.aetd3`, the AE learner's own checks of SB3's arguments
+(``check_learner_args``: they name the replay buffer classes) and the explorers' noise scales (they depend on the
+env's number of explorers).
+
+Every check of an algorithm's settings runs twice: in the constructor, and in ``_setup_model`` once SB3's ``load``
+has restored the settings, since what ``load`` is given (its keywords, its ``custom_objects``) bypasses the
+constructor. So each takes the settings as the model holds them (``locals()`` in a constructor, ``vars(model)``).
 """
 
 import numbers
@@ -53,11 +59,11 @@ def check_box_action_space(env: GymEnv | str | None, verbose: int) -> GymEnv | N
     return env
 
 
-def _interval(low: float | None, high: float | None, high_open: bool) -> str:
+def _interval(low: float | None, high: float | None, high_open: bool, low_open: bool = False) -> str:
     if low is not None and high is not None:
-        return f"in [{low}, {high}{')' if high_open else ']'}"
+        return f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
     if low is not None:
-        return f">= {low}"
+        return f"{'>' if low_open else '>='} {low}"
     if high is not None:
         return f"{'<' if high_open else '<='} {high}"
     return "any value"
@@ -87,21 +93,30 @@ def check_bool(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be True or False, got {value!r}")
 
 
-def check_float(name: str, value: Any, low: float | None = None, high: float | None = None, high_open: bool = False) -> None:
+def check_float(
+    name: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    high_open: bool = False,
+    low_open: bool = False,
+) -> None:
     """
     :param name: The parameter's name, as the user spells it
     :param value: What the user gave
     :param low: Smallest allowed value (None: no bound)
     :param high: Largest allowed value (None: no bound)
     :param high_open: Whether ``high`` itself is excluded
+    :param low_open: Whether ``low`` itself is excluded (``low=0.0, low_open=True``: a positive number)
     :raises ValueError: unless ``value`` is a finite real number (not a bool) within the bounds
     """
     valid = isinstance(value, numbers.Real) and not isinstance(value, bool) and abs(float(value)) < float("inf")
     if valid:
         value = float(value)
-        valid = (low is None or value >= low) and (high is None or (value < high if high_open else value <= high))
+        above = low is None or (value > low if low_open else value >= low)
+        valid = above and (high is None or (value < high if high_open else value <= high))
     if not valid:
-        raise ValueError(f"{name} must be a finite number {_interval(low, high, high_open)}, got {value!r}")
+        raise ValueError(f"{name} must be a finite number {_interval(low, high, high_open, low_open)}, got {value!r}")
 
 
 #: The GA's arguments, shared by GA and XDDPG (both constructors take them), in the constructors' order. The model
@@ -181,9 +196,34 @@ def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int
 
 
 def check_async_settings(async_generations: bool, evaluator: str) -> None:
-    """:raises ValueError: if X-DDPG's asynchronous generations are asked of an evaluator without workers"""
+    """
+    :param async_generations: X-DDPG's ``async_generations``
+    :param evaluator: The algorithm's ``evaluator``
+    :raises ValueError: if ``async_generations`` is not a bool, or X-DDPG's asynchronous generations are asked of an
+        evaluator without workers
+    """
+    check_bool("async_generations", async_generations)
     if async_generations and evaluator == "in_process":
         raise ValueError(
             "async_generations=True needs an evaluator with workers: evaluator='processes', 'ray' or 'auto' "
             "(worker processes), got evaluator='in_process'"
         )
+
+
+def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
+    """
+    Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
+    ``genetic_updates_per_step`` and ``async_generations`` (with ``evaluator``). The GA's arguments are
+    :func:`check_ga_args`'s, the memory settings the buffer's.
+
+    :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
+        them)
+    :return: ``generation_freq_bounds`` as a tuple of ints, or None (see :func:`check_generation_freq_bounds`)
+    :raises ValueError: naming the offending parameter and what is allowed
+    """
+    generation_freq = args["generation_freq"]
+    check_int("generation_freq", generation_freq, low=1)
+    bounds = check_generation_freq_bounds(args["generation_freq_bounds"], generation_freq)
+    check_float("genetic_updates_per_step", args["genetic_updates_per_step"], low=0.0)
+    check_async_settings(args["async_generations"], args["evaluator"])
+    return bounds

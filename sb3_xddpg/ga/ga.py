@@ -16,7 +16,7 @@ from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.population import vector_to_actor
-from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy
+from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy, check_policy_kwargs
 
 SelfGA = TypeVar("SelfGA", bound="GA")
 
@@ -109,6 +109,7 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
+        check_policy_kwargs(self.policy_class, self.policy_kwargs)
         policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs)
         if not isinstance(policy, GAPolicy):
             raise ValueError(f"policy must be a GAPolicy (or a subclass), got {type(policy).__name__}")

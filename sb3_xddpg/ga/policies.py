@@ -1,3 +1,5 @@
+import inspect
+from collections.abc import Mapping
 from typing import Any
 
 import torch as th
@@ -7,6 +9,42 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Combine
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.td3.policies import Actor
 from torch import nn
+
+
+#: Why a GA policy takes none of the policy arguments of SB3's DDPG / TD3 that are not its own (X-DDPG's ``policy_kwargs``
+#: hold them).
+_NOT_A_GA_POLICY_ARGUMENT = {
+    "n_critics": "a GA has no critic (it is the learner's argument of XDDPG, XTD3 and SB3's DDPG / TD3)",
+    "share_features_extractor": "a GA has no critic to share the actor's features extractor with",
+    "optimizer_class": "a GA takes no gradient steps, so it has no optimizer",
+    "optimizer_kwargs": "a GA takes no gradient steps, so it has no optimizer",
+}
+
+
+def check_policy_kwargs(policy_class: type[BasePolicy], policy_kwargs: Mapping[str, Any]) -> None:
+    """
+    Refuse, before the policy is built, a ``policy_kwargs`` key that the policy's constructor does not take (Python
+    would raise a TypeError naming neither ``policy_kwargs`` nor why); nothing is dropped. A constructor that takes
+    ``**kwargs`` takes every key.
+
+    :param policy_class: The GA's policy class (a :class:`GAPolicy` or a subclass)
+    :param policy_kwargs: The ``policy_kwargs`` the GA was given
+    :raises ValueError: naming ``policy_kwargs['key']``, why a GA policy does not take it (``n_critics``: a GA has
+        no critic) and the keys the policy takes
+    """
+    parameters = inspect.signature(policy_class.__init__).parameters
+    if any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in parameters.values()):
+        return
+    positional = ("self", "observation_space", "action_space", "lr_schedule")  # SB3 passes them, not policy_kwargs
+    allowed = [name for name in parameters if name not in positional]
+    for key in policy_kwargs:
+        if key in allowed:
+            continue
+        reason = _NOT_A_GA_POLICY_ARGUMENT.get(key, f"{policy_class.__name__} has no such argument")
+        raise ValueError(
+            f"policy_kwargs[{key!r}] is not an argument of the GA's policy: {reason}. "
+            f"{policy_class.__name__} takes {', '.join(allowed)}; remove {key!r} from policy_kwargs"
+        )
 
 
 class GAPolicy(BasePolicy):

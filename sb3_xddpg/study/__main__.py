@@ -14,6 +14,21 @@ import sys
 from sb3_xddpg.study.runner import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig, run_study
 
 
+def layer_size(text: str) -> int:
+    """
+    :param text: One value of ``--net-arch``
+    :return: It as a hidden layer size
+    :raises argparse.ArgumentTypeError: unless it is a positive integer (argparse names ``--net-arch`` in the error)
+    """
+    try:
+        size = int(text)
+    except ValueError:
+        size = 0
+    if size < 1:
+        raise argparse.ArgumentTypeError(f"a hidden layer size must be a positive integer, got {text!r}")
+    return size
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_xddpg.study", description=__doc__.split("::")[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -27,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--out", default=defaults.out, help="results folder")
     run.add_argument("--label", default=None, help="name of the env's folder (default: env id [+ gamma])")
-    run.add_argument("--net-arch", type=int, nargs="+", default=defaults.net_arch, help="hidden layers of every net")
+    run.add_argument(
+        "--net-arch", type=layer_size, nargs="+", default=defaults.net_arch, help="hidden layer sizes of every net"
+    )
     run.add_argument("--gamma", type=float, default=defaults.gamma)
     run.add_argument("--population-size", type=int, default=defaults.population_size)
     run.add_argument("--n-eval-episodes", type=int, default=defaults.n_eval_episodes, help="episodes per scalar fitness")

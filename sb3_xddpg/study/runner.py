@@ -31,6 +31,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
+from sb3_xddpg.common.checks import check_int
 from sb3_xddpg.common.evolution import EvolutionMixin
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock
 from sb3_xddpg.study.checkpoint import CheckpointCallback, CheckpointState, RunCheckpoint, global_rng_state
@@ -134,6 +135,10 @@ class StudyConfig:
             raise ValueError(f"algorithm_kwargs names unknown algorithms {sorted(unknown)}; choose from {ALGORITHMS}")
         if self.checkpoint_freq < 0:
             raise ValueError(f"checkpoint_freq must be >= 0 (0: no checkpoints), got {self.checkpoint_freq}")
+        if not isinstance(self.net_arch, list | tuple):
+            raise ValueError(f"net_arch must be a list of hidden layer sizes (positive integers), got {self.net_arch!r}")
+        for i, size in enumerate(self.net_arch):
+            check_int(f"net_arch[{i}] (a hidden layer size)", size, low=1)
 
     @property
     def env_label(self) -> str:

@@ -8,12 +8,12 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TrainFreq, TrainFrequencyUnit
-from stable_baselines3.td3.policies import TD3Policy
+from stable_baselines3.td3.policies import Actor, TD3Policy
 
 from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import check_async_settings, check_float, check_generation_freq_bounds, check_int
+from sb3_xddpg.common.checks import check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import (
     EnvFactory,
@@ -246,10 +246,7 @@ class XTD3(EvolutionMixin, AETD3):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        check_int("generation_freq", generation_freq, low=1)
-        generation_freq_bounds = check_generation_freq_bounds(generation_freq_bounds, generation_freq)
-        check_float("genetic_updates_per_step", genetic_updates_per_step, low=0.0)
-        check_async_settings(async_generations, evaluator)
+        generation_freq_bounds = check_xtd3_args(locals())  # and again in _setup_model, for load()
         # AETD3's constructor by name: in XDDPG's MRO the next class with one is AEDDPG, whose constructor takes
         # none of TD3's own arguments (XDDPG passes DDPG's settings here instead).
         AETD3.__init__(
@@ -307,8 +304,8 @@ class XTD3(EvolutionMixin, AETD3):
         return kwargs
 
     def _setup_model(self) -> None:
-        check_async_settings(self.async_generations, self.evaluator)  # again for load()'s custom_objects
-        self.generation_freq_bounds = check_generation_freq_bounds(self.generation_freq_bounds, self.generation_freq)
+        # Again, as the constructor checks them, for what load() restored or was given (keywords, custom_objects).
+        self.generation_freq_bounds = check_xtd3_args(vars(self))
         if self.generation_freq_bounds is None:  # a fixed interval (a 0.5 zip has no generation_interval)
             self.generation_interval = self.generation_freq
         legacy = self.__dict__.pop("last_generation_explorer_timesteps", None)  # its name in zips saved before

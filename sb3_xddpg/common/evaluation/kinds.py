@@ -25,7 +25,7 @@ def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeou
 
     :param evaluator: One of :data:`EVALUATOR_KINDS`
     :param n_eval_workers: Number of workers, or None
-    :param eval_timeout: Seconds a worker evaluation may take, or None
+    :param eval_timeout: Seconds a worker evaluation may take (> 0), or None: no limit
     :raises ValueError: naming the offending parameter and the allowed values
     :raises ImportError: for ``evaluator="ray"`` when Ray is not installed
     """
@@ -34,7 +34,7 @@ def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeou
     if n_eval_workers is not None:
         check_int("n_eval_workers (or None: one per CPU core)", n_eval_workers, low=1)
     if eval_timeout is not None:
-        check_float("eval_timeout (or None: no limit)", eval_timeout, low=0.0)
+        check_float("eval_timeout (or None: no limit)", eval_timeout, low=0.0, low_open=True)  # 0: all time out
     if evaluator == "ray":
         if not ray_is_installed():
             raise ImportError("evaluator='ray' needs Ray: pip install sb3-xddpg[ray]")

@@ -1,0 +1,47 @@
+"""The README's first command, ``python -m sb3_xddpg.quickstart``: its options and its errors (the training itself is
+what the README measures, too long for a test)."""
+
+import pytest
+import torch as th
+
+from sb3_xddpg import quickstart
+
+
+def quickstart_error(argv, capsys) -> str:
+    """:return: What the quickstart prints when it refuses ``argv`` as argparse does (exit status 2)"""
+    with pytest.raises(SystemExit) as exit_:
+        quickstart.main(argv)
+    assert exit_.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_an_unknown_env_id_is_refused_naming_env(capsys):
+    error = quickstart_error(["--env", "NoSuchEnv-v0"], capsys)
+    assert "error: --env 'NoSuchEnv-v0' is not an env this Gymnasium can make" in error
+    assert "allowed: the id of a registered Gymnasium env with a Box (continuous) action space, such as Pendulum-v1" in error
+
+
+def test_an_env_with_discrete_actions_is_refused_naming_env(capsys):
+    error = quickstart_error(["--env", "CartPole-v1"], capsys)
+    assert "error: --env 'CartPole-v1' has the action space Discrete(2): X-DDPG needs a Box (continuous) action space" in error
+
+
+def test_a_seed_numpy_cannot_take_is_refused_naming_seed(capsys):
+    assert "error: --seed must be an integer in [0, 2**32 - 1]" in quickstart_error(["--seed", "-1"], capsys)
+
+
+def test_help_shows_the_defaults(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        quickstart.main(["--help"])
+    assert exit_.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps the help texts
+    for default in ("(default: Pendulum-v1)", "(default: 20000)", "(default: 0)", "(default: xddpg_quickstart)"):
+        assert default in text
+
+
+def test_the_quickstart_runs_on_one_torch_thread():
+    # Two threads contending for the one core a second process leaves free made the default run 6 times slower.
+    th.set_num_threads(2)
+    with pytest.raises(SystemExit):
+        quickstart.main(["--help"])
+    assert th.get_num_threads() == 1

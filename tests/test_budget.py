@@ -8,7 +8,7 @@ import pytest
 from conftest import tiny_kwargs
 from gymnasium.envs.classic_control import PendulumEnv
 
-from sb3_xddpg import GA, XDDPG
+from sb3_xddpg import GA, XDDPG, XTD3
 
 
 @contextmanager
@@ -60,11 +60,45 @@ def test_the_first_xddpg_generation_is_skipped_when_its_expected_cost_does_not_f
 def test_learn_returns_within_its_budget_on_an_env_whose_episodes_never_end(model_class):
     # PendulumEnv built directly has no TimeLimit: its episodes never end.
     model = model_class("MlpPolicy", PendulumEnv(), **tiny_kwargs(model_class))
-    with time_limit(120), pytest.warns(UserWarning, match="TimeLimit"):
+    with time_limit(120), pytest.warns(UserWarning, match="crowned no champion.*TimeLimit"):
         model.learn(3_000)
     assert model.num_timesteps <= 3_000
-    assert model.generation >= 1 and model.last_generation.cut_by_budget
     assert model.champion_generation == -1  # no cut episode counted as a finished one
+    if model_class is GA:  # its generations are all it does: the first runs, cut by the budget
+        assert model.generation >= 1 and model.last_generation.cut_by_budget
+    else:  # a generation whose cost is unknown could eat the budget: none starts, the explorers take it all
+        assert model.generation == 0 and model.explorer_timesteps == model.num_timesteps
+
+
+def test_a_generation_with_no_cost_estimate_yet_does_not_start_if_it_could_eat_the_budget():
+    # The first generation is due after one explorer step, before any explorer episode has ended. Ten individuals
+    # and two rows of three held-out episodes cost 16 episodes of at most 200 steps (Pendulum's TimeLimit): more than
+    # the 1,999 left. (A tenth of the budget holds no final challenge.)
+    kwargs = dict(generation_freq=1, population_size=10, champion_eval_episodes=3, champion_budget=0.1)
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, **kwargs))
+    with pytest.warns(UserWarning, match=r"crowned no champion: learn\(\) ran no generation.*a budget of about \d+"):
+        model.learn(2_000)
+    assert model.generation == 0 and model.eval_timesteps == 0 and not model.champion_state.crowned
+    assert model.num_timesteps == 2_000
+
+
+@pytest.mark.parametrize("async_generations", [False, True])
+@pytest.mark.parametrize("n_envs, budget", [(3, 2_011), (4, 3_001)])
+def test_several_explorers_end_within_n_envs_minus_one_of_the_budget(n_envs, budget, async_generations):
+    # A VecEnv steps all its envs at once, as SB3's DDPG does: the last explorer step may pass T by n_envs - 1.
+    from stable_baselines3.common.env_util import make_vec_env
+
+    kwargs = dict(async_generations=True, n_eval_workers=1) if async_generations else {}
+    model = XDDPG("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=n_envs), **tiny_kwargs(XDDPG, **kwargs))
+    try:
+        model.learn(budget)
+        assert budget <= model.num_timesteps <= budget + n_envs - 1
+        assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
+        resumed = model.num_timesteps + 1_000
+        model.learn(1_000, reset_num_timesteps=False)
+        assert resumed <= model.num_timesteps <= resumed + n_envs - 1
+    finally:
+        model.close_population_evaluator()
 
 
 @pytest.mark.parametrize("budget", [1_900, 2_500])
@@ -142,3 +176,19 @@ def test_the_progress_bar_shows_every_environment_step(model_class):
     assert watch.lags == {start}
     assert model._progress_bar.pbar.n == model.num_timesteps - start > 0.95 * 3_000
     assert model.eval_timesteps > 0 and model.held_out_timesteps > 0
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_callbacks_see_every_step_the_model_counts(model_class):
+    # SB3's test_callbacks with XDDPG standing in for DDPG. At 600 steps no generation fits, and the final
+    # challenge (the agent's held-out episodes) takes the last 400, after the last on_step: its steps must reach
+    # the callbacks' counters too.
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EveryNTimesteps
+
+    event = EveryNTimesteps(n_steps=50, callback=CheckpointCallback(save_freq=1, save_path="unused", verbose=0))
+    checkpoint = CheckpointCallback(save_freq=10_000, save_path="unused")
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    model.learn(600, callback=CallbackList([event, checkpoint]))
+    assert model.final_challenge.timesteps < model.num_timesteps == 600
+    for callback in (event, event.callback, checkpoint):
+        assert callback.num_timesteps == model.num_timesteps, type(callback).__name__

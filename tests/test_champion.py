@@ -1,6 +1,7 @@
 """The champion a user deploys is not an overestimate, and a generation never takes more than the budget left."""
 
 import json
+import warnings
 import zipfile
 
 import gymnasium as gym
@@ -9,8 +10,10 @@ import pytest
 import torch as th
 from conftest import tiny_kwargs
 from gymnasium import spaces
+from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_xddpg import GA, XDDPG
+from sb3_xddpg import GA, XDDPG, XTD3
+from sb3_xddpg.common.population import actor_to_vector
 
 
 class NoisyBandit(gym.Env):
@@ -282,3 +285,71 @@ def test_the_champion_rule_spends_at_most_its_budget_on_long_episodes(champion_b
     every_generation = GA("MlpPolicy", FixedLengthEnv(), **{**kwargs, "champion_budget": 1.0})
     every_generation.learn(200_000)
     assert every_generation.held_out_timesteps > 0.25 * every_generation.eval_timesteps  # what the budget prevents
+
+
+def test_a_cut_held_out_episode_is_logged_as_cut_by_the_budget():
+    from stable_baselines3.common.logger import KVWriter, Logger
+
+    class Capture(KVWriter):
+        def __init__(self):
+            self.rows = []
+
+        def write(self, key_values, key_excluded, step=0):
+            self.rows.append(dict(key_values))
+
+    capture = Capture()
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    model.set_logger(Logger(None, [capture]))
+    # Four 200-step episodes fit 900 steps whole; the challenger's held-out episode gets the 100 left, and is cut.
+    model.learn(900)
+    assert model.generation == 1 and not model.last_generation.cut_by_budget
+    assert any(r.n_cut for r in model.last_generation.held_out)
+    assert capture.rows[-1]["ga/cut_by_budget"] == 1
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_after_a_learn_that_crowned_no_one_the_champion_is_the_learner_and_learn_says_why(model_class):
+    # The package's champion rule: three held-out episodes a row, a tenth of the budget, so that 1,500 steps hold
+    # no final challenge (its 3 episodes of 200 steps pass 150).
+    kwargs = tiny_kwargs(model_class, generation_freq=1_000, champion_eval_episodes=3, champion_budget=0.1)
+    model = model_class("MlpPolicy", "Pendulum-v1", **kwargs)
+    with pytest.raises(ValueError, match=r"has no champion: learn\(\) has not been called yet"):
+        _ = model.champion
+    # A generation costs 4 + 3 * 2 episodes of 200 steps, and the first comes after 1,000 explorer steps.
+    message = (
+        r"crowned no champion: learn\(\) ran no generation: generations come every 1000 explorer steps and one costs "
+        r"about 2000 env steps, so a budget of about 3000 would hold one\. model.champion is the learner's actor"
+    )
+    with pytest.warns(UserWarning, match=message):
+        model.learn(1_500)
+    assert model.generation == 0 and not model.champion_state.crowned
+    obs = np.random.default_rng(0).normal(size=(4, 3)).astype(np.float32)
+    np.testing.assert_array_equal(
+        model.champion.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+    # The budget it named holds one.
+    assert model_class("MlpPolicy", "Pendulum-v1", **kwargs).learn(3_000).champion_state.crowned
+
+
+def test_a_ga_whose_only_generation_was_cut_names_the_reason_where_it_refuses():
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    with pytest.warns(UserWarning, match=r"GA.learn\(\) crowned no champion: the budget cut generation 0 \(4 of its 4"):
+        model.learn(500)
+    with pytest.raises(ValueError, match=r"GA has no champion: the budget cut generation 0.*a budget of about \d+ env steps"):
+        _ = model.champion
+
+
+def test_when_no_return_is_finite_the_warning_says_so_and_the_learner_is_deployed():
+    class NaNRewards(gym.Wrapper):
+        def step(self, action):
+            obs, _, terminated, truncated, info = self.env.step(action)
+            return obs, float("nan"), terminated, truncated, info
+
+    env = DummyVecEnv([lambda: NaNRewards(gym.make("Pendulum-v1"))])
+    model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, learning_starts=10_000))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=RuntimeWarning)  # the memories' own warnings of dropped rewards
+        with pytest.warns(UserWarning, match=r"crowned no champion: no individual of generation \d+ had a finite fitness"):
+            model.learn(2_500)
+    assert model.generation >= 1
+    assert th.equal(actor_to_vector(model.champion), actor_to_vector(model.actor))

@@ -195,7 +195,7 @@ def test_champion_is_a_usable_sb3_policy(tmp_path):
     from stable_baselines3.td3.policies import Actor
 
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
-    with pytest.raises(ValueError, match="no champion"):
+    with pytest.raises(ValueError, match=r"XDDPG has no champion: learn\(\) has not been called yet"):
         _ = model.champion
     model.learn(1_500)
     champion = model.champion

@@ -14,12 +14,15 @@ champion or the final challenge may take steps.
   reserve), :func:`async_evaluation_steps` (X-DDPG's asynchronous split).
 """
 
+from collections import deque
+from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback, EventCallback, ProgressBarCallback
 from stable_baselines3.common.type_aliases import MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.evaluation import PopulationRollout
@@ -45,7 +48,10 @@ class BudgetMixin(_Host):
     held_out_timesteps: int
     last_generation_timesteps: int
     longest_episode: int
+    explorer_episode_lengths: deque[int]
+    _explorer_episode_steps: np.ndarray
     _progress_bar: ProgressBarCallback | None
+    _callbacks: list[BaseCallback]
     # Read from the evolution's state:
     population_size: int
     n_eval_episodes: int
@@ -61,7 +67,10 @@ class BudgetMixin(_Host):
         self.held_out_timesteps = 0
         self.last_generation_timesteps = 0
         self.longest_episode = 0
+        self.explorer_episode_lengths: deque[int] = deque(maxlen=100)
+        self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
         self._progress_bar = None
+        self._callbacks: list[BaseCallback] = []
 
     def _setup_learn(
         self,
@@ -75,11 +84,14 @@ class BudgetMixin(_Host):
         of its own final challenge until it is played."""
         if reset_num_timesteps:
             self._reset_step_counters()
+        if reset_num_timesteps or self._last_obs is None:  # SB3 resets the envs: new episodes begin
+            self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
         self.final_challenge = None
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._progress_bar = find_progress_bar(callback)
+        self._callbacks = list(all_callbacks(callback))
         return total_timesteps, callback
 
     def _reset_step_counters(self) -> None:
@@ -89,7 +101,9 @@ class BudgetMixin(_Host):
 
     def _count_evaluation_steps(self, n_population: int, n_held_out: int) -> None:
         """
-        Count evaluation steps, the one place that does: every one is an environment step of ``num_timesteps``.
+        Count evaluation steps, the one place that does: every one is an environment step of ``num_timesteps``,
+        which the progress bar and the ``num_timesteps`` of every callback of ``learn`` follow at once (SB3 sets a
+        callback's at each ``on_step``, and evaluation steps come between two, or after the last).
 
         :param n_population: Steps of the population's evaluation (scalar fitness)
         :param n_held_out: Steps of held-out episodes (the champion rule)
@@ -98,6 +112,21 @@ class BudgetMixin(_Host):
         self.held_out_timesteps += n_held_out
         self.num_timesteps += n_population + n_held_out
         self._show_progress()
+        for callback in self._callbacks:  # SB3 sets it at each on_step: these steps come between two
+            callback.num_timesteps = self.num_timesteps
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        """SB3's, called at every explorer step; the lengths of the explorers' episodes that ``dones`` ends join
+        ``explorer_episode_lengths`` (the last 100, saved with the model), whatever wrappers the env has."""
+        super()._update_info_buffer(infos, dones)
+        if dones is None:
+            return
+        if len(self._explorer_episode_steps) != len(dones):
+            self._explorer_episode_steps = np.zeros(len(dones), dtype=np.int64)
+        self._explorer_episode_steps += 1
+        for i in np.flatnonzero(dones):
+            self.explorer_episode_lengths.append(int(self._explorer_episode_steps[i]))
+            self._explorer_episode_steps[i] = 0
 
     @property
     def explorer_timesteps(self) -> int:
@@ -137,30 +166,32 @@ class BudgetMixin(_Host):
     def generation_fits_budget(self, total_timesteps: int) -> bool:
         """
         Part (3) of the budget rule (:meth:`generation_can_start`): a generation of XDDPG starts only if it can and
-        its :meth:`expected_generation_cost` fits the steps left (an unknown cost fits: the generation is truncated
-        to the budget if it must be). The explorers take the steps a skipped generation leaves.
+        its :meth:`expected_generation_cost` is known and fits the steps left (with no estimate, a generation
+        could eat the budget: none starts until one is known). The explorers take the steps a skipped generation
+        leaves.
 
         :param total_timesteps: The budget ``learn`` works to
         :return: Whether a generation fits the budget now
         """
         cost = self.expected_generation_cost()
-        fits = cost is None or cost <= self.steps_left(total_timesteps)
+        fits = cost is not None and cost <= self.steps_left(total_timesteps)
         return fits and self.generation_can_start(total_timesteps)
 
     def expected_generation_cost(self) -> int | None:
         """
         :return: The environment steps the next generation is expected to take: the previous generation's
             (``last_generation_timesteps``, saved with the model); before a model's first generation,
-            :attr:`episodes_per_generation` times the mean length of the training env's finished episodes (SB3's
-            ``ep_info_buffer``); None when neither is known (a GA, whose training env is never stepped, or explorers
-            that have not finished an episode yet)
+            :attr:`episodes_per_generation` times the mean length of the explorers' finished episodes
+            (``explorer_episode_lengths``), or before any has finished times the env's ``TimeLimit``
+            (:func:`episode_step_limit`); None when none of these is known (an env whose episodes have no limit)
         """
         if self.last_generation_timesteps > 0:
             return self.last_generation_timesteps
-        lengths = [info["l"] for info in self.ep_info_buffer or []]
-        if not lengths:
+        lengths = self.explorer_episode_lengths
+        length = float(np.mean(lengths)) if lengths else episode_step_limit(self.env)
+        if length is None:
             return None
-        return int(np.ceil(np.mean(lengths) * self.episodes_per_generation))
+        return int(np.ceil(length * self.episodes_per_generation))
 
     @property
     def episodes_per_generation(self) -> int:
@@ -290,13 +321,40 @@ def async_evaluation_steps(steps_left: int, expected_cost: int | None) -> int:
     return min(steps_left, max(2 * expected_cost, steps_left // 2))
 
 
-def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
-    """:return: The ProgressBarCallback inside ``callback`` (a CallbackList tree), if any."""
-    if isinstance(callback, ProgressBarCallback):
-        return callback
+def episode_step_limit(env: VecEnv | None) -> int | None:
+    """
+    :param env: A model's training env
+    :return: The ``TimeLimit`` of its first env's episodes (its spec's ``max_episode_steps``, or the
+        ``_max_episode_steps`` of a ``TimeLimit`` wrapper made without a spec), None if it has none
+    """
+    if env is None:
+        return None
+    spec = env.get_attr("spec", [0])[0]
+    limit = getattr(spec, "max_episode_steps", None)
+    if limit is None:
+        try:
+            limit = env.get_attr("_max_episode_steps", [0])[0]
+        except AttributeError:
+            return None
+    return int(limit) if isinstance(limit, int | np.integer) and limit > 0 else None
+
+
+def all_callbacks(callback: BaseCallback | None) -> Iterator[BaseCallback]:
+    """:return: ``callback`` and every callback inside it: a ``CallbackList``'s, an ``EventCallback``'s (an
+    ``EveryNTimesteps``'s, an ``EvalCallback``'s ``callback_after_eval``) and an ``EvalCallback``'s
+    ``callback_on_new_best``"""
+    if callback is None:
+        return
+    yield callback
     if isinstance(callback, CallbackList):
         for child in callback.callbacks:
-            found = find_progress_bar(child)
-            if found is not None:
-                return found
-    return None
+            yield from all_callbacks(child)
+    if isinstance(callback, EventCallback):
+        yield from all_callbacks(callback.callback)
+    if isinstance(callback, EvalCallback):
+        yield from all_callbacks(callback.callback_on_new_best)
+
+
+def find_progress_bar(callback: BaseCallback) -> ProgressBarCallback | None:
+    """:return: The ProgressBarCallback inside ``callback`` (a CallbackList tree), if any."""
+    return next((c for c in all_callbacks(callback) if isinstance(c, ProgressBarCallback)), None)

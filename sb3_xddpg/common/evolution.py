@@ -232,6 +232,7 @@ class EvolutionMixin(BudgetMixin, CheckedLoadMixin):
             *super()._excluded_save_params(),
             "_population_evaluator",
             "_progress_bar",
+            "_callbacks",
             "_block_ids",
             "last_generation",
             "final_challenge",  # the record of a learn call's end
@@ -296,6 +297,7 @@ class EvolutionMixin(BudgetMixin, CheckedLoadMixin):
         self.logger.record("ga/final_challenge_timesteps", n_steps)
         self.logger.record("ga/final_trial_episodes", trial_episodes)
         self.logger.record("ga/final_crowned", int(self.final_challenge.crowned))
+        self.logger.record("ga/cut_by_budget", int(any(r.n_cut for r in played)))
         self.logger.record("ga/champion_fitness", float(self.champion_state.fitness))
         return self.final_challenge
 
@@ -404,13 +406,6 @@ class EvolutionMixin(BudgetMixin, CheckedLoadMixin):
             held_out,
             cut,
         )
-        if cut and not self.champion_state.crowned:
-            warnings.warn(
-                f"{type(self).__name__}: generation {self.generation} was cut by the budget ({rollout.n_cut} of its "
-                f"{rollout.returns.size} episodes truncated) and no whole generation has run yet, so there is no "
-                "champion: give learn() a budget that covers a generation, and if the env's episodes never end, wrap "
-                "it in gymnasium.wrappers.TimeLimit"
-            )
         self.generation += 1
         self._count_evaluation_steps(rollout.n_steps, result.n_steps - rollout.n_steps)
         self.last_generation = result
@@ -608,10 +603,67 @@ class EvolutionMixin(BudgetMixin, CheckedLoadMixin):
         ``evaluate_policy``): chosen on held-out episodes, with ``champion_fitness`` the mean of
         ``champion_returns``, held-out episodes played after it was chosen (see :meth:`challenge_champion`;
         with ``champion_eval_episodes=0``: the highest scalar fitness ever seen).
+
+        :raises ValueError: before a champion is crowned, saying why none is (:meth:`no_champion_reason`)
         """
         if not self.champion_state.crowned:
-            raise ValueError("No generation has been evaluated yet: there is no champion (call learn() first)")
+            raise ValueError(f"{type(self).__name__} has no champion: {self.no_champion_reason()}")
         return self.individual(self.champion_state.params)
+
+    def no_champion_reason(self) -> str:
+        """
+        :return: Why no champion has been crowned yet, read from the model's state (the last generation this
+            process ran or folded in), and the budget that would have held one
+        """
+        last = self.last_generation
+        if self._total_timesteps == 0:
+            return "learn() has not been called yet"
+        if last is None and self.generation > 0:
+            return f"none of its {self.generation} generations, all run before it was saved, crowned one"
+        if last is None:
+            return f"learn() ran no generation{self._first_generation_budget()}"
+        if last.cut_by_budget:
+            return (
+                f"the budget cut generation {last.generation} ({last.rollout.n_cut} of its {last.rollout.returns.size} "
+                f"episodes truncated), and a cut generation crowns no one{self._next_generation_budget()}; if the env's "
+                "episodes never end, wrap it in gymnasium.wrappers.TimeLimit"
+            )
+        if not np.isfinite(last.fitness).any():
+            return f"no individual of generation {last.generation} had a finite fitness (the env's returns were not finite)"
+        if any(r.n_cut for r in last.held_out):
+            return (
+                f"the budget cut the held-out episodes that crown a champion in generation {last.generation}"
+                f"{self._next_generation_budget()}"
+            )
+        if last.held_out:
+            return f"no challenger of generation {last.generation} had a finite held-out mean return"
+        return (
+            f"the held-out episodes that crown a champion did not fit the budget left after generation {last.generation}"
+            f"{self._next_generation_budget()}"
+        )
+
+    def _first_generation_budget(self) -> str:
+        """:return: What budget a first generation needs, as the end of :meth:`no_champion_reason`'s sentence"""
+        cost = self.expected_generation_cost()
+        if cost is None:
+            return ": the cost of a generation is unknown (the env's episodes have no TimeLimit)"
+        return f": a generation with its held-out episodes costs about {cost} env steps"
+
+    def _next_generation_budget(self) -> str:
+        """:return: The budget one more whole generation needs, as the end of :meth:`no_champion_reason`'s sentence"""
+        cost = self.expected_generation_cost()
+        return "" if cost is None else f" (a budget of about {self.num_timesteps + cost} env steps would hold one more)"
+
+    def _warn_if_no_champion(self, deployed: str) -> None:
+        """
+        The end of ``learn``: warn when no champion has been crowned, saying why and what ``model.champion`` is then.
+
+        :param deployed: What ``model.champion`` gives meanwhile, for the warning
+        """
+        if not self.champion_state.crowned:
+            warnings.warn(
+                f"{type(self).__name__}.learn() crowned no champion: {self.no_champion_reason()}. {deployed}", stacklevel=3
+            )
 
     # What champion_state holds, under the names these had before it (read-only: the champion changes through its
     # methods). SB3's load also puts the tensors of zips saved before champion_state back through them.

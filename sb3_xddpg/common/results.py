@@ -28,8 +28,9 @@ class GenerationResult:
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
         :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`), empty with ``champion_eval_episodes=0``
-    :param cut_by_budget: Whether the budget truncated some of the generation's episodes (the population and
-        the champion then stay as they were)
+    :param cut_by_budget: Whether the budget truncated some of the generation's evaluation episodes (the population
+        and the champion then stay as they were; logged as ``ga/cut_by_budget``, with held-out episodes the budget
+        cut, which decide nothing)
     """
 
     generation: int
@@ -118,7 +119,7 @@ def record_generation(logger: Logger, result: GenerationResult, champion: Champi
     logger.record("ga/champion_episodes", len(champion.returns))
     logger.record("ga/champion_trial_episodes", len(champion.trial_returns))
     logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
-    logger.record("ga/cut_by_budget", int(result.cut_by_budget))
+    logger.record("ga/cut_by_budget", int(result.cut_by_budget or any(r.n_cut for r in result.held_out)))
     logger.record("ga/eval_timesteps", eval_timesteps)
     logger.record("ga/eval_time_s", result.rollout.seconds)
     logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))

@@ -134,15 +134,10 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
     def _expected_generations(self, budget: int) -> int | None:
         """
         :param budget: Environment steps
-        :return: About how many generations ``budget`` allows: at the previous generation's cost, or before the
-            first one at the training env's ``TimeLimit`` (its spec's ``max_episode_steps``) for every episode of a
-            generation; None if neither is known
+        :return: About how many generations ``budget`` allows at the :meth:`expected_generation_cost` (None:
+            unknown)
         """
         cost = self.expected_generation_cost()
-        if cost is None and self.env is not None:
-            spec = self.env.get_attr("spec", [0])[0]
-            limit = getattr(spec, "max_episode_steps", None)
-            cost = None if limit is None else limit * self.episodes_per_generation
         return None if cost is None else budget // cost
 
     def learn(
@@ -187,6 +182,7 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             if log_interval is not None and self.generation % log_interval == 0:
                 self.dump_logs()
         callback.on_training_end()
+        self._warn_if_no_champion("model.champion raises until one is: learn on with a larger budget")
         return self
 
     def dump_logs(self) -> None:

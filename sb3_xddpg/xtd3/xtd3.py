@@ -100,11 +100,12 @@ class XTD3(EvolutionMixin, AETD3):
     ``eval_timesteps`` hold the two parts. This is where the hybrid departs from SB3's learner: callbacks' ``on_step``
     runs once per explorer step (VecEnv step), so a callback's ``n_calls`` is smaller than ``num_timesteps`` even
     with one env, and ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer
-    steps. A generation is skipped when the budget left is smaller than its expected cost (the previous
-    generation's, or before the first one the explorers' mean episode length times the episodes it plays), and its
-    episodes are truncated to the budget left when they run longer, so ``num_timesteps`` does not pass ``T`` (a
-    generation truncated that way changes neither the population nor the champion; see
-    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`). With ``async_generations`` the
+    steps. A generation is skipped when its expected cost is unknown or more than the budget left (see
+    :meth:`~sb3_xddpg.common.budget.BudgetMixin.expected_generation_cost`), and its episodes are truncated to the
+    budget left when they run longer, so generations never pass ``T`` (a generation truncated that way changes
+    neither the population nor the champion; see
+    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`); with ``n`` explorers the last explorer
+    step may pass it by ``n - 1``, as SB3's DDPG's does. With ``async_generations`` the
     budget left when a generation is submitted is split between its evaluation and the explorers stepping
     meanwhile, who wait for the evaluation once they have taken their part (see :class:`PendingGeneration`).
 
@@ -427,9 +428,32 @@ class XTD3(EvolutionMixin, AETD3):
 
     def _episode_length_estimate(self) -> float | None:
         length = super()._episode_length_estimate()
-        if length is None and self.ep_info_buffer:  # before any generation: the explorers' recent episodes
-            length = float(np.max([info["l"] for info in self.ep_info_buffer]))
+        if length is None and self.explorer_episode_lengths:  # before any generation: the explorers' recent episodes
+            length = float(np.max(self.explorer_episode_lengths))
         return length
+
+    @property
+    def champion(self) -> Actor:
+        """
+        The individual a user deploys (see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.champion`); after a
+        ``learn`` that crowned none (a budget too small for a generation, or no finite return), a copy of the
+        learner's actor, which ``learn`` then warns about.
+
+        :raises ValueError: before any ``learn``
+        """
+        if not self.champion_state.crowned and self._total_timesteps > 0:
+            return self.individual(actor_to_vector(self.actor))
+        return super().champion
+
+    def _first_generation_budget(self) -> str:
+        cost = self.expected_generation_cost()
+        every = f"generations come every {self.generation_interval} explorer steps"
+        if cost is None:
+            return f": {every}, and none starts while its cost is unknown (the env's episodes have no TimeLimit)"
+        return (
+            f": {every} and one costs about {cost} env steps, so a budget of about {self.generation_interval + cost} "
+            "would hold one"
+        )
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         if self._pending_generation is not None:
@@ -525,4 +549,5 @@ class XTD3(EvolutionMixin, AETD3):
         )
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
+        self._warn_if_no_champion("model.champion is the learner's actor until one is crowned")
         return self

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from conftest import tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
@@ -31,6 +32,7 @@ def test_explorer_noise_scales_each_explorer():
     np.testing.assert_allclose(default_explorer_noise_scales(3), [0.5, 1.0, 2.0])
 
 
+@pytest.mark.slow
 def test_aeddpg_explorers_and_episodic_memory():
     env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
     model = AEDDPG("MlpPolicy", env, **tiny_kwargs(AEDDPG, explorer_noise_scales=[0.5, 2.0], episodic_return_quantile=0.5))

@@ -38,6 +38,7 @@ def time_limit(seconds: int):
         (XDDPG, "LunarLanderContinuous-v3", (1_200, 3_000)),
     ],
 )
+@pytest.mark.slow
 def test_learn_ends_within_five_percent_of_its_budget(model_class, env_id, budgets):
     for budget in budgets:
         model = model_class("MlpPolicy", env_id, **tiny_kwargs(model_class))
@@ -56,6 +57,7 @@ def test_the_first_xddpg_generation_is_skipped_when_its_expected_cost_does_not_f
     assert model.eval_timesteps == model.held_out_timesteps == sum(r.n_steps for r in model.final_challenge.held_out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [GA, XDDPG])
 def test_learn_returns_within_its_budget_on_an_env_whose_episodes_never_end(model_class):
     # PendulumEnv built directly has no TimeLimit: its episodes never end.
@@ -70,6 +72,7 @@ def test_learn_returns_within_its_budget_on_an_env_whose_episodes_never_end(mode
         assert model.generation == 0 and model.explorer_timesteps == model.num_timesteps
 
 
+@pytest.mark.slow
 def test_a_generation_with_no_cost_estimate_yet_does_not_start_if_it_could_eat_the_budget():
     # The first generation is due after one explorer step, before any explorer episode has ended. Ten individuals
     # and two rows of three held-out episodes cost 16 episodes of at most 200 steps (Pendulum's TimeLimit): more than
@@ -82,6 +85,7 @@ def test_a_generation_with_no_cost_estimate_yet_does_not_start_if_it_could_eat_t
     assert model.num_timesteps == 2_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("async_generations", [False, True])
 @pytest.mark.parametrize("n_envs, budget", [(3, 2_011), (4, 3_001)])
 def test_several_explorers_end_within_n_envs_minus_one_of_the_budget(n_envs, budget, async_generations):
@@ -101,6 +105,7 @@ def test_several_explorers_end_within_n_envs_minus_one_of_the_budget(n_envs, bud
         model.close_population_evaluator()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("budget", [1_900, 2_500])
 def test_an_asynchronous_generation_and_the_explorers_stepping_meanwhile_stay_within_the_budget(budget):
     # One generation (4 episodes of 200 steps) submitted after 1,000 explorer steps; its evaluation reports "not
@@ -147,6 +152,7 @@ def test_a_ga_checkpoint_callback_counted_in_generations_that_would_never_save_i
     assert len(list((tmp_path / "steps").glob("*.zip"))) >= 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [GA, XDDPG])
 def test_the_progress_bar_shows_every_environment_step(model_class):
     from stable_baselines3.common.callbacks import BaseCallback

@@ -186,6 +186,7 @@ def test_episodic_memory_is_what_the_unbounded_rule_gives():
     assert list(buffer.recent_episode_returns) == [float(sum(rewards)) for rewards in episodes]
 
 
+@pytest.mark.slow
 def test_an_endless_explorer_episode_takes_bounded_memory(tmp_path):
     from gymnasium.envs.classic_control import PendulumEnv
 

@@ -66,6 +66,7 @@ def champion_gaps(champion_eval_episodes: int, n_seeds: int = 20) -> np.ndarray:
     return np.asarray(gaps)
 
 
+@pytest.mark.slow
 def test_held_out_champion_is_unbiased_where_best_in_history_is_not():
     # Noise of std 1 per episode and 5-episode fitness: the best scalar fitness ever is the maximum of many means of
     # std 0.45, far above the true mean of the individual that got it (+1.04 +- 0.06 on these 20 seeds; with common
@@ -154,6 +155,7 @@ def test_held_out_seeds_are_never_selection_seeds():
     assert selection.max() < 2**31 <= held_out.min()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [GA, XDDPG])
 def test_budget_is_never_exceeded_when_generations_grow(model_class):
     # Generation costs vary by a factor of several: the previous generation's cost is no bound for the next one.
@@ -270,6 +272,7 @@ class FixedLengthEnv(gym.Env):
         return np.full(2, self.t / self.length, np.float32), float(action[0]), False, self.t >= self.length, {}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("champion_budget", [0.1, 0.3])
 def test_the_champion_rule_spends_at_most_its_budget_on_long_episodes(champion_budget):
     # 1,000-step episodes and one fitness episode per individual: held-out episodes every generation cost more than
@@ -307,6 +310,7 @@ def test_a_cut_held_out_episode_is_logged_as_cut_by_the_budget():
     assert capture.rows[-1]["ga/cut_by_budget"] == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [XDDPG, XTD3])
 def test_after_a_learn_that_crowned_no_one_the_champion_is_the_learner_and_learn_says_why(model_class):
     # The package's champion rule: three held-out episodes a row, a tenth of the budget, so that 1,500 steps hold

@@ -96,6 +96,7 @@ def test_the_final_trial_takes_the_rounds_what_is_left_of_champion_budget_holds(
     assert result.crowned and len(model.champion_returns) == 5
 
 
+@pytest.mark.slow
 def test_learn_ends_with_the_agent_challenge_within_the_budget():
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
     model.learn(3_000)
@@ -146,6 +147,7 @@ def test_ga_learn_ends_with_the_final_challenge_within_the_budget():
     assert 0.95 * 6_000 <= model.num_timesteps <= 6_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [GA, XDDPG])
 def test_the_champion_rule_with_the_final_challenge_stays_within_champion_budget(model_class):
     # 200-step episodes: a final challenge of one challenger costs 4 episodes (800 steps), which 20% of 10,000 holds

@@ -229,6 +229,7 @@ def test_env_that_can_be_neither_copied_nor_rebuilt_is_named():
     assert model.generation >= 1
 
 
+@pytest.mark.slow
 def test_subprocess_envs_are_rebuilt_from_their_spec_or_named():
     with pytest.raises(ValueError, match=r"other processes \(SubprocVecEnv\).*pass population_env="):
         GA("MlpPolicy", SubprocVecEnv([lambda: IdentityEnvBox(ep_length=20)]), **small(GA))
@@ -240,6 +241,7 @@ def test_subprocess_envs_are_rebuilt_from_their_spec_or_named():
         venv.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", MODEL_CLASSES)
 def test_image_observations(model_class):
     model = model_class("CnnPolicy", image_env(), **cnn_kwargs(model_class)).learn(200)
@@ -332,6 +334,7 @@ def test_population_sees_normalized_dicts_as_the_learner(model_class):
 DISCRETE_KEYS = {"discrete": (1,), "multi_discrete": (2,), "multi_binary": (3,)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("normalize", [False, True], ids=["raw", "vec_normalize"])
 @pytest.mark.parametrize("model_class", MODEL_CLASSES)
 def test_dict_observations_with_discrete_keys(model_class, normalize):
@@ -378,6 +381,7 @@ def test_dict_observations_with_discrete_keys(model_class, normalize):
     np.testing.assert_allclose(population_returns(model, model.population[0], seeds), expected, **RETURN_TOLERANCE)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("space", [spaces.Discrete(5), spaces.MultiDiscrete([3, 4]), spaces.MultiBinary(4)], ids=str)
 @pytest.mark.parametrize("model_class", MODEL_CLASSES)
 def test_discrete_observation_spaces(model_class, space):
@@ -403,6 +407,7 @@ def test_discrete_observation_spaces(model_class, space):
             assert memory.size() > 0 and memory.observations[: memory.size()].any()
 
 
+@pytest.mark.slow
 def test_dict_observations_in_worker_processes_equal_in_process():
     kwargs = small(GA, population_size=4, n_eval_episodes=2)
     del kwargs["evaluator"]
@@ -492,6 +497,7 @@ def test_policy_only_save_load(tmp_path, model_class, policy_class):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", LEARNER_CASES)
 @pytest.mark.parametrize("setup", ["instance", "image", "dict", "discrete_dict", "actions_2x2", "frame_stack"])
 def test_save_load_round_trip(tmp_path, model_class, setup):
@@ -623,6 +629,7 @@ def test_copying_the_env_leaves_the_users_classes_as_they_are(monkeypatch, model
         assert env.step(action)[1] == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("evaluator", ["processes", "ray"])
 def test_worker_sends_back_an_env_error_of_a_class_sent_by_value(evaluator):
     # A worker's error of a class cloudpickle sent by value (a class of the user's __main__) has no name there: it

@@ -73,6 +73,7 @@ def save_load_train(model, tmp_path) -> None:
     assert_finite_model(loaded)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", ["nan_reward", "-inf_reward", "nan_obs"])
 def test_non_finite_population_transitions_never_enter_a_memory(fault, tmp_path):
     model = XDDPG("MlpPolicy", "Pendulum-v1", population_env=faulty_pendulum(fault), **tiny_kwargs(XDDPG, n_eval_episodes=3))
@@ -86,6 +87,7 @@ def test_non_finite_population_transitions_never_enter_a_memory(fault, tmp_path)
     save_load_train(model, tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
 def test_non_finite_explorer_transitions_never_enter_a_memory(model_class, tmp_path):
     env = make_vec_env(lambda: Faulty(gym.make("Pendulum-v1"), "nan_obs", at=20, every=2), n_envs=2, seed=0)
@@ -127,6 +129,7 @@ class Interrupted(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_interrupted_process_evaluation_does_not_feed_a_later_one():
     from stable_baselines3 import DDPG
 
@@ -253,6 +256,7 @@ class Hang(gym.Wrapper):
         return self.env.step(action)
 
 
+@pytest.mark.slow
 def test_hung_worker_times_out_named_and_is_replaced():
     from stable_baselines3 import DDPG
 

@@ -98,6 +98,7 @@ def test_split_population_covers_every_episode_once(shape):
     assert max(sizes) - min(sizes) <= max(n_episodes, population_size)
 
 
+@pytest.mark.slow
 def test_processes_equal_in_process(processes, actor, population):
     seeds = np.arange(9).reshape(3, 3) + 10
     expected = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds)
@@ -172,6 +173,7 @@ def test_evaluator_kinds():
     assert isinstance(evaluator, ProcessEvaluator) and evaluator.n_workers == 2 and evaluator.processes == []  # lazy
 
 
+@pytest.mark.slow
 def test_ga_with_worker_processes_equals_in_process():
     from sb3_xddpg import GA
 
@@ -188,6 +190,7 @@ def test_ga_with_worker_processes_equals_in_process():
         model.close_population_evaluator()
 
 
+@pytest.mark.slow
 def test_ray_evaluator_equals_in_process(actor, population):
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install sb3-xddpg[ray])")
     from sb3_xddpg.common.evaluation import RayEvaluator
@@ -222,6 +225,7 @@ def learn_recording_generations(model, total_timesteps):
     return results
 
 
+@pytest.mark.slow
 def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     from conftest import tiny_kwargs
 

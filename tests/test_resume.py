@@ -59,6 +59,7 @@ def train_and_die(name: str, path: str) -> None:
     assert process.returncode == -signal.SIGKILL, process.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [GA, XDDPG])
 def test_a_killed_run_resumes_from_sb3_checkpoint_callback(tmp_path, model_class):
     name = model_class.__name__
@@ -124,6 +125,7 @@ def read_rows(path: str) -> list[dict]:
         return list(csv.DictReader(file))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["GA", "XDDPG", "DDPG"])
 def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
     from sb3_xddpg.study.runner import StudyConfig, run_study
@@ -156,6 +158,7 @@ def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
             assert mine == [{k: v for k, v in r.items() if k != "wall_s"} for r in theirs], name
 
 
+@pytest.mark.slow
 def test_a_generation_just_before_the_checkpoint_keeps_its_row(tmp_path):
     # XDDPG runs a generation at the end of a rollout and the checkpoint is written at the start of the next one:
     # the generation's row must be in the files the checkpoint keeps, or the resumed run never writes it.

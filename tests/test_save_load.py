@@ -26,6 +26,7 @@ def learned(model_class, steps=2_400, **overrides):
 
 
 # The TD3 versions run the code of the DDPG ones but their learner's: XTD3 for both (AETD3's run is AEDDPG's cost).
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [*MODEL_CLASSES, XTD3])
 def test_save_load_restores_everything(tmp_path, model_class):
     td3 = dict(TD3_SETTINGS, policy_kwargs=dict(net_arch=[16, 16], n_critics=3)) if model_class is XTD3 else {}
@@ -105,6 +106,7 @@ def test_continued_run_equals_uninterrupted_population_sequence(tmp_path):
     assert th.equal(straight.population, resumed.population)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
 def test_replay_buffer_save_load(tmp_path, model_class):
     model = learned(model_class)
@@ -204,6 +206,7 @@ def test_explorer_action_noise_given_as_action_noise_is_the_scales_setting(tmp_p
 FIXTURES = Path(__file__).parent / "data"  # made by tests/data/make_fixture.py with each version's code
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stem", sorted(path.stem for path in FIXTURES.glob("*.zip")))
 def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
     expected = json.loads((FIXTURES / f"{stem}.json").read_text())

@@ -154,6 +154,7 @@ def test_callback_records_best_in_history_and_last_population(tmp_path):
     assert model.num_timesteps == model.eval_timesteps
 
 
+@pytest.mark.slow
 def test_study_smoke(tmp_path):
     th.set_num_threads(1)
     budget = 2_600

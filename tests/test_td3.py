@@ -50,6 +50,7 @@ def test_the_ddpg_classes_are_their_td3_versions_with_ddpgs_settings(ddpg_class,
 SHORT = dict(generation_freq=100, learning_starts=100, genetic_updates_per_step=0.5)
 
 
+@pytest.mark.slow
 def test_an_xtd3_with_ddpgs_settings_is_an_xddpg():
     # Same seed, same steps: DDPG's settings given to XTD3 make the same model as XDDPG, bit for bit.
     ddpg_settings = dict(policy_delay=1, target_policy_noise=0.1, target_noise_clip=0.0)
@@ -79,6 +80,7 @@ def counted_steps(optimizer):
     return steps
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("model_class", "steps", "overrides"),
     [(AETD3, 300, {}), (XTD3, 800, SHORT), (AEDDPG, 300, {})],

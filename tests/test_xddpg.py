@@ -42,6 +42,7 @@ def test_injected_individual_is_the_current_ddpg_actor():
     assert not th.equal(calls[0][0], calls[1][0])
 
 
+@pytest.mark.slow
 def test_elites_survive_into_the_next_generation_unchanged():
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, generation_freq=300, elite_fraction=0.5))
     calls = spy_generations(model)
@@ -53,6 +54,7 @@ def test_elites_survive_into_the_next_generation_unchanged():
     assert np.allclose(first.fitness[first.elites.numpy()], np.sort(first.fitness)[::-1][:2])
 
 
+@pytest.mark.slow
 def test_transitions_go_to_their_memories_and_timesteps_add_up():
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, generation_freq=300))
     calls = spy_generations(model)
@@ -71,6 +73,7 @@ def test_transitions_go_to_their_memories_and_timesteps_add_up():
     np.testing.assert_array_equal(stored, np.concatenate(evaluated))
 
 
+@pytest.mark.slow
 def test_learn_counts_every_env_step_with_several_explorers():
     env = make_vec_env("Pendulum-v1", n_envs=3, seed=0)
     model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, generation_freq=600))
@@ -92,6 +95,7 @@ class CountingCallback(BaseCallback):
         return self.stop_at is None or self.n_calls < self.stop_at
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_class", [XDDPG, AEDDPG])
 def test_callbacks_see_every_explorer_step_and_can_stop(model_class):
     model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
@@ -147,6 +151,7 @@ def test_same_seed_same_run():
     assert a.num_timesteps == b.num_timesteps and float(a.champion_fitness) == float(b.champion_fitness)
 
 
+@pytest.mark.slow
 def test_subproc_explorers():
     env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
     try:
@@ -158,6 +163,7 @@ def test_subproc_explorers():
         env.close()
 
 
+@pytest.mark.slow
 def test_population_sees_observations_normalized_like_the_learner():
     env = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1, seed=0), norm_reward=False)
     model = XDDPG("MlpPolicy", env, **tiny_kwargs(XDDPG, generation_freq=500))
@@ -191,6 +197,7 @@ def test_population_sees_observations_normalized_like_the_learner():
     assert np.abs(transitions.actions[injected] - on_raw).max() > 0.05
 
 
+@pytest.mark.slow
 def test_champion_is_a_usable_sb3_policy(tmp_path):
     from stable_baselines3.td3.policies import Actor
 
@@ -234,6 +241,7 @@ def test_nan_returns_do_not_poison_selection():
         assert not np.isin(result.elites.numpy(), np.flatnonzero(invalid)).any() or result.elites.numel() > (~invalid).sum()
 
 
+@pytest.mark.slow
 def test_tensorboard_log(tmp_path):
     model = XDDPG("MlpPolicy", "Pendulum-v1", tensorboard_log=str(tmp_path), **tiny_kwargs(XDDPG))
     model.learn(1_500)
@@ -292,6 +300,7 @@ def updates_per_step(model, budget):
     return model._n_updates / (model.num_timesteps - model.learning_starts)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_envs", [1, 3])
 def test_updates_per_env_step_match_ddpg(n_envs):
     from stable_baselines3 import DDPG

@@ -119,6 +119,7 @@ def test_every_config_entry_builds_a_model(tmp_path, monkeypatch, config_file):
         model.env.close()
 
 
+@pytest.mark.slow
 def test_train_enjoy_record_and_continue(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     logs = tmp_path / "logs"
@@ -321,6 +322,7 @@ def test_missing_config_dir_is_a_clear_error(tmp_path, monkeypatch):
     assert cli.zoo_arguments("train", ["--algo", "aeddpg", "-conf", "mine.yml"])[-1] == "mine.yml"
 
 
+@pytest.mark.slow
 def test_module_and_console_script_run():
     # The two spellings of the command line users type: python -m sb3_xddpg, and the installed xddpg script.
     result = subprocess.run([sys.executable, "-m", "sb3_xddpg", "--help"], capture_output=True, text=True, timeout=120)

@@ -18,7 +18,6 @@ from stable_baselines3.common.monitor import Monitor
 
 from sb3_xddpg import XDDPG
 
-
 #: Envs the quickstart runs on as installed (Box actions), for its error messages.
 EXAMPLE_ENVS = "Pendulum-v1 (the default), MountainCarContinuous-v0 or LunarLanderContinuous-v3"
 

@@ -10,7 +10,6 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.td3.policies import Actor
 from torch import nn
 
-
 #: Why a GA policy takes none of the policy arguments of SB3's DDPG / TD3 that are not its own (X-DDPG's ``policy_kwargs``
 #: hold them).
 _NOT_A_GA_POLICY_ARGUMENT = {

@@ -138,33 +138,8 @@ class BlockWorker:
         collect_transitions: bool,
         max_episode_steps: int | None,
     ) -> PopulationRollout:
-        """Evaluate one block (its individuals' rows and their seeds), as :meth:`InProcessEvaluator.evaluate`."""
-        return self.evaluator.evaluate(th.from_numpy(population), seeds, normalizer, collect_transitions, max_episode_steps)
-
-    def close(self) -> None:
-        self.evaluator.close()
-
-
-class RayBlockWorker(BlockWorker):
-    """
-    A :class:`BlockWorker` as a Ray actor: what it raises is made sendable first (see :func:`_sendable`), since
-    Ray would send it back with cloudpickle, by value, to be unpickled in the learner's process.
-
-    :param env_fn: Returns a new environment
-    :param actor: Actor with the population's architecture
-    :param max_envs: Upper bound on the environments the worker keeps alive at once
-    """
-
-    def evaluate(
-        self,
-        population: np.ndarray,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None,
-        collect_transitions: bool,
-        max_episode_steps: int | None,
-    ) -> PopulationRollout:
         """
-        Evaluate one block, as :meth:`BlockWorker.evaluate`.
+        Evaluate one block (its individuals' rows and their seeds), as :meth:`InProcessEvaluator.evaluate`.
 
         :param population: The block's parameter rows
         :param seeds: Their episodes' reset seeds
@@ -172,15 +147,21 @@ class RayBlockWorker(BlockWorker):
         :param collect_transitions: Whether to record the transitions
         :param max_episode_steps: Steps after which an episode is cut (None: no limit)
         :return: The block's rollout
-        :raises Exception: what the evaluation raised, made sendable
+        :raises Exception: what the evaluation raised, made sendable (:func:`_sendable`): a worker process sends it
+            with pickle, a Ray actor with cloudpickle, by value, to be unpickled in the learner's process
         """
         try:
-            return super().evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
+            return self.evaluator.evaluate(
+                th.from_numpy(population), seeds, normalizer, collect_transitions, max_episode_steps
+            )
         except Exception as error:
             sendable = _sendable(error)
             if sendable is error:
                 raise
             raise sendable from error
+
+    def close(self) -> None:
+        self.evaluator.close()
 
 
 class BlockParallelEvaluator(PopulationEvaluator):
@@ -593,7 +574,7 @@ class RayEvaluator(BlockParallelEvaluator):
         if n_workers is None:
             n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         super().__init__(env_fn, actor, n_workers, max_envs, timeout)
-        self.remote_class = ray.remote(num_cpus=1)(RayBlockWorker)
+        self.remote_class = ray.remote(num_cpus=1)(BlockWorker)
         self.workers: list[Any] = [None] * n_workers
         self.names = [f"Ray worker {w}" for w in range(n_workers)]
         self.refs: list[Any] = []  # results of the running evaluation, one per block

@@ -67,10 +67,10 @@ class BudgetMixin(_Host):
         self.held_out_timesteps = 0
         self.last_generation_timesteps = 0
         self.longest_episode = 0
-        self.explorer_episode_lengths: deque[int] = deque(maxlen=100)
+        self.explorer_episode_lengths = deque(maxlen=100)
         self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
         self._progress_bar = None
-        self._callbacks: list[BaseCallback] = []
+        self._callbacks = []
 
     def _setup_learn(
         self,
@@ -85,7 +85,7 @@ class BudgetMixin(_Host):
         if reset_num_timesteps:
             self._reset_step_counters()
         if reset_num_timesteps or self._last_obs is None:  # SB3 resets the envs: new episodes begin
-            self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
+            self._explorer_episode_steps = np.zeros(self.n_envs, dtype=np.int64)
         self.final_challenge = None
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
@@ -112,7 +112,7 @@ class BudgetMixin(_Host):
         self.held_out_timesteps += n_held_out
         self.num_timesteps += n_population + n_held_out
         self._show_progress()
-        for callback in self._callbacks:  # SB3 sets it at each on_step: these steps come between two
+        for callback in self._callbacks:
             callback.num_timesteps = self.num_timesteps
 
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
@@ -121,8 +121,6 @@ class BudgetMixin(_Host):
         super()._update_info_buffer(infos, dones)
         if dones is None:
             return
-        if len(self._explorer_episode_steps) != len(dones):
-            self._explorer_episode_steps = np.zeros(len(dones), dtype=np.int64)
         self._explorer_episode_steps += 1
         for i in np.flatnonzero(dones):
             self.explorer_episode_lengths.append(int(self._explorer_episode_steps[i]))

@@ -630,7 +630,7 @@ class EvolutionMixin(BudgetMixin, CheckedLoadMixin):
             )
         if not np.isfinite(last.fitness).any():
             return f"no individual of generation {last.generation} had a finite fitness (the env's returns were not finite)"
-        if any(r.n_cut for r in last.held_out):
+        if last.held_out_cut:
             return (
                 f"the budget cut the held-out episodes that crown a champion in generation {last.generation}"
                 f"{self._next_generation_budget()}"

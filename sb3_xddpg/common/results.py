@@ -46,6 +46,11 @@ class GenerationResult:
     cut_by_budget: bool = False
 
     @property
+    def held_out_cut(self) -> bool:
+        """Whether the budget truncated some of the generation's held-out episodes (they then decide nothing)."""
+        return any(r.n_cut for r in self.held_out)
+
+    @property
     def n_steps(self) -> int:
         """Environment steps of the generation: its evaluation and its held-out episodes."""
         return self.rollout.n_steps + sum(r.n_steps for r in self.held_out)
@@ -119,7 +124,7 @@ def record_generation(logger: Logger, result: GenerationResult, champion: Champi
     logger.record("ga/champion_episodes", len(champion.returns))
     logger.record("ga/champion_trial_episodes", len(champion.trial_returns))
     logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
-    logger.record("ga/cut_by_budget", int(result.cut_by_budget or any(r.n_cut for r in result.held_out)))
+    logger.record("ga/cut_by_budget", int(result.cut_by_budget or result.held_out_cut))
     logger.record("ga/eval_timesteps", eval_timesteps)
     logger.record("ga/eval_time_s", result.rollout.seconds)
     logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))

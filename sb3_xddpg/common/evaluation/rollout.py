@@ -98,102 +98,203 @@ def rollout_population(
     if len(envs) < n_envs:
         raise ValueError(f"rollout_population needs {n_envs} environments, got {len(envs)}")
     check_max_episode_steps(max_episode_steps)
-    # Every episode of the rollout starts at step 0, so the lockstep step is each episode's own step count.
-    last_step = max_episode_steps - 1 if max_episode_steps is not None else -1
-    action_space = envs[0].action_space
-    assert isinstance(action_space, spaces.Box)
-    # Actions are flat, as the actor outputs them and SB3's buffers store them; the env gets them in its shape.
-    low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)
+    lockstep = _Lockstep(envs, actor, population, seeds, normalizer, max_episode_steps)
+    lockstep.run()
+    return lockstep.result(collect_transitions, start)
 
-    flat_seeds = seeds.reshape(-1)
-    first = []
-    for k, seed in enumerate(flat_seeds):
-        try:
-            first.append(envs[k].reset(seed=int(seed))[0])
-        except Exception as error:
-            raise IndividualEvaluationError(k // n_episodes, int(seed), error) from error
-    record = _StepRecord(n_envs, envs[0].observation_space, low.shape[0])
-    map_observations(_write_rows(0), record.observations, stack_observations(first))
 
-    # The forward pass covers only the individuals with an episode still running, so the tail of a generation
-    # (a few long episodes) does not pay for the whole population; the stack shrinks when one is done.
-    stacked = actor.stack(population)
-    alive = np.arange(population_size)
-    episodes_left = np.full(population_size, n_episodes)
-    running = list(range(n_envs))
-    step = 0
-    n_cut = 0
-    while running:
-        record.ensure(step + 1)
-        record.running[step, running] = True
-        inputs = index_observations(record.observations, step)
-        if normalizer is not None:
-            inputs = normalizer(inputs)
+class _Lockstep:
+    """
+    A lockstep rollout under way: the environments still running, the individuals with an episode still running
+    (and their stacked parameters) and the record of every step so far. Built, it has reset every environment.
+
+    :param envs: At least ``population_size * n_episodes`` environments with the population's spaces
+    :param actor: Stacked forward pass of the population's architecture
+    :param population: ``(population_size, n_params)``
+    :param seeds: Reset seeds, integer array of shape ``(population_size, n_episodes)``
+    :param normalizer: Applied to observations before the forward pass (None: raw observations)
+    :param max_episode_steps: Truncate every episode after this many steps (None: only the environment ends
+        episodes)
+    :raises IndividualEvaluationError: when an environment raises on reset, naming the individual and the seed
+    """
+
+    def __init__(
+        self,
+        envs: list[gym.Env],
+        actor: StackedActor,
+        population: th.Tensor,
+        seeds: np.ndarray,
+        normalizer: ObservationNormalizer | None,
+        max_episode_steps: int | None,
+    ) -> None:
+        self.envs, self.actor, self.normalizer = envs, actor, normalizer
+        self.population_size, self.n_episodes = seeds.shape
+        self.n_envs = self.population_size * self.n_episodes
+        self.flat_seeds = seeds.reshape(-1)
+        # Every episode of the rollout starts at step 0, so the lockstep step is each episode's own step count.
+        self.last_step = max_episode_steps - 1 if max_episode_steps is not None else -1
+        action_space = envs[0].action_space
+        assert isinstance(action_space, spaces.Box)
+        self.action_shape = action_space.shape
+        # Actions are flat, as the actor outputs them and SB3's buffers store them; the env gets them in its shape.
+        self.low, self.high = action_space.low.reshape(-1), action_space.high.reshape(-1)
+        self.record = self._reset(envs[0].observation_space)
+        # The forward pass covers only the individuals with an episode still running, so the tail of a generation
+        # (a few long episodes) does not pay for the whole population; the stack shrinks when one is done.
+        self.stacked = actor.stack(population)
+        self.alive = np.arange(self.population_size)
+        self.episodes_left = np.full(self.population_size, self.n_episodes)
+        self.running = list(range(self.n_envs))
+        self.step = 0
+        self.n_cut = 0
+
+    def _error(self, k: int, error: Exception) -> IndividualEvaluationError:
+        """
+        :param k: The environment that raised
+        :param error: What it raised
+        :return: The error naming the individual environment ``k`` plays and its episode's seed
+        """
+        return IndividualEvaluationError(k // self.n_episodes, int(self.flat_seeds[k]), error)
+
+    def _reset(self, observation_space: spaces.Space) -> _StepRecord:
+        """
+        Reset environment ``k`` with seed ``k`` of the flat seeds, for every ``k``.
+
+        :param observation_space: The environments' observation space
+        :return: A record whose row 0 holds the first observations
+        """
+        first = []
+        for k, seed in enumerate(self.flat_seeds):
+            try:
+                first.append(self.envs[k].reset(seed=int(seed))[0])
+            except Exception as error:
+                raise self._error(k, error) from error
+        record = _StepRecord(self.n_envs, observation_space, self.low.shape[0])
+        map_observations(_write_rows(0), record.observations, stack_observations(first))
+        return record
+
+    def run(self) -> None:
+        """
+        Step the running environments together until every episode has ended.
+
+        :raises IndividualEvaluationError: when an environment raises, naming the individual and the seed
+        """
+        while self.running:
+            self.record.ensure(self.step + 1)
+            self.record.running[self.step, self.running] = True
+            shrink = self._step_envs(self._act())
+            self.step += 1
+            if shrink and self.running:
+                keep = np.flatnonzero(self.episodes_left[self.alive])
+                self.stacked, self.alive = self.actor.select(self.stacked, keep), self.alive[keep]
+
+    def _act(self) -> np.ndarray:
+        """
+        Record this step's actions: one forward pass of the individuals with an episode still running.
+
+        :return: The actions as the environments take them: in the action space's bounds and shape, one per
+            environment
+        """
+        population_size, n_episodes = self.population_size, self.n_episodes
+        inputs = index_observations(self.record.observations, self.step)
+        if self.normalizer is not None:
+            inputs = self.normalizer(inputs)
         inputs = map_observations(lambda array: array.reshape(population_size, n_episodes, *array.shape[1:]), inputs)
-        actions = record.actions[step]
-        if len(alive) == population_size:
-            actions[:] = actor.forward(stacked, inputs).reshape(n_envs, -1)
+        actions = self.record.actions[self.step]
+        if len(self.alive) == population_size:
+            actions[:] = self.actor.forward(self.stacked, inputs).reshape(self.n_envs, -1)
         else:
-            alive_inputs = index_observations(inputs, alive)
-            actions.reshape(population_size, n_episodes, -1)[alive] = actor.forward(stacked, alive_inputs)
+            alive_inputs = index_observations(inputs, self.alive)
+            actions.reshape(population_size, n_episodes, -1)[self.alive] = self.actor.forward(self.stacked, alive_inputs)
         # SB3's unscale_action, to the bit (even on [-1, 1], where it rounds, and in the space's float type): the
         # same actions as predict().
-        env_actions = (low + 0.5 * (actions + 1.0) * (high - low)).reshape(n_envs, *action_space.shape)
-        next_observations = index_observations(record.observations, step + 1)
-        rewards = record.rewards[step]
-        terminated, truncated = record.terminated[step], record.truncated[step]
+        return (self.low + 0.5 * (actions + 1.0) * (self.high - self.low)).reshape(self.n_envs, *self.action_shape)
+
+    def _step_envs(self, env_actions: np.ndarray) -> bool:
+        """
+        Step every running environment once, in order, and drop those whose episode ended.
+
+        :param env_actions: The actions of :meth:`_act`, one per environment
+        :return: Whether an individual played its last episode this step
+        """
+        next_observations = index_observations(self.record.observations, self.step + 1)
         still_running = []
-        shrink = False  # whether an individual played its last episode this step
-        for k in running:
-            try:
-                obs, reward, term, trunc, _ = envs[k].step(env_actions[k])
-            except Exception as error:
-                raise IndividualEvaluationError(k // n_episodes, int(flat_seeds[k]), error) from error
-            if isinstance(obs, dict):
-                for key, value in obs.items():
-                    next_observations[key][k] = value
-            else:
-                next_observations[k] = obs
-            rewards[k] = reward
-            if step == last_step and not (term or trunc):
-                trunc = True
-                n_cut += 1
-            if term or trunc:
-                terminated[k], truncated[k] = term, trunc
-                individual = k // n_episodes
-                episodes_left[individual] -= 1
-                shrink = shrink or episodes_left[individual] == 0
+        shrink = False
+        for k in self.running:
+            if self._step_env(k, env_actions[k], next_observations):
+                individual = k // self.n_episodes
+                self.episodes_left[individual] -= 1
+                shrink = shrink or self.episodes_left[individual] == 0
             else:
                 still_running.append(k)
-        running = still_running
-        step += 1
-        if shrink and running:
-            keep = np.flatnonzero(episodes_left[alive])
-            stacked, alive = actor.select(stacked, keep), alive[keep]
+        self.running = still_running
+        return shrink
 
-    mask = record.running[:step]
-    # Summed in time order in float64 (numpy reduces axis 0 row by row), as an episode loop would.
-    returns = record.rewards[:step].astype(np.float64).sum(axis=0)
-    lengths = mask.sum(axis=0)
-    transitions = None
-    if collect_transitions:
+    def _step_env(self, k: int, action: np.ndarray, next_observations: Any) -> bool:
+        """
+        Step environment ``k`` and record what it returns, cutting its episode at the step limit.
+
+        :param k: The environment
+        :param action: Its action
+        :param next_observations: The record's row of observations after this step (a dict of rows for a Dict
+            space), written into
+        :return: Whether its episode ended
+        :raises IndividualEvaluationError: when the environment raises, naming the individual and the seed
+        """
+        try:
+            obs, reward, term, trunc, _ = self.envs[k].step(action)
+        except Exception as error:
+            raise self._error(k, error) from error
+        if isinstance(obs, dict):
+            for key, value in obs.items():
+                next_observations[key][k] = value
+        else:
+            next_observations[k] = obs
+        self.record.rewards[self.step, k] = reward
+        if self.step == self.last_step and not (term or trunc):
+            trunc = True
+            self.n_cut += 1
+        if term or trunc:
+            self.record.terminated[self.step, k], self.record.truncated[self.step, k] = term, trunc
+            return True
+        return False
+
+    def result(self, collect_transitions: bool, start: float) -> PopulationRollout:
+        """
+        :param collect_transitions: Whether to return the transitions
+        :param start: When the rollout started (a ``time.perf_counter()`` value)
+        :return: Returns, lengths and transitions of the finished rollout
+        """
+        mask = self.record.running[: self.step]
+        # Summed in time order in float64 (numpy reduces axis 0 row by row), as an episode loop would.
+        returns = self.record.rewards[: self.step].astype(np.float64).sum(axis=0)
+        lengths = mask.sum(axis=0)
+        transitions = self._transitions(mask) if collect_transitions else None
+        return PopulationRollout(
+            returns.reshape(self.population_size, self.n_episodes),
+            lengths.reshape(self.population_size, self.n_episodes),
+            transitions,
+            time.perf_counter() - start,
+            self.n_cut,
+        )
+
+    def _transitions(self, mask: np.ndarray) -> Transitions:
+        """
+        :param mask: ``mask[t, k]``: whether environment ``k`` was running at step ``t``
+        :return: The transitions, step by step and within a step environment by environment
+        """
+        step, record = self.step, self.record
         terminated, truncated = record.terminated[:step][mask], record.truncated[:step][mask]
-        transitions = Transitions(
+        individuals = np.repeat(np.arange(self.population_size), self.n_episodes)
+        return Transitions(
             map_observations(lambda array: array[:step][mask], record.observations),
             map_observations(lambda array: array[1 : step + 1][mask], record.observations),
             record.actions[:step][mask],
             record.rewards[:step][mask],
             (terminated | truncated).astype(np.float32),
             (truncated & ~terminated).astype(np.float32),
-            np.broadcast_to(np.repeat(np.arange(population_size), n_episodes), mask.shape)[mask],
+            np.broadcast_to(individuals, mask.shape)[mask],
         )
-    return PopulationRollout(
-        returns.reshape(population_size, n_episodes),
-        lengths.reshape(population_size, n_episodes),
-        transitions,
-        time.perf_counter() - start,
-        n_cut,
-    )
 
 
 def check_max_episode_steps(max_episode_steps: int | None) -> None:

@@ -3,45 +3,47 @@ Population evaluation outside the learner's process: in local worker processes (
 as Ray actors on whatever cluster ``ray.init`` reaches (:class:`RayEvaluator`).
 
 Both split the population's ``(individual, episode)`` pairs into rectangular blocks (a range of individuals x a
-range of episodes), one per worker. Each worker keeps its environments between generations and evaluates its
-block with the same batched rollout as :class:`~sb3_xddpg.common.evaluation.InProcessEvaluator`; parameters go
-in and returns, lengths and transitions come back as numpy arrays. Since every episode is reset with its own
-seed from the ``seeds`` array, results equal the in-process ones, and the transitions are put back in the
-in-process order, so X-DDPG's genetic memory receives the same rows in the same order.
+range of episodes), one per worker (:mod:`~sb3_xddpg.common.evaluation.blocks`). Each worker keeps its
+environments between generations and evaluates its block with the same batched rollout as
+:class:`~sb3_xddpg.common.evaluation.InProcessEvaluator`; parameters go in and returns, lengths and transitions
+come back as numpy arrays. Since every episode is reset with its own seed from the ``seeds`` array, results equal
+the in-process ones, and the transitions are put back in the in-process order, so X-DDPG's genetic memory
+receives the same rows in the same order.
 
 A worker that raises or dies makes :meth:`evaluate` raise :class:`EvaluationWorkerError` naming the worker and
-the individual(s) it was evaluating; no fitness is returned for that generation.
+the individual(s) it was evaluating (:mod:`~sb3_xddpg.common.evaluation.failures`); no fitness is returned for
+that generation.
 """
 
-import copy
 import importlib.util
 import multiprocessing as mp
 import os
-import pickle
 import time
 import traceback
-from abc import abstractmethod
-from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
 import cloudpickle
 import numpy as np
-import torch as th
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.evaluation.blocks import BlockParallelEvaluator, BlockWorker, split_population
 from sb3_xddpg.common.evaluation.envs import EnvFactory
-from sb3_xddpg.common.evaluation.in_process import InProcessEvaluator, transition_layout, wave_width
-from sb3_xddpg.common.evaluation.types import (
-    EvaluationRequest,
-    IndividualEvaluationError,
-    ObservationNormalizer,
-    PendingEvaluation,
-    PopulationEvaluator,
-    PopulationRollout,
-    Transitions,
-)
+from sb3_xddpg.common.evaluation.failures import BlockFailure, EvaluationWorkerError, RemoteError, sendable_error
+from sb3_xddpg.common.evaluation.types import PopulationRollout
+
+# The evaluators of this module, and the names other code imports from here.
+__all__ = [
+    "BlockParallelEvaluator",
+    "BlockWorker",
+    "EvaluationWorkerError",
+    "ProcessEvaluator",
+    "RayEvaluator",
+    "RemoteError",
+    "ray_is_installed",
+    "split_population",
+    "usable_cores",
+]
 
 
 def usable_cores() -> int:
@@ -49,316 +51,6 @@ def usable_cores() -> int:
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
-
-
-def split_population(population_size: int, n_episodes: int, n_blocks: int) -> list[tuple[slice, slice]]:
-    """
-    Split the ``(population_size, n_episodes)`` grid of episodes into at most ``n_blocks`` rectangles of nearly
-    equal size: ranges of whole individuals first (so each block stacks few weights), then ranges of episodes
-    when there are more blocks than individuals.
-
-    :param population_size: Number of individuals
-    :param n_episodes: Episodes per individual
-    :param n_blocks: Number of workers
-    :return: ``(individuals, episodes)`` slices, one pair per block, none empty
-    """
-    n_row_blocks = min(population_size, n_blocks)
-    n_col_blocks = max(1, min(n_episodes, n_blocks // n_row_blocks))
-    rows = np.array_split(np.arange(population_size), n_row_blocks)
-    cols = np.array_split(np.arange(n_episodes), n_col_blocks)
-    return [(slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)) for r in rows for c in cols]
-
-
-def _describe(rows: slice, cols: slice) -> str:
-    individuals = f"individual {rows.start}" if rows.stop - rows.start == 1 else f"individuals {rows.start}-{rows.stop - 1}"
-    return f"{individuals} (episodes {cols.start}-{cols.stop - 1})"
-
-
-class EvaluationWorkerError(RuntimeError):
-    """
-    A worker raised or died while evaluating part of the population; the generation has no valid fitness.
-
-    :param message: What happened, naming the worker(s) and individual(s)
-    :param workers: Index of each failed worker
-    :param individuals: Rows of the population whose evaluation failed
-    """
-
-    def __init__(self, message: str, workers: list[int], individuals: list[int]) -> None:
-        super().__init__(message)
-        self.workers = workers
-        self.individuals = individuals
-
-
-@dataclass
-class _Failure:
-    """A block that produced no result: the worker's name, what it raised (or why it died) and its traceback."""
-
-    index: int
-    worker: str
-    error: BaseException | str
-    died: bool
-    trace: str = ""
-    timed_out: bool = False
-
-
-@dataclass
-class _Submission:
-    """What a worker evaluator needs to put the blocks of a submitted evaluation back together."""
-
-    start: float
-    blocks: list[tuple[slice, slice]]
-    population_size: int
-    n_episodes: int
-    collect_transitions: bool
-
-
-class BlockWorker:
-    """
-    What runs inside a worker: an :class:`InProcessEvaluator` kept alive between generations.
-
-    :param env_fn: Returns a new environment
-    :param actor: Actor with the population's architecture
-    :param max_envs: Upper bound on the environments the worker keeps alive at once
-    """
-
-    def __init__(self, env_fn: EnvFactory, actor: Actor, max_envs: int) -> None:
-        # One worker per core: more torch threads per worker would only compete with the other workers.
-        th.set_num_threads(1)
-        self.evaluator = InProcessEvaluator(env_fn, actor, max_envs)
-
-    def where(self) -> tuple[str, int]:
-        """:return: Host name and process id, to name the worker in errors."""
-        return os.uname().nodename, os.getpid()
-
-    def evaluate(
-        self,
-        population: np.ndarray,
-        seeds: np.ndarray,
-        normalizer: ObservationNormalizer | None,
-        collect_transitions: bool,
-        max_episode_steps: int | None,
-    ) -> PopulationRollout:
-        """
-        Evaluate one block (its individuals' rows and their seeds), as :meth:`InProcessEvaluator.evaluate`.
-
-        :param population: The block's parameter rows
-        :param seeds: Their episodes' reset seeds
-        :param normalizer: The learner's frozen observation statistics, or None
-        :param collect_transitions: Whether to record the transitions
-        :param max_episode_steps: Steps after which an episode is cut (None: no limit)
-        :return: The block's rollout
-        :raises Exception: what the evaluation raised, made sendable (:func:`_sendable`): a worker process sends it
-            with pickle, a Ray actor with cloudpickle, by value, to be unpickled in the learner's process
-        """
-        try:
-            return self.evaluator.evaluate(
-                th.from_numpy(population), seeds, normalizer, collect_transitions, max_episode_steps
-            )
-        except Exception as error:
-            sendable = _sendable(error)
-            if sendable is error:
-                raise
-            raise sendable from error
-
-    def close(self) -> None:
-        self.evaluator.close()
-
-
-class BlockParallelEvaluator(PopulationEvaluator):
-    """
-    The work shared by the process and Ray evaluators: split the population into blocks, hand block ``w`` to
-    worker ``w``, report failures by individual and worker, and merge the blocks into one result equal to the
-    in-process one (returns, lengths, and transitions in the same order).
-
-    :param env_fn: Returns a new environment (must be picklable by cloudpickle: an env id lambda, a function)
-    :param actor: Actor with the population's architecture
-    :param n_workers: Number of workers
-    :param max_envs: Upper bound on the environments alive at once in each worker
-    :param timeout: Seconds an evaluation may take from its submission (None: no limit); a worker that has not
-        answered by then is named in an :class:`EvaluationWorkerError` and replaced
-    """
-
-    def __init__(
-        self, env_fn: EnvFactory, actor: Actor, n_workers: int, max_envs: int = 128, timeout: float | None = None
-    ) -> None:
-        check_int("n_workers", n_workers, low=1)
-        check_int("max_envs", max_envs, low=1)
-        if timeout is not None:
-            check_float("timeout (or None: no limit)", timeout, low=0.0, low_open=True)  # 0: every evaluation times out
-        self.timeout = timeout
-        self._deadline: float | None = None
-        self.env_fn = env_fn
-        # A CPU copy, so that a learner on a GPU sends no CUDA tensors to the workers.
-        self.actor = copy.deepcopy(actor).to("cpu")
-        self.n_workers = n_workers
-        self.max_envs = max_envs
-
-    @abstractmethod
-    def _send(self, tasks: list[tuple[np.ndarray, np.ndarray]], options: tuple[Any, ...]) -> None:
-        """
-        Hand block ``w`` to worker ``w`` without waiting.
-
-        :param tasks: For block ``w``: the parameter rows of its individuals and their seeds
-        :param options: The rest of :meth:`BlockWorker.evaluate`'s arguments (normalizer, collect_transitions,
-            max_episode_steps), the same for every block
-        """
-
-    def _abandon(self) -> None:
-        """Forget an evaluation that was interrupted, so that none of its answers reaches a later one."""
-
-    @abstractmethod
-    def _blocks_ready(self) -> bool:
-        """:return: Whether every worker of the sent blocks has answered (or died)."""
-
-    @abstractmethod
-    def _receive(self) -> list[PopulationRollout | _Failure]:
-        """:return: For each sent block, its result or its failure (waits for them)."""
-
-    def _submit(self, request: EvaluationRequest) -> PendingEvaluation:
-        start = time.perf_counter()
-        seeds, collect_transitions = request.seeds, request.collect_transitions
-        population_size, n_episodes = seeds.shape
-        params = request.population.detach().to("cpu", th.float32).numpy()
-        blocks = split_population(population_size, n_episodes, self.n_workers)
-        tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
-        try:
-            self._send(tasks, (request.normalizer, collect_transitions, request.max_episode_steps))
-        except BaseException:
-            self._abandon()
-            raise
-        # From the moment the workers have their blocks: starting a pool (imports, envs) does not count.
-        self._deadline = None if self.timeout is None else time.perf_counter() + self.timeout
-        return PendingEvaluation(self, context=_Submission(start, blocks, population_size, n_episodes, collect_transitions))
-
-    def _ready(self, pending: PendingEvaluation) -> bool:
-        return self._blocks_ready()
-
-    def _result(self, pending: PendingEvaluation) -> PopulationRollout:
-        submission: _Submission = pending.context
-        try:
-            outcomes = self._receive()
-        except BaseException:
-            # Interrupted (Ctrl-C, a signal, a timeout): the workers may still answer this evaluation, and a later
-            # one would read those answers as its own. Drop them with the workers.
-            self._abandon()
-            raise
-        blocks = submission.blocks
-        failures = [(block, o) for block, o in zip(blocks, outcomes, strict=True) if isinstance(o, _Failure)]
-        if failures:
-            messages, individuals = [], []
-            for (rows, cols), failure in failures:
-                message, rows_concerned = self._describe_failure(failure, rows, cols)
-                messages.append(message)
-                individuals.extend(rows_concerned)
-            raise EvaluationWorkerError(
-                "Population evaluation failed, no fitness was assigned: " + "; ".join(messages),
-                [f.index for _, f in failures],
-                sorted(set(individuals)),
-            )
-        rollouts = [o for o in outcomes if isinstance(o, PopulationRollout)]
-        shape = (submission.population_size, submission.n_episodes)
-        returns = np.empty(shape, dtype=np.float64)
-        lengths = np.empty(shape, dtype=np.int64)
-        for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
-            returns[rows, cols] = rollout.returns
-            lengths[rows, cols] = rollout.lengths
-        transitions = self._merge_transitions(blocks, rollouts, *shape) if submission.collect_transitions else None
-        n_cut = sum(rollout.n_cut for rollout in rollouts)
-        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - submission.start, n_cut)
-
-    @staticmethod
-    def _describe_failure(failure: _Failure, rows: slice, cols: slice) -> tuple[str, list[int]]:
-        """:return: The message naming the worker and the individual(s), and the rows concerned."""
-        error = failure.error
-        if isinstance(error, IndividualEvaluationError):
-            # The environment of one known episode raised: name exactly that individual.
-            individual = rows.start + error.individual
-            message = (
-                f"{failure.worker} raised while evaluating individual {individual} "
-                f"(episode reset with seed {error.seed}): {_describe_error(error.error)}"
-            )
-            concerned = [individual]
-        else:
-            detail = error if isinstance(error, str) else _describe_error(error)
-            what = "timed out" if failure.timed_out else "died" if failure.died else "raised"
-            message = f"{failure.worker} {what} while evaluating {_describe(rows, cols)}: {detail}"
-            concerned = list(range(rows.start, rows.stop))
-        if failure.trace:
-            message += f"\n--- traceback in {failure.worker} ---\n{failure.trace}"
-        return message, concerned
-
-    def _merge_transitions(
-        self, blocks: list[tuple[slice, slice]], rollouts: list[PopulationRollout], population_size: int, n_episodes: int
-    ) -> Transitions:
-        """Concatenate the blocks' transitions and sort them into the order InProcessEvaluator emits them in."""
-        individuals, episodes, steps = [], [], []
-        for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
-            episode, step = transition_layout(rollout.lengths, self.max_envs)
-            assert rollout.transitions is not None
-            individuals.append(rollout.transitions.individuals + rows.start)
-            episodes.append(episode + cols.start)
-            steps.append(step)
-        merged = Transitions.concatenate([r.transitions for r in rollouts if r.transitions is not None])
-        merged.individuals = np.concatenate(individuals)
-        episode, step = np.concatenate(episodes), np.concatenate(steps)
-        # In process the rows come wave by wave, then step by step, then by individual and episode.
-        wave = episode // wave_width(population_size, n_episodes, self.max_envs)
-        order = np.lexsort((episode, merged.individuals, step, wave))
-        return merged.take(order)
-
-
-class RemoteError(RuntimeError):
-    """
-    What a worker raised, as its type's name and its message, when the error cannot travel back as it is.
-
-    An error travels back pickled by pickle, which finds classes by their names; a class the worker got by value
-    (one of ``__main__``, or of a function's body, sent with the env by cloudpickle) has no name there. Pickled
-    by value instead, it would overwrite the user's own class when unpickled in the learner's process.
-
-    :param description: The error's type's name and its message (``"ValueError: boom"``)
-    """
-
-    def __init__(self, description: str) -> None:
-        super().__init__(description)
-
-
-def _describe_error(error: BaseException) -> str:
-    """
-    :param error: An error, or the :class:`RemoteError` that stands for one
-    :return: ``"ValueError: boom"`` for ``ValueError("boom")``: the error's type's name and its message
-    """
-    return str(error) if isinstance(error, RemoteError) else f"{type(error).__name__}: {error}"
-
-
-def _round_trips(error: BaseException) -> bool:
-    """
-    :param error: What a worker raised
-    :return: Whether pickle, which pickles classes by name only, can send ``error`` and read it back
-    """
-    try:
-        pickle.loads(pickle.dumps(error))
-    except Exception:
-        return False
-    return True
-
-
-def _sendable(error: BaseException) -> BaseException:
-    """
-    :param error: What a worker raised
-    :return: ``error`` itself if it travels back by pickle as it is; else an
-        :class:`~sb3_xddpg.common.evaluation.IndividualEvaluationError` of the same individual and seed around
-        a :class:`RemoteError` of the env's error; else a :class:`RemoteError` of ``error``. Never something that
-        would have to be pickled by value (see :class:`RemoteError`): a worker must always be able to answer,
-        and the learner's process never unpickles a class by value
-    """
-    if _round_trips(error):
-        return error
-    if isinstance(error, IndividualEvaluationError):
-        inner = error.error if _round_trips(error.error) else RemoteError(_describe_error(error.error))
-        wrapped = IndividualEvaluationError(error.individual, error.seed, inner)
-        if _round_trips(wrapped):
-            return wrapped
-    return RemoteError(_describe_error(error))
 
 
 def _process_worker(remote: Connection, parent_remote: Connection, payload: bytes) -> None:
@@ -375,11 +67,11 @@ def _process_worker(remote: Connection, parent_remote: Connection, payload: byte
             try:
                 remote.send(("ok", worker.evaluate(*data)))
             except Exception as error:
-                remote.send(("error", (_sendable(error), traceback.format_exc())))
+                remote.send(("error", (sendable_error(error), traceback.format_exc())))
     except (EOFError, KeyboardInterrupt, BrokenPipeError):
         pass  # the parent went away: nobody to answer
     except Exception as error:
-        remote.send(("error", (_sendable(error), traceback.format_exc())))
+        remote.send(("error", (sendable_error(error), traceback.format_exc())))
     finally:
         if worker is not None:
             worker.close()
@@ -486,23 +178,23 @@ class ProcessEvaluator(BlockParallelEvaluator):
     def _blocks_ready(self) -> bool:
         return all(self.remotes[w].poll() or not self.processes[w].is_alive() for w in self.sent)
 
-    def _receive(self) -> list[PopulationRollout | _Failure]:
+    def _receive(self) -> list[PopulationRollout | BlockFailure]:
         answers = {**self._collect(self.sent, self._deadline), **self.early}
-        outcomes: list[PopulationRollout | _Failure] = []
+        outcomes: list[PopulationRollout | BlockFailure] = []
         for w in sorted(answers):
             kind, data = answers[w]
             if kind == "ok":
                 outcomes.append(data)
             elif kind == "error":
-                outcomes.append(_Failure(w, self._name(w), data[0], died=False, trace=data[1]))
+                outcomes.append(BlockFailure(w, self._name(w), data[0], died=False, trace=data[1]))
             elif kind == "timeout":
                 message = f"no answer {data:g} s after the submission (the evaluator's timeout)"
-                outcomes.append(_Failure(w, self._name(w), message, died=True, timed_out=True))
+                outcomes.append(BlockFailure(w, self._name(w), message, died=True, timed_out=True))
             else:
-                outcomes.append(_Failure(w, self._name(w), data, died=True))
-        if any(isinstance(o, _Failure) and o.timed_out for o in outcomes):
+                outcomes.append(BlockFailure(w, self._name(w), data, died=True))
+        if any(isinstance(o, BlockFailure) and o.timed_out for o in outcomes):
             self._abandon()  # a hung worker would not read a "close"
-        elif any(isinstance(o, _Failure) and o.died for o in outcomes):
+        elif any(isinstance(o, BlockFailure) and o.died for o in outcomes):
             # The pool lost a worker: close it whole and start a new one on the next evaluation.
             self.close()
         return outcomes
@@ -601,26 +293,26 @@ class RayEvaluator(BlockParallelEvaluator):
         done, _ = ray.wait(self.refs, num_returns=len(self.refs), timeout=0)
         return len(done) == len(self.refs)
 
-    def _receive(self) -> list[PopulationRollout | _Failure]:
+    def _receive(self) -> list[PopulationRollout | BlockFailure]:
         import ray
         from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
 
-        outcomes: list[PopulationRollout | _Failure] = []
+        outcomes: list[PopulationRollout | BlockFailure] = []
         for w, ref in enumerate(self.refs):
             left = None if self._deadline is None else max(0.0, self._deadline - time.perf_counter())
             try:
                 outcomes.append(ray.get(ref, timeout=left))
             except GetTimeoutError:
                 message = f"no answer {self.timeout:g} s after the submission (the evaluator's timeout)"
-                outcomes.append(_Failure(w, self.names[w], message, died=True, timed_out=True))
+                outcomes.append(BlockFailure(w, self.names[w], message, died=True, timed_out=True))
                 ray.kill(self.workers[w])
                 self.workers[w] = None  # replaced on the next evaluation
             except RayActorError as error:
-                outcomes.append(_Failure(w, self.names[w], f"{type(error).__name__}: {error}", died=True))
+                outcomes.append(BlockFailure(w, self.names[w], f"{type(error).__name__}: {error}", died=True))
                 self.workers[w] = None  # replaced on the next evaluation
             except RayTaskError as error:
                 cause = error.cause if isinstance(error.cause, BaseException) else str(error)
-                outcomes.append(_Failure(w, self.names[w], cause, died=False, trace=str(error)))
+                outcomes.append(BlockFailure(w, self.names[w], cause, died=False, trace=str(error)))
         self.refs = []
         return outcomes
 

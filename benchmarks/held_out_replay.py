@@ -27,19 +27,19 @@ import numpy as np
 import torch as th
 import zoo_budget
 
-from sb3_xddpg.common.evolution import HELD_OUT_SEEDS, EvolutionMixin
+from sb3_xddpg.common.search import HELD_OUT_SEEDS, GeneticSearch
 from sb3_xddpg.study.distribution import estimate_fitness_distribution, rollout_policy
 from sb3_xddpg.study.runner import run_one
 
 
-def rerun(variant: str, seed: int, budget: int | None, out: str) -> tuple[EvolutionMixin, list[dict[str, Any]]]:
-    """:return: The trained model and its held-out rollouts, in the order played"""
+def rerun(variant: str, seed: int, budget: int | None, out: str) -> tuple[GeneticSearch, list[dict[str, Any]]]:
+    """:return: The trained model's search and its held-out rollouts, in the order played"""
     rollouts: list[dict[str, Any]] = []
-    models: list[EvolutionMixin] = []
-    original = EvolutionMixin._held_out_rollout
+    searches: list[GeneticSearch] = []
+    original = GeneticSearch._held_out_rollout
 
-    def recording(self: EvolutionMixin, params: th.Tensor, max_steps: int | None, collect_transitions: bool) -> Any:
-        evaluator = self.population_evaluator
+    def recording(self: GeneticSearch, params: th.Tensor, max_steps: int | None, collect_transitions: bool) -> Any:
+        evaluator = self.evaluator
         evaluate = evaluator.evaluate
         seen: dict[str, np.ndarray] = {}
 
@@ -62,18 +62,18 @@ def rerun(variant: str, seed: int, budget: int | None, out: str) -> tuple[Evolut
                     lengths=result.lengths,
                 )
             )
-        if not models:
-            models.append(self)
+        if not searches:
+            searches.append(self)
         return result
 
-    EvolutionMixin._held_out_rollout = recording  # type: ignore[method-assign]
+    GeneticSearch._held_out_rollout = recording  # type: ignore[method-assign]
     try:
         config = zoo_budget.config(variant, [seed])
         config = dataclasses.replace(config, out=out, **({} if budget is None else dict(budget=budget)))
         run_one(config, config.algorithms[0], seed)
     finally:
-        EvolutionMixin._held_out_rollout = original  # type: ignore[method-assign]
-    return models[0], rollouts
+        GeneticSearch._held_out_rollout = original  # type: ignore[method-assign]
+    return searches[0], rollouts
 
 
 def curve_rows(path: str) -> list[tuple[str, str, str]]:
@@ -92,7 +92,7 @@ def main() -> None:
     th.set_num_threads(1)
     algorithm, label, _ = zoo_budget.VARIANTS[args.variant]
     with tempfile.TemporaryDirectory() as out:
-        model, rollouts = rerun(args.variant, args.seed, args.budget, out)
+        search, rollouts = rerun(args.variant, args.seed, args.budget, out)
         rerun_curve = curve_rows(os.path.join(out, label, algorithm, f"seed_{args.seed}", "curve.csv"))
     published = os.path.join(zoo_budget.OUT, label, algorithm, f"seed_{args.seed}", "curve.csv")
     if args.budget is None and os.path.exists(published):
@@ -105,14 +105,15 @@ def main() -> None:
         means = ", ".join(f"{m:.1f}" for m in rollout["returns"].mean(axis=1))
         print(f"{rollout['generation']:10d}  {means}")
 
-    champion = model.champion_params
+    champion = search.champion.params
+    deployed = search.individual(champion, "cpu")
     # The confirmation that crowned the champion: the last one-row held-out rollout of exactly its parameters.
     crowning = [r for r in rollouts if len(r["params"]) == 1 and th.equal(r["params"][0], champion)][-1]
     env_fn = lambda: gym.make(zoo_budget.ENV_ID)  # noqa: E731
-    replayed, lengths = rollout_policy(model.champion, env_fn, crowning["seeds"][0])
+    replayed, lengths = rollout_policy(deployed, env_fn, crowning["seeds"][0])
     print(
-        f"\nchampion crowned in generation {crowning['generation']}; champion_fitness {float(model.champion_fitness):.1f} "
-        f"over {len(model.champion_returns)} episodes"
+        f"\nchampion crowned in generation {crowning['generation']}; champion_fitness {float(search.champion.fitness):.1f} "
+        f"over {len(search.champion.returns)} episodes"
     )
     print(
         f"  its first estimate episodes, as played: {np.round(crowning['returns'][0], 1)} (lengths {crowning['lengths'][0]})"
@@ -124,7 +125,7 @@ def main() -> None:
     for rollout in rollouts:
         if len(rollout["params"]) != 1:
             continue
-        individual = model.individual(rollout["params"][0])
+        individual = search.individual(rollout["params"][0], "cpu")
         mean = estimate_fitness_distribution(
             individual, zoo_budget.ENV_ID, args.n_crowning, seed=777 + rollout["generation"]
         ).mean
@@ -134,8 +135,8 @@ def main() -> None:
     print(f"  mean gap {np.mean(gaps):+.1f} +- {np.std(gaps) / np.sqrt(len(gaps)):.1f} (standard error) over {len(gaps)}")
     print(f"\nthe final champion on {args.n_measure} more episodes")
     held_out_seeds = np.random.default_rng(args.seed).integers(*HELD_OUT_SEEDS, size=args.n_measure)
-    on_held_out, _ = rollout_policy(model.champion, env_fn, held_out_seeds)
-    measured = estimate_fitness_distribution(model.champion, zoo_budget.ENV_ID, args.n_measure, seed=12_345 + args.seed)
+    on_held_out, _ = rollout_policy(deployed, env_fn, held_out_seeds)
+    measured = estimate_fitness_distribution(deployed, zoo_budget.ENV_ID, args.n_measure, seed=12_345 + args.seed)
     for name, returns in (("held-out range", on_held_out), ("measurement seeds", np.asarray(measured.returns))):
         print(
             f"  {args.n_measure} episodes, {name:17s}: {returns.mean():7.1f} +- {returns.std():5.1f} "

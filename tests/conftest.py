@@ -19,12 +19,12 @@ def tiny_kwargs(model_class, **overrides):
     """Smallest settings that exercise every part of a model class (or a subclass of one) on Pendulum-v1 (200-step
     episodes)."""
     from sb3_xddpg import GA, XTD3
-    from sb3_xddpg.common.evolution import EvolutionMixin
+    from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 
     kwargs = dict(policy_kwargs=dict(net_arch=[16, 16]), seed=0)
     if not issubclass(model_class, GA):
         kwargs.update(learning_starts=50, buffer_size=5_000, batch_size=32, episodic_buffer_size=2_000)
-    if issubclass(model_class, EvolutionMixin):
+    if issubclass(model_class, EvolutionaryAlgorithm):
         # One challenger and one held-out episode each: a generation costs 4 + 2 (+ 1 when the champion changes) episodes.
         # One elite of four, every generation challenging the champion, and the small mutations the tests were written
         # with, so that a few generations exercise all of it whatever the package defaults.

@@ -221,3 +221,18 @@ def test_worker_evaluator_timeout_of_zero_is_refused():
     actor = DDPG("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(net_arch=[4])).policy.make_actor()
     with pytest.raises(ValueError, match=r"timeout \(or None: no limit\) must be a finite number > 0"):
         ProcessEvaluator(lambda: None, actor, n_workers=1, timeout=0.0)
+
+
+def test_a_population_of_another_shape_is_refused():
+    import torch as th
+
+    from sb3_xddpg import GA
+
+    model = GA("MlpPolicy", "Pendulum-v1", population_size=4, policy_kwargs=dict(net_arch=[8]), evaluator="in_process")
+    rows = model.population.clone()
+    model.population = rows + 1.0  # a population of its shape is taken as it is
+    assert th.equal(model.population, rows + 1.0)
+    for bad in (rows[:3], rows.double(), rows.numpy()):
+        with pytest.raises(ValueError, match=r"population must be a float32 tensor of shape \(4, "):
+            model.population = bad
+    assert th.equal(model.population, rows + 1.0)

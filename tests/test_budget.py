@@ -167,11 +167,11 @@ def test_the_progress_bar_shows_every_environment_step(model_class):
 
         def _on_step(self):
             if isinstance(self.model, GA):
-                self.lags.add(self.model.num_timesteps - self.model._progress_bar.pbar.n)
+                self.lags.add(self.model.num_timesteps - self.model.budget._progress_bar.pbar.n)
             return True
 
         def _on_rollout_end(self):
-            self.lags.add(self.model.num_timesteps - self.model._progress_bar.pbar.n)
+            self.lags.add(self.model.num_timesteps - self.model.budget._progress_bar.pbar.n)
 
     model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
     model.learn(1_500)
@@ -180,7 +180,7 @@ def test_the_progress_bar_shows_every_environment_step(model_class):
     model.learn(3_000, callback=watch, reset_num_timesteps=False, progress_bar=True)
     # The bar shows the steps of this learn, explorers' and evaluations' (held-out episodes included), all along.
     assert watch.lags == {start}
-    assert model._progress_bar.pbar.n == model.num_timesteps - start > 0.95 * 3_000
+    assert model.budget._progress_bar.pbar.n == model.num_timesteps - start > 0.95 * 3_000
     assert model.eval_timesteps > 0 and model.held_out_timesteps > 0
 
 
@@ -198,3 +198,84 @@ def test_callbacks_see_every_step_the_model_counts(model_class):
     assert model.final_challenge.timesteps < model.num_timesteps == 600
     for callback in (event, event.callback, checkpoint):
         assert callback.num_timesteps == model.num_timesteps, type(callback).__name__
+
+
+# The budget rule's arithmetic, on its own.
+
+
+def settings(**changes):
+    from sb3_xddpg.common.checks import GASettings
+
+    args = dict(
+        population_size=10,
+        n_eval_episodes=1,
+        elite_fraction=0.2,
+        tournament_size=3,
+        crossover_prob=0.5,
+        mutation_sigma=0.3,
+        mutation_rate=0.1,
+        n_champion_candidates=2,
+        champion_eval_episodes=3,
+        champion_budget=0.1,
+        common_random_numbers=False,
+        population_env=None,
+        evaluator="in_process",
+        n_eval_workers=None,
+        eval_timeout=None,
+    )
+    return GASettings.from_args({**args, **changes})
+
+
+def test_the_champion_plays_twice_and_a_new_champion_once():
+    from sb3_xddpg.common.budget import champion_plays, episodes_per_generation
+
+    assert champion_plays(crowned=True) == 3 and champion_plays(crowned=False) == 1
+    # 10 individuals x 1 episode, then 3 episodes for each of 2 candidates and the champion's 3 rows (or 1).
+    assert episodes_per_generation(settings(), crowned=False) == 10 + 3 * (2 + 1)
+    assert episodes_per_generation(settings(), crowned=True) == 10 + 3 * (2 + 3)
+    assert episodes_per_generation(settings(n_eval_episodes=2, champion_eval_episodes=0), crowned=True) == 20
+
+
+def test_a_first_generation_is_priced_at_its_episodes():
+    from sb3_xddpg.common.budget import first_generation_cost
+
+    assert first_generation_cost(None, 19) is None  # no length known: no price, so no generation starts
+    assert first_generation_cost(200.0, 19) == 3_800
+    assert first_generation_cost(100.5, 3) == 302  # rounded up: never under the cost
+
+
+def test_a_challenge_fits_the_champions_share_of_every_step_so_far():
+    from sb3_xddpg.common.budget import challenge_fits
+
+    share = dict(champion_budget=0.1, total=0, final_reserve=0)
+    # 800 held-out steps after 10,800 steps: 800 <= 0.1 * 11,600.
+    assert challenge_fits(800, steps=10_800, held_out=0, **share)
+    assert not challenge_fits(800, steps=10_800, held_out=400, **share)  # 1,200 > 1,160
+    # The final challenge's reserve is set aside in proportion to the budget spent: half of 400 at half of 23,200.
+    reserved = dict(champion_budget=0.1, total=23_200, final_reserve=400)
+    assert challenge_fits(800, steps=10_800, held_out=0, **reserved)  # 800 <= 1,160 - 200
+    assert not challenge_fits(800, steps=10_800, held_out=200, **reserved)  # 1,000 > 960
+
+
+def test_the_final_challenge_takes_the_challengers_its_share_holds():
+    from sb3_xddpg.common.budget import final_challenge_size
+
+    s = settings(champion_budget=0.1)
+    # 0.1 * 100,000 - 4,000 = 6,000 held-out steps, rows of 3 episodes of 500 steps: 4 rows, 3 of them the champion's.
+    assert final_challenge_size(s, 100_000, 4_000, 500.0, crowned=True, n_final_challengers=3) == 1
+    assert final_challenge_size(s, 100_000, 4_000, 500.0, crowned=False, n_final_challengers=3) == 3
+    assert final_challenge_size(s, 100_000, 4_000, 500.0, crowned=False, n_final_challengers=2) == 2  # at most
+    assert final_challenge_size(s, 100_000, 9_000, 500.0, crowned=True, n_final_challengers=3) == 0  # none fits
+    assert final_challenge_size(s, 100_000, 0, None, crowned=True, n_final_challengers=3) is None  # no price yet
+    assert final_challenge_size(settings(champion_eval_episodes=0), 100_000, 0, None, True, 3) == 0
+
+
+def test_limits_and_the_asynchronous_split():
+    from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
+
+    assert episode_limit(None, 7) is None
+    assert episode_limit(100, 7) == 14 and episode_limit(3, 7) == 1  # an episode takes a step at least
+    assert async_evaluation_steps(10_000, None) == 10_000  # unknown cost: the evaluation may take it all
+    assert async_evaluation_steps(10_000, 1_000) == 5_000  # half the budget left, more than twice the cost
+    assert async_evaluation_steps(10_000, 4_000) == 8_000  # twice the cost
+    assert async_evaluation_steps(5_000, 4_000) == 5_000  # never more than is left

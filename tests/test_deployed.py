@@ -170,8 +170,8 @@ def test_the_champion_budget_is_a_fraction_of_every_env_step_the_explorers_inclu
     # XDDPG at 10,000 steps of which 1,000 were the population's: a challenge of 4 rows of 200-step episodes (800
     # steps) fits 10% of the env steps, though not 10% of the evaluation steps.
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, champion_budget=0.1))
-    model.num_timesteps, model.eval_timesteps, model.held_out_timesteps, model._total_timesteps = 10_000, 1_000, 0, 0
+    model.num_timesteps, model.budget.eval_timesteps, model._total_timesteps = 10_000, 1_000, 0
     generation = SimpleNamespace(lengths=np.full(4, 200), n_steps=800)
-    assert model._champion_budget_allows(4, generation)
-    model.held_out_timesteps = 400  # 400 + 800 > 10% of 11,600
-    assert not model._champion_budget_allows(4, generation)
+    assert model.budget.champion_budget_allows(4, generation)
+    model.budget.held_out_timesteps = 400  # 400 + 800 > 10% of 11,600
+    assert not model.budget.champion_budget_allows(4, generation)

@@ -23,7 +23,7 @@ from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3, DictSplitReplayBuffer, Spl
 from sb3_xddpg.common.checks import UnsupportedSpaceError
 from sb3_xddpg.common.evaluation import ObservationNormalizer
 from sb3_xddpg.common.evaluation.envs import population_env_factory
-from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import StackedActor, actor_to_vector
 from sb3_xddpg.ga.policies import GAPolicy
 
@@ -37,7 +37,7 @@ ALL_CLASSES = [*MODEL_CLASSES, AETD3, XTD3]
 
 
 def has_population(model_class):
-    return issubclass(model_class, EvolutionMixin)
+    return issubclass(model_class, EvolutionaryAlgorithm)
 
 
 def small(model_class, **overrides):

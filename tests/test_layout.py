@@ -123,3 +123,26 @@ def test_every_constructor_parameter_is_documented_once_in_order_and_the_shared_
             if name in GA_ARGUMENTS:
                 assert shared.setdefault(name, text) == text, f"{cls.__name__}'s {name} differs"
     assert set(shared) == set(GA_ARGUMENTS)
+
+
+def test_the_architecture_doc_gives_each_algorithm_its_bases_and_its_mro():
+    # docs/architecture.md's class table and MRO list are read by newcomers as the code: they must be the code's.
+    from abc import ABC
+
+    import sb3_xddpg
+    from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
+    from sb3_xddpg.common.loading import CheckedLoadMixin
+    from sb3_xddpg.common.persistence import AtomicSaveMixin
+
+    doc = (PACKAGE.parent / "docs" / "architecture.md").read_text()
+    classes = {cls.__name__: cls for cls in (AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm)}
+    classes.update({name: getattr(sb3_xddpg, name) for name in ("GA", "AETD3", "XTD3", "AEDDPG", "XDDPG")})
+    names = lambda text: re.findall(r"`(\w+)`", text)  # noqa: E731
+    bases = {row[0]: names(row[1]) for row in re.findall(r"^\| `(\w+)` \| ((?:`\w+`(?:, )?)+) \|", doc, re.MULTILINE)}
+    assert bases == {name: [base.__name__ for base in cls.__bases__] for name, cls in classes.items()}
+    mros = {name: names(line) for name, line in re.findall(r"^- `(\w+)`: ((?:`\w+`(?:, )?)+)$", doc, re.MULTILINE)}
+    algorithms = ("GA", "AETD3", "XTD3", "AEDDPG", "XDDPG")
+    assert set(mros) == set(algorithms)
+    for name in algorithms:
+        mro = [cls.__name__ for cls in classes[name].__mro__[1:] if cls not in (ABC, object)]
+        assert mros[name] == mro, f"docs/architecture.md gives {name} the MRO {mros[name]}, the code {mro}"

@@ -11,7 +11,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
-from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
 
 MODEL_CLASSES = [GA, AEDDPG, XDDPG]
@@ -35,7 +35,7 @@ def test_save_load_restores_everything(tmp_path, model_class):
     with th.no_grad():
         for param in model.policy.parameters():
             param.add_(th.randn_like(param))
-    has_population = issubclass(model_class, EvolutionMixin)
+    has_population = issubclass(model_class, EvolutionaryAlgorithm)
     if has_population:
         model.population = th.randn_like(model.population)
         model.champion_state.params = th.randn_like(model.champion_state.params)

@@ -1,105 +1,109 @@
 """
-Counting environment steps, and the budget rule of GA and XDDPG, in one place: one rule decides what
+Counting environment steps, and the budget rule of GA and XDDPG, in one object: :class:`StepBudget` decides what
 ``num_timesteps``, ``explorer_timesteps`` and the progress bar show, and when a generation, a challenge of the
-champion or the final challenge may take steps.
+champion or the final challenge may take steps. The rule's arithmetic is in the pure functions below it.
 
 - **Counting.** ``num_timesteps`` counts every environment step: SB3 counts the explorers' (XDDPG), and
-  :meth:`BudgetMixin._count_evaluation_steps` the evaluations' (the population's and the held-out episodes'),
-  the one place that does. ``eval_timesteps`` and ``held_out_timesteps`` hold the evaluations' part,
-  ``explorer_timesteps`` is the rest, and the progress bar of ``learn(progress_bar=True)`` shows every step of
-  the ``learn`` call (``num_timesteps`` less its value at the start).
-- **The rule.** :meth:`BudgetMixin.generation_can_start` and :meth:`BudgetMixin.generation_fits_budget`
-  (generations), :meth:`BudgetMixin._champion_budget_allows` (the champion's share, ``champion_budget``),
-  :meth:`BudgetMixin.generation_budget` and :meth:`BudgetMixin.final_challenge_due` (the final challenge's
+  :meth:`StepBudget.count` the evaluations' (the population's and the held-out episodes'), the one place that
+  does. ``eval_timesteps`` and ``held_out_timesteps`` hold the evaluations' part, ``explorer_timesteps`` is the
+  rest, and the progress bar of ``learn(progress_bar=True)`` shows every step of the ``learn`` call.
+- **The rule.** :meth:`StepBudget.generation_can_start` and :meth:`StepBudget.generation_fits_budget`
+  (generations), :meth:`StepBudget.champion_budget_allows` (the champion's share, ``champion_budget``),
+  :meth:`StepBudget.generation_budget` and :meth:`StepBudget.final_challenge_due` (the final challenge's
   reserve), :func:`async_evaluation_steps` (X-DDPG's asynchronous split).
 """
 
 from collections import deque
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback, EventCallback, ProgressBarCallback
-from stable_baselines3.common.type_aliases import MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.evaluation import PopulationRollout
 
-if TYPE_CHECKING:
-    _Host = BaseAlgorithm
-else:
-    _Host = object
 
-
-class BudgetMixin(_Host):
+class StepBudget:
     """
-    The step counts and the budget rule, a base of :class:`~sb3_xddpg.common.evolution.EvolutionMixin` (whose
-    state it reads: the GA's arguments, ``champion_state`` and ``final_challenge``).
+    The step counts of a GA or an X-DDPG and the budget rule, ``model.budget``. It is given the GA's settings, the
+    champion (whether one is crowned changes what a challenge costs) and the algorithm whose ``num_timesteps`` it
+    counts into (:meth:`setup`).
 
-    Its counters are saved with the model: ``eval_timesteps`` and ``held_out_timesteps`` (reset with
-    ``num_timesteps``), ``last_generation_timesteps`` (the steps the last generation took, the next one's expected
-    cost) and ``longest_episode`` (the longest episode a whole generation played, the price of a held-out episode
-    in the final challenge).
+    Saved with the model (SB3's ``save`` pickles it; :meth:`__getstate__`): ``eval_timesteps`` and
+    ``held_out_timesteps`` (reset with ``num_timesteps``), ``last_generation_timesteps`` (the steps the last
+    generation took, the next one's expected cost), ``longest_episode`` (the longest episode a whole generation
+    played, the price of a held-out episode in the final challenge) and ``explorer_episode_lengths`` (the last 100
+    explorer episodes').
     """
 
-    eval_timesteps: int
-    held_out_timesteps: int
-    last_generation_timesteps: int
-    longest_episode: int
-    explorer_episode_lengths: deque[int]
-    _explorer_episode_steps: np.ndarray
-    _progress_bar: ProgressBarCallback | None
-    _callbacks: list[BaseCallback]
-    # Read from the evolution's state:
-    population_size: int
-    n_eval_episodes: int
-    n_champion_candidates: int
-    champion_eval_episodes: int
-    champion_budget: float
-    champion_state: Champion
-    final_challenge: Any
+    SAVED = (
+        "eval_timesteps",
+        "held_out_timesteps",
+        "last_generation_timesteps",
+        "longest_episode",
+        "explorer_episode_lengths",
+    )
 
-    def _init_step_counters(self) -> None:
-        """The counters, here only: ``load`` restores the saved ones after this and before ``_setup_model``."""
+    def __init__(self) -> None:
         self.eval_timesteps = 0
         self.held_out_timesteps = 0
         self.last_generation_timesteps = 0
         self.longest_episode = 0
-        self.explorer_episode_lengths = deque(maxlen=100)
-        self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
-        self._progress_bar = None
-        self._callbacks = []
+        self.explorer_episode_lengths: deque[int] = deque(maxlen=100)
+        self._clear_learn_state()
 
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
-        """SB3's, with the evaluations' counts reset along with ``num_timesteps``; each ``learn`` call keeps the steps
-        of its own final challenge until it is played."""
+    def _clear_learn_state(self) -> None:
+        """What one ``learn`` call holds: not saved."""
+        self.final_challenge_played = False
+        self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
+        self._progress_bar: ProgressBarCallback | None = None
+        self._callbacks: list[BaseCallback] = []
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.SAVED}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__()  # type: ignore[misc]
+        for name, value in state.items():
+            setattr(self, name, value)
+
+    def setup(self, settings: GASettings, champion: Champion, model: BaseAlgorithm, n_final_challengers: int) -> None:
+        """
+        :param settings: The GA's settings
+        :param champion: The search's champion
+        :param model: The algorithm whose ``num_timesteps``, ``_total_timesteps`` and env it reads
+        :param n_final_challengers: The most challengers the final challenge takes (GA: ``n_champion_candidates``,
+            XDDPG: one more, the learner's actor)
+        """
+        self.settings, self.champion, self.model = settings, champion, model
+        self.n_final_challengers = n_final_challengers
+
+    # Counting.
+
+    def start_learn(self, callback: BaseCallback, reset_num_timesteps: bool, n_envs: int, envs_reset: bool) -> None:
+        """
+        The start of ``learn``: with ``reset_num_timesteps``, the evaluations' counts start again with
+        ``num_timesteps``; the final challenge's steps are kept until it is played.
+
+        :param callback: The callbacks of this ``learn`` (whose ``num_timesteps`` :meth:`count` keeps up to date)
+        :param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps``
+        :param n_envs: The explorers
+        :param envs_reset: Whether SB3 resets the envs (new explorer episodes begin)
+        """
         if reset_num_timesteps:
-            self._reset_step_counters()
-        if reset_num_timesteps or self._last_obs is None:  # SB3 resets the envs: new episodes begin
-            self._explorer_episode_steps = np.zeros(self.n_envs, dtype=np.int64)
-        self.final_challenge = None
-        total_timesteps, callback = super()._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
+            self.eval_timesteps = 0
+            self.held_out_timesteps = 0
+        self.final_challenge_played = False
+        if envs_reset:
+            self._explorer_episode_steps = np.zeros(n_envs, dtype=np.int64)
         self._progress_bar = find_progress_bar(callback)
         self._callbacks = list(all_callbacks(callback))
-        return total_timesteps, callback
 
-    def _reset_step_counters(self) -> None:
-        """What ``learn(..., reset_num_timesteps=True)`` resets with ``num_timesteps``: the evaluations' step counts."""
-        self.eval_timesteps = 0
-        self.held_out_timesteps = 0
-
-    def _count_evaluation_steps(self, n_population: int, n_held_out: int) -> None:
+    def count(self, n_population: int, n_held_out: int) -> None:
         """
         Count evaluation steps, the one place that does: every one is an environment step of ``num_timesteps``,
         which the progress bar and the ``num_timesteps`` of every callback of ``learn`` follow at once (SB3 sets a
@@ -110,17 +114,29 @@ class BudgetMixin(_Host):
         """
         self.eval_timesteps += n_population + n_held_out
         self.held_out_timesteps += n_held_out
-        self.num_timesteps += n_population + n_held_out
-        self._show_progress()
+        self.model.num_timesteps += n_population + n_held_out
+        self.show_progress()
         for callback in self._callbacks:
-            callback.num_timesteps = self.num_timesteps
+            callback.num_timesteps = self.model.num_timesteps
 
-    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
-        """SB3's, called at every explorer step; the lengths of the explorers' episodes that ``dones`` ends join
-        ``explorer_episode_lengths`` (the last 100, saved with the model), whatever wrappers the env has."""
-        super()._update_info_buffer(infos, dones)
-        if dones is None:
-            return
+    def count_generation(self, n_population: int, n_held_out: int, longest: int | None) -> None:
+        """
+        Count a generation's steps (:meth:`count`), which the next generation is expected to cost.
+
+        :param n_population: Steps of its evaluation
+        :param n_held_out: Steps of its held-out episodes
+        :param longest: Its longest episode, None if the budget cut it (a cut episode sets no price)
+        """
+        self.count(n_population, n_held_out)
+        self.last_generation_timesteps = n_population + n_held_out
+        if longest is not None:
+            self.longest_episode = max(self.longest_episode, longest)
+
+    def count_explorer_episodes(self, dones: np.ndarray) -> None:
+        """
+        :param dones: Which explorers' episodes the VecEnv step ended (SB3's ``_update_info_buffer`` passes them at
+            every explorer step); their lengths join ``explorer_episode_lengths``
+        """
         self._explorer_episode_steps += 1
         for i in np.flatnonzero(dones):
             self.explorer_episode_lengths.append(int(self._explorer_episode_steps[i]))
@@ -129,9 +145,9 @@ class BudgetMixin(_Host):
     @property
     def explorer_timesteps(self) -> int:
         """Environment steps of the explorers: ``num_timesteps`` but the evaluations' ``eval_timesteps`` (0 for a GA)."""
-        return self.num_timesteps - self.eval_timesteps
+        return self.model.num_timesteps - self.eval_timesteps
 
-    def _show_progress(self) -> None:
+    def show_progress(self) -> None:
         """
         Show every environment step of this ``learn`` on its progress bar. SB3's ``ProgressBarCallback`` adds
         ``n_envs`` at each ``on_step`` (an explorer step of XDDPG, but a whole generation of GA): this sets the bar to
@@ -139,27 +155,28 @@ class BudgetMixin(_Host):
         """
         bar = self._progress_bar
         if bar is not None:
-            bar.pbar.update(self.num_timesteps - self._num_timesteps_at_start - bar.pbar.n)
+            bar.pbar.update(self.model.num_timesteps - self.model._num_timesteps_at_start - bar.pbar.n)
+
+    # The rule.
 
     def steps_left(self, total_timesteps: int) -> int:
         """:return: Environment steps left in ``learn``'s budget (``total_timesteps``, SB3's ``_total_timesteps``)"""
-        return total_timesteps - self.num_timesteps
+        return total_timesteps - self.model.num_timesteps
 
     def generation_can_start(self, total_timesteps: int) -> bool:
         """
         The budget rule of GA and XDDPG, in three parts. (1) A generation may start only while the budget left holds
         a step for each of its evaluation episodes. (2) Every generation, the first included, takes at most the
-        steps left (``max_steps`` of :meth:`run_generation` is :meth:`steps_left`): its episodes are truncated to
-        fit, so ``num_timesteps`` never passes ``total_timesteps``, and a generation truncated that way changes
-        neither the population nor the champion (a cut episode is no finished episode for fitness). So the GA
-        evolves until the budget is spent, its last generation truncated, and ends within one step per evaluation
-        episode of ``total_timesteps``. (3) XDDPG's explorers use the steps a truncated generation would waste: its
-        generations also need :meth:`generation_fits_budget`.
+        steps left: its episodes are truncated to fit, so ``num_timesteps`` never passes ``total_timesteps``, and a
+        generation truncated that way changes neither the population nor the champion (a cut episode is no finished
+        episode for fitness). So the GA evolves until the budget is spent, its last generation truncated, and ends
+        within one step per evaluation episode of ``total_timesteps``. (3) XDDPG's explorers use the steps a
+        truncated generation would waste: its generations also need :meth:`generation_fits_budget`.
 
         :param total_timesteps: The budget ``learn`` works to
         :return: Whether a generation may start now
         """
-        return self.steps_left(total_timesteps) >= self.population_size * self.n_eval_episodes
+        return self.steps_left(total_timesteps) >= self.settings.population_size * self.settings.n_eval_episodes
 
     def generation_fits_budget(self, total_timesteps: int) -> bool:
         """
@@ -178,28 +195,20 @@ class BudgetMixin(_Host):
     def expected_generation_cost(self) -> int | None:
         """
         :return: The environment steps the next generation is expected to take: the previous generation's
-            (``last_generation_timesteps``, saved with the model); before a model's first generation,
-            :attr:`episodes_per_generation` times the mean length of the explorers' finished episodes
-            (``explorer_episode_lengths``), or before any has finished times the env's ``TimeLimit``
-            (:func:`episode_step_limit`); None when none of these is known (an env whose episodes have no limit)
+            (``last_generation_timesteps``); before a model's first generation, :attr:`episodes_per_generation` times
+            the mean length of the explorers' finished episodes (``explorer_episode_lengths``), or before any has
+            finished the env's ``TimeLimit`` (:func:`episode_step_limit`); None when none of these is known
         """
         if self.last_generation_timesteps > 0:
             return self.last_generation_timesteps
         lengths = self.explorer_episode_lengths
-        length = float(np.mean(lengths)) if lengths else episode_step_limit(self.env)
-        if length is None:
-            return None
-        return int(np.ceil(length * self.episodes_per_generation))
+        length = float(np.mean(lengths)) if lengths else episode_step_limit(self.model.env)
+        return first_generation_cost(length, self.episodes_per_generation)
 
     @property
     def episodes_per_generation(self) -> int:
-        """
-        The most episodes the next generation plays: ``n_eval_episodes`` per individual, then
-        ``champion_eval_episodes`` for each challenger, twice for the champion if there is one, and once for a new
-        champion (see :meth:`challenge_champion`).
-        """
-        contestants = self.n_champion_candidates + 1 + (2 if self.champion_state.crowned else 0)
-        return self.population_size * self.n_eval_episodes + self.champion_eval_episodes * contestants
+        """The most episodes the next generation plays (:func:`episodes_per_generation`)."""
+        return episodes_per_generation(self.settings, self.champion.crowned)
 
     def generation_budget(self, total_timesteps: int) -> int:
         """
@@ -208,91 +217,165 @@ class BudgetMixin(_Host):
             until it is played (its :meth:`expected_final_challenge_cost`)
         """
         reserve = 0
-        if self.final_challenge is None:
+        if not self.final_challenge_played:
             reserve = self.expected_final_challenge_cost(total_timesteps) or 0
         return total_timesteps - reserve
 
-    def _champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
+    def champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
         """
         :param n_contestants: Rows a challenge would play ``champion_eval_episodes`` held-out episodes for (a new
             champion's estimate included)
         :param rollout: The generation's evaluation (its mean episode length prices the challenge)
-        :return: Whether the held-out steps so far plus this challenge's expected cost stay within ``champion_budget``
-            of the environment steps so far (all of them: a GA's are all evaluation steps, XDDPG's explorers' count
-            too), this generation's included, less the final challenge's share: its
-            :meth:`expected_final_challenge_cost`, set aside in proportion to the budget spent, so that the held-out
-            steps of a whole ``learn`` stay within ``champion_budget`` of its environment steps
+        :return: Whether the challenge fits the champion's share (:func:`challenge_fits`), with the final
+            challenge's expected cost set aside until it is played
         """
-        cost = n_contestants * self.champion_eval_episodes * float(np.mean(rollout.lengths))
-        steps = self.num_timesteps + rollout.n_steps + cost
-        allowance = self.champion_budget * steps
-        budget = self._total_timesteps
-        if self.final_challenge is None and budget > 0:
-            allowance -= (self.expected_final_challenge_cost(budget) or 0) * min(1.0, steps / budget)
-        return self.held_out_timesteps + cost <= allowance
+        budget = self.model._total_timesteps
+        reserve = 0
+        if not self.final_challenge_played and budget > 0:
+            reserve = self.expected_final_challenge_cost(budget) or 0
+        cost = n_contestants * self.settings.champion_eval_episodes * float(np.mean(rollout.lengths))
+        return challenge_fits(
+            cost,
+            steps=self.model.num_timesteps + rollout.n_steps,
+            held_out=self.held_out_timesteps,
+            champion_budget=self.settings.champion_budget,
+            total=budget,
+            final_reserve=reserve,
+        )
 
-    def final_challenge_due(self, total_timesteps: int) -> bool:
+    def final_challenge_due(self, total_timesteps: int, margin: int) -> bool:
         """
         :param total_timesteps: The budget ``learn`` works to
+        :param margin: The steps of the next step of the training loop (a GA generation, an XDDPG rollout)
         :return: Whether the final challenge is to be played now: not played yet in this ``learn``, a challenger
-            that fits (:meth:`final_challenge_size`), and the next step of the loop (a GA generation, an XDDPG
-            rollout) would leave fewer steps than its cost
+            that fits (:meth:`final_challenge_size`), and the next step of the loop would leave fewer steps than
+            its cost
         """
-        cost = self.expected_final_challenge_cost(total_timesteps) if self.final_challenge is None else None
-        return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + self._final_challenge_margin()
+        cost = None if self.final_challenge_played else self.expected_final_challenge_cost(total_timesteps)
+        return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + margin
 
     def final_challenge_size(self, total_timesteps: int) -> int | None:
         """
         The final challenge is part of the champion rule, whose held-out episodes take at most ``champion_budget``
-        of the budget: each challenger plays ``champion_eval_episodes`` episodes, the champion (if any) twice as many and a
-        new champion as many again, priced at the longest episode seen; as many of :meth:`final_challengers` play,
-        best first (XDDPG's agent first), as fit ``champion_budget * total_timesteps`` less the held-out steps
-        already played (``held_out_timesteps``).
+        of the budget (:func:`final_challenge_size`).
 
         :param total_timesteps: The budget ``learn`` works to
         :return: How many challengers the final challenge takes (0: none fits, or no held-out episodes); None
             before an episode length is known
         """
-        length = self._episode_length_estimate()
-        if self.champion_eval_episodes == 0:
-            return 0
-        if length is None:
-            return None
-        allowance = self.champion_budget * total_timesteps - self.held_out_timesteps
-        fitting = int(allowance // (self.champion_eval_episodes * length)) - self._final_champion_plays()
-        return max(0, min(self._n_final_challengers(), fitting))
+        return final_challenge_size(
+            self.settings,
+            total_timesteps,
+            self.held_out_timesteps,
+            self.episode_length_estimate(),
+            self.champion.crowned,
+            self.n_final_challengers,
+        )
 
     def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
         """
         :param total_timesteps: The budget ``learn`` works to
         :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of its
-            :meth:`final_challenge_size` challengers, twice for the champion (if any) and once for a new champion, at the
-            longest episode length seen (so that its episodes fit whole); 0 without challengers; None if unknown
+            :meth:`final_challenge_size` challengers, twice for the champion (if any) and once for a new champion, at
+            the longest episode length seen (so that its episodes fit whole); 0 without challengers; None if unknown
         """
         size = self.final_challenge_size(total_timesteps)
-        length = self._episode_length_estimate()
+        length = self.episode_length_estimate()
         if size is None or length is None:
             return None
         if size == 0:
             return 0
-        return int(np.ceil((size + self._final_champion_plays()) * self.champion_eval_episodes * length))
+        plays = size + champion_plays(self.champion.crowned)
+        return int(np.ceil(plays * self.settings.champion_eval_episodes * length))
 
-    def _final_champion_plays(self) -> int:
-        """:return: The rows of ``champion_eval_episodes`` episodes the final challenge plays beside its challengers:
-        the champion's trial and estimate and a new champion's estimate, or only the latter without a champion"""
-        return 3 if self.champion_state.crowned else 1
+    def episode_length_estimate(self) -> float | None:
+        """:return: The price of a held-out episode: the longest episode a whole generation played
+        (``longest_episode``); before one, the longest of the explorers' recent episodes; None before either"""
+        if self.longest_episode > 0:
+            return float(self.longest_episode)
+        if self.explorer_episode_lengths:
+            return float(np.max(self.explorer_episode_lengths))
+        return None
 
-    def _n_final_challengers(self) -> int:
-        """:return: The most rows :meth:`final_challengers` returns"""
-        return self.n_champion_candidates
 
-    def _episode_length_estimate(self) -> float | None:
-        """:return: The longest episode a whole generation played (``longest_episode``, saved), None before one"""
-        return float(self.longest_episode) if self.longest_episode > 0 else None
+def first_generation_cost(episode_length: float | None, n_episodes: int) -> int | None:
+    """
+    :param episode_length: The expected length of an episode (None: unknown)
+    :param n_episodes: The episodes a generation plays at most
+    :return: The steps a model's first generation is expected to take, ``n_episodes`` episodes of
+        ``episode_length`` rounded up; None when the length is unknown
+    """
+    if episode_length is None:
+        return None
+    return int(np.ceil(episode_length * n_episodes))
 
-    def _final_challenge_margin(self) -> int:
-        """The steps of one step of the training loop: GA's, a generation (its expected cost)."""
-        return self.expected_generation_cost() or 0
+
+def episodes_per_generation(settings: GASettings, crowned: bool) -> int:
+    """
+    :param settings: The GA's settings
+    :param crowned: Whether a champion is crowned
+    :return: The most episodes a generation plays: ``n_eval_episodes`` per individual, then ``champion_eval_episodes``
+        for each challenger and :func:`champion_plays` more
+    """
+    contestants = settings.n_champion_candidates + champion_plays(crowned)
+    return settings.population_size * settings.n_eval_episodes + settings.champion_eval_episodes * contestants
+
+
+def challenge_fits(
+    cost: float, *, steps: float, held_out: int, champion_budget: float, total: int, final_reserve: int
+) -> bool:
+    """
+    :param cost: The expected held-out steps of a challenge
+    :param steps: The environment steps so far, the generation's evaluation included
+    :param held_out: The held-out steps so far
+    :param champion_budget: The share of environment steps held-out episodes may take
+    :param total: The budget of ``learn`` (0: unknown)
+    :param final_reserve: The final challenge's expected cost (0: played, or none)
+    :return: Whether the held-out steps so far plus ``cost`` stay within ``champion_budget`` of the environment steps
+        so far plus ``cost`` (all of them: a GA's are all evaluation steps, XDDPG's explorers' count too), less the
+        final challenge's reserve set aside in proportion to the budget spent, so that the held-out steps of a whole
+        ``learn`` stay within ``champion_budget`` of its environment steps
+    """
+    steps = steps + cost
+    allowance = champion_budget * steps
+    if total > 0:
+        allowance -= final_reserve * min(1.0, steps / total)
+    return held_out + cost <= allowance
+
+
+def champion_plays(crowned: bool) -> int:
+    """:return: The rows of ``champion_eval_episodes`` held-out episodes a challenge plays beside its challengers:
+    the champion's trial and estimate and a new champion's estimate, or only the latter without a champion (the one
+    place this rule is written)"""
+    return 3 if crowned else 1
+
+
+def final_challenge_size(
+    settings: GASettings,
+    total_timesteps: int,
+    held_out_timesteps: int,
+    episode_length: float | None,
+    crowned: bool,
+    n_final_challengers: int,
+) -> int | None:
+    """
+    :param settings: The GA's settings
+    :param total_timesteps: The budget of ``learn``
+    :param held_out_timesteps: The held-out steps already played
+    :param episode_length: The price of a held-out episode (None: unknown)
+    :param crowned: Whether a champion is crowned
+    :param n_final_challengers: The most challengers
+    :return: How many challengers fit ``champion_budget * total_timesteps`` less ``held_out_timesteps``, each
+        playing ``champion_eval_episodes`` episodes beside the champion's (:func:`champion_plays`), best first;
+        0 without held-out episodes; None when ``episode_length`` is unknown
+    """
+    if settings.champion_eval_episodes == 0:
+        return 0
+    if episode_length is None:
+        return None
+    allowance = settings.champion_budget * total_timesteps - held_out_timesteps
+    fitting = int(allowance // (settings.champion_eval_episodes * episode_length)) - champion_plays(crowned)
+    return max(0, min(n_final_challengers, fitting))
 
 
 def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
@@ -310,8 +393,8 @@ def async_evaluation_steps(steps_left: int, expected_cost: int | None) -> int:
     explorers stepping while it runs: the evaluation may take twice its expected cost (or half the budget left, if
     that is more), the explorers the rest, and once they have taken it they wait for the evaluation.
 
-    :param steps_left: The steps the generation may take (:meth:`BudgetMixin.steps_left` of the generation budget)
-    :param expected_cost: Its :meth:`BudgetMixin.expected_generation_cost` (None: unknown)
+    :param steps_left: The steps the generation may take (:meth:`StepBudget.steps_left` of the generation budget)
+    :param expected_cost: Its :meth:`StepBudget.expected_generation_cost` (None: unknown)
     :return: The steps its evaluation and held-out episodes may take
     """
     if expected_cost is None:

@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import Transitions
+from sb3_xddpg.common.loading import upgrade_buffer_state
 from sb3_xddpg.common.observations import map_observations, observation_arrays, stack_observations
 
 MEMORY_NAMES = ("explorer", "episodic", "genetic")
@@ -224,18 +225,7 @@ class SplitReplayBuffer(ReplayBuffer):
         self._warned_non_finite = False
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        # Buffers pickled by an earlier version of this class lack the non-finite bookkeeping.
-        state.setdefault("_spoiled_episodes", set())
-        state.setdefault("n_non_finite", {"explorer": 0, "genetic": 0})
-        state.setdefault("_warned_non_finite", False)
-        state.setdefault("non_finite_fields", set())
-        if "_open_returns" not in state:
-            # Earlier versions kept every transition of an open episode in a list, and no running return.
-            episodic = state.get("episodic")
-            capacity = episodic.buffer_size if episodic is not None else 0
-            open_episodes = state.get("_open_episodes", [])
-            state["_open_returns"] = [float(sum(step[3] for step in steps)) for steps in open_episodes]
-            state["_open_episodes"] = [deque(steps, maxlen=capacity) for steps in open_episodes]
+        upgrade_buffer_state(state)
         self.__dict__.update(state)
 
     @property

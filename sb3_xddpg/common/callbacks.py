@@ -41,7 +41,7 @@ class GenerationHost(Protocol):
 
     _total_timesteps: int
 
-    def final_challenge_due(self, total_timesteps: int) -> bool:
+    def final_challenge_due(self) -> bool:
         """:return: Whether the final challenge of the champion is to be played now (the deployed-policy rule)."""
 
     def play_final_challenge(self, total_timesteps: int) -> Any:
@@ -68,7 +68,7 @@ class GenerationCallback(BaseCallback):
         model = cast(GenerationHost, self.model)  # BaseCallback types its model as a BaseAlgorithm
         if model.generation_due():
             model.run_scheduled_generation()
-        if model.final_challenge_due(model._total_timesteps):
+        if model.final_challenge_due():
             model.play_final_challenge(model._total_timesteps)
 
 

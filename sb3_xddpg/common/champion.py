@@ -1,6 +1,6 @@
 """
 The champion of a GA or X-DDPG: the individual the model deploys (``model.champion``), with what is known of it.
-Its episodes are played by the model (:meth:`~sb3_xddpg.common.evolution.EvolutionMixin.duel`); this module keeps
+Its episodes are played by the model (:meth:`~sb3_xddpg.common.search.GeneticSearch.duel`); this module keeps
 the record and settles the trials.
 """
 

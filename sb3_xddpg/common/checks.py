@@ -18,6 +18,7 @@ constructor. So each takes the settings as the model holds them (``locals()`` in
 
 import numbers
 from collections.abc import Mapping
+from dataclasses import dataclass, fields
 from typing import Any, overload
 
 import numpy as np
@@ -119,28 +120,6 @@ def check_float(
         raise ValueError(f"{name} must be a finite number {_interval(low, high, high_open, low_open)}, got {value!r}")
 
 
-#: The GA's arguments, shared by GA and XDDPG (both constructors take them), in the constructors' order. The model
-#: stores each under its own name (SB3's ``load`` and rl_zoo3 read them there); :func:`check_ga_args` checks the
-#: genetic ones, and :func:`~sb3_xddpg.common.evaluation.check_evaluator_args` the last three.
-GA_ARGUMENTS = (
-    "population_size",
-    "n_eval_episodes",
-    "elite_fraction",
-    "tournament_size",
-    "crossover_prob",
-    "mutation_sigma",
-    "mutation_rate",
-    "n_champion_candidates",
-    "champion_eval_episodes",
-    "champion_budget",
-    "common_random_numbers",
-    "population_env",
-    "evaluator",
-    "n_eval_workers",
-    "eval_timeout",
-)
-
-
 def check_ga_args(args: Mapping[str, Any]) -> None:
     """
     Validate the genetic ones of :data:`GA_ARGUMENTS` (their ranges: see GA's or XDDPG's docstring).
@@ -171,6 +150,53 @@ def check_ga_args(args: Mapping[str, Any]) -> None:
             "by the highest scalar fitness with champion_eval_episodes=0"
         )
     check_bool("common_random_numbers", args["common_random_numbers"])
+
+
+@dataclass(frozen=True)
+class GASettings:
+    """
+    The GA's arguments (:data:`GA_ARGUMENTS`) as the genetic search and the step budget read them, checked once. The
+    algorithm keeps them as attributes under their own names (SB3's ``save`` / ``load`` and rl-zoo3 read them
+    there) and builds this from them in ``_setup_model``, so that a value given to ``load`` is checked and used.
+    Their meaning and ranges: GA's or XDDPG's docstring.
+    """
+
+    population_size: int
+    n_eval_episodes: int
+    elite_fraction: float
+    tournament_size: int
+    crossover_prob: float
+    mutation_sigma: float
+    mutation_rate: float
+    n_champion_candidates: int
+    champion_eval_episodes: int
+    champion_budget: float
+    common_random_numbers: bool
+    population_env: Any
+    evaluator: str
+    n_eval_workers: int | None
+    eval_timeout: float | None
+
+    @classmethod
+    def from_args(cls, args: Mapping[str, Any]) -> "GASettings":
+        """
+        :param args: The GA's arguments by name (a constructor's ``locals()``, or ``vars(model)``)
+        :return: Them, checked (:func:`check_ga_args`; the evaluator's settings are the evaluator's to check)
+        :raises ValueError: naming the offending parameter and the allowed range
+        """
+        check_ga_args(args)
+        return cls(**{field.name: args[field.name] for field in fields(cls)})
+
+    @property
+    def n_elites(self) -> int:
+        """The individuals that survive a generation unchanged: ``round(elite_fraction * population_size)``."""
+        return round(self.elite_fraction * self.population_size)
+
+
+#: The GA's arguments, shared by GA and XDDPG (both constructors take them), in the constructors' order. The model
+#: stores each under its own name (SB3's ``load`` and rl_zoo3 read them there); :func:`check_ga_args` checks the
+#: genetic ones, and :func:`~sb3_xddpg.common.evaluation.check_evaluator_args` the last three.
+GA_ARGUMENTS = tuple(field.name for field in fields(GASettings))
 
 
 def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:

@@ -14,12 +14,15 @@ TD3's file and ``TD3.load`` a DDPG's.
 import os
 import warnings
 import zipfile
-from typing import TYPE_CHECKING, Any
+from collections import deque
+from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import json_to_data, open_path
 
+from sb3_xddpg.common.budget import StepBudget
 from sb3_xddpg.common.learner import has_ddpg_learner
+from sb3_xddpg.common.search import GeneticSearch
 
 # This package's algorithms whose files can be told apart by their data, most specific first.
 ALGORITHMS = ("XDDPG", "XTD3", "GA", "AEDDPG", "AETD3")
@@ -120,34 +123,86 @@ def load_failure_message(path: Any, cls: type, custom_objects: dict[str, Any] | 
     )
 
 
-def check_loaded_population(model: Any, path: Any) -> None:
+def check_loaded_population(search: Any, path: Any) -> None:
     """
-    :param model: A GA, XTD3 or XDDPG that ``load`` has just restored
+    :param search: The :class:`~sb3_xddpg.common.search.GeneticSearch` of a GA, XTD3 or XDDPG that ``load`` has
+        just restored
     :param path: The file it came from
     :raises ValueError: if the saved population, fitness or champion has a shape that does not fit the model's
         ``population_size`` and architecture
     """
-    n_params = len(model._block_ids)
+    n_params, size = len(search.block_ids), search.settings.population_size
     expected = {
-        "population": (model.population, (model.population_size, n_params)),
-        "population_fitness": (model.population_fitness, (model.population_size,)),
-        "champion_params": (model.champion_state.params, (n_params,)),
+        "population": (search.population, (size, n_params)),
+        "population_fitness": (search.fitness, (size,)),
+        "champion_params": (search.champion.params, (n_params,)),
     }
     for name, (tensor, shape) in expected.items():
         if tuple(tensor.shape) != shape:
             raise ValueError(
                 f"{path}: the saved {name} has shape {tuple(tensor.shape)}, but population_size="
-                f"{model.population_size} individuals of this policy's {n_params} parameters need {shape}"
+                f"{size} individuals of this policy's {n_params} parameters need {shape}"
             )
 
 
-if TYPE_CHECKING:
-    _Host = BaseAlgorithm
-else:
-    _Host = object
+def upgrade_saved_attributes(attributes: dict[str, Any]) -> int | None:
+    """
+    Bring what SB3's ``load`` put into a model's attributes from a zip of an earlier version to this version's
+    layout, one step per version, oldest first; a zip of this version (or a new model) passes unchanged.
+
+    - **0.5.0**: X-DDPG's ``explorer_timesteps_at_last_generation`` was ``last_generation_explorer_timesteps``.
+    - **0.6.0.dev0**: the search's ``generation`` and ``ga_rng`` and the budget's counters were attributes of the
+      model, and the champion's generation an int ``champion_generation`` (its tensors were saved as
+      ``champion_params``, ..., which the model's views of them take back).
+
+    :param attributes: The model's ``__dict__``, changed in place
+    :return: The champion's generation where the zip held it as an int (the caller puts it into the champion once it
+        is made), else None
+    """
+    if "last_generation_explorer_timesteps" in attributes:
+        attributes["explorer_timesteps_at_last_generation"] = attributes.pop("last_generation_explorer_timesteps")
+    champion_generation = attributes.pop("champion_generation", None)
+    if "search" not in attributes and "ga_rng" in attributes:
+        from_0_6_dev(attributes)
+    return champion_generation
 
 
-class CheckedLoadMixin(_Host):
+def from_0_6_dev(attributes: dict[str, Any]) -> None:
+    """
+    :param attributes: A model's ``__dict__`` holding the search's and the budget's state under the names 0.6.0.dev0
+        gave them; they become its ``search`` and ``budget`` as this version saves them
+    """
+    search = GeneticSearch.__new__(GeneticSearch)
+    search.__setstate__({"generation": attributes.pop("generation"), "rng": attributes.pop("ga_rng")})
+    budget = StepBudget()
+    for name in StepBudget.SAVED:
+        if name in attributes:
+            setattr(budget, name, attributes.pop(name))
+    attributes.pop("_explorer_episode_steps", None)  # the open episodes of its last learn, which a load does not resume
+    attributes["search"], attributes["budget"] = search, budget
+
+
+def upgrade_buffer_state(state: dict[str, Any]) -> None:
+    """
+    Bring the state of a :class:`~sb3_xddpg.SplitReplayBuffer` that ``save_replay_buffer`` pickled with an earlier
+    version to this version's, one step per change: before 0.3.0 it had no non-finite bookkeeping; up to 0.5.0 it
+    kept every transition of an explorer's open episode in a list, with no running return.
+
+    :param state: What ``__setstate__`` is given, changed in place
+    """
+    state.setdefault("_spoiled_episodes", set())
+    state.setdefault("n_non_finite", {"explorer": 0, "genetic": 0})
+    state.setdefault("_warned_non_finite", False)
+    state.setdefault("non_finite_fields", set())
+    if "_open_returns" not in state:
+        episodic = state.get("episodic")
+        capacity = episodic.buffer_size if episodic is not None else 0
+        open_episodes = state.get("_open_episodes", [])
+        state["_open_returns"] = [float(sum(step[3] for step in steps)) for steps in open_episodes]
+        state["_open_episodes"] = [deque(steps, maxlen=capacity) for steps in open_episodes]
+
+
+class CheckedLoadMixin(BaseAlgorithm):
     """SB3's ``load``, refusing a file that holds another kind of model than the class loads, with a message naming
     it (:func:`load_failure_message`)."""
 

@@ -4,17 +4,12 @@ import os
 import pathlib
 import uuid
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-if TYPE_CHECKING:
-    _Host = BaseAlgorithm
-else:
-    _Host = object
 
-
-class AtomicSaveMixin(_Host):
+class AtomicSaveMixin(BaseAlgorithm):
     """
     SB3's ``save``, written to a temporary file in the target's folder and renamed into place once complete: a save
     that raises (a parameter that cannot be pickled, a full disk) or is killed leaves the previous file as it was.

@@ -27,7 +27,7 @@ class GenerationResult:
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
-        :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`), empty with ``champion_eval_episodes=0``
+        :meth:`~sb3_xddpg.common.search.GeneticSearch.challenge_champion`), empty with ``champion_eval_episodes=0``
     :param cut_by_budget: Whether the budget truncated some of the generation's evaluation episodes (the population
         and the champion then stay as they were; logged as ``ga/cut_by_budget``, with held-out episodes the budget
         cut, which decide nothing)
@@ -133,3 +133,18 @@ def record_generation(logger: Logger, result: GenerationResult, champion: Champi
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))
         logger.record("ga/injected_parent_count", result.injected_parent_count)
+
+
+def record_final_challenge(logger: Logger, result: FinalChallenge, champion: Champion) -> None:
+    """
+    Log the final challenge (the ``ga/final_`` keys).
+
+    :param logger: The model's logger
+    :param result: The final challenge
+    :param champion: The champion after it
+    """
+    logger.record("ga/final_challenge_timesteps", sum(r.n_steps for r in result.held_out))
+    logger.record("ga/final_trial_episodes", result.trial_episodes)
+    logger.record("ga/final_crowned", int(result.crowned))
+    logger.record("ga/cut_by_budget", int(any(r.n_cut for r in result.held_out)))
+    logger.record("ga/champion_fitness", float(champion.fitness))

@@ -4,7 +4,6 @@ from typing import Any, ClassVar, TypeVar
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
@@ -13,7 +12,8 @@ from sb3_xddpg.common.callbacks import warn_generation_counted_frequencies
 from sb3_xddpg.common.checks import check_box_action_space
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation.envs import EnvFactory
-from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
+from sb3_xddpg.common.loading import CheckedLoadMixin
 from sb3_xddpg.common.persistence import AtomicSaveMixin
 from sb3_xddpg.common.population import vector_to_actor
 from sb3_xddpg.ga.policies import CnnPolicy, GAPolicy, MlpPolicy, MultiInputPolicy, check_policy_kwargs
@@ -22,7 +22,7 @@ SelfGA = TypeVar("SelfGA", bound="GA")
 
 
 @with_ga_parameters
-class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
+class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
     """
     Genetic Algorithm over DDPG-architecture actors, without gradients: the baseline of Section 3 of
     "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
@@ -34,12 +34,12 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
     ``crossover_prob``, then Gaussian mutation). A NaN or infinite fitness ranks below every finite one and is
     never the champion. ``predict`` acts with the champion (also ``model.champion``): chosen on held-out
     episodes, so that its fitness is not an overestimate (see
-    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`).
+    :meth:`~sb3_xddpg.common.search.GeneticSearch.challenge_champion`).
 
     ``num_timesteps`` counts every environment step of the evaluations; callbacks' ``on_step`` is called once
     per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs generations
     until the budget is spent, and the last one's episodes are truncated rather than overshoot (the budget rule,
-    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`): ``num_timesteps`` never passes
+    :meth:`~sb3_xddpg.common.budget.StepBudget.generation_can_start`): ``num_timesteps`` never passes
     ``total_timesteps`` and ends less than one step per evaluation episode below it.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, or a :class:`GAPolicy` subclass)
@@ -102,7 +102,7 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(spaces.Box,),
         )
-        self._init_evolution(locals())
+        self._store_ga_args(locals())
         if _init_setup_model:
             self._setup_model()
 
@@ -114,7 +114,7 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
         if not isinstance(policy, GAPolicy):
             raise ValueError(f"policy must be a GAPolicy (or a subclass), got {type(policy).__name__}")
         self.policy = policy.to(self.device)
-        self._setup_population()
+        self._setup_search(learner_challenges=False)
 
     def _setup_learn(
         self,
@@ -124,20 +124,22 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        envs_reset = reset_num_timesteps or self._last_obs is None
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
-        budget = self.steps_left(total_timesteps)
+        self._start_budget(callback, reset_num_timesteps, envs_reset)
+        budget = self.budget.steps_left(total_timesteps)
         warn_generation_counted_frequencies(callback, self._expected_generations(budget), budget)
         return total_timesteps, callback
 
     def _expected_generations(self, budget: int) -> int | None:
         """
         :param budget: Environment steps
-        :return: About how many generations ``budget`` allows at the :meth:`expected_generation_cost` (None:
+        :return: About how many generations ``budget`` allows at the expected cost of a generation (None:
             unknown)
         """
-        cost = self.expected_generation_cost()
+        cost = self.budget.expected_generation_cost()
         return None if cost is None else budget // cost
 
     def learn(
@@ -164,19 +166,21 @@ class GA(AtomicSaveMixin, EvolutionMixin, BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
+        steps = self.budget
         while True:
-            if self.final_challenge_due(total_timesteps):
+            # The final challenge comes before a generation would cut into its reserve.
+            if steps.final_challenge_due(total_timesteps, margin=steps.expected_generation_cost() or 0):
                 self.play_final_challenge(total_timesteps)
                 vector_to_actor(self.champion_params, self.policy.actor)
-            budget = self.generation_budget(total_timesteps)
-            if not self.generation_can_start(budget):
+            budget = steps.generation_budget(total_timesteps)
+            if not steps.generation_can_start(budget):
                 break
-            result = self.run_generation(max_steps=self.steps_left(budget))
+            result = self.run_generation(max_steps=steps.steps_left(budget))
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             callback.update_locals(locals())
             continue_training = callback.on_step()
-            self._show_progress()  # SB3's progress bar took the call for n_envs steps
+            steps.show_progress()  # SB3's progress bar took the call for n_envs steps
             if not continue_training:
                 break
             if log_interval is not None and self.generation % log_interval == 0:

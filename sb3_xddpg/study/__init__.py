@@ -13,14 +13,16 @@ The Generalization Limit study (see ``docs/results.md``).
   :func:`write_report` (in ``sb3_xddpg.study.plots``, needs matplotlib and pandas): the four figures and the table.
 """
 
-from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, StudyClock, best_in_history
+from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, best_in_history
+from sb3_xddpg.study.config import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig
 from sb3_xddpg.study.distribution import (
     FitnessDistribution,
     estimate_fitness_distribution,
     estimate_fitness_distributions,
     estimate_population_distributions,
 )
-from sb3_xddpg.study.runner import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig, run_study
+from sb3_xddpg.study.records import StudyClock
+from sb3_xddpg.study.runner import run_study
 
 __all__ = [
     "ALGORITHMS",

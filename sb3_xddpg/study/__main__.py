@@ -11,7 +11,8 @@ cut short); ``report`` draws the four figures and writes the table from whatever
 import argparse
 import sys
 
-from sb3_xddpg.study.runner import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig, run_study
+from sb3_xddpg.study.config import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig
+from sb3_xddpg.study.runner import run_study
 
 
 def layer_size(text: str) -> int:
@@ -29,11 +30,11 @@ def layer_size(text: str) -> int:
     return size
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_xddpg.study", description=__doc__.split("::")[0])
-    commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("run", help="train the algorithms on one env (resumable)")
-    defaults = StudyConfig(env_id="", budget=1, seeds=[0])
+def add_run_arguments(run: argparse.ArgumentParser, defaults: StudyConfig) -> None:
+    """
+    :param run: The ``run`` command's parser, given its arguments here
+    :param defaults: The study settings whose values are the arguments' defaults
+    """
     run.add_argument("--env", required=True, help="Gymnasium env id")
     run.add_argument("--budget", type=int, required=True, help="environment steps per run, all steps counted")
     run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -46,6 +47,31 @@ def build_parser() -> argparse.ArgumentParser:
         "--net-arch", type=layer_size, nargs="+", default=defaults.net_arch, help="hidden layer sizes of every net"
     )
     run.add_argument("--gamma", type=float, default=defaults.gamma)
+    add_population_arguments(run, defaults)
+    run.add_argument("--n-explorers", type=int, default=defaults.n_explorers, help="envs of AE-DDPG and X-DDPG")
+    run.add_argument("--learning-starts", type=int, default=defaults.learning_starts)
+    run.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    run.add_argument("--buffer-size", type=int, default=defaults.buffer_size)
+    run.add_argument("--ars-n-delta", type=int, default=defaults.ars_n_delta)
+    run.add_argument("--evaluator", default=defaults.evaluator, help="GA / X-DDPG population evaluator")
+    run.add_argument("--eval-freq", type=int, default=defaults.eval_freq, help="env steps between learning-curve points")
+    run.add_argument("--n-curve-episodes", type=int, default=defaults.n_curve_episodes)
+    run.add_argument("--n-distribution-episodes", type=int, default=defaults.n_distribution_episodes)
+    run.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=defaults.checkpoint_freq,
+        help="env steps between two checkpoints of a run in progress (0: none)",
+    )
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--report", action="store_true", help="write the figures and table into --out afterwards")
+
+
+def add_population_arguments(run: argparse.ArgumentParser, defaults: StudyConfig) -> None:
+    """
+    :param run: The ``run`` command's parser, given here the arguments of the GA / X-DDPG population
+    :param defaults: The study settings whose values are the arguments' defaults
+    """
     run.add_argument("--population-size", type=int, default=defaults.population_size)
     run.add_argument("--n-eval-episodes", type=int, default=defaults.n_eval_episodes, help="episodes per scalar fitness")
     run.add_argument(
@@ -71,27 +97,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="GA / X-DDPG: all individuals of a generation play the same start states (default: each"
         " algorithm's own, on for GA, off for X-DDPG)",
     )
-    run.add_argument("--n-explorers", type=int, default=defaults.n_explorers, help="envs of AE-DDPG and X-DDPG")
-    run.add_argument("--learning-starts", type=int, default=defaults.learning_starts)
-    run.add_argument("--batch-size", type=int, default=defaults.batch_size)
-    run.add_argument("--buffer-size", type=int, default=defaults.buffer_size)
-    run.add_argument("--ars-n-delta", type=int, default=defaults.ars_n_delta)
-    run.add_argument("--evaluator", default=defaults.evaluator, help="GA / X-DDPG population evaluator")
-    run.add_argument("--eval-freq", type=int, default=defaults.eval_freq, help="env steps between learning-curve points")
-    run.add_argument("--n-curve-episodes", type=int, default=defaults.n_curve_episodes)
-    run.add_argument("--n-distribution-episodes", type=int, default=defaults.n_distribution_episodes)
-    run.add_argument(
-        "--checkpoint-freq",
-        type=int,
-        default=defaults.checkpoint_freq,
-        help="env steps between two checkpoints of a run in progress (0: none)",
-    )
-    run.add_argument("--quiet", action="store_true", help="no progress lines")
-    run.add_argument("--report", action="store_true", help="write the figures and table into --out afterwards")
-    report = commands.add_parser("report", help="figures and table from a results folder")
+
+
+def add_report_arguments(report: argparse.ArgumentParser, defaults: StudyConfig) -> None:
+    """
+    :param report: The ``report`` command's parser, given its arguments here
+    :param defaults: The study settings whose results folder is ``--out``'s default
+    """
     report.add_argument("--out", default=defaults.out, help="results folder")
     report.add_argument("--figures", default=None, help="folder of the PNG figures (default: <out>/figures)")
     report.add_argument("--table", default=None, help="markdown table file (default: <out>/table.md)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """:return: The parser of ``python -m sb3_xddpg.study`` and its ``run`` and ``report`` commands"""
+    parser = argparse.ArgumentParser(prog="python -m sb3_xddpg.study", description=__doc__.split("::")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    defaults = StudyConfig(env_id="", budget=1, seeds=[0])
+    add_run_arguments(commands.add_parser("run", help="train the algorithms on one env (resumable)"), defaults)
+    add_report_arguments(commands.add_parser("report", help="figures and table from a results folder"), defaults)
     return parser
 
 

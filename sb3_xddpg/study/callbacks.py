@@ -2,12 +2,9 @@
 Callbacks that measure what the paper measures, without touching the training: the fitness distributions of a
 GA's / X-DDPG's individuals (:class:`FitnessDistributionCallback`) and learning curves of any SB3 algorithm
 (:class:`LearningCurveCallback`). Their episodes are measurement: they are not added to ``num_timesteps``, and
-the time they take is kept out of the training wall-clock they report (:class:`StudyClock`).
+the time they take is kept out of the training wall-clock they report (:class:`~sb3_xddpg.study.records.StudyClock`).
 """
 
-import csv
-import os
-import time
 from collections.abc import Iterable
 from typing import Any
 
@@ -19,7 +16,7 @@ from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer
 from sb3_xddpg.common.evaluation.envs import EnvFactory
-from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.genetic import fittest
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.study.distribution import (
@@ -31,6 +28,7 @@ from sb3_xddpg.study.distribution import (
     learner_actor,
     rollout_policy,
 )
+from sb3_xddpg.study.records import CsvWriter, StudyClock
 
 DISTRIBUTION_COLUMNS = [
     "kind",
@@ -59,78 +57,6 @@ GENERATION_COLUMNS = [
     "injected_rank",
 ]
 CURVE_COLUMNS = ["timesteps", "wall_s", "member", "generation", "n_episodes", "mean", "std", "returns"]
-
-
-class StudyClock:
-    """
-    Training wall-clock and process CPU time without measurement: the time since ``start()`` minus the time spent
-    inside ``measuring()`` blocks, so evaluation callbacks do not slow down the curves they draw. A resumed run
-    starts it with the seconds it had trained before it stopped.
-    """
-
-    def __init__(self) -> None:
-        self.start()
-        self._since: tuple[float, float] | None = None
-
-    def start(self, training_s: float = 0.0, training_cpu_s: float = 0.0) -> None:
-        """
-        :param training_s: Training wall-clock seconds already done (a resumed run)
-        :param training_cpu_s: Training CPU seconds already done (a resumed run)
-        """
-        self.start_time = time.perf_counter() - training_s
-        self.start_cpu = time.process_time() - training_cpu_s
-        self.measured = 0.0
-        self.measured_cpu = 0.0
-
-    def __enter__(self) -> "StudyClock":
-        self._since = (time.perf_counter(), time.process_time())
-        return self
-
-    def __exit__(self, *args: Any) -> None:
-        assert self._since is not None
-        self.measured += time.perf_counter() - self._since[0]
-        self.measured_cpu += time.process_time() - self._since[1]
-        self._since = None
-
-    def training_seconds(self) -> float:
-        """:return: Seconds since ``start()``, minus the measurement time"""
-        return time.perf_counter() - self.start_time - self.measured
-
-    def training_cpu_seconds(self) -> float:
-        """:return: Process CPU seconds since ``start()``, minus those of measurement"""
-        return time.process_time() - self.start_cpu - self.measured_cpu
-
-
-class CsvWriter:
-    """
-    Appends rows to a CSV file and flushes each one, so a run cut short leaves every row written so far.
-
-    :param path: File to write (its folder is created); None writes nothing
-    :param columns: Column names, written as a header when the file is new
-    """
-
-    def __init__(self, path: str | None, columns: list[str]) -> None:
-        self.path = path
-        self.columns = columns
-        if path is not None:
-            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-            if not os.path.exists(path) or os.path.getsize(path) == 0:
-                with open(path, "w", newline="") as file:
-                    csv.writer(file).writerow(columns)
-
-    def write(self, row: dict[str, Any]) -> None:
-        if self.path is None:
-            return
-        with open(self.path, "a", newline="") as file:
-            csv.writer(file).writerow([_format(row.get(c, "")) for c in self.columns])
-
-
-def _format(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return " ".join(f"{v:.6g}" for v in value)
-    if isinstance(value, float | np.floating):
-        return f"{float(value):.6g}"
-    return value
 
 
 def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, int]]:
@@ -215,7 +141,7 @@ class FitnessDistributionCallback(BaseCallback):
         self._restored_rng: dict[str, Any] | None = None
 
     def _init_callback(self) -> None:
-        if not isinstance(self.model, EvolutionMixin):
+        if not isinstance(self.model, EvolutionaryAlgorithm):
             raise TypeError(f"FitnessDistributionCallback needs a GA, XTD3 or XDDPG, got {type(self.model).__name__}")
         self._rng = np.random.default_rng(self.seed)
         if self._restored_rng is not None:
@@ -225,8 +151,8 @@ class FitnessDistributionCallback(BaseCallback):
             self.clock.start()
 
     @property
-    def _population_model(self) -> EvolutionMixin:
-        assert isinstance(self.model, EvolutionMixin)  # checked in _init_callback
+    def _population_model(self) -> EvolutionaryAlgorithm:
+        assert isinstance(self.model, EvolutionaryAlgorithm)  # checked in _init_callback
         return self.model
 
     def _on_training_start(self) -> None:
@@ -389,7 +315,7 @@ class LearningCurveCallback(BaseCallback):
             self._evaluator = InProcessEvaluator(self.env_fn, template)
 
     def _template(self) -> Actor | None:
-        if isinstance(self.model, EvolutionMixin):
+        if isinstance(self.model, EvolutionaryAlgorithm):
             return self.model.new_actor()
         return learner_actor(self.model)
 
@@ -400,9 +326,9 @@ class LearningCurveCallback(BaseCallback):
         actor = learner_actor(model)
         if actor is not None:  # DDPG, AE-DDPG, X-DDPG: the learner's actor
             members["agent"] = actor_to_vector(actor)
-        elif not isinstance(model, EvolutionMixin):  # any other SB3 policy (ARS, ...), evaluated through predict()
+        elif not isinstance(model, EvolutionaryAlgorithm):  # any other SB3 policy (ARS, ...), evaluated through predict()
             members["agent"] = model.policy
-        if isinstance(model, EvolutionMixin) and model.champion_state.crowned:
+        if isinstance(model, EvolutionaryAlgorithm) and model.champion_state.crowned:
             members["champion"] = model.champion_state.params.detach().cpu()
         return members
 

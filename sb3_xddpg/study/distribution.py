@@ -21,7 +21,7 @@ from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.evaluation import InProcessEvaluator, ObservationNormalizer, PopulationEvaluator
 from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory
-from sb3_xddpg.common.evolution import EvolutionMixin
+from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
 
 # Quantiles reported with every distribution (as columns q05 ... q95 in the study's files).
@@ -226,7 +226,7 @@ def estimate_fitness_distribution(
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-    if template is None and isinstance(model, EvolutionMixin):
+    if template is None and isinstance(model, EvolutionaryAlgorithm):
         template = model.new_actor()
     env_fn = env_factory(env)
     actor = _as_actor(individual, template)

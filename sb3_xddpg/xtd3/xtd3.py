@@ -1,5 +1,4 @@
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any, TypeVar, cast
 
 import numpy as np
@@ -15,53 +14,17 @@ from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
-from sb3_xddpg.common.evaluation import (
-    EnvFactory,
-    ObservationNormalizer,
-    PendingEvaluation,
-    PopulationEvaluator,
-    Transitions,
-    make_evaluator,
-)
-from sb3_xddpg.common.evolution import EvolutionMixin, FinalChallenge, GenerationResult
+from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
+from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
+from sb3_xddpg.common.results import FinalChallenge, GenerationResult
+from sb3_xddpg.xtd3.pending import PendingGeneration
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
 
 
-@dataclass
-class PendingGeneration:
-    """
-    A generation whose evaluation runs in the workers (``async_generations``) and is folded in later.
-
-    :param evaluation: The handle of its evaluation
-    :param injected_index: Row of the injected actor (what ``start_generation`` returned)
-    :param n_updates_at_submission: The learner's gradient step count when it was submitted
-    :param max_steps: The steps its evaluation and held-out episodes may take (see
-        :meth:`XTD3.run_scheduled_generation`)
-    :param explorer_allowance: The explorer steps that may be taken while it runs: the budget left at submission
-        less ``max_steps``, so that together they never pass the budget
-    :param explorer_timesteps_at_submission: ``explorer_timesteps`` when it was submitted
-    """
-
-    evaluation: PendingEvaluation
-    injected_index: int | None
-    n_updates_at_submission: int
-    max_steps: int
-    explorer_allowance: int
-    explorer_timesteps_at_submission: int
-
-    def allowance_spent(self, explorer_timesteps: int, n_envs: int) -> bool:
-        """
-        :param explorer_timesteps: The model's ``explorer_timesteps`` now
-        :param n_envs: Explorer steps one more step of the VecEnv takes
-        :return: Whether one more explorer step would pass ``explorer_allowance``
-        """
-        return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
-
-
 @with_ga_parameters
-class XTD3(EvolutionMixin, AETD3):
+class XTD3(EvolutionaryAlgorithm, AETD3):
     """
     X-TD3: X-DDPG's hybrid with SB3's TD3 as the learner, the learner of CEM-RL and PDERL: a Genetic Algorithm over
     actors of the learner's architecture (TD3's actor is DDPG's) run beside an :class:`~sb3_xddpg.AETD3` learner. TD3's
@@ -75,69 +38,32 @@ class XTD3(EvolutionMixin, AETD3):
 
     1. **Gradient Bias**: a copy of the learner's current actor replaces the last row of the population (the
        offspring of the weakest selected parent; elites are never replaced);
-    2. every individual plays ``n_eval_episodes`` episodes without noise, with observations normalized as the
-       learner's (VecNormalize statistics, not updated by evaluations); scalar fitness = mean return. A NaN or
-       infinite fitness ranks below every finite one and is never the champion;
-    3. the ``round(elite_fraction * population_size)`` fittest survive unchanged; the others are replaced by
-       offspring of tournament winners (neuron-wise uniform crossover with probability ``crossover_prob``,
-       Gaussian mutation);
-    4. the champion is challenged on held-out episodes: the injected actor and the fittest individuals play
-       ``champion_eval_episodes`` episodes each, on seeds selection never uses, and the best of them replaces
-       the champion if it beats the champion's pooled trial mean; ``champion_fitness`` is the mean of fresh
-       episodes that decide nothing (see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.challenge_champion`);
-    5. the transitions of all these episodes go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`,
-       from which ``genetic_fraction`` of each batch is drawn (explorers' transitions go to the explorer memory),
-       and the learner takes ``round(genetic_updates_per_step * n)`` gradient steps for the generation's ``n``
-       environment steps (ERL's rule is 1; steps before ``learning_starts`` earn none).
+    2. the GA's generation (:class:`~sb3_xddpg.common.search.GeneticSearch`): every individual plays
+       ``n_eval_episodes`` episodes without noise, with observations normalized as the learner's; the champion is
+       challenged on held-out episodes; the fittest survive and the others are replaced by offspring;
+    3. the transitions of all these episodes go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`,
+       from which ``genetic_fraction`` of each batch is drawn, and the learner takes
+       ``round(genetic_updates_per_step * n)`` gradient steps for the generation's ``n`` environment steps (ERL's
+       rule is 1; steps before ``learning_starts`` earn none). The explorers earn one gradient step per transition
+       (``gradient_steps=-1``); ``train/explorer_updates`` and ``train/genetic_updates`` count the two kinds.
 
-    Updates: the explorers earn one gradient step per transition (``gradient_steps=-1``: SB3 then takes as many
-    steps as the VecEnv's envs collected, whatever ``n_envs`` is), and each generation earns the steps of
-    point 5, taken at once when the generation ends. ``train/explorer_updates`` and ``train/genetic_updates``
-    count them.
+    ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)`` means T
+    environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
+    ``eval_timesteps`` hold the two parts. Callbacks' ``on_step`` runs once per explorer step (VecEnv step), so
+    ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer steps. Generations never
+    pass ``T`` (the budget rule, :class:`~sb3_xddpg.common.budget.StepBudget`); with ``n`` explorers the last
+    explorer step may pass it by ``n - 1``, as SB3's DDPG's does.
 
-    Accounting: ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)``
-    means T environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
-    ``eval_timesteps`` hold the two parts. This is where the hybrid departs from SB3's learner: callbacks' ``on_step``
-    runs once per explorer step (VecEnv step), so a callback's ``n_calls`` is smaller than ``num_timesteps`` even
-    with one env, and ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer
-    steps. A generation is skipped when its expected cost is unknown or more than the budget left (see
-    :meth:`~sb3_xddpg.common.budget.BudgetMixin.expected_generation_cost`), and its episodes are truncated to the
-    budget left when they run longer, so generations never pass ``T`` (a generation truncated that way changes
-    neither the population nor the champion; see
-    :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.generation_can_start`); with ``n`` explorers the last explorer
-    step may pass it by ``n - 1``, as SB3's DDPG's does. With ``async_generations`` the
-    budget left when a generation is submitted is split between its evaluation and the explorers stepping
-    meanwhile, who wait for the evaluation once they have taken their part (see :class:`PendingGeneration`).
+    With ``async_generations=True`` a generation is evaluated in the evaluator's workers while the learner goes on
+    training, and folded in at the first explorer step after it has finished (waiting for it at the next generation
+    point, and before ``learn`` returns): the steps taken meanwhile do not see its transitions yet, and its injected
+    actor is the one of its submission. It needs workers (``"auto"`` then means worker processes);
+    ``evaluator="in_process"`` is refused. See the user guide's "What happens in a generation".
 
-    **Asynchronous generations** (``async_generations=True``): the evaluation of a generation runs in the workers
-    of the evaluator while the learner keeps collecting explorer steps and taking gradient steps. The order of
-    events changes from the synchronous loop (which stays the default and the reference) as follows:
-
-    - synchronous: at a generation point the learner stops; inject the current actor, evaluate, select and
-      reproduce, add the transitions to the genetic memory, count the evaluation steps; then training resumes;
-    - asynchronous: at a generation point the current actor is injected and the evaluation is submitted, and
-      training resumes at once. The first explorer step after the evaluation has finished folds it in: fitness,
-      champion (its held-out episodes are played then, synchronously), selection and reproduction, genetic
-      memory, the generation's gradient steps and ``num_timesteps``. If it has not finished by the
-      next generation point, the learner waits for it there (never more than one generation in flight), and
-      ``learn`` waits for the last one before it returns. So the gradient steps taken meanwhile do not see that
-      generation's transitions yet, the injected actor is the one of the submission (older than the learner by
-      the time the generation is folded in), and ``num_timesteps`` (hence the budget, ``learning_starts`` and
-      the progress) counts the evaluation steps when they are folded in. The GA's random draws come in the same
-      order as in the synchronous loop. ``GenerationResult.gradient_steps_during_evaluation`` (logged as
-      ``ga/gradient_steps_during_eval``) says how many gradient steps overlapped the evaluation. It needs
-      workers: ``evaluator="auto"`` then means worker processes, one per usable core but one (at least one),
-      leaving a core to the learner; ``evaluator="in_process"`` is refused. A model saved while an
-      evaluation is running saves the population with the injected actor; that evaluation is not saved.
-
-    ``predict`` acts with the learner's actor, as in SB3; ``model.champion`` is the individual chosen on held-out
-    episodes (point 4), as an SB3 actor: ``model.champion.predict(obs, deterministic=True)``; its
-    ``champion_fitness`` is the mean of ``champion_returns``, episodes played after it was chosen.
-
-    **The deployed policy** is ``model.champion``, and it is never the worse of the agent and the population's
-    best: near the end of ``learn`` the learner's actor and the fittest elites challenge the champion (the final
-    challenge, :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.play_final_challenge`), and the explorers take
-    whatever it leaves.
+    ``predict`` acts with the learner's actor, as in SB3. **The deployed policy** is ``model.champion``, the
+    individual chosen on held-out episodes, as an SB3 actor, never the worse of the agent and the population's best:
+    near the end of ``learn`` the learner's actor and the fittest elites challenge the champion (the final challenge,
+    :meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`), and the explorers take whatever it leaves.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
@@ -282,7 +208,7 @@ class XTD3(EvolutionMixin, AETD3):
             device=device,
             _init_setup_model=False,
         )
-        self._init_evolution(locals())
+        self._store_ga_args(locals())
         self.generation_freq = generation_freq
         self.genetic_updates_per_step = genetic_updates_per_step
         self.genetic_updates = 0
@@ -307,27 +233,13 @@ class XTD3(EvolutionMixin, AETD3):
     def _setup_model(self) -> None:
         # Again, as the constructor checks them, for what load() restored or was given (keywords, custom_objects).
         self.generation_freq_bounds = check_xtd3_args(vars(self))
-        if self.generation_freq_bounds is None:  # a fixed interval (a 0.5 zip has no generation_interval)
+        if self.generation_freq_bounds is None:  # a fixed interval
             self.generation_interval = self.generation_freq
-        legacy = self.__dict__.pop("last_generation_explorer_timesteps", None)  # its name in zips saved before
-        if legacy is not None:
-            self.explorer_timesteps_at_last_generation = legacy
         super()._setup_model()
-        self._setup_population()
+        self._setup_search(learner_challenges=True, async_generations=self.async_generations)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
-
-    def _make_population_evaluator(self, env_fn: EnvFactory) -> PopulationEvaluator:
-        """The evaluator ``evaluator`` names; with ``async_generations``, ``"auto"`` means worker processes."""
-        return make_evaluator(
-            self.evaluator,
-            env_fn,
-            self.new_actor(),
-            self.n_eval_workers,
-            self.eval_timeout,
-            async_generations=self.async_generations,
-        )
 
     def close_population_evaluator(self) -> None:
         super().close_population_evaluator()
@@ -344,13 +256,23 @@ class XTD3(EvolutionMixin, AETD3):
         if self._pending_generation is not None:
             # Left by a learn() that was interrupted: fold it in before counters are reset.
             self._fold_in_generation()
+        if reset_num_timesteps:
+            self.explorer_timesteps_at_last_generation = 0
+        envs_reset = reset_num_timesteps or self._last_obs is None
         # The generations join the user's callbacks, after them (see GenerationCallback).
         callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
-        return super()._setup_learn(total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar)
+        total_timesteps, callback = super()._setup_learn(
+            total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._start_budget(callback, reset_num_timesteps, envs_reset)
+        return total_timesteps, callback
 
-    def _reset_step_counters(self) -> None:
-        super()._reset_step_counters()
-        self.explorer_timesteps_at_last_generation = 0
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        """SB3's, called at every explorer step; the lengths of the explorers' episodes that ``dones`` ends join the
+        budget's ``explorer_episode_lengths``, whatever wrappers the env has."""
+        super()._update_info_buffer(infos, dones)
+        if dones is not None:
+            self.budget.count_explorer_episodes(dones)
 
     def generation_due(self) -> bool:
         """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
@@ -382,16 +304,16 @@ class XTD3(EvolutionMixin, AETD3):
         """
         self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
-        budget = self.generation_budget(self._total_timesteps)
-        if not self.generation_fits_budget(budget):
+        budget = self.budget.generation_budget(self._total_timesteps)
+        if not self.budget.generation_fits_budget(budget):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
         collect = self.replay_buffer.genetic is not None
-        max_steps = self.steps_left(budget)
+        max_steps = self.budget.steps_left(budget)
         if self.async_generations:
             # The budget left is split between the evaluation and the explorers stepping while it runs.
-            evaluation_steps = async_evaluation_steps(max_steps, self.expected_generation_cost())
-            injected_index, seeds = self.start_generation(actor_to_vector(self.actor))
+            evaluation_steps = async_evaluation_steps(max_steps, self.budget.expected_generation_cost())
+            injected_index, seeds = self.search.start_generation(actor_to_vector(self.actor))
             limit = episode_limit(evaluation_steps, seeds.size)
             evaluation = self.population_evaluator.submit(
                 self.population, seeds, ObservationNormalizer.from_model(self), collect, limit
@@ -409,33 +331,17 @@ class XTD3(EvolutionMixin, AETD3):
         self._learn_from_generation(result)
         return result
 
-    def final_challengers(self) -> th.Tensor:
-        """:return: The learner's actor, then the population's fittest elites (see the mixin's ``final_challengers``)"""
-        agent = actor_to_vector(self.actor).detach().to("cpu", th.float32)
-        return th.cat([agent[None], super().final_challengers()])
-
-    def _n_final_challengers(self) -> int:
-        return super()._n_final_challengers() + 1  # the agent
-
-    def _keeps_transitions(self) -> bool:
-        return self.replay_buffer.genetic is not None
-
-    def _final_challenge_margin(self) -> int:
-        """The explorer steps of one rollout: the final challenge is played before a rollout would cut into its
-        reserve."""
+    def final_challenge_due(self) -> bool:
+        """:return: Whether the final challenge is to be played now: before the next rollout's explorer steps would
+        cut into its reserve (see :meth:`~sb3_xddpg.common.budget.StepBudget.final_challenge_due`)"""
         train_freq = cast(TrainFreq, self.train_freq)  # SB3 converts it in _setup_model
-        return self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
-
-    def _episode_length_estimate(self) -> float | None:
-        length = super()._episode_length_estimate()
-        if length is None and self.explorer_episode_lengths:  # before any generation: the explorers' recent episodes
-            length = float(np.max(self.explorer_episode_lengths))
-        return length
+        rollout = self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
+        return self.budget.final_challenge_due(self._total_timesteps, margin=rollout)
 
     @property
     def champion(self) -> Actor:
         """
-        The individual a user deploys (see :meth:`~sb3_xddpg.common.evolution.EvolutionMixin.champion`); after a
+        The individual a user deploys (see :meth:`~sb3_xddpg.common.evolution.EvolutionaryAlgorithm.champion`); after a
         ``learn`` that crowned none (a budget too small for a generation, or no finite return), a copy of the
         learner's actor, which ``learn`` then warns about.
 
@@ -446,7 +352,7 @@ class XTD3(EvolutionMixin, AETD3):
         return super().champion
 
     def _first_generation_budget(self) -> str:
-        cost = self.expected_generation_cost()
+        cost = self.budget.expected_generation_cost()
         every = f"generations come every {self.generation_interval} explorer steps"
         if cost is None:
             return f": {every}, and none starts while its cost is unknown (the env's episodes have no TimeLimit)"
@@ -456,9 +362,18 @@ class XTD3(EvolutionMixin, AETD3):
         )
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
+        """
+        The final challenge (:meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`) with the learner's
+        actor first; its transitions go to the genetic memory and earn their gradient steps as a generation's do.
+
+        :param total_timesteps: The budget ``learn`` works to
+        :return: What happened
+        """
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
-        result = super().play_final_challenge(total_timesteps)
+        collect = self.replay_buffer.genetic is not None
+        result = self.search.play_final_challenge(total_timesteps, collect, agent=actor_to_vector(self.actor))
+        self._log_final_challenge(result)
         parts = [r.transitions for r in result.held_out if r.transitions is not None]
         transitions = Transitions.concatenate(parts) if parts else None
         self._learn_from_evaluation(transitions, sum(r.n_steps for r in result.held_out))
@@ -475,7 +390,7 @@ class XTD3(EvolutionMixin, AETD3):
             pending.injected_index,
             self._n_updates - pending.n_updates_at_submission,
             # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
-            max_steps=min(pending.max_steps, self.steps_left(self.generation_budget(self._total_timesteps))),
+            max_steps=min(pending.max_steps, self.budget.steps_left(self.budget.generation_budget(self._total_timesteps))),
             collect_transitions=self.replay_buffer.genetic is not None,
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)

@@ -1,0 +1,447 @@
+"""
+The genetic search of :class:`~sb3_xddpg.GA` and :class:`~sb3_xddpg.XTD3` (so XDDPG), ``model.search``: the
+population, its random generator, its evaluator, the operators and the champion, and a generation's steps. What it
+may spend is its :class:`~sb3_xddpg.common.budget.StepBudget`'s to say, the champion's record
+:mod:`~sb3_xddpg.common.champion`'s, and what a generation did :mod:`~sb3_xddpg.common.results`'.
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.td3.policies import Actor
+
+from sb3_xddpg.common.budget import StepBudget, champion_plays, episode_limit
+from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.checks import GASettings
+from sb3_xddpg.common.evaluation import ObservationNormalizer, PopulationEvaluator, PopulationRollout
+from sb3_xddpg.common.genetic import rank_fitness, reproduce
+from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
+from sb3_xddpg.common.results import FinalChallenge, GenerationResult
+
+# Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
+# the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
+SELECTION_SEEDS = (0, 2**31 - 1)
+HELD_OUT_SEEDS = (2**31, 2**32 - 1)
+
+
+class GeneticSearch:
+    """
+    The population and the generation of a GA or an X-DDPG, held by the algorithm as ``model.search``.
+
+    State: ``population`` ``(population_size, n_params)``, ``fitness`` (the last scalar fitness of each row, NaN
+    for an offspring not evaluated yet; the model's ``population_fitness``), ``champion`` (the
+    :class:`~sb3_xddpg.common.champion.Champion`, the model's ``champion_state``), ``generation``, and ``rng``, the
+    generator all genetic randomness comes from (the model's ``ga_rng``). SB3's ``save`` pickles the search as its
+    generation and generator (:meth:`__getstate__`); its tensors are the model's torch variables.
+
+    **The champion** (``model.champion``, what a user deploys) is chosen on held-out episodes, never by the scalar
+    fitness selection used (see :meth:`challenge_champion`); with ``champion_eval_episodes=0`` it is instead the
+    individual with the highest scalar fitness ever seen (the paper's "best in history", an overestimate: its
+    fitness is the largest of many noisy means).
+
+    :param seed: The seed of ``rng``
+    """
+
+    def __init__(self, seed: int | None) -> None:
+        self.generation = 0
+        self.rng = np.random.default_rng(seed)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"generation": self.generation, "rng": self.rng}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    def setup(
+        self,
+        settings: GASettings,
+        template: Actor,
+        budget: StepBudget,
+        make_evaluator: Callable[[], PopulationEvaluator],
+        observations: Callable[[], ObservationNormalizer | None],
+        make_actor: Callable[[], Actor],
+    ) -> None:
+        """
+        Make the population state (``load`` then puts the saved tensors in place) and take what the search uses.
+
+        :param settings: The GA's settings
+        :param template: An actor of the population's architecture (the initial rows are made from it)
+        :param budget: The step budget the search spends
+        :param make_evaluator: Builds the population's evaluator (on first use, and again after :meth:`close_evaluator`)
+        :param observations: The observation normalization of the moment (the learner's frozen VecNormalize statistics)
+        :param make_actor: Makes a new actor of the population's architecture (for :meth:`individual`)
+        """
+        self.settings, self.budget = settings, budget
+        self._make_evaluator, self._observations, self._make_actor = make_evaluator, observations, make_actor
+        self.population = initial_population(template, settings.population_size)
+        self.fitness = th.full((settings.population_size,), th.nan, dtype=th.float64)
+        self.champion = Champion(self.population[0])
+        self.block_ids = StackedActor(template).block_ids()
+        self._evaluator: PopulationEvaluator | None = None
+        self.last_generation: GenerationResult | None = None
+        self.final_challenge: FinalChallenge | None = None
+
+    @property
+    def evaluator(self) -> PopulationEvaluator:
+        """The evaluator of the population, built on first use."""
+        if self._evaluator is None:
+            self._evaluator = self._make_evaluator()
+        return self._evaluator
+
+    def close_evaluator(self) -> None:
+        """Release the evaluation environments and workers (a later evaluation builds them again)."""
+        if self._evaluator is not None:
+            self._evaluator.close()
+            self._evaluator = None
+
+    def individual(self, params: th.Tensor, device: th.device | str) -> Actor:
+        """
+        :param params: Flat parameters, e.g. a row of ``population``
+        :param device: The device of the actor
+        :return: A new SB3 actor with these parameters
+        """
+        actor = self._make_actor().to(device)
+        vector_to_actor(params, actor)
+        return actor.eval()
+
+    # A generation: start_generation, evaluate, finish_generation.
+
+    def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
+        """
+        Inject ``injected`` into the last row of the population (it holds the offspring of the weakest selected
+        parent and is never an elite) and draw the evaluation seeds. The population must not change until
+        :meth:`finish_generation` receives its evaluation. With ``common_random_numbers`` every row gets the same
+        seeds (episode ``j`` of every individual starts from the same state), so that the differences of fitness
+        selection acts on are differences of policy, not of luck in the start states.
+
+        :param injected: Flat parameters of an actor to inject (the learner's in X-DDPG), or None
+        :return: The row of the injected actor (None if none) and the seeds, ``(population_size, n_eval_episodes)``
+        """
+        size = self.settings.population_size
+        injected_index = None
+        if injected is not None:
+            injected_index = size - 1
+            self.population[injected_index] = injected.detach().to("cpu", th.float32)
+        rows = 1 if self.settings.common_random_numbers else size
+        seeds = self.rng.integers(*SELECTION_SEEDS, size=(rows, self.settings.n_eval_episodes))
+        return injected_index, np.repeat(seeds, size // rows, axis=0)
+
+    def evaluate(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PopulationRollout:
+        """
+        :param seeds: What :meth:`start_generation` drew
+        :param collect_transitions: Whether to keep the transitions
+        :param max_steps: Steps the evaluation may take (None: no limit); its episodes are truncated to fit
+        :return: ``n_eval_episodes`` episodes of every individual, without noise
+        """
+        evaluator = self.evaluator
+        return evaluator.evaluate(
+            self.population, seeds, self._observations(), collect_transitions, episode_limit(max_steps, seeds.size)
+        )
+
+    def finish_generation(
+        self,
+        rollout: PopulationRollout,
+        injected_index: int | None,
+        gradient_steps_during_evaluation: int = 0,
+        max_steps: int | None = None,
+        collect_transitions: bool = False,
+    ) -> GenerationResult:
+        """
+        The rest of a generation, given the evaluation of the population :meth:`start_generation` left: the mean
+        returns as fitness, ranked once (a NaN or infinite fitness below every finite one, never the champion), the
+        champion challenged (:meth:`challenge_champion`), then the elites kept and the others replaced by offspring
+        (:func:`~sb3_xddpg.common.genetic.reproduce`). A generation whose episodes the budget cut changes neither
+        the population nor the champion. Its steps are counted (:meth:`StepBudget.count_generation`).
+
+        :param rollout: The evaluation of ``population``
+        :param injected_index: What :meth:`start_generation` returned
+        :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation
+        :param max_steps: The generation's step budget (None: no limit)
+        :param collect_transitions: Whether the held-out episodes' transitions are kept too
+        :return: What happened; also kept as ``last_generation``
+        """
+        ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
+        evaluated = self.population
+        cut = rollout.n_cut > 0
+        held_out: list[PopulationRollout] = []
+        # Truncated episodes say little about an individual: a cut generation keeps the population and the champion.
+        elites, parents = th.arange(self.settings.population_size), th.zeros((0, 2), dtype=th.long)
+        if not cut:
+            left = None if max_steps is None else max_steps - rollout.n_steps
+            held_out = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
+            elites, parents = self._reproduce(evaluated, ranking, rollout.fitness)
+        result = GenerationResult(
+            generation=self.generation,
+            population=evaluated.clone(),
+            fitness=rollout.fitness,
+            ranking_fitness=ranking,
+            rollout=rollout,
+            injected_index=injected_index,
+            elites=elites,
+            parents=parents,
+            gradient_steps_during_evaluation=gradient_steps_during_evaluation,
+            held_out=held_out,
+            cut_by_budget=cut,
+        )
+        self.generation += 1
+        longest = None if cut else int(np.max(rollout.lengths))
+        self.budget.count_generation(rollout.n_steps, result.n_steps - rollout.n_steps, longest)
+        self.last_generation = result
+        return result
+
+    def _reproduce(self, evaluated: th.Tensor, ranking: th.Tensor, fitness: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Replace the population by the next one: the elites, then the offspring, whose fitness is unknown (NaN).
+
+        :param evaluated: The evaluated population
+        :param ranking: Its ranking fitness
+        :param fitness: Its scalar fitness
+        :return: The rows kept as elites and each offspring's two parents
+        """
+        settings = self.settings
+        next_population, elites, parents = reproduce(
+            evaluated,
+            ranking,
+            n_elites=settings.n_elites,
+            tournament_size=settings.tournament_size,
+            crossover_prob=settings.crossover_prob,
+            mutation_sigma=settings.mutation_sigma,
+            mutation_rate=settings.mutation_rate,
+            rng=self.rng,
+            block_ids=self.block_ids,
+        )
+        self.population = next_population
+        offspring = th.full((settings.population_size - settings.n_elites,), th.nan, dtype=th.float64)
+        self.fitness = th.cat([th.as_tensor(fitness, dtype=th.float64)[elites], offspring])
+        return elites, parents
+
+    # The champion's challenges.
+
+    def champion_candidates(self, ranking: th.Tensor, injected_index: int | None) -> list[int]:
+        """
+        :param ranking: Ranking fitness of the evaluated population (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :param injected_index: Row of the injected actor, or None
+        :return: The rows that challenge the champion: the injected actor (if its fitness is finite), then the
+            fittest others, ``n_champion_candidates`` rows in all, none with a non-finite fitness
+        """
+        order = [int(i) for i in th.sort(ranking, descending=True, stable=True).indices if th.isfinite(ranking[i])]
+        if injected_index is not None and injected_index in order:
+            order.remove(injected_index)
+            order.insert(0, injected_index)
+        return order[: self.settings.n_champion_candidates]
+
+    def challenge_champion(
+        self,
+        rollout: PopulationRollout,
+        ranking: th.Tensor,
+        injected_index: int | None,
+        max_steps: int | None,
+        collect_transitions: bool,
+    ) -> list[PopulationRollout]:
+        """
+        Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
+        fitness ever seen (``champion_eval_episodes == 0``, no extra episode).
+
+        With held-out episodes, in a generation whose challenge fits ``champion_budget``
+        (:meth:`StepBudget.champion_budget_allows`; always the first that has no champion yet): the
+        :meth:`champion_candidates` and the champion play ``champion_eval_episodes`` trial episodes each, from seeds
+        selection never uses (:meth:`duel`). The champion's trial returns are pooled with its earlier ones. The
+        candidate with the best trial mean takes the champion's place if that mean beats the champion's pooled trial
+        mean; it then plays ``champion_eval_episodes`` fresh episodes, which start its ``returns`` (whose mean is its
+        ``fitness``), and every later generation it keeps the title it plays ``champion_eval_episodes`` more for
+        them. These episodes decide nothing: not who is crowned (the trials did), nor how long the champion stays
+        (its trial pool does). So the champion's fitness is an unbiased estimate of its mean return: neither the
+        overestimate a maximum of noisy means is, nor the one a champion's own pooled returns become when champions
+        whose pool is low by chance are dethroned first and lucky ones stay. Truncated by the budget, held-out
+        episodes decide nothing.
+
+        :param rollout: The generation's evaluation of ``population``
+        :param ranking: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :param injected_index: Row of the injected actor, or None
+        :param max_steps: Steps the held-out episodes may take (None: no limit)
+        :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :return: The held-out rollouts played
+        """
+        champion = self.champion
+        if self.settings.champion_eval_episodes == 0:
+            best = int(th.argmax(ranking))
+            champion.crown_if_fitter(self.population[best], _selection_returns(rollout, best), ranking[best], self.generation)
+            return []
+        candidates = [
+            row
+            for row in self.champion_candidates(ranking, injected_index)
+            if not (champion.crowned and th.equal(self.population[row], champion.params))  # it plays as the champion
+        ]
+        contestants = len(candidates) + champion_plays(crowned=True)
+        if not candidates or (champion.crowned and not self.budget.champion_budget_allows(contestants, rollout)):
+            return []
+        played, trial_episodes = self.duel(
+            th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions
+        )
+        if not trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
+            # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
+            best = candidates[int(th.argmax(ranking[candidates]))]
+            champion.crown(self.population[best], _selection_returns(rollout, best), self.generation)
+        return played
+
+    def duel(
+        self,
+        challengers: th.Tensor,
+        max_steps: int | None,
+        collect_transitions: bool,
+        allowance: int | None = None,
+    ) -> tuple[list[PopulationRollout], int]:
+        """
+        The challengers and the champion (if there is one) play ``champion_eval_episodes`` held-out trial episodes
+        each, and the champion plays as many estimate episodes; the champion's trial and estimate returns are pooled
+        with its earlier ones. The challenger with the best trial mean is crowned if that mean beats the champion's
+        pooled trial mean (any finite mean when there is no champion), after ``champion_eval_episodes`` fresh
+        episodes that start its ``returns`` (see :meth:`challenge_champion`).
+
+        With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per
+        row while a round, priced at the longest episode of the trial so far, fits the allowance left after the
+        new champion's ``champion_eval_episodes`` (priced at :meth:`StepBudget.episode_length_estimate`); a round
+        that the budget cuts decides nothing and ends the trial.
+
+        :param challengers: Flat parameters of the challengers, ``(n, n_params)``
+        :param max_steps: Steps the held-out episodes may take (None: no limit)
+        :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :param allowance: Held-out steps the whole duel may take for its longer trial (None: no round beyond
+            ``champion_eval_episodes``)
+        :return: The held-out rollouts played, and the trial episodes each row played whole: 0 when the trial decided
+            nothing (cut by the budget, or not fitting it)
+        """
+        champion = self.champion
+        rows = champion.trial_rows(challengers)
+        trial = self._held_out_rollout(rows, max_steps, collect_transitions)
+        if trial is None or trial.n_cut:
+            return ([] if trial is None else [trial]), 0
+        played = [trial]
+        returns = np.asarray(trial.returns, dtype=np.float64)
+        if allowance is not None:
+            rounds = self._extra_trial_rounds(rows, trial, allowance, max_steps, collect_transitions)
+            played += rounds
+            whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
+            returns = np.concatenate([returns, *whole], axis=1)
+        winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
+        n_episodes = returns.shape[1]
+        if winner is None:
+            return played, n_episodes
+        params = challengers[winner]
+        left = None if max_steps is None else max_steps - sum(r.n_steps for r in played)
+        confirmation = self._held_out_rollout(params[None], left, collect_transitions)
+        if confirmation is None:
+            return played, n_episodes
+        if not confirmation.n_cut:
+            champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
+        return [*played, confirmation], n_episodes
+
+    def _extra_trial_rounds(
+        self,
+        rows: th.Tensor,
+        trial: PopulationRollout,
+        allowance: int,
+        max_steps: int | None,
+        collect_transitions: bool,
+    ) -> list[PopulationRollout]:
+        """
+        :param rows: The trial's rows (:meth:`~sb3_xddpg.common.champion.Champion.trial_rows`)
+        :param trial: Their first ``champion_eval_episodes`` episodes, played whole
+        :param allowance: Held-out steps the duel may take, the trial's included
+        :param max_steps: Steps its held-out episodes may take (None: no limit)
+        :param collect_transitions: Whether the rollouts keep their transitions
+        :return: The rounds of one more episode per row, each on fresh held-out seeds; only the last may have been
+            cut by the budget (it then decides nothing)
+        """
+        longest = int(np.max(trial.lengths))
+        estimate = int(self.budget.episode_length_estimate() or 0)
+        confirmation = self.settings.champion_eval_episodes * max(longest, estimate)
+        spent = trial.n_steps
+        rounds: list[PopulationRollout] = []
+        while True:
+            room = allowance - confirmation - spent
+            if max_steps is not None:
+                room = min(room, max_steps - confirmation - spent)
+            if room < len(rows) * longest:
+                return rounds
+            played = self._held_out_rollout(rows, room, collect_transitions, n_episodes=1)
+            assert played is not None  # room holds an episode per row
+            spent += played.n_steps
+            rounds.append(played)
+            if played.n_cut:
+                return rounds
+            longest = max(longest, int(np.max(played.lengths)))
+
+    def _held_out_rollout(
+        self, params: th.Tensor, max_steps: int | None, collect_transitions: bool, n_episodes: int | None = None
+    ) -> PopulationRollout | None:
+        """
+        :param params: Rows to evaluate, ``(n, n_params)``
+        :param max_steps: Steps the episodes may take (None: no limit)
+        :param collect_transitions: Whether to keep the transitions
+        :param n_episodes: Held-out episodes per row (None: ``champion_eval_episodes``)
+        :return: ``n_episodes`` held-out episodes of each row, None if they cannot fit ``max_steps`` (not played)
+        """
+        per_row = self.settings.champion_eval_episodes if n_episodes is None else n_episodes
+        total = len(params) * per_row
+        if max_steps is not None and max_steps < total:
+            return None
+        seeds = self.rng.integers(*HELD_OUT_SEEDS, size=(len(params), per_row))
+        limit = episode_limit(max_steps, total)
+        normalizer = self._observations()
+        return self.evaluator.evaluate(params, seeds, normalizer, collect_transitions, limit)
+
+    # The final challenge.
+
+    def final_challengers(self, agent: th.Tensor | None = None) -> th.Tensor:
+        """
+        :param agent: The learner's actor's flat parameters, which challenge first (None: a GA's, none)
+        :return: The rows that may challenge the champion at the end of ``learn``, best first: ``agent``, then the
+            population's fittest elites by their last scalar fitness, ``n_champion_candidates`` at most, the champion
+            left out, ``(n, n_params)``; :meth:`StepBudget.final_challenge_size` says how many of them play
+        """
+        fitness = self.fitness
+        order = [int(i) for i in th.argsort(fitness, descending=True, stable=True) if th.isfinite(fitness[i])]
+        rows = [i for i in order if not th.equal(self.population[i], self.champion.params)]
+        elites = self.population[rows[: self.settings.n_champion_candidates]].clone()
+        if agent is None:
+            return elites
+        return th.cat([agent.detach().to("cpu", th.float32)[None], elites])
+
+    def play_final_challenge(
+        self, total_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
+    ) -> FinalChallenge:
+        """
+        The deployed-policy rule: the first :meth:`StepBudget.final_challenge_size` of :meth:`final_challengers` and
+        the champion duel (:meth:`duel`) within the budget left, their trial lengthened by rounds of one more episode
+        each while what is left of ``champion_budget * total_timesteps`` allows; its episodes count as environment
+        steps. Played once per ``learn``, when :meth:`StepBudget.final_challenge_due` (a ``learn`` that a callback
+        stops, or whose budget never had room for it, plays none).
+
+        :param total_timesteps: The budget ``learn`` works to
+        :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :param agent: The learner's actor's flat parameters (None: a GA's, none)
+        :return: What happened; also kept as ``final_challenge``
+        """
+        budget = self.budget
+        before = self.champion.params
+        previous = before.clone() if self.champion.crowned else None
+        challengers = self.final_challengers(agent)[: budget.final_challenge_size(total_timesteps) or 0]
+        played: list[PopulationRollout] = []
+        trial_episodes = 0
+        if len(challengers):
+            allowance = int(self.settings.champion_budget * total_timesteps) - budget.held_out_timesteps
+            played, trial_episodes = self.duel(challengers, budget.steps_left(total_timesteps), collect_transitions, allowance)
+        start = budget.model.num_timesteps
+        budget.count(0, sum(r.n_steps for r in played))
+        budget.final_challenge_played = True
+        crowned = self.champion.params is not before
+        self.final_challenge = FinalChallenge(start, played, crowned, previous, trial_episodes)
+        return self.final_challenge
+
+
+def _selection_returns(rollout: PopulationRollout, row: int) -> th.Tensor:
+    """:return: The returns of ``row`` in the generation's evaluation, as float64"""
+    return th.as_tensor(rollout.returns[row], dtype=th.float64)

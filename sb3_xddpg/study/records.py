@@ -1,0 +1,84 @@
+"""
+What the study's measuring callbacks (:mod:`~sb3_xddpg.study.callbacks`) record with: the training clock that leaves
+their measurement out (:class:`StudyClock`) and the CSV writer that keeps every row written so far
+(:class:`CsvWriter`).
+"""
+
+import csv
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+
+class StudyClock:
+    """
+    Training wall-clock and process CPU time without measurement: the time since ``start()`` minus the time spent
+    inside ``measuring()`` blocks, so evaluation callbacks do not slow down the curves they draw. A resumed run
+    starts it with the seconds it had trained before it stopped.
+    """
+
+    def __init__(self) -> None:
+        self.start()
+        self._since: tuple[float, float] | None = None
+
+    def start(self, training_s: float = 0.0, training_cpu_s: float = 0.0) -> None:
+        """
+        :param training_s: Training wall-clock seconds already done (a resumed run)
+        :param training_cpu_s: Training CPU seconds already done (a resumed run)
+        """
+        self.start_time = time.perf_counter() - training_s
+        self.start_cpu = time.process_time() - training_cpu_s
+        self.measured = 0.0
+        self.measured_cpu = 0.0
+
+    def __enter__(self) -> "StudyClock":
+        self._since = (time.perf_counter(), time.process_time())
+        return self
+
+    def __exit__(self, *args: Any) -> None:
+        assert self._since is not None
+        self.measured += time.perf_counter() - self._since[0]
+        self.measured_cpu += time.process_time() - self._since[1]
+        self._since = None
+
+    def training_seconds(self) -> float:
+        """:return: Seconds since ``start()``, minus the measurement time"""
+        return time.perf_counter() - self.start_time - self.measured
+
+    def training_cpu_seconds(self) -> float:
+        """:return: Process CPU seconds since ``start()``, minus those of measurement"""
+        return time.process_time() - self.start_cpu - self.measured_cpu
+
+
+class CsvWriter:
+    """
+    Appends rows to a CSV file and flushes each one, so a run cut short leaves every row written so far.
+
+    :param path: File to write (its folder is created); None writes nothing
+    :param columns: Column names, written as a header when the file is new
+    """
+
+    def __init__(self, path: str | None, columns: list[str]) -> None:
+        self.path = path
+        self.columns = columns
+        if path is not None:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+            if not os.path.exists(path) or os.path.getsize(path) == 0:
+                with open(path, "w", newline="") as file:
+                    csv.writer(file).writerow(columns)
+
+    def write(self, row: dict[str, Any]) -> None:
+        if self.path is None:
+            return
+        with open(self.path, "a", newline="") as file:
+            csv.writer(file).writerow([_format(row.get(c, "")) for c in self.columns])
+
+
+def _format(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return " ".join(f"{v:.6g}" for v in value)
+    if isinstance(value, float | np.floating):
+        return f"{float(value):.6g}"
+    return value

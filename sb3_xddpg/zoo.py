@@ -85,6 +85,8 @@ POPULATION_ALGOS = ("xddpg", "xtd3", "ga")
 # mutation strength and rate are searched on a log scale around the defaults (0.02 and 0.1).
 POPULATION_SIZES = [5, 10, 20]
 GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
+GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
+ELITE_PULLS = [0.0, 0.1, 0.3]
 
 
 def config_path(algo: str) -> Path:
@@ -163,6 +165,9 @@ def _sample_x_params(
     params.update(sample_ga_params(trial, n_actions, n_envs, additional_args))
     params["generation_freq"] = trial.suggest_categorical("generation_freq", GENERATION_FREQS)
     params.update(_sample_memory_params(trial, genetic=True))
+    # The bridges back from the population: critic-guided offspring (CEM-RL's half) and the pull toward the elite.
+    params["guided_fraction"] = trial.suggest_categorical("guided_fraction", GUIDED_FRACTIONS)
+    params["elite_pull"] = trial.suggest_categorical("elite_pull", ELITE_PULLS)
     return params
 
 
@@ -191,8 +196,8 @@ def sample_aetd3_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
 
 def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, the generation frequency and both
-    memory fractions.
+    Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, the generation frequency, both memory
+    fractions, the share of critic-guided offspring and the pull toward the elite.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space

@@ -29,6 +29,10 @@ default: &default
   champion_budget: 0.1
   generation_freq: 5000
   genetic_fraction: 0.3
+  guided_fraction: 0.0
+  guided_steps: 100
+  guided_learning_rate: !!float 1e-3
+  elite_pull: 0.0
   episodic_buffer_size: 100000
   episodic_fraction: 0.1
   episodic_return_quantile: 0.8

@@ -60,7 +60,7 @@ class Champion:
         self.fitness = rank_fitness(returns.mean())
         self._generation = th.tensor(generation, dtype=th.int64)
 
-    def crown_if_fitter(self, params: th.Tensor, returns: th.Tensor, fitness: th.Tensor, generation: int) -> None:
+    def crown_if_fitter(self, params: th.Tensor, returns: th.Tensor, fitness: th.Tensor, generation: int) -> bool:
         """
         The best-in-history rule (``champion_eval_episodes=0``): crown ``params`` if its scalar fitness beats the
         champion's.
@@ -69,9 +69,12 @@ class Champion:
         :param returns: Its selection returns
         :param fitness: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
         :param generation: The model's generation count
+        :return: Whether it was crowned
         """
         if fitness > self.fitness:
             self.crown(params, returns, generation)
+            return True
+        return False
 
     def trial_rows(self, challengers: th.Tensor) -> th.Tensor:
         """

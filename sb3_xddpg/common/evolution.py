@@ -183,7 +183,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         result = self.search.finish_generation(
             rollout, injected_index, gradient_steps_during_evaluation, max_steps, collect_transitions
         )
-        record_generation(self.logger, result, self.search.champion, self.budget.eval_timesteps)
+        record_generation(self.logger, result, self.search.champion, self.search.champion_origin, self.budget.eval_timesteps)
         return result
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:

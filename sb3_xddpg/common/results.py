@@ -9,6 +9,49 @@ from stable_baselines3.common.logger import Logger
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.evaluation import PopulationRollout, Transitions
 
+#: Where a row of the population comes from (``model.search.origins``, ``model.search.champion_origin``): a row of the initial
+#: population, an offspring of crossover and mutation, an offspring trained on the learner's critic, the learner's
+#: injected actor (an elite keeps the origin it was born with).
+ORIGINS = ("initial", "offspring", "guided", "injected")
+INITIAL, OFFSPRING, GUIDED, INJECTED = range(len(ORIGINS))
+
+
+@dataclass
+class Duel:
+    """
+    What a duel of challengers and the champion played and decided
+    (:meth:`~sb3_xddpg.common.search.GeneticSearch.duel`).
+
+    :param played: The held-out rollouts played
+    :param trial_episodes: The trial episodes each row played whole (0: the trial decided nothing)
+    :param challenger_means: Each challenger's trial mean return (ranking fitness: a non-finite mean is ``-inf``), None
+        if the trial decided nothing
+    :param champion_mean: The trial mean of the champion after the duel (a crowned challenger's, or the kept
+        champion's pooled one), None if there is none or the trial decided nothing
+    :param crowned: The challenger crowned, None if none was
+    :param challenger_rows: The challengers' rows in the population (a generation's duel), None otherwise
+    """
+
+    played: list[PopulationRollout]
+    trial_episodes: int = 0
+    challenger_means: np.ndarray | None = None
+    champion_mean: float | None = None
+    crowned: int | None = None
+    challenger_rows: list[int] | None = None
+
+    def beat(self, row: int | None) -> bool:
+        """
+        :param row: A challenger's row in the population (the injected actor's), or None
+        :return: Whether the champion after the duel is another individual whose held-out trial mean beats that
+            challenger's in the same duel
+        """
+        if row is None or self.challenger_rows is None or row not in self.challenger_rows:
+            return False
+        if self.challenger_means is None or self.champion_mean is None:
+            return False
+        index = self.challenger_rows.index(row)
+        return self.crowned != index and self.champion_mean > float(self.challenger_means[index])
+
 
 @dataclass
 class GenerationResult:
@@ -31,6 +74,9 @@ class GenerationResult:
     :param cut_by_budget: Whether the budget truncated some of the generation's evaluation episodes (the population
         and the champion then stay as they were; logged as ``ga/cut_by_budget``, with held-out episodes the budget
         cut, which decide nothing)
+    :param origins: Where each evaluated row came from (:data:`ORIGINS`)
+    :param injected_beaten: Whether the champion after the generation beat the injected actor on the held-out trial
+        they both played in it
     """
 
     generation: int
@@ -44,6 +90,8 @@ class GenerationResult:
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False
+    origins: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
+    injected_beaten: bool = False
 
     @property
     def held_out_cut(self) -> bool:
@@ -104,13 +152,16 @@ class FinalChallenge:
     trial_episodes: int = 0
 
 
-def record_generation(logger: Logger, result: GenerationResult, champion: Champion, eval_timesteps: int) -> None:
+def record_generation(
+    logger: Logger, result: GenerationResult, champion: Champion, champion_origin: int, eval_timesteps: int
+) -> None:
     """
     Log a generation (the ``ga/`` keys).
 
     :param logger: The model's logger
     :param result: The generation
     :param champion: The champion after it
+    :param champion_origin: Where the champion came from (:data:`ORIGINS`)
     :param eval_timesteps: The model's evaluation steps so far
     """
     finite = result.fitness[np.isfinite(result.fitness)]
@@ -128,7 +179,12 @@ def record_generation(logger: Logger, result: GenerationResult, champion: Champi
     logger.record("ga/eval_timesteps", eval_timesteps)
     logger.record("ga/eval_time_s", result.rollout.seconds)
     logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
+    elites = result.origins[result.elites.numpy()] if len(result.origins) else np.zeros(0, dtype=np.int8)
+    for code, origin in enumerate(ORIGINS):
+        logger.record(f"ga/elites_{origin}", float(np.mean(elites == code)) if len(elites) else float("nan"))
+    logger.record("ga/champion_origin", ORIGINS[champion_origin])
     if result.injected_index is not None:
+        logger.record("ga/injected_beaten", int(result.injected_beaten))
         logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))

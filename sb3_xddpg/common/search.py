@@ -18,7 +18,7 @@ from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.evaluation import ObservationNormalizer, PopulationEvaluator, PopulationRollout
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
-from sb3_xddpg.common.results import FinalChallenge, GenerationResult
+from sb3_xddpg.common.results import GUIDED, INITIAL, INJECTED, OFFSPRING, Duel, FinalChallenge, GenerationResult
 
 # Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
@@ -49,7 +49,12 @@ class GeneticSearch:
         self.rng = np.random.default_rng(seed)
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"generation": self.generation, "rng": self.rng}
+        return {
+            "generation": self.generation,
+            "rng": self.rng,
+            "origins": self.origins,
+            "champion_origin": self.champion_origin,
+        }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -78,6 +83,9 @@ class GeneticSearch:
         self.population = initial_population(template, settings.population_size)
         self.fitness = th.full((settings.population_size,), th.nan, dtype=th.float64)
         self.champion = Champion(self.population[0])
+        if len(getattr(self, "origins", ())) != settings.population_size:  # a new search, or a state without them
+            self.origins = np.full(settings.population_size, INITIAL, dtype=np.int8)
+            self.champion_origin = INITIAL
         self.block_ids = StackedActor(template).block_ids()
         self._evaluator: PopulationEvaluator | None = None
         self.last_generation: GenerationResult | None = None
@@ -124,9 +132,28 @@ class GeneticSearch:
         if injected is not None:
             injected_index = size - 1
             self.population[injected_index] = injected.detach().to("cpu", th.float32)
+            self.origins[injected_index] = INJECTED
         rows = 1 if self.settings.common_random_numbers else size
         seeds = self.rng.integers(*SELECTION_SEEDS, size=(rows, self.settings.n_eval_episodes))
         return injected_index, np.repeat(seeds, size // rows, axis=0)
+
+    def guide_offspring(self, train: Callable[[th.Tensor], th.Tensor], fraction: float) -> list[int]:
+        """
+        Let ``train`` change a ``fraction`` of the offspring before they are evaluated: the first
+        ``round(fraction * n)`` of the ``n`` offspring rows, the last row left out (the injected actor's). Their fitness
+        is their real return, like everyone's, so selection alone keeps or drops them.
+
+        :param train: Maps offspring rows ``(k, n_params)`` to their trained parameters (X-DDPG: actor-gradient steps
+            on the learner's critic)
+        :param fraction: The share of the offspring to train, in [0, 1]
+        :return: The rows trained, marked ``guided`` in ``origins``
+        """
+        first, last = self.settings.n_elites, self.settings.population_size - 1
+        rows = list(range(first, first + min(round(fraction * (last - first)), last - first)))
+        if rows:
+            self.population[rows] = train(self.population[rows].clone()).detach().to("cpu", th.float32)
+            self.origins[rows] = GUIDED
+        return rows
 
     def evaluate(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PopulationRollout:
         """
@@ -163,15 +190,16 @@ class GeneticSearch:
         :return: What happened; also kept as ``last_generation``
         """
         ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
-        evaluated = self.population
+        evaluated, evaluated_origins = self.population, self.origins.copy()
         cut = rollout.n_cut > 0
-        held_out: list[PopulationRollout] = []
+        duel: Duel | None = None
         # Truncated episodes say little about an individual: a cut generation keeps the population and the champion.
         elites, parents = th.arange(self.settings.population_size), th.zeros((0, 2), dtype=th.long)
         if not cut:
             left = None if max_steps is None else max_steps - rollout.n_steps
-            held_out = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
+            duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
             elites, parents = self._reproduce(evaluated, ranking, rollout.fitness)
+        origins = self.origins.copy() if cut else self._next_origins(elites)
         result = GenerationResult(
             generation=self.generation,
             population=evaluated.clone(),
@@ -182,9 +210,12 @@ class GeneticSearch:
             elites=elites,
             parents=parents,
             gradient_steps_during_evaluation=gradient_steps_during_evaluation,
-            held_out=held_out,
+            held_out=[] if duel is None else duel.played,
             cut_by_budget=cut,
+            injected_beaten=duel is not None and duel.beat(injected_index),
+            origins=evaluated_origins,
         )
+        self.origins = origins
         self.generation += 1
         longest = None if cut else int(np.max(rollout.lengths))
         self.budget.count_generation(rollout.n_steps, result.n_steps - rollout.n_steps, longest)
@@ -217,6 +248,11 @@ class GeneticSearch:
         self.fitness = th.cat([th.as_tensor(fitness, dtype=th.float64)[elites], offspring])
         return elites, parents
 
+    def _next_origins(self, elites: th.Tensor) -> np.ndarray:
+        """:return: The origins of the next population: the elites keep theirs, the rest are offspring"""
+        offspring = np.full(self.settings.population_size - len(elites), OFFSPRING, dtype=np.int8)
+        return np.concatenate([self.origins[elites.numpy()], offspring])
+
     # The champion's challenges.
 
     def champion_candidates(self, ranking: th.Tensor, injected_index: int | None) -> list[int]:
@@ -239,36 +275,32 @@ class GeneticSearch:
         injected_index: int | None,
         max_steps: int | None,
         collect_transitions: bool,
-    ) -> list[PopulationRollout]:
+    ) -> Duel | None:
         """
         Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
         fitness ever seen (``champion_eval_episodes == 0``, no extra episode).
 
         With held-out episodes, in a generation whose challenge fits ``champion_budget``
         (:meth:`StepBudget.champion_budget_allows`; always the first that has no champion yet): the
-        :meth:`champion_candidates` and the champion play ``champion_eval_episodes`` trial episodes each, from seeds
-        selection never uses (:meth:`duel`). The champion's trial returns are pooled with its earlier ones. The
-        candidate with the best trial mean takes the champion's place if that mean beats the champion's pooled trial
-        mean; it then plays ``champion_eval_episodes`` fresh episodes, which start its ``returns`` (whose mean is its
-        ``fitness``), and every later generation it keeps the title it plays ``champion_eval_episodes`` more for
-        them. These episodes decide nothing: not who is crowned (the trials did), nor how long the champion stays
-        (its trial pool does). So the champion's fitness is an unbiased estimate of its mean return: neither the
-        overestimate a maximum of noisy means is, nor the one a champion's own pooled returns become when champions
-        whose pool is low by chance are dethroned first and lucky ones stay. Truncated by the budget, held-out
-        episodes decide nothing.
+        :meth:`champion_candidates` and the champion :meth:`duel` on seeds selection never uses. A new champion's
+        ``fitness`` is the mean of fresh episodes played after it was crowned, and grows by ``champion_eval_episodes``
+        each generation it keeps the title; they decide nothing, so that it is an unbiased estimate of its mean
+        return (the user guide's "The champion" says why). Truncated by the budget, held-out episodes decide nothing.
 
         :param rollout: The generation's evaluation of ``population``
         :param ranking: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
         :param injected_index: Row of the injected actor, or None
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
-        :return: The held-out rollouts played
+        :return: The duel played, None if none was
         """
         champion = self.champion
         if self.settings.champion_eval_episodes == 0:
             best = int(th.argmax(ranking))
-            champion.crown_if_fitter(self.population[best], _selection_returns(rollout, best), ranking[best], self.generation)
-            return []
+            returns = _selection_returns(rollout, best)
+            if champion.crown_if_fitter(self.population[best], returns, ranking[best], self.generation):
+                self.champion_origin = int(self.origins[best])
+            return None
         candidates = [
             row
             for row in self.champion_candidates(ranking, injected_index)
@@ -276,29 +308,30 @@ class GeneticSearch:
         ]
         contestants = len(candidates) + champion_plays(crowned=True)
         if not candidates or (champion.crowned and not self.budget.champion_budget_allows(contestants, rollout)):
-            return []
-        played, trial_episodes = self.duel(
-            th.stack([self.population[row] for row in candidates]), max_steps, collect_transitions
-        )
-        if not trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
+            return None
+        duel = self.duel(self.population[candidates], self.origins[candidates], max_steps, collect_transitions)
+        if not duel.trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]
             champion.crown(self.population[best], _selection_returns(rollout, best), self.generation)
-        return played
+            self.champion_origin = int(self.origins[best])
+        duel.challenger_rows = candidates
+        return duel
 
     def duel(
         self,
         challengers: th.Tensor,
+        origins: np.ndarray,
         max_steps: int | None,
         collect_transitions: bool,
         allowance: int | None = None,
-    ) -> tuple[list[PopulationRollout], int]:
+    ) -> Duel:
         """
         The challengers and the champion (if there is one) play ``champion_eval_episodes`` held-out trial episodes
         each, and the champion plays as many estimate episodes; the champion's trial and estimate returns are pooled
         with its earlier ones. The challenger with the best trial mean is crowned if that mean beats the champion's
         pooled trial mean (any finite mean when there is no champion), after ``champion_eval_episodes`` fresh
-        episodes that start its ``returns`` (see :meth:`challenge_champion`).
+        episodes that start its ``returns``.
 
         With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per
         row while a round, priced at the longest episode of the trial so far, fits the allowance left after the
@@ -306,37 +339,42 @@ class GeneticSearch:
         that the budget cuts decides nothing and ends the trial.
 
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
+        :param origins: Their origins (:data:`~sb3_xddpg.common.results.ORIGINS`), for a challenger crowned
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
         :param allowance: Held-out steps the whole duel may take for its longer trial (None: no round beyond
             ``champion_eval_episodes``)
-        :return: The held-out rollouts played, and the trial episodes each row played whole: 0 when the trial decided
-            nothing (cut by the budget, or not fitting it)
+        :return: What was played and decided
         """
         champion = self.champion
         rows = champion.trial_rows(challengers)
         trial = self._held_out_rollout(rows, max_steps, collect_transitions)
         if trial is None or trial.n_cut:
-            return ([] if trial is None else [trial]), 0
-        played = [trial]
+            return Duel([] if trial is None else [trial])
+        duel = Duel([trial])
         returns = np.asarray(trial.returns, dtype=np.float64)
         if allowance is not None:
             rounds = self._extra_trial_rounds(rows, trial, allowance, max_steps, collect_transitions)
-            played += rounds
+            duel.played += rounds
             whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
             returns = np.concatenate([returns, *whole], axis=1)
         winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
-        n_episodes = returns.shape[1]
+        duel.trial_episodes = returns.shape[1]
+        duel.challenger_means = rank_fitness(th.as_tensor(returns.mean(axis=1)[: len(challengers)])).numpy()
+        duel.champion_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else None
         if winner is None:
-            return played, n_episodes
+            return duel
         params = challengers[winner]
-        left = None if max_steps is None else max_steps - sum(r.n_steps for r in played)
+        left = None if max_steps is None else max_steps - sum(r.n_steps for r in duel.played)
         confirmation = self._held_out_rollout(params[None], left, collect_transitions)
         if confirmation is None:
-            return played, n_episodes
+            return duel
+        duel.played.append(confirmation)
         if not confirmation.n_cut:
             champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
-        return [*played, confirmation], n_episodes
+            self.champion_origin = int(origins[winner])
+            duel.crowned, duel.champion_mean = winner, float(duel.challenger_means[winner])
+        return duel
 
     def _extra_trial_rounds(
         self,
@@ -395,20 +433,25 @@ class GeneticSearch:
 
     # The final challenge.
 
-    def final_challengers(self, agent: th.Tensor | None = None) -> th.Tensor:
+    def final_challengers(self, agent: th.Tensor | None = None) -> tuple[th.Tensor, np.ndarray]:
         """
         :param agent: The learner's actor's flat parameters, which challenge first (None: a GA's, none)
         :return: The rows that may challenge the champion at the end of ``learn``, best first: ``agent``, then the
             population's fittest elites by their last scalar fitness, ``n_champion_candidates`` at most, the champion
-            left out, ``(n, n_params)``; :meth:`StepBudget.final_challenge_size` says how many of them play
+            left out, ``(n, n_params)``, and their origins; :meth:`StepBudget.final_challenge_size` says how many of
+            them play
         """
         fitness = self.fitness
         order = [int(i) for i in th.argsort(fitness, descending=True, stable=True) if th.isfinite(fitness[i])]
         rows = [i for i in order if not th.equal(self.population[i], self.champion.params)]
         elites = self.population[rows[: self.settings.n_champion_candidates]].clone()
         if agent is None:
-            return elites
-        return th.cat([agent.detach().to("cpu", th.float32)[None], elites])
+            return elites, self.origins[rows[: self.settings.n_champion_candidates]]
+        agent_origin = np.array([INJECTED], dtype=np.int8)
+        return (
+            th.cat([agent.detach().to("cpu", th.float32)[None], elites]),
+            np.concatenate([agent_origin, self.origins[rows[: self.settings.n_champion_candidates]]]),
+        )
 
     def play_final_challenge(
         self, total_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
@@ -428,12 +471,14 @@ class GeneticSearch:
         budget = self.budget
         before = self.champion.params
         previous = before.clone() if self.champion.crowned else None
-        challengers = self.final_challengers(agent)[: budget.final_challenge_size(total_timesteps) or 0]
-        played: list[PopulationRollout] = []
-        trial_episodes = 0
-        if len(challengers):
+        size = budget.final_challenge_size(total_timesteps) or 0
+        challengers, origins = self.final_challengers(agent)
+        duel = Duel([])
+        if len(challengers[:size]):
             allowance = int(self.settings.champion_budget * total_timesteps) - budget.held_out_timesteps
-            played, trial_episodes = self.duel(challengers, budget.steps_left(total_timesteps), collect_transitions, allowance)
+            steps_left = budget.steps_left(total_timesteps)
+            duel = self.duel(challengers[:size], origins[:size], steps_left, collect_transitions, allowance)
+        played, trial_episodes = duel.played, duel.trial_episodes
         start = budget.model.num_timesteps
         budget.count(0, sum(r.n_steps for r in played))
         budget.final_challenge_played = True

@@ -1,3 +1,4 @@
+import copy
 from collections.abc import Sequence
 from typing import Any, TypeVar, cast
 
@@ -16,7 +17,7 @@ from sb3_xddpg.common.checks import check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
-from sb3_xddpg.common.population import actor_to_vector
+from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
 from sb3_xddpg.xtd3.pending import PendingGeneration
 
@@ -97,6 +98,16 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         of the generation (a finite number >= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
+    :param guided_fraction: Fraction of each generation's offspring (the injected actor's row left out) that take
+        ``guided_steps`` actor-gradient steps on the learner's critic (TD3's first) before they are evaluated, in
+        [0, 1] (CEM-RL's half is 0.5); their fitness is their real return, so selection keeps or drops them. None
+        are guided before ``learning_starts``
+    :param guided_steps: Actor-gradient steps each guided offspring takes, on batches of ``batch_size`` replay
+        states (>= 1)
+    :param guided_learning_rate: Learning rate of a guided offspring's own Adam optimizer, made fresh for it (> 0)
+    :param elite_pull: After a generation whose champion beat the learner's injected actor on the held-out trial they
+        both played, the learner's actor moves this fraction of the way toward the champion's parameters (Supe-RL's
+        soft update), in [0, 1]; 0: never
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
@@ -153,6 +164,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         genetic_updates_per_step: float = 0.0,
         genetic_buffer_size: int | None = None,
         genetic_fraction: float = 0.3,
+        guided_fraction: float = 0.0,
+        guided_steps: int = 100,
+        guided_learning_rate: float = 1e-3,
+        elite_pull: float = 0.0,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
@@ -216,6 +231,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self._pending_generation: PendingGeneration | None = None
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
+        self.guided_fraction = guided_fraction
+        self.guided_steps = guided_steps
+        self.guided_learning_rate = guided_learning_rate
+        self.elite_pull = elite_pull
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.generation_interval = generation_freq
@@ -310,6 +329,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             return folded
         collect = self.replay_buffer.genetic is not None
         max_steps = self.budget.steps_left(budget)
+        if self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
+            self.logger.record("ga/guided", len(self.search.guide_offspring(self._train_on_critic, self.guided_fraction)))
         if self.async_generations:
             # The budget left is split between the evaluation and the explorers stepping while it runs.
             evaluation_steps = async_evaluation_steps(max_steps, self.budget.expected_generation_cost())
@@ -330,6 +351,47 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
         self._learn_from_generation(result)
         return result
+
+    def _train_on_critic(self, rows: th.Tensor) -> th.Tensor:
+        """
+        Critic-guided offspring (CEM-RL): each row, loaded into a copy of the learner's actor, takes ``guided_steps``
+        actor-gradient steps that raise the learner's critic's Q (TD3's first critic) on replay states, with an Adam
+        optimizer of its own (``guided_learning_rate``); the critic does not change.
+
+        :param rows: Flat parameters of the offspring to guide, ``(k, n_params)``
+        :return: Their parameters after the steps
+        """
+        actor = copy.deepcopy(self.actor)
+        critic = self.critic
+        frozen = [p for p in critic.parameters() if p.requires_grad]
+        for parameter in frozen:
+            parameter.requires_grad_(False)
+        trained = []
+        try:
+            for row in rows:
+                vector_to_actor(row, actor)
+                optimizer = th.optim.Adam(actor.parameters(), lr=self.guided_learning_rate)
+                for _ in range(self.guided_steps):
+                    batch = self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env)
+                    loss = -critic.q1_forward(batch.observations, actor(batch.observations)).mean()
+                    optimizer.zero_grad()
+                    loss.backward()
+                    optimizer.step()
+                trained.append(actor_to_vector(actor))
+        finally:
+            for parameter in frozen:
+                parameter.requires_grad_(True)
+        return th.stack(trained)
+
+    def _pull_toward_champion(self, result: GenerationResult) -> None:
+        """With ``elite_pull``: after a generation whose champion beat the injected actor on the held-out trial they
+        both played, move the learner's actor ``elite_pull`` of the way toward the champion (never toward an
+        individual that did not beat it)."""
+        pulled = self.elite_pull > 0 and result.injected_beaten
+        if pulled:
+            own = actor_to_vector(self.actor)
+            vector_to_actor((1 - self.elite_pull) * own + self.elite_pull * self.search.champion.params, self.actor)
+        self.logger.record("ga/pulled", int(pulled))
 
     def final_challenge_due(self) -> bool:
         """:return: Whether the final challenge is to be played now: before the next rollout's explorer steps would
@@ -400,6 +462,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     def _learn_from_generation(self, result: GenerationResult) -> None:
         """What follows a generation that has been run or folded in: its transitions in the genetic memory, its
         gradient steps (:meth:`_learn_from_evaluation`), the next generation's interval, and the log dumped."""
+        self._pull_toward_champion(result)
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)

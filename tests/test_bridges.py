@@ -1,0 +1,145 @@
+"""The bridges back from the population to the learner: critic-guided offspring and the learner's pull toward the elite."""
+
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from conftest import tiny_kwargs
+
+from sb3_xddpg import XDDPG, XTD3
+from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
+from sb3_xddpg.common.results import GUIDED, ORIGINS, Duel
+
+OPTIMUM = 0.5
+
+
+class QuadraticBandit(gym.Env):
+    """One step, one action: the return is ``-(a - 0.5)^2``, so the exact Q of any action is known."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), -float((action[0] - OPTIMUM) ** 2), True, False, {}
+
+
+def bandit_model(model_class, **overrides):
+    env = gym.wrappers.TimeLimit(QuadraticBandit(), max_episode_steps=1)
+    kwargs = tiny_kwargs(model_class, population_size=10, elite_fraction=0.2, generation_freq=50, learning_starts=20)
+    kwargs.update(overrides)
+    return model_class("MlpPolicy", env, evaluator="in_process", **kwargs)
+
+
+def set_critic(model, sign):
+    """Replace the learner's first critic by the exact Q of the bandit (sign 1) or its opposite (sign -1)."""
+    model.critic.q1_forward = lambda obs, actions: -sign * ((actions - OPTIMUM) ** 2).sum(dim=1, keepdim=True)
+
+
+def actions_of(model, rows):
+    obs = th.zeros((1, 1))
+    actor = model.new_actor()
+    out = []
+    for row in rows:
+        vector_to_actor(row, actor)
+        with th.no_grad():
+            out.append(float(actor(obs)[0, 0]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_guided_offspring_climb_an_exact_critic(model_class):
+    model = bandit_model(model_class, guided_steps=30, guided_learning_rate=0.01)
+    model.learn(60)  # fills the replay
+    set_critic(model, sign=1)
+    rows = model.population[2:6].clone()
+    before = np.abs(actions_of(model, rows) - OPTIMUM)
+    after = np.abs(actions_of(model, model._train_on_critic(rows)) - OPTIMUM)
+    assert (after < 0.25 * before).all()  # each guided child is at least four times closer to the optimum
+    critic = [p.detach().clone() for p in model.critic.parameters()]
+    model._train_on_critic(rows)
+    assert all(th.equal(a, b) for a, b in zip(critic, model.critic.parameters()))  # the critic does not learn
+    assert all(p.requires_grad for p in model.critic.parameters())
+
+
+def test_the_guided_rows_are_offspring_and_marked_guided():
+    model = bandit_model(XDDPG)
+    model.learn(1)
+    rows = model.search.guide_offspring(lambda params: params + 1.0, 0.5)
+    # 10 rows, 2 elites, the last row left to the injected actor: 7 offspring, round(3.5) = 4 guided.
+    assert rows == [2, 3, 4, 5]
+    assert [ORIGINS[o] for o in model.search.origins] == ["initial"] * 2 + ["guided"] * 4 + ["initial"] * 4
+    assert model.search.guide_offspring(lambda params: params, 0.0) == []
+
+
+def test_selection_drops_offspring_a_wrong_critic_misled():
+    model = bandit_model(XDDPG, guided_fraction=0.5, guided_steps=30, guided_learning_rate=0.05)
+    model.learn(60)
+    set_critic(model, sign=-1)  # it rates the worst actions best
+    results = []
+    finish = model.finish_generation
+    model.finish_generation = lambda *a, **k: results.append(finish(*a, **k)) or results[-1]
+    model.learn(600, reset_num_timesteps=False)
+    assert len(results) >= 3
+    for result in results:
+        guided = result.origins == GUIDED
+        assert guided.sum() == 4
+        assert (result.fitness[guided] < np.median(result.fitness)).all()  # misled: far from the optimum
+        assert not (result.origins[result.elites.numpy()] == GUIDED).any()  # and never an elite
+
+
+def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_one_that_did_not():
+    model = bandit_model(XDDPG, elite_pull=0.25)
+    model.learn(1)
+    model.search.champion.params = th.ones_like(model.search.champion.params)
+    own = actor_to_vector(model.actor)
+    model._pull_toward_champion(SimpleNamespace(injected_beaten=False))
+    assert th.equal(actor_to_vector(model.actor), own)
+    model._pull_toward_champion(SimpleNamespace(injected_beaten=True))
+    assert th.allclose(actor_to_vector(model.actor), 0.75 * own + 0.25, rtol=1e-5, atol=1e-6)
+    model.elite_pull = 0.0
+    pulled = actor_to_vector(model.actor)
+    model._pull_toward_champion(SimpleNamespace(injected_beaten=True))
+    assert th.equal(actor_to_vector(model.actor), pulled)
+
+
+def test_a_champion_beats_the_injected_actor_only_with_a_better_trial_mean():
+    means = np.array([-1.0, 2.0])  # the injected actor (row 9) first, then row 3
+    assert Duel([], 1, means, champion_mean=0.5, crowned=None, challenger_rows=[9, 3]).beat(9)
+    assert not Duel([], 1, means, champion_mean=-1.5, crowned=None, challenger_rows=[9, 3]).beat(9)
+    assert Duel([], 1, means, champion_mean=2.0, crowned=1, challenger_rows=[9, 3]).beat(9)
+    assert not Duel([], 1, means, champion_mean=-1.0, crowned=0, challenger_rows=[9, 3]).beat(9)  # it was crowned
+    assert not Duel([], 0, None, champion_mean=None, challenger_rows=[9, 3]).beat(9)  # the trial decided nothing
+    assert not Duel([], 1, means, champion_mean=5.0, challenger_rows=[3]).beat(9)  # it did not play
+    assert not Duel([], 1, means, champion_mean=5.0, challenger_rows=[9, 3]).beat(None)
+
+
+def test_the_bridges_survive_save_and_load(tmp_path):
+    settings = dict(guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, elite_pull=0.3)
+    model = bandit_model(XDDPG, **settings)
+    model.learn(300)
+    model.save(tmp_path / "model.zip")
+    loaded = XDDPG.load(tmp_path / "model.zip", env=model.get_env())
+    assert {name: getattr(loaded, name) for name in settings} == settings
+    assert np.array_equal(loaded.search.origins, model.search.origins)
+    assert loaded.search.champion_origin == model.search.champion_origin
+    loaded.learn(100, reset_num_timesteps=False)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "allowed"),
+    [
+        ("guided_fraction", 1.5, r"in \[0.0, 1.0\], got 1.5"),
+        ("guided_steps", 0, ">= 1, got 0"),
+        ("guided_learning_rate", 0.0, "> 0.0, got 0.0"),
+        ("elite_pull", -0.1, r"in \[0.0, 1.0\], got -0.1"),
+    ],
+)
+def test_bad_bridge_settings_are_refused_by_name(name, value, allowed):
+    with pytest.raises(ValueError, match=rf"{name} must .*{allowed}"):
+        bandit_model(XDDPG, **{name: value})

@@ -63,7 +63,7 @@ def test_guided_offspring_climb_an_exact_critic(model_class):
     assert (after < 0.25 * before).all()  # each guided child is at least four times closer to the optimum
     critic = [p.detach().clone() for p in model.critic.parameters()]
     model._train_on_critic(rows)
-    assert all(th.equal(a, b) for a, b in zip(critic, model.critic.parameters()))  # the critic does not learn
+    assert all(th.equal(a, b) for a, b in zip(critic, model.critic.parameters(), strict=True))  # the critic does not learn
     assert all(p.requires_grad for p in model.critic.parameters())
 
 

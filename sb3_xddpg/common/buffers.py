@@ -14,106 +14,18 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import Transitions
 from sb3_xddpg.common.loading import upgrade_buffer_state
-from sb3_xddpg.common.observations import map_observations, observation_arrays, stack_observations
+from sb3_xddpg.common.observations import stack_observations
+from sb3_xddpg.common.replay import (
+    concatenate_samples,
+    extend_buffer,
+    finite_rows,
+    largest_remainder,
+    name_fields,
+    row,
+    which_non_finite,
+)
 
 MEMORY_NAMES = ("explorer", "episodic", "genetic")
-
-
-def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
-    """
-    Write many transitions into a single-env :class:`ReplayBuffer` at once (circular, oldest overwritten).
-
-    :param buffer: A replay buffer with ``n_envs == 1``
-    :param transitions: Rows to append, observations in any shape that holds the buffer's per row (a Discrete
-        observation may be a scalar); if there are more than the buffer holds, only the newest are kept
-    """
-    assert buffer.n_envs == 1, "extend_buffer writes into single-env buffers"
-    n = len(transitions)
-    start = max(0, n - buffer.buffer_size)
-    n -= start
-    if n == 0:
-        return
-    rows = (buffer.pos + np.arange(n)) % buffer.buffer_size
-
-    def write(target: np.ndarray, values: np.ndarray) -> np.ndarray:
-        # In the buffer's shape (SB3's get_obs_shape): Discrete observations come as (n,), are stored as (n, 1).
-        target[rows, 0] = np.asarray(values[start:]).reshape(n, *target.shape[2:])
-        return target
-
-    map_observations(write, buffer.observations, transitions.observations)
-    map_observations(write, buffer.next_observations, transitions.next_observations)
-    buffer.actions[rows, 0] = transitions.actions[start:].reshape(n, buffer.action_dim)
-    buffer.rewards[rows, 0] = transitions.rewards[start:]
-    buffer.dones[rows, 0] = transitions.dones[start:]
-    if buffer.handle_timeout_termination:
-        buffer.timeouts[rows, 0] = transitions.timeouts[start:]
-    end = buffer.pos + n
-    buffer.full = buffer.full or end >= buffer.buffer_size
-    buffer.pos = end % buffer.buffer_size
-
-
-def finite_rows(n: int, *arrays: Any) -> np.ndarray:
-    """
-    :param n: Number of rows
-    :param arrays: Arrays whose first axis has ``n`` rows, or dicts of them (observations of a Dict space)
-    :return: For each row, whether all its values are finite
-    """
-    finite = np.ones(n, dtype=bool)
-    for array in arrays:
-        for part in observation_arrays(array):
-            finite &= np.isfinite(np.asarray(part, dtype=np.float64).reshape(n, -1)).all(axis=1)
-    return finite
-
-
-#: The fields of a transition that :meth:`SplitReplayBuffer.add` and :meth:`~SplitReplayBuffer.add_genetic` check, in
-#: the order the messages name them.
-CHECKED_FIELDS = ("observations", "next_observations", "actions", "rewards")
-
-
-def which_non_finite(n: int, **fields: Any) -> list[str]:
-    """
-    :param n: Number of rows
-    :param fields: Arrays (or dicts of them) whose first axis has ``n`` rows, by name
-    :return: The names of those that hold a NaN or infinite value, in the order given
-    """
-    return [name for name, array in fields.items() if not finite_rows(n, array).all()]
-
-
-def _name_fields(fields: Any) -> str:
-    """:return: ``fields`` (a collection of :data:`CHECKED_FIELDS`) as words, in that order ("rewards", "...")"""
-    names = [name.replace("_", " ") for name in CHECKED_FIELDS if name in fields]
-    if not names:
-        return "values"
-    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
-
-
-def _row(observations: Any, i: int) -> Any:
-    """:return: A copy of row ``i`` of a batch of observations (a dict of them for Dict spaces)"""
-    return map_observations(lambda array: np.array(array[i]), observations)
-
-
-def _concatenate_samples(parts: list[Any]) -> Any:
-    """:return: Batches of one kind (ReplayBufferSamples or DictReplayBufferSamples) joined, in order"""
-
-    def join(values: tuple) -> Any:
-        if values[0] is None:
-            return None
-        if isinstance(values[0], dict):
-            return {key: th.cat([value[key] for value in values]) for key in values[0]}
-        return th.cat(values)
-
-    return type(parts[0])(*(join(values) for values in zip(*parts, strict=True)))
-
-
-def _largest_remainder(total: int, weights: np.ndarray) -> np.ndarray:
-    """Integer counts summing to ``total``, proportional to ``weights`` (which sum to a positive number)."""
-    exact = total * weights / weights.sum()
-    counts = np.floor(exact).astype(int)
-    remainder = total - counts.sum()
-    # Hand the leftover units to the largest fractional parts (ties: first memory first).
-    order = np.argsort(-(exact - counts), kind="stable")
-    counts[order[:remainder]] += 1
-    return counts
 
 
 class SplitReplayBuffer(ReplayBuffer):
@@ -220,7 +132,8 @@ class SplitReplayBuffer(ReplayBuffer):
         self.drop_open_episodes()
         #: Non-finite transitions kept out of each memory (the episodic one takes only what the explorers' add sees).
         self.n_non_finite = {"explorer": 0, "genetic": 0}
-        #: Which fields of those transitions held the non-finite values (names of :data:`CHECKED_FIELDS`).
+        #: Which fields of those transitions held the non-finite values (names of
+        #: :data:`~sb3_xddpg.common.replay.CHECKED_FIELDS`).
         self.non_finite_fields: set[str] = set()
         self._warned_non_finite = False
 
@@ -279,8 +192,8 @@ class SplitReplayBuffer(ReplayBuffer):
             if finite[i]:
                 timeout = float(infos[i].get("TimeLimit.truncated", False))
                 step = (
-                    _row(obs, i),
-                    _row(next_obs, i),
+                    row(obs, i),
+                    row(next_obs, i),
                     np.array(action[i]),
                     float(reward[i]),
                     float(done[i]),
@@ -299,13 +212,13 @@ class SplitReplayBuffer(ReplayBuffer):
 
         :param memory: The memory they were kept out of ("explorer" or "genetic")
         :param n: How many
-        :param fields: Which of :data:`CHECKED_FIELDS` held the non-finite values
+        :param fields: Which of :data:`~sb3_xddpg.common.replay.CHECKED_FIELDS` held the non-finite values
         """
         self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
             warnings.warn(
-                f"SplitReplayBuffer: {n} transition(s) with NaN or infinite {_name_fields(fields)} were kept "
+                f"SplitReplayBuffer: {n} transition(s) with NaN or infinite {name_fields(fields)} were kept "
                 f"out of the {memory} memory; every such transition is dropped and counted (memory/non_finite_dropped). "
                 "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from.",
                 RuntimeWarning,
@@ -407,7 +320,7 @@ class SplitReplayBuffer(ReplayBuffer):
             weights = np.array([sizes[name] > 0 for name in MEMORY_NAMES], dtype=float)
         if weights.sum() == 0:
             raise ValueError(self._empty_message())
-        return dict(zip(MEMORY_NAMES, _largest_remainder(batch_size, weights).tolist(), strict=True))
+        return dict(zip(MEMORY_NAMES, largest_remainder(batch_size, weights).tolist(), strict=True))
 
     def _empty_message(self) -> str:
         """:return: Why every memory is empty, and what to do, for the error of sampling from them"""
@@ -418,7 +331,7 @@ class SplitReplayBuffer(ReplayBuffer):
         counts = ", ".join(f"{n} {sources[memory]}" for memory, n in self.n_non_finite.items() if n > 0)
         return (
             "Cannot sample from an empty SplitReplayBuffer: every memory is empty because what was added was dropped as "
-            f"non-finite: {dropped} transition(s) held NaN or infinite {_name_fields(self.non_finite_fields)} ({counts}; "
+            f"non-finite: {dropped} transition(s) held NaN or infinite {name_fields(self.non_finite_fields)} ({counts}; "
             "counted in n_non_finite, logged as memory/non_finite_dropped). The env must give finite values: wrap it in "
             "stable_baselines3.common.vec_env.VecCheckNan(env, raise_exception=True) to find the first step that gives one, "
             "and fix the env (or its reward wrapper) there."
@@ -440,7 +353,7 @@ class SplitReplayBuffer(ReplayBuffer):
                 continue
             inner = memories[name]
             parts.append(super().sample(count, env=env) if inner is None else inner.sample(count, env=env))
-        return parts[0] if len(parts) == 1 else _concatenate_samples(parts)
+        return parts[0] if len(parts) == 1 else concatenate_samples(parts)
 
 
 class DictSplitReplayBuffer(SplitReplayBuffer, DictReplayBuffer):

@@ -15,6 +15,7 @@ from stable_baselines3.td3.policies import Actor
 from sb3_xddpg.common.budget import StepBudget, champion_plays, episode_limit
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings
+from sb3_xddpg.common.duel import play_duel
 from sb3_xddpg.common.evaluation import ObservationNormalizer, PopulationEvaluator, PopulationRollout
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
@@ -327,90 +328,30 @@ class GeneticSearch:
         allowance: int | None = None,
     ) -> Duel:
         """
-        The challengers and the champion (if there is one) play ``champion_eval_episodes`` held-out trial episodes
-        each, and the champion plays as many estimate episodes; the champion's trial and estimate returns are pooled
-        with its earlier ones. The challenger with the best trial mean is crowned if that mean beats the champion's
-        pooled trial mean (any finite mean when there is no champion), after ``champion_eval_episodes`` fresh
-        episodes that start its ``returns``.
-
-        With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per
-        row while a round, priced at the longest episode of the trial so far, fits the allowance left after the
-        new champion's ``champion_eval_episodes`` (priced at :meth:`StepBudget.episode_length_estimate`); a round
-        that the budget cuts decides nothing and ends the trial.
+        The challengers and the champion :func:`~sb3_xddpg.common.duel.play_duel` on held-out episodes.
 
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
         :param origins: Their origins (:data:`~sb3_xddpg.common.results.ORIGINS`), for a challenger crowned
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
-        :param allowance: Held-out steps the whole duel may take for its longer trial (None: no round beyond
-            ``champion_eval_episodes``)
+        :param allowance: Held-out steps the whole duel may take for a longer trial (the final challenge; None: no
+            round beyond ``champion_eval_episodes``)
         :return: What was played and decided
         """
-        champion = self.champion
-        rows = champion.trial_rows(challengers)
-        trial = self._held_out_rollout(rows, max_steps, collect_transitions)
-        if trial is None or trial.n_cut:
-            return Duel([] if trial is None else [trial])
-        duel = Duel([trial])
-        returns = np.asarray(trial.returns, dtype=np.float64)
-        if allowance is not None:
-            rounds = self._extra_trial_rounds(rows, trial, allowance, max_steps, collect_transitions)
-            duel.played += rounds
-            whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
-            returns = np.concatenate([returns, *whole], axis=1)
-        winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
-        duel.trial_episodes = returns.shape[1]
-        duel.challenger_means = rank_fitness(th.as_tensor(returns.mean(axis=1)[: len(challengers)])).numpy()
-        duel.champion_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else None
-        if winner is None:
-            return duel
-        params = challengers[winner]
-        left = None if max_steps is None else max_steps - sum(r.n_steps for r in duel.played)
-        confirmation = self._held_out_rollout(params[None], left, collect_transitions)
-        if confirmation is None:
-            return duel
-        duel.played.append(confirmation)
-        if not confirmation.n_cut:
-            champion.crown(params, th.as_tensor(confirmation.returns[0], dtype=th.float64), self.generation)
-            self.champion_origin = int(origins[winner])
-            duel.crowned, duel.champion_mean = winner, float(duel.challenger_means[winner])
+        duel = play_duel(
+            self.champion,
+            challengers,
+            self._held_out_rollout,
+            n_episodes=self.settings.champion_eval_episodes,
+            generation=self.generation,
+            max_steps=max_steps,
+            collect_transitions=collect_transitions,
+            allowance=allowance,
+            episode_length=self.budget.episode_length_estimate(),
+        )
+        if duel.crowned is not None:
+            self.champion_origin = int(origins[duel.crowned])
         return duel
-
-    def _extra_trial_rounds(
-        self,
-        rows: th.Tensor,
-        trial: PopulationRollout,
-        allowance: int,
-        max_steps: int | None,
-        collect_transitions: bool,
-    ) -> list[PopulationRollout]:
-        """
-        :param rows: The trial's rows (:meth:`~sb3_xddpg.common.champion.Champion.trial_rows`)
-        :param trial: Their first ``champion_eval_episodes`` episodes, played whole
-        :param allowance: Held-out steps the duel may take, the trial's included
-        :param max_steps: Steps its held-out episodes may take (None: no limit)
-        :param collect_transitions: Whether the rollouts keep their transitions
-        :return: The rounds of one more episode per row, each on fresh held-out seeds; only the last may have been
-            cut by the budget (it then decides nothing)
-        """
-        longest = int(np.max(trial.lengths))
-        estimate = int(self.budget.episode_length_estimate() or 0)
-        confirmation = self.settings.champion_eval_episodes * max(longest, estimate)
-        spent = trial.n_steps
-        rounds: list[PopulationRollout] = []
-        while True:
-            room = allowance - confirmation - spent
-            if max_steps is not None:
-                room = min(room, max_steps - confirmation - spent)
-            if room < len(rows) * longest:
-                return rounds
-            played = self._held_out_rollout(rows, room, collect_transitions, n_episodes=1)
-            assert played is not None  # room holds an episode per row
-            spent += played.n_steps
-            rounds.append(played)
-            if played.n_cut:
-                return rounds
-            longest = max(longest, int(np.max(played.lengths)))
 
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool, n_episodes: int | None = None

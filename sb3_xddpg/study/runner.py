@@ -27,6 +27,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
+from sb3_xddpg.common.results import ORIGINS
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback
 from sb3_xddpg.study.checkpoint import CheckpointCallback, CheckpointState, RunCheckpoint, global_rng_state
 from sb3_xddpg.study.config import (
@@ -327,6 +328,10 @@ def _measure_final(final: dict[str, Any], config: StudyConfig, model: BaseAlgori
     if isinstance(model, EvolutionaryAlgorithm) and "champion" in final["distributions"]:
         final["champion_scalar_fitness"] = float(model.champion_fitness)
         final["champion_fitness_episodes"] = len(model.champion_returns)
+    if isinstance(model, EvolutionaryAlgorithm):
+        # Where the champion and the last population came from (initial, offspring, guided, injected).
+        final["champion_origin"] = ORIGINS[model.search.champion_origin]
+        final["population_origins"] = {name: int((model.search.origins == code).sum()) for code, name in enumerate(ORIGINS)}
 
 
 def _close(model: BaseAlgorithm) -> None:

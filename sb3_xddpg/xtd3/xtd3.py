@@ -1,4 +1,3 @@
-import copy
 from collections.abc import Sequence
 from typing import Any, TypeVar, cast
 
@@ -17,8 +16,9 @@ from sb3_xddpg.common.checks import check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
-from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
+from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
+from sb3_xddpg.xtd3.bridges import pull_toward, train_on_critic
 from sb3_xddpg.xtd3.pending import PendingGeneration
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
@@ -353,44 +353,20 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return result
 
     def _train_on_critic(self, rows: th.Tensor) -> th.Tensor:
-        """
-        Critic-guided offspring (CEM-RL): each row, loaded into a copy of the learner's actor, takes ``guided_steps``
-        actor-gradient steps that raise the learner's critic's Q (TD3's first critic) on replay states, with an Adam
-        optimizer of its own (``guided_learning_rate``); the critic does not change.
+        """:return: ``rows`` after ``guided_steps`` actor-gradient steps each on the learner's first critic, on replay
+        batches of ``batch_size`` (:func:`~sb3_xddpg.xtd3.bridges.train_on_critic`)"""
 
-        :param rows: Flat parameters of the offspring to guide, ``(k, n_params)``
-        :return: Their parameters after the steps
-        """
-        actor = copy.deepcopy(self.actor)
-        critic = self.critic
-        frozen = [p for p in critic.parameters() if p.requires_grad]
-        for parameter in frozen:
-            parameter.requires_grad_(False)
-        trained = []
-        try:
-            for row in rows:
-                vector_to_actor(row, actor)
-                optimizer = th.optim.Adam(actor.parameters(), lr=self.guided_learning_rate)
-                for _ in range(self.guided_steps):
-                    batch = self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env)
-                    loss = -critic.q1_forward(batch.observations, actor(batch.observations)).mean()
-                    optimizer.zero_grad()
-                    loss.backward()
-                    optimizer.step()
-                trained.append(actor_to_vector(actor))
-        finally:
-            for parameter in frozen:
-                parameter.requires_grad_(True)
-        return th.stack(trained)
+        def observations() -> th.Tensor:
+            return self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
+
+        return train_on_critic(rows, self.actor, self.critic, observations, self.guided_steps, self.guided_learning_rate)
 
     def _pull_toward_champion(self, result: GenerationResult) -> None:
         """With ``elite_pull``: after a generation whose champion beat the injected actor on the held-out trial they
-        both played, move the learner's actor ``elite_pull`` of the way toward the champion (never toward an
-        individual that did not beat it)."""
+        both played, move the learner's actor ``elite_pull`` of the way toward the champion."""
         pulled = self.elite_pull > 0 and result.injected_beaten
         if pulled:
-            own = actor_to_vector(self.actor)
-            vector_to_actor((1 - self.elite_pull) * own + self.elite_pull * self.search.champion.params, self.actor)
+            pull_toward(self.actor, self.search.champion.params, self.elite_pull)
         self.logger.record("ga/pulled", int(pulled))
 
     def final_challenge_due(self) -> bool:

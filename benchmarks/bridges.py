@@ -1,0 +1,115 @@
+"""
+The bridges back from the population (the Gradient Bias issue's items 1 and 2): X-DDPG with the GA of 0.6 and
+critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
+Supe-RL's soft update), and both, beside the same X-DDPG without them, at the search's budgets:
+LunarLanderContinuous-v3 at 100k (the zoo's settings, as benchmarks/zoo_budget.py) and Swimmer-v5 at 300k (the
+zoo's Swimmer settings, as benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
+checkpoint every 50k env steps; the same command continues a stopped run)::
+
+    python benchmarks/bridges.py run --variant LL_guided --seeds 0 1 2
+    python benchmarks/bridges.py report
+
+The report gives each run's deployed, agent and champion means, the champion's origin, the train CPU time per 1k
+env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5).
+Run it with one torch thread (the runner sets it).
+"""
+
+import argparse
+import dataclasses
+import glob
+import json
+import os
+
+import numpy as np
+from swimmer_1m import GA_06, GA_06_KWARGS, ZOO_SWIMMER
+from zoo_budget import ZOO_DDPG
+
+from sb3_xddpg.study.runner import StudyConfig, run_study
+
+OUT = "docs/study_bridges"
+BRIDGES = {
+    "none": {},
+    "guided": dict(guided_fraction=0.5),
+    "pull": dict(elite_pull=0.1),
+    "both": dict(guided_fraction=0.5, elite_pull=0.1),
+}
+BASES = {
+    "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),
+    "SW": dict(ZOO_SWIMMER, out=OUT, budget=300_000),
+}
+VARIANTS = {f"{env}_{name}": (env, name) for env in BASES for name in BRIDGES}
+
+
+def config(variant: str, seeds: list[int]) -> StudyConfig:
+    env, name = VARIANTS[variant]
+    kwargs = {**GA_06_KWARGS, **BRIDGES[name]}
+    label = f"{BASES[env]['env_id']}_{name}"
+    settings = dict(GA_06, algorithm_kwargs={"XDDPG": kwargs})
+    return StudyConfig(**{**BASES[env], **settings}, seeds=seeds, algorithms=["XDDPG"], label=label)
+
+
+def _runs(env: str, name: str) -> dict[int, dict]:
+    runs = {}
+    for path in sorted(glob.glob(os.path.join(OUT, f"{BASES[env]['env_id']}_{name}", "XDDPG", "seed_*", "final.json"))):
+        with open(path) as file:
+            final = json.load(file)
+        runs[final["seed"]] = final
+    return runs
+
+
+def _cpu_per_1k(final: dict) -> float | None:
+    cpu = final.get("train_cpu_s")
+    return 1000 * cpu / final["env_steps"] if cpu else None
+
+
+def report() -> None:
+    print("| env | bridges | seed | deployed | agent | champion | champion origin | train CPU s / 1k steps | CPU ratio |")
+    print("|---|---|---:|---:|---:|---:|---|---:|---:|")
+    for env in BASES:
+        baseline = _runs(env, "none")
+        for name in BRIDGES:
+            runs = _runs(env, name)
+            for seed, final in runs.items():
+                dists = final["distributions"]
+                cpu, base = _cpu_per_1k(final), baseline.get(seed)
+                base_cpu = _cpu_per_1k(base) if base else None
+                cells = [
+                    env,
+                    name,
+                    seed,
+                    f"{dists['deployed']['mean']:.1f}",
+                    f"{dists['agent']['mean']:.1f}",
+                    f"{dists['champion']['mean']:.1f}" if "champion" in dists else "",
+                    final.get("champion_origin", ""),
+                    f"{cpu:.2f}" if cpu else "",
+                    f"{cpu / base_cpu:.2f}" if cpu and base_cpu else "",
+                ]
+                print("| " + " | ".join(str(c) for c in cells) + " |")
+            if runs:
+                deployed = [f["distributions"]["deployed"]["mean"] for f in runs.values()]
+                error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
+                print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | | |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("::")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="train the runs not finished yet (continuing stopped ones)")
+    run.add_argument("--variant", required=True, choices=list(VARIANTS))
+    run.add_argument("--seeds", type=int, nargs="+", default=[0])
+    run.add_argument("--budget", type=int, help="another budget (a smoke run; not for the report)")
+    run.add_argument("--out", help="another folder (a smoke run)")
+    commands.add_parser("report", help="the table (markdown)")
+    args = parser.parse_args()
+    if args.command == "report":
+        report()
+        return
+    cfg = config(args.variant, args.seeds)
+    changes = {key: value for key, value in (("budget", args.budget), ("out", args.out)) if value is not None}
+    cfg = dataclasses.replace(cfg, **changes)
+    print(json.dumps(dataclasses.asdict(cfg)), flush=True)
+    run_study(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,118 @@
+"""The duel of challengers and the champion on held-out episodes, the champion rule's one game."""
+
+from collections.abc import Callable
+
+import numpy as np
+import torch as th
+
+from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.evaluation import PopulationRollout
+from sb3_xddpg.common.genetic import rank_fitness
+from sb3_xddpg.common.results import Duel
+
+#: Plays held-out episodes: ``(rows, max_steps, collect_transitions, n_episodes)`` to the rollout, or None when the
+#: episodes cannot fit ``max_steps`` (not played); ``n_episodes`` None means ``champion_eval_episodes``.
+HeldOutPlayer = Callable[[th.Tensor, int | None, bool, int | None], PopulationRollout | None]
+
+
+def play_duel(
+    champion: Champion,
+    challengers: th.Tensor,
+    play: HeldOutPlayer,
+    *,
+    n_episodes: int,
+    generation: int,
+    max_steps: int | None,
+    collect_transitions: bool,
+    allowance: int | None = None,
+    episode_length: float | None = None,
+) -> Duel:
+    """
+    The challengers and the champion (if there is one) play ``n_episodes`` held-out trial episodes each, and the
+    champion plays as many estimate episodes; the champion's trial and estimate returns are pooled with its earlier
+    ones. The challenger with the best trial mean is crowned if that mean beats the champion's pooled trial mean (any
+    finite mean when there is no champion), after ``n_episodes`` fresh episodes that start its ``returns``.
+
+    With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per row
+    while a round, priced at the longest episode of the trial so far, fits the allowance left after the new
+    champion's ``n_episodes`` (priced at ``episode_length`` if longer); a round that the budget cuts decides nothing
+    and ends the trial.
+
+    :param champion: The champion, settled and crowned in place
+    :param challengers: Flat parameters of the challengers, ``(n, n_params)``
+    :param play: Plays the held-out episodes
+    :param n_episodes: ``champion_eval_episodes``
+    :param generation: The generation count a new champion is crowned in
+    :param max_steps: Steps the held-out episodes may take (None: no limit)
+    :param collect_transitions: Whether the held-out rollouts keep their transitions
+    :param allowance: Held-out steps the whole duel may take for its longer trial (None: no round beyond
+        ``n_episodes``)
+    :param episode_length: The price of a held-out episode the budget knows (None: unknown)
+    :return: What was played and decided
+    """
+    rows = champion.trial_rows(challengers)
+    trial = play(rows, max_steps, collect_transitions, None)
+    if trial is None or trial.n_cut:
+        return Duel([] if trial is None else [trial])
+    duel = Duel([trial])
+    returns = np.asarray(trial.returns, dtype=np.float64)
+    if allowance is not None:
+        confirmation = n_episodes * max(int(np.max(trial.lengths)), int(episode_length or 0))
+        rounds = _extra_trial_rounds(rows, trial, play, allowance, confirmation, max_steps, collect_transitions)
+        duel.played += rounds
+        whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
+        returns = np.concatenate([returns, *whole], axis=1)
+    winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
+    duel.trial_episodes = returns.shape[1]
+    duel.challenger_means = rank_fitness(th.as_tensor(returns.mean(axis=1)[: len(challengers)])).numpy()
+    duel.champion_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else None
+    if winner is None:
+        return duel
+    params = challengers[winner]
+    left = None if max_steps is None else max_steps - sum(r.n_steps for r in duel.played)
+    confirmation_rollout = play(params[None], left, collect_transitions, None)
+    if confirmation_rollout is None:
+        return duel
+    duel.played.append(confirmation_rollout)
+    if not confirmation_rollout.n_cut:
+        champion.crown(params, th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64), generation)
+        duel.crowned, duel.champion_mean = winner, float(duel.challenger_means[winner])
+    return duel
+
+
+def _extra_trial_rounds(
+    rows: th.Tensor,
+    trial: PopulationRollout,
+    play: HeldOutPlayer,
+    allowance: int,
+    confirmation: int,
+    max_steps: int | None,
+    collect_transitions: bool,
+) -> list[PopulationRollout]:
+    """
+    :param rows: The trial's rows (:meth:`~sb3_xddpg.common.champion.Champion.trial_rows`)
+    :param trial: Their first episodes, played whole
+    :param play: Plays the held-out episodes
+    :param allowance: Held-out steps the duel may take, the trial's included
+    :param confirmation: The steps set aside for a new champion's confirmation episodes
+    :param max_steps: Steps its held-out episodes may take (None: no limit)
+    :param collect_transitions: Whether the rollouts keep their transitions
+    :return: The rounds of one more episode per row, each on fresh held-out seeds; only the last may have been cut by
+        the budget (it then decides nothing)
+    """
+    longest = int(np.max(trial.lengths))
+    spent = trial.n_steps
+    rounds: list[PopulationRollout] = []
+    while True:
+        room = allowance - confirmation - spent
+        if max_steps is not None:
+            room = min(room, max_steps - confirmation - spent)
+        if room < len(rows) * longest:
+            return rounds
+        played = play(rows, room, collect_transitions, 1)
+        assert played is not None  # room holds an episode per row
+        spent += played.n_steps
+        rounds.append(played)
+        if played.n_cut:
+            return rounds
+        longest = max(longest, int(np.max(played.lengths)))

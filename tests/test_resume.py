@@ -16,10 +16,14 @@ import torch as th
 from conftest import tiny_kwargs
 
 from sb3_xddpg import GA, XDDPG
+from sb3_xddpg.common.results import GUIDED
 
-BUDGET = {"GA": 10_000, "XDDPG": 6_000}
+BUDGET = {"GA": 10_000, "XDDPG": 6_000, "XDDPG_bridges": 6_000}
 # GA callbacks run once per generation (save every 2 generations, die during the 5th); XDDPG's once per explorer step.
-SAVE_FREQ, KILL_AT = {"GA": 2, "XDDPG": 300}, {"GA": 5, "XDDPG": 700}
+SAVE_FREQ, KILL_AT = {"GA": 2, "XDDPG": 300, "XDDPG_bridges": 200}, {"GA": 5, "XDDPG": 700, "XDDPG_bridges": 500}
+# The bridges back from the population, on: critic-guided offspring and the pull toward the elite.
+BRIDGES = dict(guided_fraction=0.5, guided_steps=5, elite_pull=0.2)
+EXTRA = {"GA": {}, "XDDPG": {}, "XDDPG_bridges": BRIDGES}
 
 TRAIN_AND_DIE = """
 import os, signal, sys
@@ -30,7 +34,7 @@ sys.path.insert(0, {tests!r})
 from conftest import tiny_kwargs
 
 th.set_num_threads(1)
-model_class = {{"GA": GA, "XDDPG": XDDPG}}[{name!r}]
+model_class = GA if {name!r} == "GA" else XDDPG
 
 
 class Die(BaseCallback):
@@ -40,7 +44,7 @@ class Die(BaseCallback):
         return True
 
 
-model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, **{extra!r}))
 checkpoint = CheckpointCallback(save_freq={save_freq}, save_path={path!r}, save_replay_buffer=True)
 model.learn({budget}, callback=[checkpoint, Die()])
 """
@@ -54,15 +58,16 @@ def train_and_die(name: str, path: str) -> None:
         save_freq=SAVE_FREQ[name],
         path=path,
         budget=BUDGET[name],
+        extra=EXTRA[name],
     )
     process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert process.returncode == -signal.SIGKILL, process.stderr
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model_class", [GA, XDDPG])
-def test_a_killed_run_resumes_from_sb3_checkpoint_callback(tmp_path, model_class):
-    name = model_class.__name__
+@pytest.mark.parametrize("name", ["GA", "XDDPG", "XDDPG_bridges"])
+def test_a_killed_run_resumes_from_sb3_checkpoint_callback(tmp_path, name):
+    model_class = GA if name == "GA" else XDDPG
     train_and_die(name, str(tmp_path))
     saved = sorted(glob.glob(str(tmp_path / "rl_model_*_steps.zip")), key=os.path.getmtime)
     assert saved, "no checkpoint was written before the kill"
@@ -78,6 +83,9 @@ def test_a_killed_run_resumes_from_sb3_checkpoint_callback(tmp_path, model_class
     if model_class is XDDPG:
         assert model.num_timesteps == model.explorer_timesteps + model.eval_timesteps
         assert model.eval_timesteps > 0 and model.champion_generation >= 0
+        assert {key: getattr(model, key) for key in EXTRA[name]} == EXTRA[name]  # the bridges stay on
+        if EXTRA[name]:
+            assert (model.last_generation.origins == GUIDED).any()  # the resumed run guided offspring
         return
     # The GA keeps all its randomness in the model (ga_rng): the resumed run is the uninterrupted one, bit for bit.
     th.set_num_threads(1)

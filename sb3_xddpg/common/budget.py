@@ -289,8 +289,10 @@ class StepBudget:
         return int(np.ceil(plays * self.settings.champion_eval_episodes * length))
 
     def episode_length_estimate(self) -> float | None:
-        """:return: The price of a held-out episode: the longest episode a whole generation played
-        (``longest_episode``); before one, the longest of the explorers' recent episodes; None before either"""
+        """
+        :return: The price of a held-out episode: the longest episode a whole generation played
+            (``longest_episode``); before one, the longest of the explorers' recent episodes; None before either
+        """
         if self.longest_episode > 0:
             return float(self.longest_episode)
         if self.explorer_episode_lengths:
@@ -344,9 +346,11 @@ def challenge_fits(
 
 
 def champion_plays(crowned: bool) -> int:
-    """:return: The rows of ``champion_eval_episodes`` held-out episodes a challenge plays beside its challengers:
-    the champion's trial and estimate and a new champion's estimate, or only the latter without a champion (the one
-    place this rule is written)"""
+    """
+    :return: The rows of ``champion_eval_episodes`` held-out episodes a challenge plays beside its challengers:
+        the champion's trial and estimate and a new champion's estimate, or only the latter without a champion (the one
+        place this rule is written)
+    """
     return 3 if crowned else 1
 
 
@@ -421,9 +425,11 @@ def episode_step_limit(env: VecEnv | None) -> int | None:
 
 
 def all_callbacks(callback: BaseCallback | None) -> Iterator[BaseCallback]:
-    """:return: ``callback`` and every callback inside it: a ``CallbackList``'s, an ``EventCallback``'s (an
-    ``EveryNTimesteps``'s, an ``EvalCallback``'s ``callback_after_eval``) and an ``EvalCallback``'s
-    ``callback_on_new_best``"""
+    """
+    :return: ``callback`` and every callback inside it: a ``CallbackList``'s, an ``EventCallback``'s (an
+        ``EveryNTimesteps``'s, an ``EvalCallback``'s ``callback_after_eval``) and an ``EvalCallback``'s
+        ``callback_on_new_best``
+    """
     if callback is None:
         return
     yield callback

@@ -373,8 +373,10 @@ def memory_settings(
     episodic_fraction: float,
     episodic_return_quantile: float,
 ) -> dict[str, Any]:
-    """:return: What a model's memory arguments make of a :class:`SplitReplayBuffer`: which memories exist, and how
-    batches are drawn from them (capacities aside)"""
+    """
+    :return: What a model's memory arguments make of a :class:`SplitReplayBuffer`: which memories exist, and how
+        batches are drawn from them (capacities aside)
+    """
     return dict(
         genetic_memory=genetic_buffer_size is None or genetic_buffer_size > 0,  # None: the explorer memory's size
         episodic_memory=episodic_buffer_size > 0,

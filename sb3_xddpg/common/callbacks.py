@@ -111,8 +111,10 @@ class EnvStepCallback(EventCallback):
 
 
 def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
-    """:return: SB3's step-counted callbacks in ``callback`` that are not under an :class:`EnvStepCallback`, each
-    with the name and value of its frequency"""
+    """
+    :return: SB3's step-counted callbacks in ``callback`` that are not under an :class:`EnvStepCallback`, each
+        with the name and value of its frequency
+    """
     if isinstance(callback, CallbackList):
         for child in callback.callbacks:
             yield from _step_counted(child)

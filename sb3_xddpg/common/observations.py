@@ -48,14 +48,18 @@ def observation_arrays(observations: Any) -> list[np.ndarray]:
 
 
 def observation_dtype(space: spaces.Space) -> np.dtype:
-    """:return: The type observations of a space are recorded in: the space's own, as SB3's replay buffers store them
-    (uint8 images stay uint8, a Discrete is int64), float32 for a space without one"""
+    """
+    :return: The type observations of a space are recorded in: the space's own, as SB3's replay buffers store them
+        (uint8 images stay uint8, a Discrete is int64), float32 for a space without one
+    """
     return np.dtype(space.dtype) if space.dtype is not None else np.dtype(np.float32)
 
 
 def observation_shape(space: spaces.Space) -> tuple[int, ...]:
-    """:return: The shape one observation of a space (not a Dict) is recorded in: SB3's ``get_obs_shape``, as its
-    replay buffers store it (a Discrete observation is one value, of shape ``(1,)``)"""
+    """
+    :return: The shape one observation of a space (not a Dict) is recorded in: SB3's ``get_obs_shape``, as its
+        replay buffers store it (a Discrete observation is one value, of shape ``(1,)``)
+    """
     shape = get_obs_shape(space)
     assert isinstance(shape, tuple), f"{space} has no single shape"
     return shape

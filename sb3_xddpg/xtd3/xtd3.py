@@ -294,8 +294,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self.budget.count_explorer_episodes(dones)
 
     def generation_due(self) -> bool:
-        """:return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
-        ``generation_freq_bounds`` what the last generation left) have passed since the last generation."""
+        """
+        :return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
+            ``generation_freq_bounds`` what the last generation left) have passed since the last generation.
+        """
         return self.explorer_timesteps - self.explorer_timesteps_at_last_generation >= self.generation_interval
 
     def _follow_the_learner(self, result: GenerationResult) -> None:
@@ -353,8 +355,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return result
 
     def _train_on_critic(self, rows: th.Tensor) -> th.Tensor:
-        """:return: ``rows`` after ``guided_steps`` actor-gradient steps each on the learner's first critic, on replay
-        batches of ``batch_size`` (:func:`~sb3_xddpg.xtd3.bridges.train_on_critic`)"""
+        """
+        :return: ``rows`` after ``guided_steps`` actor-gradient steps each on the learner's first critic, on replay
+            batches of ``batch_size`` (:func:`~sb3_xddpg.xtd3.bridges.train_on_critic`)
+        """
 
         def observations() -> th.Tensor:
             return self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
@@ -370,8 +374,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.logger.record("ga/pulled", int(pulled))
 
     def final_challenge_due(self) -> bool:
-        """:return: Whether the final challenge is to be played now: before the next rollout's explorer steps would
-        cut into its reserve (see :meth:`~sb3_xddpg.common.budget.StepBudget.final_challenge_due`)"""
+        """
+        :return: Whether the final challenge is to be played now: before the next rollout's explorer steps would
+            cut into its reserve (see :meth:`~sb3_xddpg.common.budget.StepBudget.final_challenge_due`)
+        """
         train_freq = cast(TrainFreq, self.train_freq)  # SB3 converts it in _setup_model
         rollout = self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
         return self.budget.final_challenge_due(self._total_timesteps, margin=rollout)

@@ -59,22 +59,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     search: GeneticSearch
     budget: StepBudget
-    # The GA's arguments (GASettings), kept under their own names.
-    population_size: int
-    n_eval_episodes: int
-    elite_fraction: float
-    tournament_size: int
-    crossover_prob: float
-    mutation_sigma: float
-    mutation_rate: float
-    n_champion_candidates: int
-    champion_eval_episodes: int
-    champion_budget: float
-    common_random_numbers: bool
+    # The GA's arguments (GASettings) are attributes under their own names; this one is read as the model holds it.
     population_env: Any
-    evaluator: str
-    n_eval_workers: int | None
-    eval_timeout: float | None
 
     def _store_ga_args(self, args: dict[str, Any]) -> None:
         """

@@ -1,8 +1,23 @@
-"""A generation of X-DDPG whose evaluation runs in the workers while the learner trains (``async_generations``)."""
+"""When X-DDPG's generations come: the interval that follows the learner, and a generation in flight."""
 
 from dataclasses import dataclass
 
-from sb3_xddpg.common.evaluation import PendingEvaluation
+import numpy as np
+
+from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
+from sb3_xddpg.common.evaluation import ObservationNormalizer, PendingEvaluation
+from sb3_xddpg.common.search import GeneticSearch
+
+
+def next_generation_interval(interval: int, bounds: tuple[int, int], learner_won: bool) -> int:
+    """
+    :param interval: The explorer steps between the last two generations
+    :param bounds: ``generation_freq_bounds``, ``(low, high)``
+    :param learner_won: Whether the injected actor ranked among the ``max(1, n_elites)`` fittest
+    :return: The next interval: doubled when the learner won, halved when it lost, within the bounds
+    """
+    low, high = bounds
+    return min(high, max(low, interval * 2 if learner_won else interval // 2))
 
 
 @dataclass
@@ -34,3 +49,36 @@ class PendingGeneration:
         :return: Whether one more explorer step would pass ``explorer_allowance``
         """
         return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
+
+    @classmethod
+    def submit(
+        cls,
+        search: GeneticSearch,
+        seeds: np.ndarray,
+        injected_index: int | None,
+        normalizer: ObservationNormalizer | None,
+        collect_transitions: bool,
+        max_steps: int,
+        expected_cost: int | None,
+        n_updates: int,
+        explorer_timesteps: int,
+    ) -> "PendingGeneration":
+        """
+        Submit the evaluation of the population ``search.start_generation`` left; the budget left is split between
+        it and the explorers stepping while it runs (:func:`~sb3_xddpg.common.budget.async_evaluation_steps`).
+
+        :param search: The search
+        :param seeds: What ``start_generation`` drew
+        :param injected_index: What it returned
+        :param normalizer: The learner's observation normalization
+        :param collect_transitions: Whether the evaluation keeps its transitions
+        :param max_steps: The steps the generation and the explorers meanwhile may take
+        :param expected_cost: The generation's expected cost (None: unknown)
+        :param n_updates: The learner's gradient step count now
+        :param explorer_timesteps: The model's ``explorer_timesteps`` now
+        :return: The generation in flight
+        """
+        evaluation_steps = async_evaluation_steps(max_steps, expected_cost)
+        limit = episode_limit(evaluation_steps, seeds.size)
+        evaluation = search.evaluator.submit(search.population, seeds, normalizer, collect_transitions, limit)
+        return cls(evaluation, injected_index, n_updates, evaluation_steps, max_steps - evaluation_steps, explorer_timesteps)

@@ -10,7 +10,6 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.td3.policies import Actor, TD3Policy
 
 from sb3_xddpg.aetd3 import AETD3
-from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
@@ -19,7 +18,7 @@ from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
 from sb3_xddpg.xtd3.bridges import pull_toward, train_on_critic
-from sb3_xddpg.xtd3.pending import PendingGeneration
+from sb3_xddpg.xtd3.pending import PendingGeneration, next_generation_interval
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
 
@@ -61,10 +60,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     actor is the one of its submission. It needs workers (``"auto"`` then means worker processes);
     ``evaluator="in_process"`` is refused. See the user guide's "What happens in a generation".
 
-    ``predict`` acts with the learner's actor, as in SB3. **The deployed policy** is ``model.champion``, the
-    individual chosen on held-out episodes, as an SB3 actor, never the worse of the agent and the population's best:
-    near the end of ``learn`` the learner's actor and the fittest elites challenge the champion (the final challenge,
-    :meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`), and the explorers take whatever it leaves.
+    ``predict`` acts with the learner's actor, as in SB3. **The deployed policy** is ``model.champion``, chosen on
+    held-out episodes; near the end of ``learn`` the learner's actor and the fittest elites challenge it (the final
+    challenge), so that it is never the worse of the agent and the population's best.
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
@@ -98,16 +96,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         of the generation (a finite number >= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
-    :param guided_fraction: Fraction of each generation's offspring (the injected actor's row left out) that take
-        ``guided_steps`` actor-gradient steps on the learner's critic (TD3's first) before they are evaluated, in
-        [0, 1] (CEM-RL's half is 0.5); their fitness is their real return, so selection keeps or drops them. None
-        are guided before ``learning_starts``
-    :param guided_steps: Actor-gradient steps each guided offspring takes, on batches of ``batch_size`` replay
-        states (>= 1)
-    :param guided_learning_rate: Learning rate of a guided offspring's own Adam optimizer, made fresh for it (> 0)
-    :param elite_pull: After a generation whose champion beat the learner's injected actor on the held-out trial they
-        both played, the learner's actor moves this fraction of the way toward the champion's parameters (Supe-RL's
-        soft update), in [0, 1]; 0: never
+    :param guided_fraction: Fraction of each generation's offspring that take ``guided_steps`` actor-gradient steps on
+        the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``
+    :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (>= 1)
+    :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
+    :param elite_pull: Fraction of the way the learner's actor moves toward a champion that beat it on the held-out
+        trial of a generation (Supe-RL's soft update), in [0, 1]; 0: never
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
@@ -304,13 +298,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         """With ``generation_freq_bounds``: double ``generation_interval`` if the injected actor of ``result`` ranks
         among the ``max(1, n_elites)`` fittest, else halve it, within the bounds; a generation cut by the budget
         changes nothing."""
-        rank = result.injected_rank
-        if self.generation_freq_bounds is None or rank is None or result.cut_by_budget:
-            return
-        low, high = self.generation_freq_bounds
-        won = rank <= max(1, self.n_elites)
-        interval = self.generation_interval * 2 if won else self.generation_interval // 2
-        self.generation_interval = min(high, max(low, interval))
+        if self.generation_freq_bounds is not None and result.injected_rank is not None and not result.cut_by_budget:
+            won = result.injected_rank <= max(1, self.n_elites)
+            self.generation_interval = next_generation_interval(self.generation_interval, self.generation_freq_bounds, won)
 
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
@@ -334,21 +324,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         if self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
             self.logger.record("ga/guided", len(self.search.guide_offspring(self._train_on_critic, self.guided_fraction)))
         if self.async_generations:
-            # The budget left is split between the evaluation and the explorers stepping while it runs.
-            evaluation_steps = async_evaluation_steps(max_steps, self.budget.expected_generation_cost())
             injected_index, seeds = self.search.start_generation(actor_to_vector(self.actor))
-            limit = episode_limit(evaluation_steps, seeds.size)
-            evaluation = self.population_evaluator.submit(
-                self.population, seeds, ObservationNormalizer.from_model(self), collect, limit
-            )
-            self._pending_generation = PendingGeneration(
-                evaluation,
-                injected_index,
-                self._n_updates,
-                evaluation_steps,
-                max_steps - evaluation_steps,
-                self.explorer_timesteps,
-            )
+            self._pending_generation = PendingGeneration.submit(
+                self.search, seeds, injected_index, ObservationNormalizer.from_model(self), collect, max_steps,
+                self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
+            )  # fmt: skip
             return folded
         result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
         self._learn_from_generation(result)
@@ -455,22 +435,14 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     def _learn_from_evaluation(self, transitions: Transitions | None, n_steps: int) -> None:
         """
         What the learner takes from evaluation steps, a generation's or the final challenge's: their transitions in
-        the genetic memory, ``genetic_updates_per_step`` gradient steps each, and the progress.
+        the genetic memory, and ``round(genetic_updates_per_step * n)`` gradient steps, where ``n`` counts the steps
+        taken after ``learning_starts`` (SB3's rule for explorer steps: none earns an update before learning starts).
 
         :param transitions: The evaluation's transitions (None: none collected)
         :param n_steps: Its environment steps
         """
         if self.replay_buffer.genetic is not None and transitions is not None:
             self.replay_buffer.add_genetic(transitions)
-        self._train_on_generation(n_steps)
-        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-
-    def _train_on_generation(self, n_steps: int) -> None:
-        """
-        The learner's gradient steps for a generation's ``n_steps`` environment steps:
-        ``round(genetic_updates_per_step * n)``, where ``n`` counts the steps taken after ``learning_starts``
-        (the rule SB3 applies to explorer steps: none earns an update before learning starts).
-        """
         counted = min(n_steps, self.num_timesteps - self.learning_starts)
         n_updates = round(self.genetic_updates_per_step * max(0, counted))
         if n_updates > 0:
@@ -479,6 +451,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self.genetic_updates += n_updates
         self.logger.record("train/genetic_updates", self.genetic_updates)
         self.logger.record("train/explorer_updates", self._n_updates - self.genetic_updates)
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
 
     def _on_step(self) -> None:
         super()._on_step()

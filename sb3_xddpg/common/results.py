@@ -67,6 +67,9 @@ class GenerationResult:
     :param injected_index: Row of the injected DDPG actor in ``population``, or None
     :param elites: Rows of ``population`` kept unchanged in the next generation
     :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
+    :param origins: Where each evaluated row came from (:data:`ORIGINS`)
+    :param injected_beaten: Whether the champion after the generation beat the injected actor on the held-out trial
+        they both played in it
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
@@ -74,9 +77,6 @@ class GenerationResult:
     :param cut_by_budget: Whether the budget truncated some of the generation's evaluation episodes (the population
         and the champion then stay as they were; logged as ``ga/cut_by_budget``, with held-out episodes the budget
         cut, which decide nothing)
-    :param origins: Where each evaluated row came from (:data:`ORIGINS`)
-    :param injected_beaten: Whether the champion after the generation beat the injected actor on the held-out trial
-        they both played in it
     """
 
     generation: int
@@ -87,11 +87,11 @@ class GenerationResult:
     injected_index: int | None
     elites: th.Tensor
     parents: th.Tensor
+    origins: np.ndarray
+    injected_beaten: bool
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False
-    origins: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
-    injected_beaten: bool = False
 
     @property
     def held_out_cut(self) -> bool:
@@ -179,7 +179,7 @@ def record_generation(
     logger.record("ga/eval_timesteps", eval_timesteps)
     logger.record("ga/eval_time_s", result.rollout.seconds)
     logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
-    elites = result.origins[result.elites.numpy()] if len(result.origins) else np.zeros(0, dtype=np.int8)
+    elites = result.origins[result.elites.numpy()]
     for code, origin in enumerate(ORIGINS):
         logger.record(f"ga/elites_{origin}", float(np.mean(elites == code)) if len(elites) else float("nan"))
     logger.record("ga/champion_origin", ORIGINS[champion_origin])

@@ -134,12 +134,12 @@ def read_rows(path: str) -> list[dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm", ["GA", "XDDPG", "DDPG"])
-def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
+@pytest.mark.parametrize("algorithm, extra", [("GA", {}), ("XDDPG", {}), ("XDDPG", BRIDGES), ("DDPG", {})])
+def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm, extra):
     from sb3_xddpg.study.runner import StudyConfig, run_study
 
     killed, whole = str(tmp_path / "killed"), str(tmp_path / "whole")
-    config = study_config(algorithm, killed)
+    config = dict(study_config(algorithm, killed), algorithm_kwargs={algorithm: extra})
     script = textwrap.dedent(STUDY_AND_DIE).format(config=config, die_when="len(saves) == 2")
     process = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert process.returncode == -signal.SIGKILL, process.stderr
@@ -157,13 +157,13 @@ def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm):
     assert [(r["timesteps"], r["member"]) for r in curve] == [(r["timesteps"], r["member"]) for r in reference_curve]
     for key in ("env_steps", "eval_steps", "explorer_steps", "generations", "gradient_steps"):
         assert final[key] == reference[key], key
-    if algorithm == "GA":  # all of the GA's randomness is in the checkpoint: the same run, bit for bit
-        assert [r["mean"] for r in curve] == [r["mean"] for r in reference_curve]
-        assert final["distributions"] == reference["distributions"]
-        for name in ("distributions.csv", "generations.csv"):
-            mine = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(os.path.join(run_dir, name))]
-            theirs = read_rows(os.path.join(whole, "Pendulum-v1", algorithm, "seed_0", name))
-            assert mine == [{k: v for k, v in r.items() if k != "wall_s"} for r in theirs], name
+    # The checkpoint holds the generators and the explorers' open episodes: the same run, bit for bit.
+    assert [r["mean"] for r in curve] == [r["mean"] for r in reference_curve]
+    assert final["distributions"] == reference["distributions"]
+    for name in ("distributions.csv", "generations.csv") if algorithm != "DDPG" else ():
+        mine = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(os.path.join(run_dir, name))]
+        theirs = read_rows(os.path.join(whole, "Pendulum-v1", algorithm, "seed_0", name))
+        assert mine == [{k: v for k, v in r.items() if k != "wall_s"} for r in theirs], name
 
 
 @pytest.mark.slow
@@ -231,3 +231,85 @@ def test_algorithm_kwargs_reach_the_model():
     config = StudyConfig(**{**study_config("XDDPG", "unused"), "algorithm_kwargs": {"XDDPG": {"mutation_sigma": 0.123}}})
     assert make_model(config, "XDDPG", 0).mutation_sigma == 0.123
     assert make_model(config, "GA", 0).mutation_sigma != 0.123  # XDDPG's settings only
+
+
+@pytest.mark.parametrize("env_id", ["Pendulum-v1", "LunarLanderContinuous-v3", "Swimmer-v5"])
+def test_an_open_episode_replayed_into_a_new_env_goes_on_as_the_first(env_id):
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_xddpg.study.episodes import EpisodeRecorder, continue_episodes, record_episodes
+
+    def actions(rng, n):
+        return [rng.uniform(-1, 1, size=(2, *first.action_space.shape)).astype(np.float32) for _ in range(n)]
+
+    first = make_vec_env(env_id, n_envs=2, seed=3, wrapper_class=EpisodeRecorder)
+    first.reset()
+    rng = np.random.default_rng(0)
+    for action in actions(rng, 30):  # LunarLander's episodes may end within these: a new one is recorded
+        obs, *_ = first.step(action)
+    records = record_episodes(first)
+    assert records is not None and all(0 < len(r.actions) <= 30 for r in records)
+
+    class Loaded:  # what continue_episodes reads of a model loaded with force_reset=False
+        _last_obs = obs
+
+        def get_env(self):
+            return second
+
+    second = make_vec_env(env_id, n_envs=2, seed=99, wrapper_class=EpisodeRecorder)
+    loaded = Loaded()
+    assert continue_episodes(loaded, records)
+    np.testing.assert_array_equal(loaded._last_obs, obs)
+    for action in actions(rng, 300):  # the dynamics, the env's random draws and the next episodes' resets
+        mine, my_reward, my_done, _ = second.step(action)
+        theirs, their_reward, their_done, _ = first.step(action)
+        np.testing.assert_array_equal(mine, theirs)
+        np.testing.assert_array_equal(my_reward, their_reward)
+        np.testing.assert_array_equal(my_done, their_done)
+
+
+def test_episodes_that_replay_elsewhere_begin_anew_with_a_warning():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_xddpg.study.episodes import EpisodeRecorder, continue_episodes, record_episodes
+
+    first = make_vec_env("Pendulum-v1", n_envs=1, seed=3, wrapper_class=EpisodeRecorder)
+    first.reset()
+    for _ in range(5):
+        obs, *_ = first.step(np.zeros((1, 1), dtype=np.float32))
+    records = record_episodes(first)
+
+    class Loaded:
+        _last_obs = obs + 1.0  # the model was saved at other observations than the replay reaches
+
+        def get_env(self):
+            return make_vec_env("Pendulum-v1", n_envs=1, seed=99, wrapper_class=EpisodeRecorder)
+
+    loaded = Loaded()
+    with pytest.warns(UserWarning, match="begins new episodes"):
+        assert not continue_episodes(loaded, records)
+    assert loaded._last_obs is None  # SB3 resets the envs at the next learn
+    assert record_episodes(make_vec_env("Pendulum-v1", n_envs=1)) is None  # no recorder: nothing to keep
+
+
+@pytest.mark.parametrize("model_class", [XDDPG])
+def test_a_model_loaded_with_force_reset_false_goes_on_with_its_episodes(tmp_path, model_class):
+    from sb3_xddpg.common.noise import RandomWalkActionNoise
+
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    model.learn(350)  # Pendulum's episodes are 200 steps: the second one is open
+    open_steps = model.budget.explorer_episode_steps.copy()
+    assert open_steps.tolist() == [model.explorer_timesteps - 200]
+    walk = model.action_noise.noises[0].base_noise
+    assert isinstance(walk, RandomWalkActionNoise)
+    walk._noise[:] = 0.25  # a walk under way, far from where a new episode's starts (0)
+    model.save(tmp_path / "model.zip")
+    loaded = model_class.load(tmp_path / "model.zip", env=model.get_env(), force_reset=False)
+    saved_walk = loaded.action_noise.noises[0].base_noise._noise.copy()
+    np.testing.assert_array_equal(loaded.budget.explorer_episode_steps, open_steps)
+    loaded.learn(1, reset_num_timesteps=False)  # the explorers' episodes and their noise go on
+    np.testing.assert_array_equal(loaded.budget.explorer_episode_steps, open_steps + 1)
+    walked = loaded.action_noise.noises[0].base_noise._noise
+    assert np.abs(walked - saved_walk).max() < 0.1  # one step of sigma 0.02 from where it was
+    loaded.learn(4_000, reset_num_timesteps=False)  # several episodes end: each is counted at its length
+    assert set(loaded.budget.explorer_episode_lengths) == {200}

@@ -300,11 +300,16 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
         assert self.env is not None, "You must set the environment before calling learn()"
-        self.action_noise = self._explorer_noise()
+        noise = self.action_noise = self._explorer_noise()
         if reset_num_timesteps or self._last_obs is None:
             # SB3 resets the envs: the episodes the episodic memory was following end here, unfinished.
             self.replay_buffer.drop_open_episodes()
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        else:
+            self.action_noise = None  # the episodes go on, and their noise walks with them: SB3 would reset it
+        try:
+            return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        finally:
+            self.action_noise = noise
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
         """

@@ -46,6 +46,7 @@ class StepBudget:
         "last_generation_timesteps",
         "longest_episode",
         "explorer_episode_lengths",
+        "explorer_episode_steps",
     )
 
     def __init__(self) -> None:
@@ -54,12 +55,12 @@ class StepBudget:
         self.last_generation_timesteps = 0
         self.longest_episode = 0
         self.explorer_episode_lengths: deque[int] = deque(maxlen=100)
+        self.explorer_episode_steps = np.zeros(0, dtype=np.int64)
         self._clear_learn_state()
 
     def _clear_learn_state(self) -> None:
         """What one ``learn`` call holds: not saved."""
         self.final_challenge_played = False
-        self._explorer_episode_steps = np.zeros(0, dtype=np.int64)
         self._progress_bar: ProgressBarCallback | None = None
         self._callbacks: list[BaseCallback] = []
 
@@ -93,13 +94,20 @@ class StepBudget:
         :param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps``
         :param n_envs: The explorers
         :param envs_reset: Whether SB3 resets the envs (new explorer episodes begin)
+        :raises ValueError: if the episodes go on but the model holds no step count of ``n_envs`` open episodes (a
+            model saved before they were kept, loaded with ``force_reset=False``)
         """
         if reset_num_timesteps:
             self.eval_timesteps = 0
             self.held_out_timesteps = 0
         self.final_challenge_played = False
         if envs_reset:
-            self._explorer_episode_steps = np.zeros(n_envs, dtype=np.int64)
+            self.explorer_episode_steps = np.zeros(n_envs, dtype=np.int64)
+        elif len(self.explorer_episode_steps) != n_envs:
+            raise ValueError(
+                f"the model holds the step counts of {len(self.explorer_episode_steps)} open explorer episodes, its env "
+                f"has {n_envs} explorers: load it with force_reset=True (SB3's default) to begin new episodes"
+            )
         self._progress_bar = find_progress_bar(callback)
         self._callbacks = list(all_callbacks(callback))
 
@@ -137,10 +145,10 @@ class StepBudget:
         :param dones: Which explorers' episodes the VecEnv step ended (SB3's ``_update_info_buffer`` passes them at
             every explorer step); their lengths join ``explorer_episode_lengths``
         """
-        self._explorer_episode_steps += 1
+        self.explorer_episode_steps += 1
         for i in np.flatnonzero(dones):
-            self.explorer_episode_lengths.append(int(self._explorer_episode_steps[i]))
-            self._explorer_episode_steps[i] = 0
+            self.explorer_episode_lengths.append(int(self.explorer_episode_steps[i]))
+            self.explorer_episode_steps[i] = 0
 
     @property
     def explorer_timesteps(self) -> int:

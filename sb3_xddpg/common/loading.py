@@ -178,7 +178,8 @@ def from_0_6_dev(attributes: dict[str, Any]) -> None:
     for name in StepBudget.SAVED:
         if name in attributes:
             setattr(budget, name, attributes.pop(name))
-    attributes.pop("_explorer_episode_steps", None)  # the open episodes of its last learn, which a load does not resume
+    if "_explorer_episode_steps" in attributes:  # the step counts of its open explorer episodes
+        budget.explorer_episode_steps = attributes.pop("_explorer_episode_steps")
     attributes["search"], attributes["budget"] = search, budget
 
 

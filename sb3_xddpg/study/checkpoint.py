@@ -3,7 +3,9 @@ Checkpoints of a study run, so that a run longer than a session continues where 
 
 A checkpoint is a folder ``<run dir>/checkpoint/`` holding the model (``model.zip``, SB3's format), its replay
 buffer (``replay_buffer.pkl``, off-policy algorithms) and ``state.pkl``: the run's counters and clocks, the global
-random generators, the state of the measuring callbacks and the size of every results CSV at that moment. A new
+random generators, the explorers' open episodes (:mod:`~sb3_xddpg.study.episodes`), the state of the measuring
+callbacks and the size of every results CSV at that moment. A run resumed from it takes the steps the uninterrupted
+run takes. A new
 checkpoint is written whole into ``checkpoint.new/`` and then renamed into place, so a run killed while it writes
 one keeps the previous one. The folder is deleted when the run is complete (``final.json`` written).
 """
@@ -20,6 +22,8 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_xddpg.study.episodes import EpisodeRecord, continue_episodes
 
 MODEL_FILE = "model.zip"
 BUFFER_FILE = "replay_buffer.pkl"
@@ -38,6 +42,8 @@ class CheckpointState:
         after it are dropped at resume, since the run plays them again
     :param callbacks: ``state_dict()`` of each measuring callback, by class name
     :param rng: The global random generators (Python, NumPy, torch)
+    :param episodes: The training envs' open episodes (off-policy algorithms, whose checkpoint falls in the middle of
+        them; :func:`~sb3_xddpg.study.episodes.record_episodes`), None: the resumed run begins new ones
     """
 
     num_timesteps: int
@@ -46,6 +52,7 @@ class CheckpointState:
     csv_sizes: dict[str, int] = field(default_factory=dict)
     callbacks: dict[str, dict[str, Any]] = field(default_factory=dict)
     rng: dict[str, Any] = field(default_factory=dict)
+    episodes: list[EpisodeRecord] | None = None
 
 
 def global_rng_state() -> dict[str, Any]:
@@ -119,13 +126,15 @@ class RunCheckpoint:
         """
         :param model_class: The run's algorithm class
         :param env: A new training env for the loaded model
-        :return: The model with its replay buffer, and the saved state (the global generators already restored)
+        :return: The model with its replay buffer, and the saved state (the global generators already restored, the
+            saved open episodes replayed into ``env``)
         :raises ValueError: if there is no checkpoint, or its model does not match its state
         """
         path = self._current()
         state = self.load_state()
         assert path is not None
-        model = model_class.load(os.path.join(path, MODEL_FILE), env=env, device="cpu")
+        episodes = state.episodes  # None in a checkpoint written before episodes were kept
+        model = model_class.load(os.path.join(path, MODEL_FILE), env=env, device="cpu", force_reset=episodes is None)
         if isinstance(model, OffPolicyAlgorithm):
             model.load_replay_buffer(os.path.join(path, BUFFER_FILE))
         if model.num_timesteps != state.num_timesteps:
@@ -133,6 +142,8 @@ class RunCheckpoint:
                 f"{path}: the model is at {model.num_timesteps} steps but the checkpoint's state at "
                 f"{state.num_timesteps}: the checkpoint is inconsistent, delete it to restart the run"
             )
+        if episodes is not None:
+            continue_episodes(model, episodes)
         set_global_rng_state(state.rng)
         return model, state
 

@@ -16,6 +16,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
 from sb3_xddpg.common.checks import check_int
+from sb3_xddpg.study.episodes import EpisodeRecorder
 
 PAPER_ALGORITHMS = ("GA", "XDDPG", "AEDDPG", "DDPG", "ARS")
 """The paper's algorithms: a study's default."""
@@ -141,10 +142,11 @@ def make_env(config: StudyConfig, algorithm: str, seed: int) -> Any:
     :param algorithm: One of :data:`ALGORITHMS`
     :param seed: Seed of the env's episodes
     :return: The training env of ``algorithm``: ``n_explorers`` envs for the AE learners and the hybrids (stepped one
-        after the other, DummyVecEnv: the study's processes are one core each), one env for the others
+        after the other, DummyVecEnv: the study's processes are one core each), one env for the others; each wrapped
+        in an :class:`~sb3_xddpg.study.episodes.EpisodeRecorder`, so that a checkpoint keeps its open episode
     """
     n_envs = config.n_explorers if algorithm in HYBRIDS + EXPLORER_LEARNERS else 1
-    return make_vec_env(config.env_id, n_envs=n_envs, seed=seed)
+    return make_vec_env(config.env_id, n_envs=n_envs, seed=seed, wrapper_class=EpisodeRecorder)
 
 
 def _gradient_kwargs(config: StudyConfig, seed: int) -> dict[str, Any]:

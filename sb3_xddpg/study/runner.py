@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.results import ORIGINS
@@ -42,6 +43,7 @@ from sb3_xddpg.study.config import (
     make_model,
 )
 from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution, learner_actor
+from sb3_xddpg.study.episodes import record_episodes
 from sb3_xddpg.study.records import StudyClock
 
 __all__ = [
@@ -144,7 +146,7 @@ def _resume_run(
             f"{run_dir} holds a checkpoint of a run with other settings ({config_path}): delete the folder to "
             "restart it, or run with the settings it was started with"
         )
-    # A new env seed, so the resumed run does not replay the episodes its start played.
+    # A new env seed, so that new episodes (a checkpoint without the open ones) are not those the run's start played.
     env_seed = seed + 1 + checkpoint.load_state().num_timesteps
     model, state = checkpoint.load(MODEL_CLASSES[algorithm], make_env(config, algorithm, env_seed))
     checkpoint.truncate_csvs(state)
@@ -221,6 +223,7 @@ def _checkpoint_state_of(
     csv_names = ["curve.csv", "distributions.csv", "generations.csv"]
 
     def checkpoint_state() -> CheckpointState:
+        env = model.get_env()
         sizes = {n: os.path.getsize(os.path.join(run_dir, n)) for n in csv_names if os.path.exists(os.path.join(run_dir, n))}
         return CheckpointState(
             num_timesteps=model.num_timesteps,
@@ -229,6 +232,7 @@ def _checkpoint_state_of(
             csv_sizes=sizes,
             callbacks={type(c).__name__: c.state_dict() for c in measuring},
             rng=global_rng_state(),
+            episodes=record_episodes(env) if isinstance(model, OffPolicyAlgorithm) and env is not None else None,
         )
 
     return checkpoint_state

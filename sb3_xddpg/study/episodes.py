@@ -1,0 +1,125 @@
+"""
+The explorers' open episodes, kept in a checkpoint so that a resumed run goes on with them.
+
+A checkpoint is written in the middle of the explorers' episodes, and an env's state (a Box2D world, a MuJoCo
+simulation) cannot in general be saved. :class:`EpisodeRecorder` keeps what rebuilds it instead: the state of the
+env's random generator when its episode began, the ``reset`` arguments and every action since. A deterministic env
+replayed from them (:func:`continue_episodes`) is where it was, its random generator included, so a resumed run
+takes the steps the uninterrupted one takes.
+"""
+
+import copy
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+
+@dataclass
+class EpisodeRecord:
+    """
+    What replays one env's open episode.
+
+    :param rng_state: The env's ``np_random`` bit generator state right before the episode's ``reset``
+    :param seed: The ``seed`` that ``reset`` was given (None: the generator went on)
+    :param options: The ``options`` that ``reset`` was given
+    :param actions: The actions of the episode so far, in order
+    """
+
+    rng_state: dict[str, Any]
+    seed: int | None = None
+    options: dict[str, Any] | None = None
+    actions: list[np.ndarray] = field(default_factory=list)
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """
+    Records the open episode of the env it wraps (:class:`EpisodeRecord`) and replays one into it. The observations,
+    rewards and random draws of the env are left as they are.
+
+    :param env: The env, outermost wrapper included (SB3's ``Monitor``), whose state a replay rebuilds
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._record: EpisodeRecord | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        state = dict(copy.deepcopy(self.env.unwrapped.np_random.bit_generator.state))
+        self._record = EpisodeRecord(rng_state=state, seed=seed, options=copy.deepcopy(options))
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        if self._record is not None:
+            self._record.actions.append(np.array(action, copy=True))
+        return self.env.step(action)
+
+    def episode_record(self) -> EpisodeRecord | None:
+        """:return: A copy of the open episode's record, None before the first ``reset``"""
+        return copy.deepcopy(self._record)
+
+    def replay_episode(self, record: EpisodeRecord) -> Any:
+        """
+        Reset the env as ``record``'s episode was and take its actions.
+
+        :param record: What :meth:`episode_record` returned
+        :return: The observation after the last action (the reset's, if there is none)
+        :raises ValueError: if the episode ends before its last action (the env is not deterministic, or is
+            another env)
+        """
+        self.env.unwrapped.np_random.bit_generator.state = copy.deepcopy(record.rng_state)
+        observation, _ = self.env.reset(seed=record.seed, options=copy.deepcopy(record.options))
+        for step, action in enumerate(record.actions):
+            observation, _, terminated, truncated, _ = self.env.step(action)
+            if (terminated or truncated) and step < len(record.actions) - 1:
+                raise ValueError(f"the replayed episode ended at action {step + 1} of {len(record.actions)}")
+        self._record = copy.deepcopy(record)
+        return observation
+
+
+def record_episodes(env: VecEnv) -> list[EpisodeRecord] | None:
+    """
+    :param env: A model's training env
+    :return: The record of each of its envs' open episodes, None unless every one is wrapped in an
+        :class:`EpisodeRecorder` and has begun an episode
+    """
+    if not all(env.env_is_wrapped(EpisodeRecorder)):
+        return None
+    records = env.env_method("episode_record")
+    return None if any(r is None for r in records) else records
+
+
+def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> bool:
+    """
+    Replay ``records`` into the envs of a model loaded with ``force_reset=False``, so that its next step continues
+    the episodes the saved model was in. If the replay does not reach the observations the model was saved with
+    (float32's tolerance), the model's envs are reset at ``learn`` as after SB3's default load (new episodes), with a
+    warning.
+
+    :param model: The loaded model, its env wrapped in :class:`EpisodeRecorder` and its ``_last_obs`` the saved one
+    :param records: The saved model's :func:`record_episodes`
+    :return: Whether the episodes continue
+    """
+    env = model.get_env()
+    assert env is not None
+    if len(records) != env.num_envs or not all(env.env_is_wrapped(EpisodeRecorder)):
+        raise ValueError(f"records holds {len(records)} episodes for {env.num_envs} envs (each wrapped in an EpisodeRecorder)")
+    saved = model._last_obs
+    replayed = None
+    try:
+        replayed = np.stack([env.env_method("replay_episode", r, indices=[i])[0] for i, r in enumerate(records)])
+    except ValueError as error:
+        reason = str(error)
+    else:
+        reason = "the replay reached other observations than the model was saved with"
+    if replayed is not None and isinstance(saved, np.ndarray) and saved.shape == replayed.shape:
+        if np.allclose(replayed, saved, rtol=1e-5, atol=1e-5):
+            model._last_obs = replayed
+            return True
+    warnings.warn(f"the explorers' episodes could not be replayed ({reason}): the resumed run begins new episodes")
+    model._last_obs = None
+    return False

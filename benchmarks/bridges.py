@@ -1,7 +1,8 @@
 """
-The bridges back from the population (the Gradient Bias issue's items 1 and 2): X-DDPG with the GA of 0.6 and
+The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4): X-DDPG with the GA of 0.6 and
 critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
-Supe-RL's soft update), and both, beside the same X-DDPG without them, at the search's budgets:
+Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening),
+beside the same X-DDPG without them, at the search's budgets:
 LunarLanderContinuous-v3 at 100k (the zoo's settings, as benchmarks/zoo_budget.py) and Swimmer-v5 at 300k (the
 zoo's Swimmer settings, as benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
 checkpoint every 50k env steps; the same command continues a stopped run)::
@@ -32,6 +33,7 @@ BRIDGES = {
     "guided": dict(guided_fraction=0.5),
     "pull": dict(elite_pull=0.1),
     "both": dict(guided_fraction=0.5, elite_pull=0.1),
+    "screen": dict(prescreen_candidates=10),
 }
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),

@@ -87,6 +87,7 @@ POPULATION_SIZES = [5, 10, 20]
 GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
 GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
 ELITE_PULLS = [0.0, 0.1, 0.3]
+PRESCREEN_CANDIDATES = [1, 5, 20]
 
 
 def config_path(algo: str) -> Path:
@@ -165,8 +166,10 @@ def _sample_x_params(
     params.update(sample_ga_params(trial, n_actions, n_envs, additional_args))
     params["generation_freq"] = trial.suggest_categorical("generation_freq", GENERATION_FREQS)
     params.update(_sample_memory_params(trial, genetic=True))
-    # The bridges back from the population: critic-guided offspring (CEM-RL's half) and the pull toward the elite.
+    # The bridges back from the population: critic-guided offspring (CEM-RL's half), critic-screened offspring
+    # (PGPS) and the pull toward the elite.
     params["guided_fraction"] = trial.suggest_categorical("guided_fraction", GUIDED_FRACTIONS)
+    params["prescreen_candidates"] = trial.suggest_categorical("prescreen_candidates", PRESCREEN_CANDIDATES)
     params["elite_pull"] = trial.suggest_categorical("elite_pull", ELITE_PULLS)
     return params
 

@@ -1,4 +1,5 @@
-"""The bridges back from the population to the learner: critic-guided offspring and the learner's pull toward the elite."""
+"""The bridges back from the population to the learner: critic-guided and critic-screened offspring, and the learner's
+pull toward the elite."""
 
 from types import SimpleNamespace
 
@@ -9,6 +10,7 @@ import torch as th
 from conftest import tiny_kwargs
 
 from sb3_xddpg import XDDPG, XTD3
+from sb3_xddpg.common.genetic import rank_fitness, reproduce, screen_offspring
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import GUIDED, ORIGINS, Duel
 
@@ -120,7 +122,7 @@ def test_a_champion_beats_the_injected_actor_only_with_a_better_trial_mean():
 
 
 def test_the_bridges_survive_save_and_load(tmp_path):
-    settings = dict(guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, elite_pull=0.3)
+    settings = dict(guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, elite_pull=0.3, prescreen_candidates=3)
     model = bandit_model(XDDPG, **settings)
     model.learn(300)
     model.save(tmp_path / "model.zip")
@@ -138,8 +140,65 @@ def test_the_bridges_survive_save_and_load(tmp_path):
         ("guided_steps", 0, ">= 1, got 0"),
         ("guided_learning_rate", 0.0, "> 0.0, got 0.0"),
         ("elite_pull", -0.1, r"in \[0.0, 1.0\], got -0.1"),
+        ("prescreen_candidates", 0, ">= 1, got 0"),
     ],
 )
 def test_bad_bridge_settings_are_refused_by_name(name, value, allowed):
     with pytest.raises(ValueError, match=rf"{name} must .*{allowed}"):
         bandit_model(XDDPG, **{name: value})
+
+
+def test_screen_offspring_keeps_the_best_scored_rows_in_order():
+    children = th.arange(12.0).reshape(6, 2)
+    scores = th.tensor([0.5, th.nan, 3.0, -1.0, 3.0, th.inf])
+    assert screen_offspring(children, scores, 3).tolist() == [0, 2, 4]  # not finite: below every finite score
+    assert screen_offspring(children, scores, 0).tolist() == []
+    with pytest.raises(ValueError, match=r"n_keep must be in \[0, 6\], got 7"):
+        screen_offspring(children, scores, 7)
+    with pytest.raises(ValueError, match=r"scores must have shape \(6,\)"):
+        screen_offspring(children, scores[:5], 2)
+    with pytest.raises(ValueError, match="n_candidates must be >= 1, and 1 without a score; got 2"):
+        reproduce(children, scores, n_elites=1, tournament_size=2, crossover_prob=0.5, mutation_sigma=0.1,
+                  mutation_rate=1.0, rng=np.random.default_rng(0), n_candidates=2)  # fmt: skip
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_prescreening_keeps_the_children_the_critic_scores_highest(sign):
+    model = bandit_model(XDDPG, prescreen_candidates=6, learning_starts=20)
+    assert model._offspring_screen() == {}  # nothing before learning_starts
+    model.learn(60)
+    set_critic(model, sign)
+    screen = model._offspring_screen()
+    assert screen["n_candidates"] == 6
+    scored = []
+
+    def score(children):
+        scored.append(children)
+        return screen["score"](children)
+
+    population = model.population.clone()
+    fitness = rank_fitness(th.as_tensor(-np.abs(actions_of(model, population) - OPTIMUM)))
+    next_population, _, parents = reproduce(
+        population, fitness, n_elites=2, tournament_size=3, crossover_prob=0.5, mutation_sigma=0.3, mutation_rate=1.0,
+        rng=np.random.default_rng(0), n_candidates=6, score=score,
+    )  # fmt: skip
+    (candidates,) = scored
+    assert len(candidates) == 6 * 8  # six per offspring row
+    candidate_q = -((actions_of(model, candidates) - OPTIMUM) ** 2)
+    np.testing.assert_allclose(screen["score"](candidates).numpy(), sign * candidate_q, rtol=1e-4, atol=1e-6)
+    kept_q = -((actions_of(model, next_population[2:]) - OPTIMUM) ** 2)
+    # The critic's eight best of the 48, so the best or the worst by the real Q, as the critic is right or reversed.
+    expected = np.sort(candidate_q)[::-1][:8] if sign == 1 else np.sort(candidate_q)[:8]
+    np.testing.assert_allclose(np.sort(kept_q), np.sort(expected), rtol=1e-4, atol=1e-6)
+    first_parent_fitness = fitness[parents[:, 0]]
+    assert (first_parent_fitness[:-1] >= first_parent_fitness[1:]).all()  # still the weakest parent's child last
+
+
+def test_generations_are_prescreened_once_the_critic_learns():
+    model = bandit_model(XDDPG, prescreen_candidates=4, learning_starts=120)  # the first generation comes at 50
+    results = []
+    finish = model.search.finish_generation
+    model.search.finish_generation = lambda *a, **k: results.append((a, k, finish(*a, **k))) or results[-1][2]
+    model.learn(600)
+    screened = [a for a, _, _ in results if a[5] == 4]  # n_candidates
+    assert screened and len(screened) < len(results)  # screened once the critic learns, not before learning_starts

@@ -239,8 +239,8 @@ def check_async_settings(async_generations: bool, evaluator: str) -> None:
 def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
     Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
-    ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``elite_pull`` and
-    ``async_generations`` (with ``evaluator``). The GA's arguments are
+    ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``elite_pull``,
+    ``prescreen_candidates`` and ``async_generations`` (with ``evaluator``). The GA's arguments are
     :func:`check_ga_args`'s, the memory settings the buffer's.
 
     :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
@@ -256,5 +256,6 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_int("guided_steps", args["guided_steps"], low=1)
     check_float("guided_learning_rate", args["guided_learning_rate"], low=0.0, low_open=True)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
+    check_int("prescreen_candidates", args["prescreen_candidates"], low=1)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

@@ -6,6 +6,7 @@ their state, a generation's log, the save hooks, ``load``'s check of the populat
 """
 
 import warnings
+from collections.abc import Callable
 from typing import Any, Protocol, cast
 
 import cloudpickle
@@ -130,7 +131,12 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
     # A generation, counted and logged.
 
     def run_generation(
-        self, injected: th.Tensor | None = None, collect_transitions: bool = False, max_steps: int | None = None
+        self,
+        injected: th.Tensor | None = None,
+        collect_transitions: bool = False,
+        max_steps: int | None = None,
+        n_candidates: int = 1,
+        score: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> GenerationResult:
         """
         One generation (:class:`~sb3_xddpg.common.search.GeneticSearch`): ``injected`` (if given) replaces the last
@@ -142,11 +148,16 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         :param collect_transitions: Whether the result should hold the evaluation transitions
         :param max_steps: Environment steps the generation may take at most (None: no limit); episodes are
             truncated to fit it (see :meth:`~sb3_xddpg.common.budget.StepBudget.generation_can_start`)
+        :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
+        :param score: The surrogate fitness of children, with ``n_candidates`` above 1
         :return: What happened; also kept as ``last_generation``
         """
         injected_index, seeds = self.search.start_generation(injected)
         rollout = self.search.evaluate(seeds, collect_transitions, max_steps)
-        return self.finish_generation(rollout, injected_index, max_steps=max_steps, collect_transitions=collect_transitions)
+        return self.finish_generation(
+            rollout, injected_index, max_steps=max_steps, collect_transitions=collect_transitions,
+            n_candidates=n_candidates, score=score,
+        )  # fmt: skip
 
     def finish_generation(
         self,
@@ -155,20 +166,19 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         gradient_steps_during_evaluation: int = 0,
         max_steps: int | None = None,
         collect_transitions: bool = False,
+        n_candidates: int = 1,
+        score: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> GenerationResult:
         """
-        :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation`, then the generation's log (the ``ga/`` keys).
+        :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation` (its parameters), then the generation's log
+        (the ``ga/`` keys).
 
-        :param rollout: The evaluation of ``population``
-        :param injected_index: What ``search.start_generation`` returned
-        :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation
-        :param max_steps: The generation's step budget (None: no limit)
-        :param collect_transitions: Whether the held-out episodes' transitions are kept too
         :return: What happened
         """
         result = self.search.finish_generation(
-            rollout, injected_index, gradient_steps_during_evaluation, max_steps, collect_transitions
-        )
+            rollout, injected_index, gradient_steps_during_evaluation, max_steps, collect_transitions,
+            n_candidates, score,
+        )  # fmt: skip
         record_generation(self.logger, result, self.search.champion, self.search.champion_origin, self.budget.eval_timesteps)
         return result
 

@@ -7,6 +7,8 @@ explicit :class:`numpy.random.Generator`, so that a run is reproducible and the 
 the model.
 """
 
+from collections.abc import Callable
+
 import numpy as np
 import torch as th
 
@@ -117,6 +119,24 @@ def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.rand
     return params + th.as_tensor(noise * mask, dtype=params.dtype) * sigma
 
 
+def screen_offspring(children: th.Tensor, scores: th.Tensor, n_keep: int) -> th.Tensor:
+    """
+    Keep the children a surrogate scores highest (PGPS's critic pre-screening), in their order.
+
+    :param children: Candidate children, shape ``(n_children, n_params)``
+    :param scores: Their surrogate fitness (higher is better; a non-finite score below every finite one), shape
+        ``(n_children,)``
+    :param n_keep: How many to keep, in ``[0, n_children]``
+    :return: The rows of ``children`` kept, ascending: long tensor of shape ``(n_keep,)``
+    """
+    if scores.shape != (len(children),):
+        raise ValueError(f"scores must have shape ({len(children)},), got {tuple(scores.shape)}")
+    if not 0 <= n_keep <= len(children):
+        raise ValueError(f"n_keep must be in [0, {len(children)}], got {n_keep}")
+    ranked = th.sort(rank_fitness(scores.to(th.float64)), descending=True, stable=True).indices
+    return th.sort(ranked[:n_keep]).values
+
+
 def reproduce(
     population: th.Tensor,
     fitness: th.Tensor,
@@ -128,6 +148,8 @@ def reproduce(
     mutation_rate: float,
     rng: np.random.Generator,
     block_ids: th.Tensor | None = None,
+    n_candidates: int = 1,
+    score: Callable[[th.Tensor], th.Tensor] | None = None,
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
     One generation of a classical elitist GA.
@@ -135,7 +157,9 @@ def reproduce(
     The next population is laid out as: the ``n_elites`` fittest individuals unchanged (fittest first), then
     the offspring, ordered by the fitness of their first parent (best first). Each offspring is made from two
     tournament winners: with probability ``crossover_prob`` their uniform crossover, otherwise a copy of the
-    first; then it is mutated. The last row is therefore the offspring of the weakest selected parent.
+    first; then it is mutated. The last row is therefore the offspring of the weakest selected parent. With
+    ``n_candidates`` above 1, that many children are made for each offspring row and the ones ``score`` ranks
+    highest are kept (:func:`screen_offspring`), in the same order.
 
     :param population: Evaluated population, shape ``(population_size, n_params)``
     :param fitness: Ranking fitness (see :func:`rank_fitness`)
@@ -146,21 +170,31 @@ def reproduce(
     :param mutation_rate: See :func:`gaussian_mutation`
     :param rng: Source of randomness
     :param block_ids: See :func:`uniform_crossover`
+    :param n_candidates: Children made per offspring row (>= 1; 1: every child is kept)
+    :param score: Maps children ``(n, n_params)`` to their surrogate fitness ``(n,)``; required with
+        ``n_candidates`` above 1
     :return: ``(next_population, elites, parents)``: the elites' indices into ``population`` (shape
         ``(n_elites,)``) and the offspring's two parents' indices (shape ``(n_offspring, 2)``), both in the order
         of the rows of ``next_population``
     """
+    if n_candidates < 1 or (n_candidates > 1 and score is None):
+        raise ValueError(f"n_candidates must be >= 1, and 1 without a score; got {n_candidates}")
     population_size = len(population)
     n_offspring = population_size - n_elites
+    n_children = n_offspring * n_candidates
     elites = elite_indices(fitness, n_elites)
-    parents_a = tournament_selection(fitness, n_offspring, tournament_size, rng)
-    parents_b = tournament_selection(fitness, n_offspring, tournament_size, rng)
+    parents_a = tournament_selection(fitness, n_children, tournament_size, rng)
+    parents_b = tournament_selection(fitness, n_children, tournament_size, rng)
     order = th.sort(fitness[parents_a], descending=True, stable=True).indices
     parents_a, parents_b = parents_a[order], parents_b[order]
 
     children = uniform_crossover(population[parents_a], population[parents_b], rng, block_ids)
-    crossed = th.as_tensor(rng.random(n_offspring) < crossover_prob)
+    crossed = th.as_tensor(rng.random(n_children) < crossover_prob)
     children = th.where(crossed[:, None], children, population[parents_a])
     children = gaussian_mutation(children, mutation_sigma, mutation_rate, rng)
+    if n_candidates > 1:
+        assert score is not None
+        kept = screen_offspring(children, score(children), n_offspring)
+        children, parents_a, parents_b = children[kept], parents_a[kept], parents_b[kept]
     next_population = th.cat([population[elites], children], dim=0)
     return next_population, elites, th.stack([parents_a, parents_b], dim=1)

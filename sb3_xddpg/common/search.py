@@ -175,6 +175,8 @@ class GeneticSearch:
         gradient_steps_during_evaluation: int = 0,
         max_steps: int | None = None,
         collect_transitions: bool = False,
+        n_candidates: int = 1,
+        score: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> GenerationResult:
         """
         The rest of a generation, given the evaluation of the population :meth:`start_generation` left: the mean
@@ -188,6 +190,8 @@ class GeneticSearch:
         :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation
         :param max_steps: The generation's step budget (None: no limit)
         :param collect_transitions: Whether the held-out episodes' transitions are kept too
+        :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
+        :param score: The surrogate fitness of children (X-DDPG: the learner's critic), with ``n_candidates`` above 1
         :return: What happened; also kept as ``last_generation``
         """
         ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
@@ -199,7 +203,7 @@ class GeneticSearch:
         if not cut:
             left = None if max_steps is None else max_steps - rollout.n_steps
             duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
-            elites, parents = self._reproduce(evaluated, ranking, rollout.fitness)
+            elites, parents = self._reproduce(evaluated, ranking, rollout.fitness, n_candidates, score)
         origins = self.origins.copy() if cut else self._next_origins(elites)
         result = GenerationResult(
             generation=self.generation,
@@ -223,13 +227,22 @@ class GeneticSearch:
         self.last_generation = result
         return result
 
-    def _reproduce(self, evaluated: th.Tensor, ranking: th.Tensor, fitness: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
+    def _reproduce(
+        self,
+        evaluated: th.Tensor,
+        ranking: th.Tensor,
+        fitness: np.ndarray,
+        n_candidates: int,
+        score: Callable[[th.Tensor], th.Tensor] | None,
+    ) -> tuple[th.Tensor, th.Tensor]:
         """
         Replace the population by the next one: the elites, then the offspring, whose fitness is unknown (NaN).
 
         :param evaluated: The evaluated population
         :param ranking: Its ranking fitness
         :param fitness: Its scalar fitness
+        :param n_candidates: See :meth:`finish_generation`
+        :param score: See :meth:`finish_generation`
         :return: The rows kept as elites and each offspring's two parents
         """
         settings = self.settings
@@ -243,6 +256,8 @@ class GeneticSearch:
             mutation_rate=settings.mutation_rate,
             rng=self.rng,
             block_ids=self.block_ids,
+            n_candidates=n_candidates,
+            score=score,
         )
         self.population = next_population
         offspring = th.full((settings.population_size - settings.n_elites,), th.nan, dtype=th.float64)

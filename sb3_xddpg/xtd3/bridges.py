@@ -1,6 +1,6 @@
 """
 The bridges from the population back to X-DDPG's learner, as operations on networks: offspring trained on the
-learner's critic (CEM-RL), and the learner's actor pulled toward the elite (Supe-RL).
+learner's critic (CEM-RL) or screened by it (PGPS), and the learner's actor pulled toward the elite (Supe-RL).
 """
 
 import copy
@@ -53,6 +53,24 @@ def train_on_critic(
         for parameter in frozen:
             parameter.requires_grad_(True)
     return th.stack(trained)
+
+
+def score_on_critic(rows: th.Tensor, actor: Actor, critic: ContinuousCritic, observations: th.Tensor) -> th.Tensor:
+    """
+    :param rows: Flat parameters of actors, ``(k, n_params)``
+    :param actor: An actor of their architecture (the learner's: its device is theirs while they are scored)
+    :param critic: The critic whose ``q1_forward`` scores them
+    :param observations: The states every row is scored on (replay states, normalized as the learner sees them)
+    :return: Each row's mean first Q over ``observations``, ``(k,)`` float64 on the CPU (``-inf`` for a row whose
+        score is not finite, below every other)
+    """
+    scorer = copy.deepcopy(actor)
+    scores = th.empty(len(rows), dtype=th.float64)
+    with th.no_grad():
+        for i, row in enumerate(rows):
+            vector_to_actor(row, scorer)
+            scores[i] = critic.q1_forward(observations, scorer(observations)).mean().double().cpu()
+    return th.where(th.isfinite(scores), scores, th.full_like(scores, -th.inf))
 
 
 def pull_toward(actor: Actor, target: th.Tensor, fraction: float) -> None:

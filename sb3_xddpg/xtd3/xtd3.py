@@ -17,7 +17,7 @@ from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Trans
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
-from sb3_xddpg.xtd3.bridges import pull_toward, train_on_critic
+from sb3_xddpg.xtd3.bridges import pull_toward, score_on_critic, train_on_critic
 from sb3_xddpg.xtd3.pending import PendingGeneration, next_generation_interval
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
@@ -102,6 +102,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
     :param elite_pull: Fraction of the way the learner's actor moves toward a champion that beat it on the held-out
         trial of a generation (Supe-RL's soft update), in [0, 1]; 0: never
+    :param prescreen_candidates: Children made for each offspring row, of which the one the learner's (first)
+        critic scores highest on a replay batch is kept (PGPS's pre-screening; >= 1); 1: every child is kept. None
+        are screened before ``learning_starts``
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop
@@ -162,6 +165,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         guided_steps: int = 100,
         guided_learning_rate: float = 1e-3,
         elite_pull: float = 0.0,
+        prescreen_candidates: int = 1,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
@@ -229,6 +233,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.guided_steps = guided_steps
         self.guided_learning_rate = guided_learning_rate
         self.elite_pull = elite_pull
+        self.prescreen_candidates = prescreen_candidates
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.generation_interval = generation_freq
@@ -330,7 +335,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
             )  # fmt: skip
             return folded
-        result = self.run_generation(actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps)
+        result = self.run_generation(
+            actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps, **self._offspring_screen()
+        )
         self._learn_from_generation(result)
         return result
 
@@ -344,6 +351,19 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             return self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
 
         return train_on_critic(rows, self.actor, self.critic, observations, self.guided_steps, self.guided_learning_rate)
+
+    def _offspring_screen(self) -> dict[str, Any]:
+        """:return: The arguments of a generation's pre-screening (``prescreen_candidates`` children per offspring
+        row, scored on the learner's first critic by :func:`~sb3_xddpg.xtd3.bridges.score_on_critic`), none
+        before ``learning_starts``"""
+        if self.prescreen_candidates == 1 or self.num_timesteps < self.learning_starts:
+            return {}
+        observations = self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
+
+        def score(children: th.Tensor) -> th.Tensor:
+            return score_on_critic(children, self.actor, self.critic, observations)
+
+        return dict(n_candidates=self.prescreen_candidates, score=score)
 
     def _pull_toward_champion(self, result: GenerationResult) -> None:
         """With ``elite_pull``: after a generation whose champion beat the injected actor on the held-out trial they
@@ -416,6 +436,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
             max_steps=min(pending.max_steps, self.budget.steps_left(self.budget.generation_budget(self._total_timesteps))),
             collect_transitions=self.replay_buffer.genetic is not None,
+            **self._offspring_screen(),
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
         self._learn_from_generation(result)

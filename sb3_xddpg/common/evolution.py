@@ -170,9 +170,15 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         score: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> GenerationResult:
         """
-        :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation` (its parameters), then the generation's log
-        (the ``ga/`` keys).
+        :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation`, then the generation's log (the ``ga/`` keys).
 
+        :param rollout: The evaluation of ``population``
+        :param injected_index: What ``search.start_generation`` returned
+        :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation
+        :param max_steps: The generation's step budget (None: no limit)
+        :param collect_transitions: Whether the held-out episodes' transitions are kept too
+        :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
+        :param score: The surrogate fitness of children, with ``n_candidates`` above 1
         :return: What happened
         """
         result = self.search.finish_generation(

@@ -3,8 +3,9 @@ The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4
 critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
 Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening),
 beside the same X-DDPG without them, at the search's budgets:
-LunarLanderContinuous-v3 at 100k (the zoo's settings, as benchmarks/zoo_budget.py) and Swimmer-v5 at 300k (the
-zoo's Swimmer settings, as benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
+LunarLanderContinuous-v3 at 100k and at 300k (``LL300``: the zoo's settings, as benchmarks/zoo_budget.py, whose
+0.6 proof runs, seeds 0-4, are its run without bridges) and Swimmer-v5 at 300k (the zoo's Swimmer settings, as
+benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
 checkpoint every 50k env steps; the same command continues a stopped run)::
 
     python benchmarks/bridges.py run --variant LL_guided --seeds 0 1 2
@@ -38,21 +39,32 @@ BRIDGES = {
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),
     "SW": dict(ZOO_SWIMMER, out=OUT, budget=300_000),
+    "LL300": dict(ZOO_DDPG, out=OUT, budget=300_000, checkpoint_freq=50_000),
 }
-VARIANTS = {f"{env}_{name}": (env, name) for env in BASES for name in BRIDGES}
+LABELS = {"LL": "LunarLanderContinuous-v3", "SW": "Swimmer-v5", "LL300": "LunarLanderContinuous-v3_300k"}
+# The runs without bridges that another benchmark published with the same settings and code behaviour.
+PUBLISHED_NONE = {"LL300": "docs/study_300k/LunarLanderContinuous-v3_0.6/XDDPG"}
+VARIANTS = {f"{env}_{name}": (env, name) for env in BASES for name in BRIDGES if (env, name) != ("LL300", "none")}
 
 
 def config(variant: str, seeds: list[int]) -> StudyConfig:
     env, name = VARIANTS[variant]
     kwargs = {**GA_06_KWARGS, **BRIDGES[name]}
-    label = f"{BASES[env]['env_id']}_{name}"
+    label = f"{LABELS[env]}_{name}"
     settings = dict(GA_06, algorithm_kwargs={"XDDPG": kwargs})
     return StudyConfig(**{**BASES[env], **settings}, seeds=seeds, algorithms=["XDDPG"], label=label)
 
 
+def _folder(env: str, name: str) -> str:
+    """:return: Where the runs of a variant are (the published baseline's folder for LL300's runs without bridges)"""
+    if name == "none" and env in PUBLISHED_NONE:
+        return PUBLISHED_NONE[env]
+    return os.path.join(OUT, f"{LABELS[env]}_{name}", "XDDPG")
+
+
 def _runs(env: str, name: str) -> dict[int, dict]:
     runs = {}
-    for path in sorted(glob.glob(os.path.join(OUT, f"{BASES[env]['env_id']}_{name}", "XDDPG", "seed_*", "final.json"))):
+    for path in sorted(glob.glob(os.path.join(_folder(env, name), "seed_*", "final.json"))):
         with open(path) as file:
             final = json.load(file)
         runs[final["seed"]] = final

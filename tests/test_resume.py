@@ -313,3 +313,16 @@ def test_a_model_loaded_with_force_reset_false_goes_on_with_its_episodes(tmp_pat
     assert np.abs(walked - saved_walk).max() < 0.1  # one step of sigma 0.02 from where it was
     loaded.learn(4_000, reset_num_timesteps=False)  # several episodes end: each is counted at its length
     assert set(loaded.budget.explorer_episode_lengths) == {200}
+
+
+def test_a_model_without_the_step_counts_of_its_open_episodes_is_refused_when_they_go_on(tmp_path):
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    model.learn(100)
+    model.budget.explorer_episode_steps = np.zeros(0, dtype=np.int64)  # as a zip of 0.6.0.dev0 or earlier holds it
+    model.save(tmp_path / "model.zip")
+    loaded = XDDPG.load(tmp_path / "model.zip", env=model.get_env(), force_reset=False)
+    with pytest.raises(
+        ValueError, match="step counts of 0 open explorer episodes, its env has 1 explorers: load it with force_reset=True"
+    ):
+        loaded.learn(10, reset_num_timesteps=False)
+    XDDPG.load(tmp_path / "model.zip", env=model.get_env()).learn(10, reset_num_timesteps=False)  # new episodes

@@ -260,6 +260,7 @@ def test_an_open_episode_replayed_into_a_new_env_goes_on_as_the_first(env_id):
     loaded = Loaded()
     assert continue_episodes(loaded, records)
     np.testing.assert_array_equal(loaded._last_obs, obs)
+    assert second._seeds == [None, None]  # seed 99 was for new episodes, which a later reset must not begin
     for action in actions(rng, 300):  # the dynamics, the env's random draws and the next episodes' resets
         mine, my_reward, my_done, _ = second.step(action)
         theirs, their_reward, their_done, _ = first.step(action)
@@ -270,6 +271,7 @@ def test_an_open_episode_replayed_into_a_new_env_goes_on_as_the_first(env_id):
 
 def test_episodes_that_replay_elsewhere_begin_anew_with_a_warning():
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from sb3_xddpg.study.episodes import EpisodeRecorder, continue_episodes, record_episodes
 
@@ -280,7 +282,7 @@ def test_episodes_that_replay_elsewhere_begin_anew_with_a_warning():
     records = record_episodes(first)
 
     class Loaded:
-        _last_obs = obs + 1.0  # the model was saved at other observations than the replay reaches
+        _last_obs = np.nextafter(obs, np.inf)  # one float away from where the replay arrives: not the same episode
 
         def get_env(self):
             return make_vec_env("Pendulum-v1", n_envs=1, seed=99, wrapper_class=EpisodeRecorder)
@@ -290,6 +292,7 @@ def test_episodes_that_replay_elsewhere_begin_anew_with_a_warning():
         assert not continue_episodes(loaded, records)
     assert loaded._last_obs is None  # SB3 resets the envs at the next learn
     assert record_episodes(make_vec_env("Pendulum-v1", n_envs=1)) is None  # no recorder: nothing to keep
+    assert record_episodes(VecNormalize(first)) is None  # a VecEnv wrapper's state is not replayed
 
 
 @pytest.mark.parametrize("model_class", [XDDPG])
@@ -315,10 +318,21 @@ def test_a_model_loaded_with_force_reset_false_goes_on_with_its_episodes(tmp_pat
     assert set(loaded.budget.explorer_episode_lengths) == {200}
 
 
+def test_a_ga_without_the_step_counts_of_open_episodes_goes_on_as_it_has_none(tmp_path):
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
+    model.learn(2_000)
+    model.budget.explorer_episode_steps = np.zeros(0, dtype=np.int64)  # as a zip saved before the counts were
+    model.save(tmp_path / "model.zip")
+    loaded = GA.load(tmp_path / "model.zip", env=model.get_env(), force_reset=False)
+    loaded.learn(2_000, reset_num_timesteps=False)  # the GA steps no explorer: nothing to refuse
+    assert loaded.generation > model.generation
+
+
 def test_a_model_without_the_step_counts_of_its_open_episodes_is_refused_when_they_go_on(tmp_path):
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
     model.learn(100)
-    model.budget.explorer_episode_steps = np.zeros(0, dtype=np.int64)  # as a zip of 0.6.0.dev0 or earlier holds it
+    # A zip saved between 0.6.0.dev0 and the version that saves the counts holds none.
+    model.budget.explorer_episode_steps = np.zeros(0, dtype=np.int64)
     model.save(tmp_path / "model.zip")
     loaded = XDDPG.load(tmp_path / "model.zip", env=model.get_env(), force_reset=False)
     with pytest.raises(

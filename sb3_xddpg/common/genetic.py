@@ -133,7 +133,7 @@ def screen_offspring(children: th.Tensor, scores: th.Tensor, n_keep: int) -> th.
         raise ValueError(f"scores must have shape ({len(children)},), got {tuple(scores.shape)}")
     if not 0 <= n_keep <= len(children):
         raise ValueError(f"n_keep must be in [0, {len(children)}], got {n_keep}")
-    ranked = th.sort(rank_fitness(scores.to(th.float64)), descending=True, stable=True).indices
+    ranked = th.sort(rank_fitness(scores.to("cpu", th.float64)), descending=True, stable=True).indices
     return th.sort(ranked[:n_keep]).values
 
 
@@ -158,8 +158,9 @@ def reproduce(
     the offspring, ordered by the fitness of their first parent (best first). Each offspring is made from two
     tournament winners: with probability ``crossover_prob`` their uniform crossover, otherwise a copy of the
     first; then it is mutated. The last row is therefore the offspring of the weakest selected parent. With
-    ``n_candidates`` above 1, that many children are made for each offspring row and the ones ``score`` ranks
-    highest are kept (:func:`screen_offspring`), in the same order.
+    ``n_candidates`` above 1, ``n_candidates`` times as many children are made, each from its own two tournament
+    winners, and the offspring are the ones of them all that ``score`` ranks highest (:func:`screen_offspring`),
+    in the same order.
 
     :param population: Evaluated population, shape ``(population_size, n_params)``
     :param fitness: Ranking fitness (see :func:`rank_fitness`)

@@ -124,11 +124,10 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
-        envs_reset = reset_num_timesteps or self._last_obs is None
         total_timesteps, callback = super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
-        self._start_budget(callback, reset_num_timesteps, envs_reset)
+        self._start_budget(callback, reset_num_timesteps, envs_reset=True)  # no explorer: no episode goes on
         budget = self.budget.steps_left(total_timesteps)
         warn_generation_counted_frequencies(callback, self._expected_generations(budget), budget)
         return total_timesteps, callback

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 
 @dataclass
@@ -85,9 +85,10 @@ def record_episodes(env: VecEnv) -> list[EpisodeRecord] | None:
     """
     :param env: A model's training env
     :return: The record of each of its envs' open episodes, None unless every one is wrapped in an
-        :class:`EpisodeRecorder` and has begun an episode
+        :class:`EpisodeRecorder` and has begun an episode, and ``env`` has no VecEnv wrapper (whose own state, such as
+        VecNormalize's statistics or VecMonitor's counters, a replay does not rebuild)
     """
-    if not all(env.env_is_wrapped(EpisodeRecorder)):
+    if isinstance(env, VecEnvWrapper) or not all(env.env_is_wrapped(EpisodeRecorder)):
         return None
     records = env.env_method("episode_record")
     return None if any(r is None for r in records) else records
@@ -96,9 +97,9 @@ def record_episodes(env: VecEnv) -> list[EpisodeRecord] | None:
 def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> bool:
     """
     Replay ``records`` into the envs of a model loaded with ``force_reset=False``, so that its next step continues
-    the episodes the saved model was in. If the replay does not reach the observations the model was saved with
-    (float32's tolerance), the model's envs are reset at ``learn`` as after SB3's default load (new episodes), with a
-    warning.
+    the episodes the saved model was in. If the replay does not reach exactly the observations the model was saved
+    with (another machine's floats, a non-deterministic env), the model's envs are reset at ``learn`` as after SB3's
+    default load (new episodes, with the seeds the env was made with), with a warning.
 
     :param model: The loaded model, its env wrapped in :class:`EpisodeRecorder` and its ``_last_obs`` the saved one
     :param records: The saved model's :func:`record_episodes`
@@ -117,8 +118,10 @@ def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> boo
     else:
         reason = "the replay reached other observations than the model was saved with"
     if replayed is not None and isinstance(saved, np.ndarray) and saved.shape == replayed.shape:
-        if np.allclose(replayed, saved, rtol=1e-5, atol=1e-5):
-            model._last_obs = replayed
+        if np.array_equal(replayed.astype(saved.dtype), saved):
+            # The episodes go on: the seeds the new VecEnv was made with are for new ones, which it never begins.
+            env._reset_seeds()
+            env._reset_options()
             return True
     warnings.warn(f"the explorers' episodes could not be replayed ({reason}): the resumed run begins new episodes")
     model._last_obs = None

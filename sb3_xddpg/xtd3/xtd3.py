@@ -102,9 +102,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
     :param elite_pull: Fraction of the way the learner's actor moves toward a champion that beat it on the held-out
         trial of a generation (Supe-RL's soft update), in [0, 1]; 0: never
-    :param prescreen_candidates: Children made for each offspring row, of which the one the learner's (first)
-        critic scores highest on a replay batch is kept (PGPS's pre-screening; >= 1); 1: every child is kept. None
-        are screened before ``learning_starts``
+    :param prescreen_candidates: Children made per offspring row: of all of them, the offspring are those the
+        learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; >= 1); 1: every child is
+        kept. None are screened before ``learning_starts``
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
         its fitness and transitions in when they arrive (see above); False: the synchronous loop

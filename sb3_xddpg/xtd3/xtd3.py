@@ -355,8 +355,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     def _offspring_screen(self) -> dict[str, Any]:
         """:return: The arguments of a generation's pre-screening (``prescreen_candidates`` children per offspring
         row, scored on the learner's first critic by :func:`~sb3_xddpg.xtd3.bridges.score_on_critic`), none
-        before ``learning_starts``"""
-        if self.prescreen_candidates == 1 or self.num_timesteps < self.learning_starts:
+        before ``learning_starts``; logged as ``ga/prescreened`` (1 when screened)"""
+        screened = self.prescreen_candidates > 1 and self.num_timesteps >= self.learning_starts
+        self.logger.record("ga/prescreened", int(screened))
+        if not screened:
             return {}
         observations = self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
 

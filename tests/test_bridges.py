@@ -165,11 +165,13 @@ def test_screen_offspring_keeps_the_best_scored_rows_in_order():
 @pytest.mark.parametrize("sign", [1, -1])
 def test_prescreening_keeps_the_children_the_critic_scores_highest(sign):
     model = bandit_model(XDDPG, prescreen_candidates=6, learning_starts=20)
+    model.learn(10)
     assert model._offspring_screen() == {}  # nothing before learning_starts
-    model.learn(60)
+    assert model.logger.name_to_value["ga/prescreened"] == 0
+    model.learn(50, reset_num_timesteps=False)
     set_critic(model, sign)
     screen = model._offspring_screen()
-    assert screen["n_candidates"] == 6
+    assert screen["n_candidates"] == 6 and model.logger.name_to_value["ga/prescreened"] == 1
     scored = []
 
     def score(children):

@@ -1,8 +1,9 @@
 """
 The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4): X-DDPG with the GA of 0.6 and
 critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
-Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening),
-beside the same X-DDPG without them, at the search's budgets:
+Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening; and
+20 with a population of 5, ``screen5``, which spends half the evaluation steps), beside the same X-DDPG without
+them, at the search's budgets:
 LunarLanderContinuous-v3 at 100k and at 300k (``LL300``: the zoo's settings, as benchmarks/zoo_budget.py, whose
 0.6 proof runs, seeds 0-4, are its run without bridges) and Swimmer-v5 at 300k (the zoo's Swimmer settings, as
 benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
@@ -35,6 +36,7 @@ BRIDGES = {
     "pull": dict(elite_pull=0.1),
     "both": dict(guided_fraction=0.5, elite_pull=0.1),
     "screen": dict(prescreen_candidates=10),
+    "screen5": dict(prescreen_candidates=20, population_size=5),
 }
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),

@@ -297,6 +297,8 @@ def test_episodes_that_replay_elsewhere_begin_anew_with_a_warning():
     assert loaded._last_obs is None  # SB3 resets the envs at the next learn
     assert record_episodes(make_vec_env("Pendulum-v1", n_envs=1)) is None  # no recorder: nothing to keep
     assert record_episodes(VecNormalize(first)) is None  # a VecEnv wrapper's state is not replayed
+    with pytest.raises(ValueError, match="records holds 2 episodes for 1 envs"):
+        continue_episodes(Loaded(), records * 2)
 
 
 @pytest.mark.parametrize("model_class", [XDDPG])

@@ -101,14 +101,19 @@ def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> boo
     with (another machine's floats, a non-deterministic env), the model's envs are reset at ``learn`` as after SB3's
     default load (new episodes, with the seeds the env was made with), with a warning.
 
-    :param model: The loaded model, its env wrapped in :class:`EpisodeRecorder` and its ``_last_obs`` the saved one
+    :param model: The loaded model, its env a VecEnv of envs wrapped in :class:`EpisodeRecorder` and its
+        ``_last_obs`` the saved one
     :param records: The saved model's :func:`record_episodes`
     :return: Whether the episodes continue
+    :raises ValueError: if ``records`` is not one record per env, or the env is not made as ``model`` needs
     """
     env = model.get_env()
     assert env is not None
-    if len(records) != env.num_envs or not all(env.env_is_wrapped(EpisodeRecorder)):
-        raise ValueError(f"records holds {len(records)} episodes for {env.num_envs} envs (each wrapped in an EpisodeRecorder)")
+    if isinstance(env, VecEnvWrapper) or len(records) != env.num_envs or not all(env.env_is_wrapped(EpisodeRecorder)):
+        raise ValueError(
+            f"records holds {len(records)} episodes for {env.num_envs} envs (each wrapped in an EpisodeRecorder, in a "
+            "VecEnv without VecEnv wrappers)"
+        )
     saved = model._last_obs
     replayed = None
     try:

@@ -61,8 +61,8 @@ def score_on_critic(rows: th.Tensor, actor: Actor, critic: ContinuousCritic, obs
     :param actor: An actor of their architecture (the learner's: its device is theirs while they are scored)
     :param critic: The critic whose ``q1_forward`` scores them
     :param observations: The states every row is scored on (replay states, normalized as the learner sees them)
-    :return: Each row's mean first Q over ``observations``, ``(k,)`` float64 on the CPU (``-inf`` for a row whose
-        score is not finite, below every other)
+    :return: Each row's mean first Q over ``observations``, ``(k,)`` float64 on the CPU (a score that is not finite
+        ranks below every other in :func:`~sb3_xddpg.common.genetic.screen_offspring`)
     """
     scorer = copy.deepcopy(actor)
     scores = th.empty(len(rows), dtype=th.float64)
@@ -70,7 +70,7 @@ def score_on_critic(rows: th.Tensor, actor: Actor, critic: ContinuousCritic, obs
         for i, row in enumerate(rows):
             vector_to_actor(row, scorer)
             scores[i] = critic.q1_forward(observations, scorer(observations)).mean().double().cpu()
-    return th.where(th.isfinite(scores), scores, th.full_like(scores, -th.inf))
+    return scores
 
 
 def pull_toward(actor: Actor, target: th.Tensor, fraction: float) -> None:

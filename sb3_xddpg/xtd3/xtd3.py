@@ -341,26 +341,30 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self._learn_from_generation(result)
         return result
 
+    def _replay_observations(self) -> th.Tensor:
+        """:return: A batch of ``batch_size`` replay states, normalized as the learner sees them"""
+        return self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
+
     def _train_on_critic(self, rows: th.Tensor) -> th.Tensor:
         """
         :return: ``rows`` after ``guided_steps`` actor-gradient steps each on the learner's first critic, on replay
             batches of ``batch_size`` (:func:`~sb3_xddpg.xtd3.bridges.train_on_critic`)
         """
-
-        def observations() -> th.Tensor:
-            return self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
-
-        return train_on_critic(rows, self.actor, self.critic, observations, self.guided_steps, self.guided_learning_rate)
+        return train_on_critic(
+            rows, self.actor, self.critic, self._replay_observations, self.guided_steps, self.guided_learning_rate
+        )
 
     def _offspring_screen(self) -> dict[str, Any]:
-        """:return: The arguments of a generation's pre-screening (``prescreen_candidates`` children per offspring
-        row, scored on the learner's first critic by :func:`~sb3_xddpg.xtd3.bridges.score_on_critic`), none
-        before ``learning_starts``; logged as ``ga/prescreened`` (1 when screened)"""
+        """
+        :return: The arguments of a generation's pre-screening (``prescreen_candidates`` children per offspring
+            row, scored on the learner's first critic by :func:`~sb3_xddpg.xtd3.bridges.score_on_critic`), none
+            before ``learning_starts``; logged as ``ga/prescreened`` (1 when screened)
+        """
         screened = self.prescreen_candidates > 1 and self.num_timesteps >= self.learning_starts
         self.logger.record("ga/prescreened", int(screened))
         if not screened:
             return {}
-        observations = self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
+        observations = self._replay_observations()
 
         def score(children: th.Tensor) -> th.Tensor:
             return score_on_critic(children, self.actor, self.critic, observations)

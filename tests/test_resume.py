@@ -237,6 +237,13 @@ def test_algorithm_kwargs_reach_the_model():
     assert make_model(config, "GA", 0).mutation_sigma != 0.123  # XDDPG's settings only
 
 
+def loaded_with(last_obs, env):
+    """What continue_episodes reads of a model loaded with force_reset=False: its saved observations and its env."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(_last_obs=last_obs, get_env=lambda: env)
+
+
 @pytest.mark.parametrize("env_id", ["Pendulum-v1", "LunarLanderContinuous-v3", "Swimmer-v5"])
 def test_an_open_episode_replayed_into_a_new_env_goes_on_as_the_first(env_id):
     from stable_baselines3.common.env_util import make_vec_env
@@ -253,15 +260,8 @@ def test_an_open_episode_replayed_into_a_new_env_goes_on_as_the_first(env_id):
         obs, *_ = first.step(action)
     records = record_episodes(first)
     assert records is not None and all(0 < len(r.actions) <= 30 for r in records)
-
-    class Loaded:  # what continue_episodes reads of a model loaded with force_reset=False
-        _last_obs = obs
-
-        def get_env(self):
-            return second
-
     second = make_vec_env(env_id, n_envs=2, seed=99, wrapper_class=EpisodeRecorder)
-    loaded = Loaded()
+    loaded = loaded_with(obs, second)
     assert continue_episodes(loaded, records)
     np.testing.assert_array_equal(loaded._last_obs, obs)
     assert second._seeds == [None, None]  # seed 99 was for new episodes, which a later reset must not begin
@@ -284,21 +284,17 @@ def test_episodes_that_replay_elsewhere_begin_anew_with_a_warning():
     for _ in range(5):
         obs, *_ = first.step(np.zeros((1, 1), dtype=np.float32))
     records = record_episodes(first)
-
-    class Loaded:
-        _last_obs = np.nextafter(obs, np.inf)  # one float away from where the replay arrives: not the same episode
-
-        def get_env(self):
-            return make_vec_env("Pendulum-v1", n_envs=1, seed=99, wrapper_class=EpisodeRecorder)
-
-    loaded = Loaded()
+    # One float away from where the replay arrives: not the same episode.
+    loaded = loaded_with(
+        np.nextafter(obs, np.inf), make_vec_env("Pendulum-v1", n_envs=1, seed=99, wrapper_class=EpisodeRecorder)
+    )
     with pytest.warns(UserWarning, match="begins new episodes"):
         assert not continue_episodes(loaded, records)
     assert loaded._last_obs is None  # SB3 resets the envs at the next learn
     assert record_episodes(make_vec_env("Pendulum-v1", n_envs=1)) is None  # no recorder: nothing to keep
     assert record_episodes(VecNormalize(first)) is None  # a VecEnv wrapper's state is not replayed
     with pytest.raises(ValueError, match="records holds 2 episodes for 1 envs"):
-        continue_episodes(Loaded(), records * 2)
+        continue_episodes(loaded_with(obs, first), records * 2)
 
 
 @pytest.mark.parametrize("model_class", [XDDPG])

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.evaluation import PopulationRollout
+from sb3_xddpg.common.results import FinalChallenge
 
 
 class StepBudget:
@@ -36,8 +37,10 @@ class StepBudget:
     Saved with the model (SB3's ``save`` pickles it; :meth:`__getstate__`): ``eval_timesteps`` and
     ``held_out_timesteps`` (reset with ``num_timesteps``), ``last_generation_timesteps`` (the steps the last
     generation took, the next one's expected cost), ``longest_episode`` (the longest episode a whole generation
-    played, the price of a held-out episode in the final challenge) and ``explorer_episode_lengths`` (the last 100
-    explorer episodes').
+    played, the price of a held-out episode in the final challenge), ``explorer_episode_lengths`` (the last 100
+    explorer episodes') and ``explorer_episode_steps`` (the steps of each explorer's open episode). Not saved:
+    ``final_challenge``, the final challenge of this ``learn`` (None until it is played), whose steps the budget
+    keeps aside until then.
     """
 
     SAVED = (
@@ -60,7 +63,7 @@ class StepBudget:
 
     def _clear_learn_state(self) -> None:
         """What one ``learn`` call holds: not saved."""
-        self.final_challenge_played = False
+        self.final_challenge: FinalChallenge | None = None
         self._progress_bar: ProgressBarCallback | None = None
         self._callbacks: list[BaseCallback] = []
 
@@ -100,7 +103,7 @@ class StepBudget:
         if reset_num_timesteps:
             self.eval_timesteps = 0
             self.held_out_timesteps = 0
-        self.final_challenge_played = False
+        self.final_challenge = None
         if envs_reset:
             self.explorer_episode_steps = np.zeros(n_envs, dtype=np.int64)
         elif len(self.explorer_episode_steps) != n_envs:
@@ -225,7 +228,7 @@ class StepBudget:
             until it is played (its :meth:`expected_final_challenge_cost`)
         """
         reserve = 0
-        if not self.final_challenge_played:
+        if self.final_challenge is None:
             reserve = self.expected_final_challenge_cost(total_timesteps) or 0
         return total_timesteps - reserve
 
@@ -239,7 +242,7 @@ class StepBudget:
         """
         budget = self.model._total_timesteps
         reserve = 0
-        if not self.final_challenge_played and budget > 0:
+        if self.final_challenge is None and budget > 0:
             reserve = self.expected_final_challenge_cost(budget) or 0
         cost = n_contestants * self.settings.champion_eval_episodes * float(np.mean(rollout.lengths))
         return challenge_fits(
@@ -259,7 +262,7 @@ class StepBudget:
             that fits (:meth:`final_challenge_size`), and the next step of the loop would leave fewer steps than
             its cost
         """
-        cost = None if self.final_challenge_played else self.expected_final_challenge_cost(total_timesteps)
+        cost = None if self.final_challenge is not None else self.expected_final_challenge_cost(total_timesteps)
         return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + margin
 
     def final_challenge_size(self, total_timesteps: int) -> int | None:

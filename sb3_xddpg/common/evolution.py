@@ -124,9 +124,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         return checked_population_env_factory(self.population_env, self.env, self.observation_space, self.action_space)
 
     def _start_budget(self, callback: BaseCallback, reset_num_timesteps: bool, envs_reset: bool) -> None:
-        """:meth:`StepBudget.start_learn` in ``_setup_learn``; this ``learn``'s final challenge is not played yet."""
+        """:meth:`StepBudget.start_learn` in ``_setup_learn`` (this ``learn``'s final challenge is not played yet)."""
         self.budget.start_learn(callback, reset_num_timesteps, self.n_envs, envs_reset)
-        self.search.final_challenge = None
 
     # A generation, counted and logged.
 
@@ -417,7 +416,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
     @property
     def final_challenge(self) -> FinalChallenge | None:
         """The final challenge of the last ``learn``, None if it played none."""
-        return self.search.final_challenge
+        return self.budget.final_challenge
 
     @property
     def population_evaluator(self) -> PopulationEvaluator:

@@ -90,7 +90,6 @@ class GeneticSearch:
         self.block_ids = StackedActor(template).block_ids()
         self._evaluator: PopulationEvaluator | None = None
         self.last_generation: GenerationResult | None = None
-        self.final_challenge: FinalChallenge | None = None
 
     @property
     def evaluator(self) -> PopulationEvaluator:
@@ -422,7 +421,7 @@ class GeneticSearch:
         :param total_timesteps: The budget ``learn`` works to
         :param collect_transitions: Whether the held-out rollouts keep their transitions
         :param agent: The learner's actor's flat parameters (None: a GA's, none)
-        :return: What happened; also kept as ``final_challenge``
+        :return: What happened; also kept as the budget's ``final_challenge`` until the next ``learn``
         """
         budget = self.budget
         before = self.champion.params
@@ -437,10 +436,9 @@ class GeneticSearch:
         played, trial_episodes = duel.played, duel.trial_episodes
         start = budget.model.num_timesteps
         budget.count(0, sum(r.n_steps for r in played))
-        budget.final_challenge_played = True
         crowned = self.champion.params is not before
-        self.final_challenge = FinalChallenge(start, played, crowned, previous, trial_episodes)
-        return self.final_challenge
+        budget.final_challenge = FinalChallenge(start, played, crowned, previous, trial_episodes)
+        return budget.final_challenge
 
 
 def _selection_returns(rollout: PopulationRollout, row: int) -> th.Tensor:

@@ -15,6 +15,7 @@ from sb3_contrib import ARS
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_xddpg import GA
+from sb3_xddpg.common.results import ORIGINS
 from sb3_xddpg.study import (
     FitnessDistributionCallback,
     StudyConfig,
@@ -25,6 +26,7 @@ from sb3_xddpg.study import (
 )
 from sb3_xddpg.study.__main__ import build_parser
 from sb3_xddpg.study.plots import load_runs, write_report
+from sb3_xddpg.study.records import CsvWriter
 from sb3_xddpg.study.runner import make_model
 
 
@@ -152,6 +154,57 @@ def test_callback_records_best_in_history_and_last_population(tmp_path):
     np.testing.assert_allclose(generations["best_fitness"], [h.max() for h in history.history], rtol=1e-5)
     # Measurement is not training: the GA's step count holds its own evaluations only.
     assert model.num_timesteps == model.eval_timesteps
+
+
+class _OriginHistory(BaseCallback):
+    """Where each generation's champion and elites come from, seen when the tracker before it sees the generation."""
+
+    def __init__(self):
+        super().__init__()
+        self.rows = {}
+
+    def _on_step(self) -> bool:
+        self._see()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._see()
+
+    def _see(self) -> None:
+        result = self.model.last_generation
+        if result is not None and result.generation not in self.rows:
+            origins = result.origins[result.elites.numpy()]
+            self.rows[result.generation] = [ORIGINS[self.model.search.champion_origin]] + [
+                int(np.sum(origins == code)) for code in range(len(ORIGINS))
+            ]
+
+
+def test_generation_records_say_where_the_champion_and_the_elites_come_from(tmp_path):
+    from sb3_xddpg import XDDPG
+
+    model = XDDPG(
+        "MlpPolicy", "Pendulum-v1", population_size=5, elite_fraction=0.4, generation_freq=200, learning_starts=200,
+        guided_fraction=0.5, guided_steps=2, batch_size=16, policy_kwargs=dict(net_arch=[8]), seed=1,
+    )  # fmt: skip
+    tracker = FitnessDistributionCallback(n_episodes=1, generations_path=str(tmp_path / "gen.csv"), track_best=False)
+    seen = _OriginHistory()
+    model.learn(6_000, callback=[tracker, seen])
+    generations = pd.read_csv(tmp_path / "gen.csv")
+    columns = ["champion_origin", *(f"elites_{origin}" for origin in ORIGINS)]
+    assert list(generations["generation"]) == sorted(seen.rows) and len(seen.rows) >= 3
+    assert generations[columns].values.tolist() == [seen.rows[g] for g in sorted(seen.rows)]
+    assert (generations[columns[1:]].sum(axis=1) == model.n_elites).all()
+
+
+def test_a_results_csv_continued_keeps_the_header_it_was_begun_with(tmp_path):
+    path = str(tmp_path / "gen.csv")
+    CsvWriter(path, ["generation", "best_fitness"]).write(dict(generation=0, best_fitness=1.5))
+    with pytest.warns(UserWarning, match=r"begun without the columns \['champion_origin'\]"):
+        writer = CsvWriter(path, ["generation", "champion_origin", "best_fitness"])
+    writer.write(dict(generation=1, champion_origin="guided", best_fitness=2.5))
+    assert pd.read_csv(path).values.tolist() == [[0, 1.5], [1, 2.5]]  # one table, in its own columns
+    with pytest.raises(ValueError, match=r"columns this version does not write: \['best_fitness'\]"):
+        CsvWriter(path, ["generation"])
 
 
 @pytest.mark.slow

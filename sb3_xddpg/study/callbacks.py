@@ -19,6 +19,7 @@ from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.genetic import fittest
 from sb3_xddpg.common.population import actor_to_vector
+from sb3_xddpg.common.results import ORIGINS
 from sb3_xddpg.study.distribution import (
     QUANTILES,
     FitnessDistribution,
@@ -55,8 +56,18 @@ GENERATION_COLUMNS = [
     "champion_fitness",
     "injected_fitness",
     "injected_rank",
+    "champion_origin",
+    *(f"elites_{origin}" for origin in ORIGINS),
 ]
 CURVE_COLUMNS = ["timesteps", "wall_s", "member", "generation", "n_episodes", "mean", "std", "returns"]
+
+
+def elite_origins(origins: np.ndarray) -> dict[str, int]:
+    """
+    :param origins: The origins of a generation's elites (:data:`~sb3_xddpg.common.results.ORIGINS` codes)
+    :return: How many of them come from each origin, as ``elites_<origin>``
+    """
+    return {f"elites_{origin}": int(np.sum(origins == code)) for code, origin in enumerate(ORIGINS)}
 
 
 def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, int]]:
@@ -90,7 +101,8 @@ class FitnessDistributionCallback(BaseCallback):
     Each record's overestimation gap (scalar fitness minus the distribution's mean) goes to the SB3 logger
     (``study/best_gap``, ``study/best_true_mean``, ``study/best_true_std``, ``study/population_gap_mean``) and
     every record (kind, generation, timesteps, individual, scalar fitness, statistics, the returns) to
-    ``csv_path``; one row per generation (mean / best scalar fitness) goes to ``generations_path``. Rows are
+    ``csv_path``; one row per generation (mean / best scalar fitness, the champion's origin and how many elites come
+    from each origin, see :data:`~sb3_xddpg.common.results.ORIGINS`) goes to ``generations_path``. Rows are
     written as they come. Measurement episodes use the model's population evaluator and are not counted in
     ``num_timesteps``.
 
@@ -101,7 +113,7 @@ class FitnessDistributionCallback(BaseCallback):
 
     :param n_episodes: Episodes per distribution (the paper: 50)
     :param csv_path: CSV file of the distribution records (None: none written)
-    :param generations_path: CSV file of the per-generation scalar fitness (None: none written)
+    :param generations_path: CSV file of the per-generation records (None: none written)
     :param track_best: Whether to estimate the best-in-history individuals
     :param final_population: Whether to estimate the last generation's population when training ends
     :param population_generations: Generation indices at which to estimate the whole population too
@@ -207,6 +219,8 @@ class FitnessDistributionCallback(BaseCallback):
                 champion_fitness=float(model.champion_fitness),
                 injected_fitness=float(result.fitness[result.injected_index]) if result.injected_index is not None else "",
                 injected_rank=result.injected_rank if result.injected_index is not None else "",
+                champion_origin=ORIGINS[model.search.champion_origin],
+                **elite_origins(result.origins[result.elites.numpy()]),
             )
         )
         if self.track_best:

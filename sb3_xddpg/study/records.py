@@ -7,6 +7,7 @@ their measurement out (:class:`StudyClock`) and the CSV writer that keeps every 
 import csv
 import os
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -56,18 +57,34 @@ class CsvWriter:
     """
     Appends rows to a CSV file and flushes each one, so a run cut short leaves every row written so far.
 
+    A file that exists already (a run that continues) keeps its header: rows are written in its columns, so one
+    begun by a version that wrote fewer columns stays one table (the columns it lacks are not written, with a
+    warning).
+
     :param path: File to write (its folder is created); None writes nothing
     :param columns: Column names, written as a header when the file is new
+    :raises ValueError: if the file's header has a column that is not in ``columns``
     """
 
     def __init__(self, path: str | None, columns: list[str]) -> None:
         self.path = path
         self.columns = columns
-        if path is not None:
-            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-            if not os.path.exists(path) or os.path.getsize(path) == 0:
-                with open(path, "w", newline="") as file:
-                    csv.writer(file).writerow(columns)
+        if path is None:
+            return
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        if not os.path.exists(path) or os.path.getsize(path) == 0:
+            with open(path, "w", newline="") as file:
+                csv.writer(file).writerow(columns)
+            return
+        with open(path, newline="") as file:
+            header = next(csv.reader(file), [])
+        unknown = [c for c in header if c not in columns]
+        if unknown:
+            raise ValueError(f"{path} has columns this version does not write: {unknown} (it writes {columns})")
+        missing = [c for c in columns if c not in header]
+        if missing:
+            warnings.warn(f"{path} was begun without the columns {missing}: its new rows do not have them either")
+        self.columns = header
 
     def write(self, row: dict[str, Any]) -> None:
         if self.path is None:

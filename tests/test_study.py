@@ -157,7 +157,8 @@ def test_callback_records_best_in_history_and_last_population(tmp_path):
 
 
 class _OriginHistory(BaseCallback):
-    """Where each generation's champion and elites come from, seen when the tracker before it sees the generation."""
+    """Whether each generation's champion beat the injected actor, and where it and the elites come from, seen when
+    the tracker before it sees the generation."""
 
     def __init__(self):
         super().__init__()
@@ -174,7 +175,7 @@ class _OriginHistory(BaseCallback):
         result = self.model.last_generation
         if result is not None and result.generation not in self.rows:
             origins = result.origins[result.elites.numpy()]
-            self.rows[result.generation] = [ORIGINS[self.model.search.champion_origin]] + [
+            self.rows[result.generation] = [int(result.injected_beaten), ORIGINS[self.model.search.champion_origin]] + [
                 int(np.sum(origins == code)) for code in range(len(ORIGINS))
             ]
 
@@ -190,10 +191,10 @@ def test_generation_records_say_where_the_champion_and_the_elites_come_from(tmp_
     seen = _OriginHistory()
     model.learn(6_000, callback=[tracker, seen])
     generations = pd.read_csv(tmp_path / "gen.csv")
-    columns = ["champion_origin", *(f"elites_{origin}" for origin in ORIGINS)]
+    columns = ["injected_beaten", "champion_origin", *(f"elites_{origin}" for origin in ORIGINS)]
     assert list(generations["generation"]) == sorted(seen.rows) and len(seen.rows) >= 3
     assert generations[columns].values.tolist() == [seen.rows[g] for g in sorted(seen.rows)]
-    assert (generations[columns[1:]].sum(axis=1) == model.n_elites).all()
+    assert (generations[columns[2:]].sum(axis=1) == model.n_elites).all()
 
 
 def test_a_results_csv_continued_keeps_the_header_it_was_begun_with(tmp_path):

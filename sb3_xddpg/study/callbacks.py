@@ -56,6 +56,7 @@ GENERATION_COLUMNS = [
     "champion_fitness",
     "injected_fitness",
     "injected_rank",
+    "injected_beaten",
     "champion_origin",
     *(f"elites_{origin}" for origin in ORIGINS),
 ]
@@ -101,8 +102,9 @@ class FitnessDistributionCallback(BaseCallback):
     Each record's overestimation gap (scalar fitness minus the distribution's mean) goes to the SB3 logger
     (``study/best_gap``, ``study/best_true_mean``, ``study/best_true_std``, ``study/population_gap_mean``) and
     every record (kind, generation, timesteps, individual, scalar fitness, statistics, the returns) to
-    ``csv_path``; one row per generation (mean / best scalar fitness, the champion's origin and how many elites come
-    from each origin, see :data:`~sb3_xddpg.common.results.ORIGINS`) goes to ``generations_path``. Rows are
+    ``csv_path``; one row per generation (mean / best scalar fitness, the injected actor's fitness, rank and whether the
+    champion beat it on held-out episodes (what ``elite_pull`` follows), the champion's origin and how many elites
+    come from each origin, see :data:`~sb3_xddpg.common.results.ORIGINS`) goes to ``generations_path``. Rows are
     written as they come. Measurement episodes use the model's population evaluator and are not counted in
     ``num_timesteps``.
 
@@ -219,6 +221,7 @@ class FitnessDistributionCallback(BaseCallback):
                 champion_fitness=float(model.champion_fitness),
                 injected_fitness=float(result.fitness[result.injected_index]) if result.injected_index is not None else "",
                 injected_rank=result.injected_rank if result.injected_index is not None else "",
+                injected_beaten=int(result.injected_beaten) if result.injected_index is not None else "",
                 champion_origin=ORIGINS[model.search.champion_origin],
                 **elite_origins(result.origins[result.elites.numpy()]),
             )

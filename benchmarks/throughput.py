@@ -29,12 +29,19 @@ explorer, genetic and episodic memories) and DDPG (one replay buffer), both on t
 after both memories were filled by ``learn``: the two models' ``train`` alternate in rounds (ABBA order), so a
 change of the machine's load falls on both alike. Unlike the end-to-end rows, its ratio holds on a busy machine.
 
+The bridges section prices the Gradient Bias issue's bridges per generation, as a share of the CPU time of the
+generation's learner updates (one per explorer step, ``generation_freq`` of them): the critic-guided offspring
+(``guided_fraction=0.5``: four rows of ten take 100 actor steps each), the critic's pre-screening
+(``prescreen_candidates=10``: 80 children scored on one replay batch) and the pull toward the champion, timed in
+alternating rounds beside the learner's own updates, on the zoo's networks ([400, 300], batch 256).
+
 Every process uses one torch thread (evaluation workers do too), so the figures compare like with like. The
 machine load is printed before each section: on a shared machine, read the ratios, not the absolute numbers.
 
     python benchmarks/throughput.py           # 3 rounds, learn(30,000), memory after learn(30,000)
     python benchmarks/throughput.py --quick   # 2 rounds, learn(15,000), memory after learn(10,000)
-    python benchmarks/throughput.py --skip-evaluation --skip-training --skip-memory   # update cost alone
+    python benchmarks/throughput.py --skip-evaluation --skip-training --skip-memory --skip-bridges  # update cost alone
+    python benchmarks/throughput.py --skip-evaluation --skip-training --skip-memory --skip-update-cost  # the bridges
 
 (``--quick`` took 15 minutes on the quiet 2-core machine of docs/performance.md and 25 under load, most of it
 gradient steps; the evaluation sections alone, without ``--quick``, about 6 minutes.)
@@ -416,6 +423,49 @@ def update_cost_section(args: argparse.Namespace) -> None:
     print(f"the same in CPU time: {sum(cpu['X-DDPG']) / sum(cpu['DDPG']):.3f}; {load()}", flush=True)
 
 
+def bridges_cost_section(args: argparse.Namespace) -> None:
+    from sb3_xddpg import XDDPG
+    from sb3_xddpg.xtd3.bridges import pull_toward
+
+    env_id, fill, batch_size, n_updates = "LunarLanderContinuous-v3", args.fill_steps, 256, args.updates_per_round
+    print(
+        f"\n### What the bridges add to a generation, {env_id}, [400, 300], batch {batch_size}, memories filled by "
+        f"learn({fill:,}); {args.update_rounds} rounds, alternating; {load()}\n"
+    )
+    model = XDDPG(
+        "MlpPolicy", env_id, seed=0, learning_starts=fill, batch_size=batch_size, policy_kwargs=dict(net_arch=[400, 300]),
+        guided_fraction=0.5, prescreen_candidates=10, elite_pull=0.1,
+    )  # fmt: skip
+    model.learn(fill)
+    model.close_population_evaluator()
+    n_offspring = model.population_size - model.n_elites
+    children = model.population[th.randint(model.population_size, (model.prescreen_candidates * n_offspring,))]
+    target = model.population[0]
+    parts = {
+        f"{n_updates} learner updates": lambda: model.train(n_updates, batch_size),
+        "guided offspring (guided_fraction 0.5)": lambda: model.search.guide_offspring(model._train_on_critic, 0.5),
+        f"critic screen of {len(children)} children (prescreen_candidates 10)": lambda: model._offspring_screen()["score"](
+            children
+        ),
+        "pull toward the champion (elite_pull)": lambda: pull_toward(model.actor, target, 0.1),
+    }
+    wall = {name: [] for name in parts}
+    cpu = {name: [] for name in parts}
+    for round_ in range(args.update_rounds):
+        for name in list(parts) if round_ % 2 == 0 else list(parts)[::-1]:
+            _, round_wall, round_cpu = timed(parts[name])
+            wall[name].append(round_wall)
+            cpu[name].append(round_cpu)
+    update_cpu = sum(cpu[f"{n_updates} learner updates"]) / (n_updates * args.update_rounds)
+    generation_cpu = model.generation_freq * update_cpu  # gradient_steps=-1: one update per explorer step
+    print(f"| part | CPU s per generation | share of the generation's {model.generation_freq:,} updates |")
+    print("|---|---:|---:|")
+    for name in list(parts)[1:]:
+        per_generation = sum(cpu[name]) / args.update_rounds
+        print(f"| {name} | {per_generation:.3f} | {per_generation / generation_cpu:.3f} |")
+    print(f"\none learner update: {1000 * update_cpu:.2f} ms CPU; {load()}", flush=True)
+
+
 MEMORY_SCRIPT = """
 import sys, torch as th
 th.set_num_threads(1)
@@ -459,6 +509,7 @@ def main() -> None:
     parser.add_argument("--skip-evaluation", action="store_true", help="skip the evaluation throughput section")
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--skip-training", action="store_true")
+    parser.add_argument("--skip-bridges", action="store_true")
     parser.add_argument("--skip-memory", action="store_true")
     parser.add_argument("--skip-update-cost", action="store_true")
     args = parser.parse_args()
@@ -479,6 +530,8 @@ def main() -> None:
         training_section(args)
     if not args.skip_update_cost:
         update_cost_section(args)
+    if not args.skip_bridges:
+        bridges_cost_section(args)
     if not args.skip_memory:
         memory_section(args)
 

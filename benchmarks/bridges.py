@@ -79,7 +79,7 @@ def _cpu_per_1k(final: dict) -> float | None:
 
 
 def report() -> None:
-    print("| env | bridges | seed | deployed | agent | champion | champion origin | train CPU s / 1k steps | CPU ratio |")
+    print("| env | bridges | seed | deployed | agent | champion | deployed origin | train CPU s / 1k steps | CPU ratio |")
     print("|---|---|---:|---:|---:|---:|---|---:|---:|")
     for env in BASES:
         baseline = _runs(env, "none")

@@ -12,7 +12,10 @@ checkpoint every 50k env steps; the same command continues a stopped run)::
     python benchmarks/bridges.py run --variant LL_guided --seeds 0 1 2
     python benchmarks/bridges.py report
 
-The report gives each run's deployed, agent and champion means, the champion's origin, the train CPU time per 1k
+The pull changed after main 8b9e3af (see docs/guide/generation.md): the runs of both with the pull before it are
+published as ``both_trial`` and not run again.
+
+The report gives each run's deployed, agent and champion means, the deployed policy's origin, the train CPU time per 1k
 env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5).
 Run it with one torch thread (the runner sets it).
 """
@@ -36,6 +39,9 @@ BRIDGES = {
     "pull": dict(elite_pull=0.1),
     "both": dict(guided_fraction=0.5, elite_pull=0.1),
     "screen": dict(prescreen_candidates=10),
+    # The settings of both, run by main 8b9e3af, whose elite_pull pulled only after a generation's held-out trial in
+    # which the champion beat the injected actor (two generations in thirty or none): published, not run again.
+    "both_trial": dict(guided_fraction=0.5, elite_pull=0.1),
     "screen5": dict(prescreen_candidates=20, population_size=5),
 }
 BASES = {
@@ -46,7 +52,13 @@ BASES = {
 LABELS = {"LL": "LunarLanderContinuous-v3", "SW": "Swimmer-v5", "LL300": "LunarLanderContinuous-v3_300k"}
 # The runs without bridges that another benchmark published with the same settings and code behaviour.
 PUBLISHED_NONE = {"LL300": "docs/study_300k/LunarLanderContinuous-v3_0.6/XDDPG"}
-VARIANTS = {f"{env}_{name}": (env, name) for env in BASES for name in BRIDGES if (env, name) != ("LL300", "none")}
+PUBLISHED_ONLY = {"both_trial"}
+VARIANTS = {
+    f"{env}_{name}": (env, name)
+    for env in BASES
+    for name in BRIDGES
+    if (env, name) != ("LL300", "none") and name not in PUBLISHED_ONLY
+}
 
 
 def config(variant: str, seeds: list[int]) -> StudyConfig:

@@ -12,7 +12,8 @@ from conftest import tiny_kwargs
 from sb3_xddpg import XDDPG, XTD3
 from sb3_xddpg.common.genetic import rank_fitness, reproduce, screen_offspring
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
-from sb3_xddpg.common.results import GUIDED, ORIGINS, Duel
+from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.results import GUIDED, ORIGINS
 
 OPTIMUM = 0.5
 
@@ -110,15 +111,41 @@ def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_o
     assert th.equal(actor_to_vector(model.actor), pulled)
 
 
-def test_a_champion_beats_the_injected_actor_only_with_a_better_trial_mean():
-    means = np.array([-1.0, 2.0])  # the injected actor (row 9) first, then row 3
-    assert Duel([], 1, means, champion_mean=0.5, crowned=None, challenger_rows=[9, 3]).beat(9)
-    assert not Duel([], 1, means, champion_mean=-1.5, crowned=None, challenger_rows=[9, 3]).beat(9)
-    assert Duel([], 1, means, champion_mean=2.0, crowned=1, challenger_rows=[9, 3]).beat(9)
-    assert not Duel([], 1, means, champion_mean=-1.0, crowned=0, challenger_rows=[9, 3]).beat(9)  # it was crowned
-    assert not Duel([], 0, None, champion_mean=None, challenger_rows=[9, 3]).beat(9)  # the trial decided nothing
-    assert not Duel([], 1, means, champion_mean=5.0, challenger_rows=[3]).beat(9)  # it did not play
-    assert not Duel([], 1, means, champion_mean=5.0, challenger_rows=[9, 3]).beat(None)
+def test_a_champion_beats_an_individual_only_with_a_higher_held_out_mean_and_never_itself():
+    own, other = th.zeros(4), th.ones(4)
+    champion = Champion(own)
+    assert not champion.beats(other, th.tensor(-1e9, dtype=th.float64))  # none crowned yet
+    champion.crown(own, th.tensor([1.0, 2.0], dtype=th.float64), generation=0)  # held-out mean 1.5
+    assert champion.beats(other, th.tensor(1.0, dtype=th.float64))
+    assert not champion.beats(other, th.tensor(1.5, dtype=th.float64))
+    assert not champion.beats(other, th.tensor(2.0, dtype=th.float64))
+    assert champion.beats(other, th.tensor(-th.inf, dtype=th.float64))  # a non-finite return ranks below everything
+    assert not champion.beats(own.clone(), th.tensor(1.0, dtype=th.float64))  # never itself
+
+
+def constant_actor(model, action):
+    """:return: The flat parameters of an actor of the model's architecture that plays ``action`` everywhere."""
+    actor = model.new_actor()
+    last = [module for module in actor.mu if isinstance(module, th.nn.Linear)][-1]
+    with th.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(float(np.arctanh(action)))
+    return actor_to_vector(actor)
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generation(model_class):
+    model = bandit_model(model_class, elite_pull=0.25)
+    model.learn(60)
+    good, bad = constant_actor(model, 0.45), constant_actor(model, -0.9)  # returns -0.0025 and -1.96
+    for learner, champion, lags in ((bad, good, True), (good, bad, False)):
+        vector_to_actor(learner, model.actor)
+        model.search.champion.crown(champion, th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)]), model.generation)
+        result = model.run_generation(actor_to_vector(model.actor))
+        assert result.injected_beaten is lags
+        model._pull_toward_champion(result)
+        expected = 0.75 * learner + 0.25 * model.search.champion.params if lags else learner
+        assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
 
 def test_the_bridges_survive_save_and_load(tmp_path):

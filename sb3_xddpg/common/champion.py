@@ -60,6 +60,16 @@ class Champion:
         self.fitness = rank_fitness(returns.mean())
         self._generation = th.tensor(generation, dtype=th.int64)
 
+    def beats(self, params: th.Tensor, fitness: th.Tensor) -> bool:
+        """
+        :param params: Flat parameters of an individual that was not selected (the injected actor)
+        :param fitness: Its ranking fitness in one generation, an unbiased estimate of its mean return (see
+            :func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :return: Whether the champion is crowned, is another individual, and its ``fitness`` (the mean of its
+            held-out returns) is above ``fitness``
+        """
+        return self.crowned and not th.equal(self.params, params) and bool(self.fitness > fitness)
+
     def crown_if_fitter(self, params: th.Tensor, returns: th.Tensor, fitness: th.Tensor, generation: int) -> bool:
         """
         The best-in-history rule (``champion_eval_episodes=0``): crown ``params`` if its scalar fitness beats the

@@ -7,7 +7,6 @@ import torch as th
 
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.evaluation import PopulationRollout
-from sb3_xddpg.common.genetic import rank_fitness
 from sb3_xddpg.common.results import Duel
 
 #: Plays held-out episodes: ``(rows, max_steps, collect_transitions, n_episodes)`` to the rollout, or None when the
@@ -64,8 +63,6 @@ def play_duel(
         returns = np.concatenate([returns, *whole], axis=1)
     winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
     duel.trial_episodes = returns.shape[1]
-    duel.challenger_means = rank_fitness(th.as_tensor(returns.mean(axis=1)[: len(challengers)])).numpy()
-    duel.champion_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else None
     if winner is None:
         return duel
     params = challengers[winner]
@@ -76,7 +73,7 @@ def play_duel(
     duel.played.append(confirmation_rollout)
     if not confirmation_rollout.n_cut:
         champion.crown(params, th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64), generation)
-        duel.crowned, duel.champion_mean = winner, float(duel.challenger_means[winner])
+        duel.crowned = winner
     return duel
 
 

@@ -24,33 +24,12 @@ class Duel:
 
     :param played: The held-out rollouts played
     :param trial_episodes: The trial episodes each row played whole (0: the trial decided nothing)
-    :param challenger_means: Each challenger's trial mean return (ranking fitness: a non-finite mean is ``-inf``), None
-        if the trial decided nothing
-    :param champion_mean: The trial mean of the champion after the duel (a crowned challenger's, or the kept
-        champion's pooled one), None if there is none or the trial decided nothing
     :param crowned: The challenger crowned, None if none was
-    :param challenger_rows: The challengers' rows in the population (a generation's duel), None otherwise
     """
 
     played: list[PopulationRollout]
     trial_episodes: int = 0
-    challenger_means: np.ndarray | None = None
-    champion_mean: float | None = None
     crowned: int | None = None
-    challenger_rows: list[int] | None = None
-
-    def beat(self, row: int | None) -> bool:
-        """
-        :param row: A challenger's row in the population (the injected actor's), or None
-        :return: Whether the champion after the duel is another individual whose held-out trial mean beats that
-            challenger's in the same duel
-        """
-        if row is None or self.challenger_rows is None or row not in self.challenger_rows:
-            return False
-        if self.challenger_means is None or self.champion_mean is None:
-            return False
-        index = self.challenger_rows.index(row)
-        return self.crowned != index and self.champion_mean > float(self.challenger_means[index])
 
 
 @dataclass
@@ -68,8 +47,9 @@ class GenerationResult:
     :param elites: Rows of ``population`` kept unchanged in the next generation
     :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
     :param origins: Where each evaluated row came from (:data:`ORIGINS`)
-    :param injected_beaten: Whether the champion after the generation beat the injected actor on the held-out trial
-        they both played in it
+    :param injected_beaten: Whether the champion after the generation, another individual, has a held-out mean above
+        the injected actor's fitness in this generation (:meth:`~sb3_xddpg.common.champion.Champion.beats`; the
+        injected actor was not selected, so its fitness is unbiased); False in a generation the budget cut
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see

@@ -216,7 +216,9 @@ class GeneticSearch:
             gradient_steps_during_evaluation=gradient_steps_during_evaluation,
             held_out=[] if duel is None else duel.played,
             cut_by_budget=cut,
-            injected_beaten=duel is not None and duel.beat(injected_index),
+            injected_beaten=injected_index is not None
+            and not cut
+            and self.champion.beats(evaluated[injected_index], ranking[injected_index]),
             origins=evaluated_origins,
         )
         self.origins = origins
@@ -330,7 +332,6 @@ class GeneticSearch:
             best = candidates[int(th.argmax(ranking[candidates]))]
             champion.crown(self.population[best], _selection_returns(rollout, best), self.generation)
             self.champion_origin = int(self.origins[best])
-        duel.challenger_rows = candidates
         return duel
 
     def duel(

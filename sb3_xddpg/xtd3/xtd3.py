@@ -100,8 +100,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (>= 1)
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
-    :param elite_pull: Fraction of the way the learner's actor moves toward a champion that beat it on the held-out
-        trial of a generation (Supe-RL's soft update), in [0, 1]; 0: never
+    :param elite_pull: Fraction of the way the learner's actor moves toward the champion after a generation in which
+        the champion's held-out mean beat the injected actor's return (Supe-RL's soft update), in [0, 1]; 0: never
     :param prescreen_candidates: Children made per offspring row: of all of them, the offspring are those the
         learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; >= 1); 1: every child is
         kept. None are screened before ``learning_starts``
@@ -372,8 +372,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return dict(n_candidates=self.prescreen_candidates, score=score)
 
     def _pull_toward_champion(self, result: GenerationResult) -> None:
-        """With ``elite_pull``: after a generation whose champion beat the injected actor on the held-out trial they
-        both played, move the learner's actor ``elite_pull`` of the way toward the champion."""
+        """With ``elite_pull``: after a generation in which the champion, another individual, has a held-out mean
+        above the injected actor's fitness (``injected_beaten``), move the learner's actor ``elite_pull`` of the way
+        toward the champion."""
         pulled = self.elite_pull > 0 and result.injected_beaten
         if pulled:
             pull_toward(self.actor, self.search.champion.params, self.elite_pull)

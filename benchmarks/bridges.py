@@ -16,11 +16,14 @@ The pull changed after main 8b9e3af (see docs/guide/generation.md): the runs of 
 published as ``both_trial`` and not run again.
 
 The report gives each run's deployed, agent and champion means, the deployed policy's origin, the train CPU time per 1k
-env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5).
+env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5); then,
+for the runs whose generations.csv records them (main 45d46ee on), the share of the generations' elites from each
+origin and the generations in which the champion beat the injected actor (with ``elite_pull``: the pulls).
 Run it with one torch thread (the runner sets it).
 """
 
 import argparse
+import csv
 import dataclasses
 import glob
 import json
@@ -30,6 +33,7 @@ import numpy as np
 from swimmer_1m import GA_06, GA_06_KWARGS, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
+from sb3_xddpg.common.results import ORIGINS
 from sb3_xddpg.study.runner import StudyConfig, run_study
 
 OUT = "docs/study_bridges"
@@ -90,6 +94,23 @@ def _cpu_per_1k(final: dict) -> float | None:
     return 1000 * cpu / final["env_steps"] if cpu else None
 
 
+def _origins(env: str, name: str, seed: int) -> list[str] | None:
+    """
+    :return: From a run's generations.csv (the runs of main 45d46ee on): the share of the elites of every generation
+        from each origin, and the generations in which the champion beat the injected actor (with ``elite_pull``,
+        the pulls); None for a run whose generations.csv predates those columns
+    """
+    with open(os.path.join(_folder(env, name), f"seed_{seed}", "generations.csv"), newline="") as file:
+        rows = list(csv.DictReader(file))
+    if not rows or "injected_beaten" not in rows[0]:
+        return None
+    counts = {origin: sum(int(row[f"elites_{origin}"]) for row in rows) for origin in ORIGINS}
+    total = sum(counts.values())
+    beaten = sum(int(row["injected_beaten"]) for row in rows if row["injected_beaten"] != "")
+    shares = [f"{100 * counts[origin] / total:.0f}%" if total else "" for origin in ORIGINS]
+    return [str(len(rows)), *shares, f"{beaten} of {len(rows)}"]
+
+
 def report() -> None:
     print("| env | bridges | seed | deployed | agent | champion | deployed origin | train CPU s / 1k steps | CPU ratio |")
     print("|---|---|---:|---:|---:|---:|---|---:|---:|")
@@ -117,6 +138,14 @@ def report() -> None:
                 deployed = [f["distributions"]["deployed"]["mean"] for f in runs.values()]
                 error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
                 print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | | |")
+    print("\n| env | bridges | seed | generations | " + " | ".join(f"elites {o}" for o in ORIGINS) + " | champion beat it |")
+    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|")
+    for env in BASES:
+        for name in BRIDGES:
+            for seed in _runs(env, name):
+                cells = _origins(env, name, seed)
+                if cells is not None:
+                    print(f"| {env} | {name} | {seed} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:

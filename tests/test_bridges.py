@@ -10,9 +10,9 @@ import torch as th
 from conftest import tiny_kwargs
 
 from sb3_xddpg import XDDPG, XTD3
+from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.genetic import rank_fitness, reproduce, screen_offspring
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
-from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.results import GUIDED, ORIGINS
 
 OPTIMUM = 0.5
@@ -115,12 +115,28 @@ def test_a_champion_beats_an_individual_only_with_a_higher_held_out_mean_and_nev
     own, other = th.zeros(4), th.ones(4)
     champion = Champion(own)
     assert not champion.beats(other, th.tensor(-1e9, dtype=th.float64))  # none crowned yet
-    champion.crown(own, th.tensor([1.0, 2.0], dtype=th.float64), generation=0)  # held-out mean 1.5
+    champion.crown(own, th.tensor([1.0, 2.0], dtype=th.float64), generation=0, held_out=True)  # held-out mean 1.5
     assert champion.beats(other, th.tensor(1.0, dtype=th.float64))
     assert not champion.beats(other, th.tensor(1.5, dtype=th.float64))
     assert not champion.beats(other, th.tensor(2.0, dtype=th.float64))
     assert champion.beats(other, th.tensor(-th.inf, dtype=th.float64))  # a non-finite return ranks below everything
     assert not champion.beats(own.clone(), th.tensor(1.0, dtype=th.float64))  # never itself
+    # Crowned on its selection returns (best in history, or the stand-in before a held-out episode fits): biased
+    # upward by selection, so it beats no one.
+    champion.crown(own, th.tensor([1.0, 2.0], dtype=th.float64), generation=1, held_out=False)
+    assert not champion.beats(other, th.tensor(-1e9, dtype=th.float64))
+    assert champion.crown_if_fitter(own, th.tensor([9.0], dtype=th.float64), th.tensor(9.0), generation=2)
+    assert not champion.held_out and not champion.beats(other, th.tensor(-1e9, dtype=th.float64))
+
+
+def test_the_best_in_history_champion_never_pulls_the_learner():
+    model = bandit_model(XDDPG, elite_pull=0.25, champion_eval_episodes=0, common_random_numbers=False)
+    results = []
+    finish = model.finish_generation
+    model.finish_generation = lambda *a, **k: results.append(finish(*a, **k)) or results[-1]
+    model.learn(600)
+    assert len(results) >= 3 and model.champion_state.crowned
+    assert not any(result.injected_beaten for result in results)
 
 
 def constant_actor(model, action):
@@ -140,7 +156,8 @@ def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generati
     good, bad = constant_actor(model, 0.45), constant_actor(model, -0.9)  # returns -0.0025 and -1.96
     for learner, champion, lags in ((bad, good, True), (good, bad, False)):
         vector_to_actor(learner, model.actor)
-        model.search.champion.crown(champion, th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)]), model.generation)
+        returns = th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)], dtype=th.float64)
+        model.search.champion.crown(champion, returns, model.generation, held_out=True)
         result = model.run_generation(actor_to_vector(model.actor))
         assert result.injected_beaten is lags
         model._pull_toward_champion(result)

@@ -102,6 +102,15 @@ def test_champion_fitness_is_the_mean_of_its_held_out_returns_and_is_saved(tmp_p
     assert th.equal(variables["champion_state.returns"], model.champion_state.returns)
     assert int(variables["champion_state._generation"]) == model.champion_state.generation == loaded.champion_generation
     assert "champion_state" not in json.loads(zipfile.ZipFile(tmp_path / "model.zip").read("data"))
+    assert model.champion_state.held_out and loaded.champion_state.held_out
+
+
+def test_a_champion_crowned_on_its_selection_returns_is_saved_as_such(tmp_path):
+    model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, champion_eval_episodes=0, common_random_numbers=False))
+    model.learn(2_000)
+    assert model.champion_state.crowned and not model.champion_state.held_out  # the best-in-history rule
+    model.save(tmp_path / "model")
+    assert not GA.load(tmp_path / "model").champion_state.held_out
 
 
 def test_a_trial_reads_the_champions_rows_by_name_and_crowns_only_a_challenger_that_beats_its_pool():
@@ -114,7 +123,7 @@ def test_a_trial_reads_the_champions_rows_by_name_and_crowns_only_a_challenger_t
     assert th.equal(champion.trial_rows(challengers), challengers)
     assert champion.challenge(2, np.array([[1.0], [-5.0]]), np.array([1.0, -5.0])) == 0
     assert champion.challenge(2, np.array([[np.nan], [np.inf]]), np.array([np.nan, np.inf])) is None
-    champion.crown(challengers[0], th.tensor([4.0, 6.0], dtype=th.float64), generation=3)
+    champion.crown(challengers[0], th.tensor([4.0, 6.0], dtype=th.float64), generation=3, held_out=True)
     assert champion.crowned and champion.generation == 3 and float(champion.fitness) == 5.0
     assert len(champion.trial_returns) == 0 and champion.params is not challengers[0]
     # With one, it plays twice after the challengers: its trial (pooled, the bar) and its estimate (its fitness).

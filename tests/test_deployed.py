@@ -45,7 +45,7 @@ def bandit_model(model_class=XDDPG, **overrides) -> XTD3:
 def give_champion(model, action: float) -> None:
     """Make a constant policy the champion, with returns that say so."""
     returns = th.full((10,), action, dtype=th.float64)
-    model.champion_state.crown(constant_policy(model, action), returns, model.generation)
+    model.champion_state.crown(constant_policy(model, action), returns, model.generation, held_out=True)
     model.champion_state.trial_returns = returns.clone()
 
 

@@ -222,6 +222,7 @@ def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
         assert model.champion_returns.tolist() == expected["champion_returns"]
         assert model.champion_trial_returns.tolist() == expected["champion_trial_returns"]
         assert model.champion_generation == expected["champion_generation"] >= 0
+        assert model.champion_state.held_out  # saved before it was recorded: taken for a held-out champion
         assert model.generation == expected["generation"] and model.num_timesteps == expected["num_timesteps"]
         assert model.population.tolist() == expected["population"]
         fitness = [None if np.isnan(f) else f for f in model.population_fitness.tolist()]

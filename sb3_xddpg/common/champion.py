@@ -23,7 +23,10 @@ class Champion:
       challenger's trial mean must beat;
     - ``fitness``: the mean of ``returns`` (``-inf`` before it is crowned, see
       :func:`~sb3_xddpg.common.genetic.rank_fitness` for a non-finite mean);
-    - :attr:`generation`: the generation it was crowned in, -1 before any (:attr:`crowned` says whether it was).
+    - :attr:`generation`: the generation it was crowned in, -1 before any (:attr:`crowned` says whether it was);
+    - :attr:`held_out`: whether ``returns`` are held-out episodes (False for a champion crowned on its selection
+      returns, which selection biases upward: the best-in-history rule, or the stand-in before any held-out episode
+      fits the budget).
 
     :param params: The flat parameters it holds until it is crowned (a row of the initial population)
     """
@@ -35,6 +38,7 @@ class Champion:
         self.trial_returns = th.zeros(0, dtype=th.float64)
         # A tensor, so that SB3's save and load keep it with the others (see SAVED_TENSORS); read it as generation.
         self._generation = th.tensor(-1, dtype=th.int64)
+        self._held_out = th.tensor(True)  # a tensor for the same reason; a file saved before it loads as True
 
     @property
     def generation(self) -> int:
@@ -42,33 +46,40 @@ class Champion:
         return int(self._generation)
 
     @property
+    def held_out(self) -> bool:
+        """Whether ``returns``, and so ``fitness``, are of held-out episodes (unbiased by selection)."""
+        return bool(self._held_out)
+
+    @property
     def crowned(self) -> bool:
         """Whether a champion has been crowned (before, ``params`` is an untested row and ``model.champion`` refuses)."""
         return self.generation >= 0
 
-    def crown(self, params: th.Tensor, returns: th.Tensor, generation: int) -> None:
+    def crown(self, params: th.Tensor, returns: th.Tensor, generation: int, *, held_out: bool) -> None:
         """
         Make ``params`` the champion; its trial pool starts empty.
 
         :param params: Its flat parameters
         :param returns: The returns its fitness is the mean of
         :param generation: The model's generation count when it is crowned
+        :param held_out: Whether ``returns`` are of held-out episodes (False: its selection returns)
         """
         self.params = params.clone()
         self.returns = returns.clone()
         self.trial_returns = th.zeros(0, dtype=th.float64)
         self.fitness = rank_fitness(returns.mean())
         self._generation = th.tensor(generation, dtype=th.int64)
+        self._held_out = th.tensor(held_out)
 
     def beats(self, params: th.Tensor, fitness: th.Tensor) -> bool:
         """
         :param params: Flat parameters of an individual that was not selected (the injected actor)
         :param fitness: Its ranking fitness in one generation, an unbiased estimate of its mean return (see
             :func:`~sb3_xddpg.common.genetic.rank_fitness`)
-        :return: Whether the champion is crowned, is another individual, and its ``fitness`` (the mean of its
-            held-out returns) is above ``fitness``
+        :return: Whether the champion is crowned on held-out episodes (:attr:`held_out`), is another individual, and
+            its ``fitness`` (the mean of those episodes' returns) is above ``fitness``
         """
-        return self.crowned and not th.equal(self.params, params) and bool(self.fitness > fitness)
+        return self.crowned and self.held_out and not th.equal(self.params, params) and bool(self.fitness > fitness)
 
     def crown_if_fitter(self, params: th.Tensor, returns: th.Tensor, fitness: th.Tensor, generation: int) -> bool:
         """
@@ -82,7 +93,7 @@ class Champion:
         :return: Whether it was crowned
         """
         if fitness > self.fitness:
-            self.crown(params, returns, generation)
+            self.crown(params, returns, generation, held_out=False)
             return True
         return False
 
@@ -131,4 +142,5 @@ SAVED_TENSORS = [
     "champion_state.returns",
     "champion_state.trial_returns",
     "champion_state._generation",
+    "champion_state._held_out",
 ]

@@ -72,7 +72,7 @@ def play_duel(
         return duel
     duel.played.append(confirmation_rollout)
     if not confirmation_rollout.n_cut:
-        champion.crown(params, th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64), generation)
+        champion.crown(params, th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64), generation, held_out=True)
         duel.crowned = winner
     return duel
 

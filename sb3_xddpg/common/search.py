@@ -330,7 +330,7 @@ class GeneticSearch:
         if not duel.trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]
-            champion.crown(self.population[best], _selection_returns(rollout, best), self.generation)
+            champion.crown(self.population[best], _selection_returns(rollout, best), self.generation, held_out=False)
             self.champion_origin = int(self.origins[best])
         return duel
 

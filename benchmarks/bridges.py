@@ -104,7 +104,8 @@ def _origins(env: str, name: str, seed: int) -> list[str] | None:
         rows = list(csv.DictReader(file))
     if not rows or "injected_beaten" not in rows[0]:
         return None
-    counts = {origin: sum(int(row[f"elites_{origin}"]) for row in rows) for origin in ORIGINS}
+    selected = [row for row in rows if row["elites_initial"] != ""]  # a generation the budget cut selects none
+    counts = {origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS}
     total = sum(counts.values())
     beaten = sum(int(row["injected_beaten"]) for row in rows if row["injected_beaten"] != "")
     shares = [f"{100 * counts[origin] / total:.0f}%" if total else "" for origin in ORIGINS]

@@ -197,6 +197,19 @@ def test_generation_records_say_where_the_champion_and_the_elites_come_from(tmp_
     assert (generations[columns[2:]].sum(axis=1) == model.n_elites).all()
 
 
+def test_a_generation_the_budget_cut_records_no_elites(tmp_path):
+    model = GA("MlpPolicy", "Pendulum-v1", population_size=4, n_eval_episodes=1, policy_kwargs=dict(net_arch=[8]), seed=2)
+    model.learn(4 * 200 * 2)
+    tracker = FitnessDistributionCallback(n_episodes=1, generations_path=str(tmp_path / "gen.csv"), track_best=False)
+    tracker.init_callback(model)
+    tracker._on_training_start()
+    assert model.run_generation(max_steps=300).cut_by_budget  # its episodes truncated to fit 300 steps
+    tracker._check_generation()
+    (row,) = pd.read_csv(tmp_path / "gen.csv").to_dict("records")
+    assert all(np.isnan(row[f"elites_{origin}"]) for origin in ORIGINS)
+    assert row["champion_origin"] in ORIGINS
+
+
 def test_a_results_csv_continued_keeps_the_header_it_was_begun_with(tmp_path):
     path = str(tmp_path / "gen.csv")
     CsvWriter(path, ["generation", "best_fitness"]).write(dict(generation=0, best_fitness=1.5))
@@ -206,6 +219,11 @@ def test_a_results_csv_continued_keeps_the_header_it_was_begun_with(tmp_path):
     assert pd.read_csv(path).values.tolist() == [[0, 1.5], [1, 2.5]]  # one table, in its own columns
     with pytest.raises(ValueError, match=r"columns this version does not write: \['best_fitness'\]"):
         CsvWriter(path, ["generation"])
+    # A file with a header and no row yet (a checkpoint before the first row) takes this version's header.
+    empty = str(tmp_path / "empty.csv")
+    CsvWriter(empty, ["generation"])
+    CsvWriter(empty, ["generation", "champion_origin"]).write(dict(generation=0, champion_origin="injected"))
+    assert pd.read_csv(empty).values.tolist() == [[0, "injected"]]
 
 
 @pytest.mark.slow

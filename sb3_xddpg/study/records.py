@@ -57,9 +57,9 @@ class CsvWriter:
     """
     Appends rows to a CSV file and flushes each one, so a run cut short leaves every row written so far.
 
-    A file that exists already (a run that continues) keeps its header: rows are written in its columns, so one
+    A file that holds rows already (a run that continues) keeps its header: rows are written in its columns, so one
     begun by a version that wrote fewer columns stays one table (the columns it lacks are not written, with a
-    warning).
+    warning). A file that holds only a header gets this version's.
 
     :param path: File to write (its folder is created); None writes nothing
     :param columns: Column names, written as a header when the file is new
@@ -77,7 +77,12 @@ class CsvWriter:
                 csv.writer(file).writerow(columns)
             return
         with open(path, newline="") as file:
-            header = next(csv.reader(file), [])
+            lines = list(csv.reader(file))
+        if len(lines) == 1:  # a header and no row yet (a checkpoint taken before the first): this version's header
+            with open(path, "w", newline="") as file:
+                csv.writer(file).writerow(columns)
+            return
+        header = lines[0]
         unknown = [c for c in header if c not in columns]
         if unknown:
             raise ValueError(f"{path} has columns this version does not write: {unknown} (it writes {columns})")

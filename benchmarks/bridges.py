@@ -17,7 +17,7 @@ published as ``both_trial`` and not run again.
 
 The report gives each run's deployed, agent and champion means, the deployed policy's origin, the train CPU time per 1k
 env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5); then,
-for the runs whose generations.csv records them (main 45d46ee on), the share of the generations' elites from each
+for the runs whose generations.csv records them (main 9161906 on), the share of the generations' elites from each
 origin and the generations in which the champion beat the injected actor (with ``elite_pull``: the pulls).
 Run it with one torch thread (the runner sets it).
 """
@@ -96,7 +96,7 @@ def _cpu_per_1k(final: dict) -> float | None:
 
 def _origins(env: str, name: str, seed: int) -> list[str] | None:
     """
-    :return: From a run's generations.csv (the runs of main 45d46ee on): the share of the elites of every generation
+    :return: From a run's generations.csv (the runs of main 9161906 on): the share of the elites of every generation
         from each origin, and the generations in which the champion beat the injected actor (with ``elite_pull``,
         the pulls); None for a run whose generations.csv predates those columns
     """

@@ -441,27 +441,25 @@ def bridges_cost_section(args: argparse.Namespace) -> None:
     n_offspring = model.population_size - model.n_elites
     children = model.population[th.randint(model.population_size, (model.prescreen_candidates * n_offspring,))]
     target = model.population[0]
+    updates = f"{n_updates} learner updates"
     parts = {
-        f"{n_updates} learner updates": lambda: model.train(n_updates, batch_size),
+        updates: lambda: model.train(n_updates, batch_size),
         "guided offspring (guided_fraction 0.5)": lambda: model.search.guide_offspring(model._train_on_critic, 0.5),
         f"critic screen of {len(children)} children (prescreen_candidates 10)": lambda: model._offspring_screen()["score"](
             children
         ),
         "pull toward the champion (elite_pull)": lambda: pull_toward(model.actor, target, 0.1),
     }
-    wall = {name: [] for name in parts}
-    cpu = {name: [] for name in parts}
+    cpu = {name: 0.0 for name in parts}  # CPU time, which the load changes less than the wall time
     for round_ in range(args.update_rounds):
         for name in list(parts) if round_ % 2 == 0 else list(parts)[::-1]:
-            _, round_wall, round_cpu = timed(parts[name])
-            wall[name].append(round_wall)
-            cpu[name].append(round_cpu)
-    update_cpu = sum(cpu[f"{n_updates} learner updates"]) / (n_updates * args.update_rounds)
+            cpu[name] += timed(parts[name])[2]
+    update_cpu = cpu[updates] / (n_updates * args.update_rounds)
     generation_cpu = model.generation_freq * update_cpu  # gradient_steps=-1: one update per explorer step
     print(f"| part | CPU s per generation | share of the generation's {model.generation_freq:,} updates |")
     print("|---|---:|---:|")
     for name in list(parts)[1:]:
-        per_generation = sum(cpu[name]) / args.update_rounds
+        per_generation = cpu[name] / args.update_rounds
         print(f"| {name} | {per_generation:.3f} | {per_generation / generation_cpu:.3f} |")
     print(f"\none learner update: {1000 * update_cpu:.2f} ms CPU; {load()}", flush=True)
 

@@ -227,10 +227,17 @@ class StepBudget:
         :return: The budget generations work to: ``total_timesteps``, less the steps kept for the final challenge
             until it is played (its :meth:`expected_final_challenge_cost`)
         """
-        reserve = 0
-        if self.final_challenge is None:
-            reserve = self.expected_final_challenge_cost(total_timesteps) or 0
-        return total_timesteps - reserve
+        return total_timesteps - self.final_challenge_reserve(total_timesteps)
+
+    def final_challenge_reserve(self, total_timesteps: int) -> int:
+        """
+        :param total_timesteps: The budget ``learn`` works to
+        :return: The steps kept for the final challenge: its :meth:`expected_final_challenge_cost` until it is played
+            in this ``learn`` (0 once played, or while its cost is unknown)
+        """
+        if self.final_challenge is not None:
+            return 0
+        return self.expected_final_challenge_cost(total_timesteps) or 0
 
     def champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
         """
@@ -241,9 +248,7 @@ class StepBudget:
             challenge's expected cost set aside until it is played
         """
         budget = self.model._total_timesteps
-        reserve = 0
-        if self.final_challenge is None and budget > 0:
-            reserve = self.expected_final_challenge_cost(budget) or 0
+        reserve = self.final_challenge_reserve(budget) if budget > 0 else 0
         cost = n_contestants * self.settings.champion_eval_episodes * float(np.mean(rollout.lengths))
         return challenge_fits(
             cost,

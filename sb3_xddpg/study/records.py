@@ -72,17 +72,17 @@ class CsvWriter:
         if path is None:
             return
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        if not os.path.exists(path) or os.path.getsize(path) == 0:
+        header: list[str] = []
+        has_rows = False
+        if os.path.exists(path):
+            with open(path, newline="") as file:
+                reader = csv.reader(file)
+                header = next(reader, [])
+                has_rows = next(reader, None) is not None
+        if not has_rows:  # new, empty, or a header and no row yet (a checkpoint taken before the first)
             with open(path, "w", newline="") as file:
                 csv.writer(file).writerow(columns)
             return
-        with open(path, newline="") as file:
-            lines = list(csv.reader(file))
-        if len(lines) == 1:  # a header and no row yet (a checkpoint taken before the first): this version's header
-            with open(path, "w", newline="") as file:
-                csv.writer(file).writerow(columns)
-            return
-        header = lines[0]
         unknown = [c for c in header if c not in columns]
         if unknown:
             raise ValueError(f"{path} has columns this version does not write: {unknown} (it writes {columns})")

@@ -10,13 +10,15 @@ benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study ru
 checkpoint every 50k env steps; the same command continues a stopped run)::
 
     python benchmarks/bridges.py run --variant LL_guided --seeds 0 1 2
+    python benchmarks/bridges.py run --variant SW_GA --seeds 0 1 2   # the GA alone, side by side
     python benchmarks/bridges.py report
 
 The pull changed after main 8b9e3af (see docs/guide/generation.md): the runs of both with the pull before it are
 published as ``both_trial`` and not run again.
 
 The report gives each run's deployed, agent and champion means, the deployed policy's origin, the train CPU time per 1k
-env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5); then,
+env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5), with the
+halves alone at the same budget below them (the GA on Swimmer; SB3's DDPG and TD3 on LunarLander 300k); then,
 for the runs whose generations.csv records them (main 9161906 on), the share of the generations' elites from each
 origin and the generations in which the champion beat the injected actor (with ``elite_pull``: the pulls).
 Run it with one torch thread (the runner sets it).
@@ -57,32 +59,50 @@ LABELS = {"LL": "LunarLanderContinuous-v3", "SW": "Swimmer-v5", "LL300": "LunarL
 # The runs without bridges that another benchmark published with the same settings and code behaviour.
 PUBLISHED_NONE = {"LL300": "docs/study_300k/LunarLanderContinuous-v3_0.6/XDDPG"}
 PUBLISHED_ONLY = {"both_trial"}
+# The halves alone at the same budget, side by side in the report: the GA on Swimmer 300k (run here) and SB3's DDPG
+# and TD3 on LunarLander 300k (benchmarks/zoo_budget.py's runs).
+ALONE = {"SW": ("GA",), "LL300": ("DDPG", "TD3")}
+PUBLISHED_ALONE = {"LL300": "docs/study_300k/LunarLanderContinuous-v3"}
+# variant: (env, bridges, algorithm)
 VARIANTS = {
-    f"{env}_{name}": (env, name)
-    for env in BASES
-    for name in BRIDGES
-    if (env, name) != ("LL300", "none") and name not in PUBLISHED_ONLY
+    **{
+        f"{env}_{name}": (env, name, "XDDPG")
+        for env in BASES
+        for name in BRIDGES
+        if (env, name) != ("LL300", "none") and name not in PUBLISHED_ONLY
+    },
+    **{
+        f"{env}_{algorithm}": (env, "alone", algorithm)
+        for env in ALONE
+        if env not in PUBLISHED_ALONE
+        for algorithm in ALONE[env]
+    },
 }
 
 
 def config(variant: str, seeds: list[int]) -> StudyConfig:
-    env, name = VARIANTS[variant]
-    kwargs = {**GA_06_KWARGS, **BRIDGES[name]}
+    env, name, algorithm = VARIANTS[variant]
+    kwargs = {**GA_06_KWARGS, **BRIDGES.get(name, {})}
     label = f"{LABELS[env]}_{name}"
-    settings = dict(GA_06, algorithm_kwargs={"XDDPG": kwargs})
-    return StudyConfig(**{**BASES[env], **settings}, seeds=seeds, algorithms=["XDDPG"], label=label)
+    settings = dict(GA_06, algorithm_kwargs={algorithm: kwargs})
+    return StudyConfig(**{**BASES[env], **settings}, seeds=seeds, algorithms=[algorithm], label=label)
 
 
-def _folder(env: str, name: str) -> str:
-    """:return: Where the runs of a variant are (the published baseline's folder for LL300's runs without bridges)"""
+def _folder(env: str, name: str, algorithm: str = "XDDPG") -> str:
+    """
+    :return: Where the runs of a variant are (for LL300, the published folders of its runs without bridges and of the
+        halves alone)
+    """
     if name == "none" and env in PUBLISHED_NONE:
         return PUBLISHED_NONE[env]
-    return os.path.join(OUT, f"{LABELS[env]}_{name}", "XDDPG")
+    if name == "alone" and env in PUBLISHED_ALONE:
+        return os.path.join(PUBLISHED_ALONE[env], algorithm)
+    return os.path.join(OUT, f"{LABELS[env]}_{name}", algorithm)
 
 
-def _runs(env: str, name: str) -> dict[int, dict]:
+def _runs(env: str, name: str, algorithm: str = "XDDPG") -> dict[int, dict]:
     runs = {}
-    for path in sorted(glob.glob(os.path.join(_folder(env, name), "seed_*", "final.json"))):
+    for path in sorted(glob.glob(os.path.join(_folder(env, name, algorithm), "seed_*", "final.json"))):
         with open(path) as file:
             final = json.load(file)
         runs[final["seed"]] = final
@@ -112,33 +132,40 @@ def _origins(env: str, name: str, seed: int) -> list[str] | None:
     return [str(len(rows)), *shares, f"{beaten} of {len(rows)}"]
 
 
+def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict]) -> None:
+    """Print a variant's row per seed and the mean of its deployed scores (an algorithm without a deployed policy of its
+    own, SB3's DDPG, deploys its agent)"""
+    for seed, final in runs.items():
+        dists = final["distributions"]
+        cpu, base = _cpu_per_1k(final), baseline.get(seed)
+        base_cpu = _cpu_per_1k(base) if base else None
+        cells = [
+            env,
+            name,
+            seed,
+            f"{dists.get('deployed', dists.get('agent'))['mean']:.1f}",
+            f"{dists['agent']['mean']:.1f}" if "agent" in dists else "",
+            f"{dists['champion']['mean']:.1f}" if "champion" in dists else "",
+            final.get("champion_origin", ""),
+            f"{cpu:.2f}" if cpu else "",
+            f"{cpu / base_cpu:.2f}" if cpu and base_cpu else "",
+        ]
+        print("| " + " | ".join(str(c) for c in cells) + " |")
+    if runs:
+        deployed = [f["distributions"].get("deployed", f["distributions"].get("agent"))["mean"] for f in runs.values()]
+        error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
+        print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | | |")
+
+
 def report() -> None:
     print("| env | bridges | seed | deployed | agent | champion | deployed origin | train CPU s / 1k steps | CPU ratio |")
     print("|---|---|---:|---:|---:|---:|---|---:|---:|")
     for env in BASES:
         baseline = _runs(env, "none")
         for name in BRIDGES:
-            runs = _runs(env, name)
-            for seed, final in runs.items():
-                dists = final["distributions"]
-                cpu, base = _cpu_per_1k(final), baseline.get(seed)
-                base_cpu = _cpu_per_1k(base) if base else None
-                cells = [
-                    env,
-                    name,
-                    seed,
-                    f"{dists['deployed']['mean']:.1f}",
-                    f"{dists['agent']['mean']:.1f}",
-                    f"{dists['champion']['mean']:.1f}" if "champion" in dists else "",
-                    final.get("champion_origin", ""),
-                    f"{cpu:.2f}" if cpu else "",
-                    f"{cpu / base_cpu:.2f}" if cpu and base_cpu else "",
-                ]
-                print("| " + " | ".join(str(c) for c in cells) + " |")
-            if runs:
-                deployed = [f["distributions"]["deployed"]["mean"] for f in runs.values()]
-                error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
-                print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | | |")
+            _rows(env, name, _runs(env, name), baseline)
+        for algorithm in ALONE.get(env, ()):
+            _rows(env, f"{algorithm} alone", _runs(env, "alone", algorithm), {})
     print("\n| env | bridges | seed | generations | " + " | ".join(f"elites {o}" for o in ORIGINS) + " | champion beat it |")
     print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|")
     for env in BASES:

@@ -2,7 +2,8 @@
 The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4): X-DDPG with the GA of 0.6 and
 critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
 Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening; and
-20 with a population of 5, ``screen5``, which spends half the evaluation steps), beside the same X-DDPG without
+20 with a population of 5, ``screen5``, which spends half the evaluation steps; and both with 1000 actor steps per
+guided row, ``both_long``, where the others take 100), beside the same X-DDPG without
 them, at the search's budgets:
 LunarLanderContinuous-v3 at 100k and at 300k (``LL300``: the zoo's settings, as benchmarks/zoo_budget.py, whose
 0.6 proof runs, seeds 0-4, are its run without bridges) and Swimmer-v5 at 300k (the zoo's Swimmer settings, as
@@ -49,6 +50,9 @@ BRIDGES = {
     # which the champion beat the injected actor (two generations in thirty or none): published, not run again.
     "both_trial": dict(guided_fraction=0.5, elite_pull=0.1),
     "screen5": dict(prescreen_candidates=20, population_size=5),
+    # both, with ten times the actor steps per guided row: about 0.4 of a generation's learner updates, the most the
+    # issue's CPU goal (1.5x) leaves (CEM-RL gives each guided actor as many steps as its last generation's env steps)
+    "both_long": dict(guided_fraction=0.5, elite_pull=0.1, guided_steps=1000),
 }
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),

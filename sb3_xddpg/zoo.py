@@ -86,6 +86,8 @@ POPULATION_ALGOS = ("xddpg", "xtd3", "ga")
 POPULATION_SIZES = [5, 10, 20]
 GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
 GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
+# Actor steps per guided row: the default, and ten times it (about 0.4 of a generation's learner updates).
+GUIDED_STEPS = [100, 1_000]
 ELITE_PULLS = [0.0, 0.1, 0.3]
 PRESCREEN_CANDIDATES = [1, 5, 20]
 
@@ -169,6 +171,7 @@ def _sample_x_params(
     # The bridges back from the population: critic-guided offspring (CEM-RL's half), critic-screened offspring
     # (PGPS) and the pull toward the elite.
     params["guided_fraction"] = trial.suggest_categorical("guided_fraction", GUIDED_FRACTIONS)
+    params["guided_steps"] = trial.suggest_categorical("guided_steps", GUIDED_STEPS)
     params["prescreen_candidates"] = trial.suggest_categorical("prescreen_candidates", PRESCREEN_CANDIDATES)
     params["elite_pull"] = trial.suggest_categorical("elite_pull", ELITE_PULLS)
     return params
@@ -200,7 +203,8 @@ def sample_aetd3_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
 def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
     Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, the generation frequency, both memory
-    fractions, the share of critic-guided offspring and the pull toward the elite.
+    fractions, the share of critic-guided offspring and their actor steps, the critic's pre-screening and the pull toward
+    the elite.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space

@@ -29,6 +29,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 from sb3_xddpg.aeddpg import AEDDPG
 from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.callbacks import EnvStepCallback, as_callback
+from sb3_xddpg.common.checks import PULL_TARGETS
 from sb3_xddpg.ga import GA
 from sb3_xddpg.xddpg import XDDPG
 from sb3_xddpg.xtd3 import XTD3
@@ -174,6 +175,7 @@ def _sample_x_params(
     params["guided_steps"] = trial.suggest_categorical("guided_steps", GUIDED_STEPS)
     params["prescreen_candidates"] = trial.suggest_categorical("prescreen_candidates", PRESCREEN_CANDIDATES)
     params["elite_pull"] = trial.suggest_categorical("elite_pull", ELITE_PULLS)
+    params["pull_target"] = trial.suggest_categorical("pull_target", PULL_TARGETS)
     return params
 
 
@@ -204,7 +206,7 @@ def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
     """
     Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, the generation frequency, both memory
     fractions, the share of critic-guided offspring and their actor steps, the critic's pre-screening and the pull toward
-    the elite.
+    the elite and its target.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space

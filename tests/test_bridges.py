@@ -101,13 +101,14 @@ def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_o
     model.learn(1)
     model.search.champion.params = th.ones_like(model.search.champion.params)
     own = actor_to_vector(model.actor)
-    model._pull_toward_champion(SimpleNamespace(injected_beaten=False))
+    elite = th.full_like(own, -1.0)[None]  # the elite's outcome is not the champion's business
+    model._pull_toward_elite(SimpleNamespace(injected_beaten=False, injected_beaten_by_elite=True, population=elite))
     assert th.equal(actor_to_vector(model.actor), own)
-    model._pull_toward_champion(SimpleNamespace(injected_beaten=True))
+    model._pull_toward_elite(SimpleNamespace(injected_beaten=True, injected_beaten_by_elite=False, population=elite))
     assert th.allclose(actor_to_vector(model.actor), 0.75 * own + 0.25, rtol=1e-5, atol=1e-6)
     model.elite_pull = 0.0
     pulled = actor_to_vector(model.actor)
-    model._pull_toward_champion(SimpleNamespace(injected_beaten=True))
+    model._pull_toward_elite(SimpleNamespace(injected_beaten=True, injected_beaten_by_elite=True, population=elite))
     assert th.equal(actor_to_vector(model.actor), pulled)
 
 
@@ -160,13 +161,47 @@ def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generati
         model.search.champion.crown(champion, returns, model.generation, held_out=True)
         result = model.run_generation(actor_to_vector(model.actor))
         assert result.injected_beaten is lags
-        model._pull_toward_champion(result)
+        model._pull_toward_elite(result)
         expected = 0.75 * learner + 0.25 * model.search.champion.params if lags else learner
         assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_learner_that_lags_the_last_generations_fittest_is_pulled_toward_it(model_class):
+    model = bandit_model(model_class, elite_pull=0.25, pull_target="elite")
+    model.learn(150)
+    assert model.generation >= 1  # so that the first row is the last selection's fittest
+    good, bad = constant_actor(model, 0.45), constant_actor(model, -0.9)  # returns -0.0025 and -1.96
+    # The champion plays no part: one that would beat every learner is crowned, and followed only by "champion".
+    best = constant_actor(model, OPTIMUM)
+    model.search.champion.crown(best, th.tensor([0.0], dtype=th.float64), model.generation, held_out=True)
+    for learner, elite, lags in ((bad, good, True), (good, bad, False)):
+        vector_to_actor(learner, model.actor)
+        model.search.population[0] = elite  # the first row: the last selection's fittest
+        result = model.run_generation(actor_to_vector(model.actor))
+        assert result.injected_beaten_by_elite is lags
+        model._pull_toward_elite(result)
+        expected = 0.75 * learner + 0.25 * elite if lags else learner
+        assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_the_first_generation_has_no_elite_to_pull_toward():
+    model = bandit_model(XDDPG, elite_pull=0.25, pull_target="elite")
+    with pytest.warns(UserWarning, match="crowned no champion"):
+        model.learn(1)  # sets the model up, runs no generation
+    assert model.generation == 0
+    model.search.population[0] = constant_actor(model, OPTIMUM)  # an initial row that beats any injected actor
+    vector_to_actor(constant_actor(model, -0.9), model.actor)
+    result = model.run_generation(actor_to_vector(model.actor))
+    assert result.generation == 0 and result.fitness[0] > result.fitness[result.injected_index]
+    assert not result.injected_beaten_by_elite
+
+
 def test_the_bridges_survive_save_and_load(tmp_path):
-    settings = dict(guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, elite_pull=0.3, prescreen_candidates=3)
+    settings = dict(
+        guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, elite_pull=0.3, pull_target="elite",
+        prescreen_candidates=3,
+    )  # fmt: skip
     model = bandit_model(XDDPG, **settings)
     model.learn(300)
     model.save(tmp_path / "model.zip")
@@ -185,6 +220,7 @@ def test_the_bridges_survive_save_and_load(tmp_path):
         ("guided_learning_rate", 0.0, "> 0.0, got 0.0"),
         ("elite_pull", -0.1, r"in \[0.0, 1.0\], got -0.1"),
         ("prescreen_candidates", 0, ">= 1, got 0"),
+        ("pull_target", "best", r"be one of \('champion', 'elite'\), got 'best'"),
     ],
 )
 def test_bad_bridge_settings_are_refused_by_name(name, value, allowed):

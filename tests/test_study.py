@@ -175,7 +175,8 @@ class _OriginHistory(BaseCallback):
         result = self.model.last_generation
         if result is not None and result.generation not in self.rows:
             origins = result.origins[result.elites.numpy()]
-            self.rows[result.generation] = [int(result.injected_beaten), ORIGINS[self.model.search.champion_origin]] + [
+            beaten = [int(result.injected_beaten), int(result.injected_beaten_by_elite)]
+            self.rows[result.generation] = [*beaten, ORIGINS[self.model.search.champion_origin]] + [
                 int(np.sum(origins == code)) for code in range(len(ORIGINS))
             ]
 
@@ -191,10 +192,11 @@ def test_generation_records_say_where_the_champion_and_the_elites_come_from(tmp_
     seen = _OriginHistory()
     model.learn(6_000, callback=[tracker, seen])
     generations = pd.read_csv(tmp_path / "gen.csv")
-    columns = ["injected_beaten", "champion_origin", *(f"elites_{origin}" for origin in ORIGINS)]
+    columns = ["injected_beaten", "injected_beaten_by_elite", "champion_origin"]
+    columns += [f"elites_{origin}" for origin in ORIGINS]
     assert list(generations["generation"]) == sorted(seen.rows) and len(seen.rows) >= 3
     assert generations[columns].values.tolist() == [seen.rows[g] for g in sorted(seen.rows)]
-    assert (generations[columns[2:]].sum(axis=1) == model.n_elites).all()
+    assert (generations[columns[3:]].sum(axis=1) == model.n_elites).all()
 
 
 def test_a_generation_the_budget_cut_records_no_elites(tmp_path):

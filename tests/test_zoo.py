@@ -29,6 +29,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3, cli, zoo
+from sb3_xddpg.common.checks import PULL_TARGETS
 from sb3_xddpg.common.noise import ExplorerActionNoise
 
 REQUIRED_ENVS = ["LunarLanderContinuous-v3", "Swimmer-v5", "Pendulum-v1", "HalfCheetah-v5", "Hopper-v5"]
@@ -228,7 +229,7 @@ def test_samplers_give_valid_models_and_convert_back():
             if algo in ("xddpg", "xtd3"):
                 assert params["generation_freq"] in zoo.GENERATION_FREQS and 0.0 <= params["genetic_fraction"] <= 0.5
                 assert params["guided_fraction"] in zoo.GUIDED_FRACTIONS and params["guided_steps"] in zoo.GUIDED_STEPS
-                assert params["elite_pull"] in zoo.ELITE_PULLS
+                assert params["elite_pull"] in zoo.ELITE_PULLS and params["pull_target"] in PULL_TARGETS
                 assert params["prescreen_candidates"] in zoo.PRESCREEN_CANDIDATES
             # A copy: SB3's DDPG adds n_critics to the policy_kwargs dict it is given.
             small_buffer = {"buffer_size": 10} if algo != "ga" else {}

@@ -33,6 +33,7 @@ default: &default
   guided_steps: 100
   guided_learning_rate: !!float 1e-3
   elite_pull: 0.0
+  pull_target: champion
   prescreen_candidates: 1
   episodic_buffer_size: 100000
   episodic_fraction: 0.1

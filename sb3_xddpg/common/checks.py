@@ -197,6 +197,8 @@ class GASettings:
 #: stores each under its own name (SB3's ``load`` and rl_zoo3 read them there); :func:`check_ga_args` checks the
 #: genetic ones, and :func:`~sb3_xddpg.common.evaluation.check_evaluator_args` the last three.
 GA_ARGUMENTS = tuple(field.name for field in fields(GASettings))
+PULL_TARGETS = ("champion", "elite")
+"""What X-DDPG's ``elite_pull`` may pull the learner toward (its ``pull_target``)."""
 
 
 def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
@@ -240,7 +242,7 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
     Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
     ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``elite_pull``,
-    ``prescreen_candidates`` and ``async_generations`` (with ``evaluator``). The GA's arguments are
+    ``pull_target``, ``prescreen_candidates`` and ``async_generations`` (with ``evaluator``). The GA's arguments are
     :func:`check_ga_args`'s, the memory settings the buffer's.
 
     :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
@@ -256,6 +258,8 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_int("guided_steps", args["guided_steps"], low=1)
     check_float("guided_learning_rate", args["guided_learning_rate"], low=0.0, low_open=True)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
+    if args["pull_target"] not in PULL_TARGETS:
+        raise ValueError(f"pull_target must be one of {PULL_TARGETS}, got {args['pull_target']!r}")
     check_int("prescreen_candidates", args["prescreen_candidates"], low=1)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

@@ -50,6 +50,10 @@ class GenerationResult:
     :param injected_beaten: Whether the champion after the generation, another individual, has a held-out mean above
         the injected actor's fitness in this generation (:meth:`~sb3_xddpg.common.champion.Champion.beats`; the
         injected actor was not selected, so its fitness is unbiased); False in a generation the budget cut
+    :param injected_beaten_by_elite: Whether the first row of ``population``, the first elite of the last selection
+        (the fittest of the last generation the budget did not cut), has a fitness above the injected actor's in this
+        generation. Both are unbiased: its episodes in this generation are not those it was selected on. False in the
+        first generation, without elites, and in a generation the budget cut
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
@@ -69,6 +73,7 @@ class GenerationResult:
     parents: th.Tensor
     origins: np.ndarray
     injected_beaten: bool
+    injected_beaten_by_elite: bool
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False
@@ -165,6 +170,7 @@ def record_generation(
     logger.record("ga/champion_origin", ORIGINS[champion_origin])
     if result.injected_index is not None:
         logger.record("ga/injected_beaten", int(result.injected_beaten))
+        logger.record("ga/injected_beaten_by_elite", int(result.injected_beaten_by_elite))
         logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))

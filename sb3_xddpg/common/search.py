@@ -204,6 +204,7 @@ class GeneticSearch:
             duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
             elites, parents = self._reproduce(evaluated, ranking, rollout.fitness, n_candidates, score)
         origins = self.origins.copy() if cut else self._next_origins(elites)
+        compared = injected_index is not None and not cut
         result = GenerationResult(
             generation=self.generation,
             population=evaluated.clone(),
@@ -216,9 +217,11 @@ class GeneticSearch:
             gradient_steps_during_evaluation=gradient_steps_during_evaluation,
             held_out=[] if duel is None else duel.played,
             cut_by_budget=cut,
-            injected_beaten=injected_index is not None
-            and not cut
-            and self.champion.beats(evaluated[injected_index], ranking[injected_index]),
+            injected_beaten=compared and self.champion.beats(evaluated[injected_index], ranking[injected_index]),
+            injected_beaten_by_elite=compared
+            and self.generation > 0
+            and self.settings.n_elites > 0
+            and bool(ranking[0] > ranking[injected_index]),
             origins=evaluated_origins,
         )
         self.origins = origins

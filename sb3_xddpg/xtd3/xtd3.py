@@ -100,8 +100,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (>= 1)
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
-    :param elite_pull: Fraction of the way the learner's actor moves toward the champion after a generation in which
-        the champion's held-out mean beat the injected actor's return (Supe-RL's soft update), in [0, 1]; 0: never
+    :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` after a generation in
+        which the target's unbiased return beat the injected actor's (Supe-RL's soft update), in [0, 1]; 0: never
+    :param pull_target: What ``elite_pull`` pulls toward: ``"champion"``, when its held-out mean beat the injected
+        actor's return (``injected_beaten``), or ``"elite"``, the last generation's fittest (the population's first
+        row), when its return in this generation beat the injected actor's (``injected_beaten_by_elite``)
     :param prescreen_candidates: Children made per offspring row: of all of them, the offspring are those the
         learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; >= 1); 1: every child is
         kept. None are screened before ``learning_starts``
@@ -165,6 +168,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         guided_steps: int = 100,
         guided_learning_rate: float = 1e-3,
         elite_pull: float = 0.0,
+        pull_target: str = "champion",
         prescreen_candidates: int = 1,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
@@ -233,6 +237,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.guided_steps = guided_steps
         self.guided_learning_rate = guided_learning_rate
         self.elite_pull = elite_pull
+        self.pull_target = pull_target
         self.prescreen_candidates = prescreen_candidates
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
@@ -371,13 +376,17 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
         return dict(n_candidates=self.prescreen_candidates, score=score)
 
-    def _pull_toward_champion(self, result: GenerationResult) -> None:
-        """With ``elite_pull``: after a generation in which the champion, another individual, has a held-out mean
-        above the injected actor's fitness (``injected_beaten``), move the learner's actor ``elite_pull`` of the way
-        toward the champion."""
-        pulled = self.elite_pull > 0 and result.injected_beaten
+    def _pull_toward_elite(self, result: GenerationResult) -> None:
+        """With ``elite_pull``: after a generation in which ``pull_target`` beat the injected actor (the champion:
+        ``injected_beaten``; the last generation's fittest: ``injected_beaten_by_elite``), move the learner's actor
+        ``elite_pull`` of the way toward it."""
+        if self.pull_target == "champion":
+            beaten, target = result.injected_beaten, self.search.champion.params
+        else:
+            beaten, target = result.injected_beaten_by_elite, result.population[0]
+        pulled = self.elite_pull > 0 and beaten
         if pulled:
-            pull_toward(self.actor, self.search.champion.params, self.elite_pull)
+            pull_toward(self.actor, target, self.elite_pull)
         self.logger.record("ga/pulled", int(pulled))
 
     def final_challenge_due(self) -> bool:
@@ -452,7 +461,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     def _learn_from_generation(self, result: GenerationResult) -> None:
         """What follows a generation that has been run or folded in: its transitions in the genetic memory, its
         gradient steps (:meth:`_learn_from_evaluation`), the next generation's interval, and the log dumped."""
-        self._pull_toward_champion(result)
+        self._pull_toward_elite(result)
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)

@@ -3,7 +3,8 @@ The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4
 critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
 Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening; and
 20 with a population of 5, ``screen5``, which spends half the evaluation steps; and both with 1000 actor steps per
-guided row, ``both_long``, where the others take 100), beside the same X-DDPG without
+guided row, ``both_long``, where the others take 100; and both pulling toward the last generation's fittest,
+``both_elite``, where the others pull toward the champion), beside the same X-DDPG without
 them, at the search's budgets:
 LunarLanderContinuous-v3 at 100k and at 300k (``LL300``: the zoo's settings, as benchmarks/zoo_budget.py, whose
 0.6 proof runs, seeds 0-4, are its run without bridges) and Swimmer-v5 at 300k (the zoo's Swimmer settings, as
@@ -53,6 +54,8 @@ BRIDGES = {
     # both, with ten times the actor steps per guided row: about 0.4 of a generation's learner updates, the most the
     # issue's CPU goal (1.5x) leaves (CEM-RL gives each guided actor as many steps as its last generation's env steps)
     "both_long": dict(guided_fraction=0.5, elite_pull=0.1, guided_steps=1000),
+    # both, pulling toward the last generation's fittest (re-evaluated in each generation) instead of the champion
+    "both_elite": dict(guided_fraction=0.5, elite_pull=0.1, pull_target="elite"),
 }
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),
@@ -121,8 +124,9 @@ def _cpu_per_1k(final: dict) -> float | None:
 def _origins(env: str, name: str, seed: int) -> list[str] | None:
     """
     :return: From a run's generations.csv (the runs of main 9161906 on): the share of the elites of every generation
-        from each origin, and the generations in which the champion beat the injected actor (with ``elite_pull``,
-        the pulls); None for a run whose generations.csv predates those columns
+        from each origin, and the generations in which the champion beat the injected actor and those in which the last
+        generation's fittest did (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite"; the
+        latter blank for a run of a version before it); None for a run whose generations.csv predates those columns
     """
     with open(os.path.join(_folder(env, name), f"seed_{seed}", "generations.csv"), newline="") as file:
         rows = list(csv.DictReader(file))
@@ -131,9 +135,12 @@ def _origins(env: str, name: str, seed: int) -> list[str] | None:
     selected = [row for row in rows if row["elites_initial"] != ""]  # a generation the budget cut selects none
     counts = {origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS}
     total = sum(counts.values())
-    beaten = sum(int(row["injected_beaten"]) for row in rows if row["injected_beaten"] != "")
     shares = [f"{100 * counts[origin] / total:.0f}%" if total else "" for origin in ORIGINS]
-    return [str(len(rows)), *shares, f"{beaten} of {len(rows)}"]
+    beaten = []
+    for column in ("injected_beaten", "injected_beaten_by_elite"):
+        count = sum(int(row[column]) for row in rows if row.get(column, ""))
+        beaten.append(f"{count} of {len(rows)}" if column in rows[0] else "")
+    return [str(len(rows)), *shares, *beaten]
 
 
 def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict]) -> None:
@@ -170,8 +177,9 @@ def report() -> None:
             _rows(env, name, _runs(env, name), baseline)
         for algorithm in ALONE.get(env, ()):
             _rows(env, f"{algorithm} alone", _runs(env, "alone", algorithm), {})
-    print("\n| env | bridges | seed | generations | " + " | ".join(f"elites {o}" for o in ORIGINS) + " | champion beat it |")
-    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|")
+    elites = " | ".join(f"elites {o}" for o in ORIGINS)
+    print(f"\n| env | bridges | seed | generations | {elites} | champion beat it | last fittest beat it |")
+    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|")
     for env in BASES:
         for name in BRIDGES:
             for seed in _runs(env, name):

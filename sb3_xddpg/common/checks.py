@@ -83,6 +83,17 @@ def check_int(name: str, value: Any, low: int | None = None, high: int | None = 
         raise ValueError(f"{name} must be an integer {_interval(low, high, False)}, got {value!r}")
 
 
+def check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
+    """
+    :param name: The parameter's name, as the user spells it
+    :param value: What the user gave
+    :param allowed: The values it may take
+    :raises ValueError: unless ``value`` is one of ``allowed``
+    """
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
 def check_bool(name: str, value: Any) -> None:
     """
     :param name: The parameter's name, as the user spells it
@@ -258,8 +269,7 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_int("guided_steps", args["guided_steps"], low=1)
     check_float("guided_learning_rate", args["guided_learning_rate"], low=0.0, low_open=True)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
-    if args["pull_target"] not in PULL_TARGETS:
-        raise ValueError(f"pull_target must be one of {PULL_TARGETS}, got {args['pull_target']!r}")
+    check_choice("pull_target", args["pull_target"], PULL_TARGETS)
     check_int("prescreen_candidates", args["prescreen_candidates"], low=1)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

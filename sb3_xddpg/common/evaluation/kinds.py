@@ -2,7 +2,7 @@
 
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.checks import check_float, check_int
+from sb3_xddpg.common.checks import check_choice, check_float, check_int
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evaluation.in_process import InProcessEvaluator
 from sb3_xddpg.common.evaluation.types import PopulationEvaluator
@@ -29,8 +29,7 @@ def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeou
     :raises ValueError: naming the offending parameter and the allowed values
     :raises ImportError: for ``evaluator="ray"`` when Ray is not installed
     """
-    if evaluator not in EVALUATOR_KINDS:
-        raise ValueError(f"evaluator must be one of {EVALUATOR_KINDS}, got {evaluator!r}")
+    check_choice("evaluator", evaluator, EVALUATOR_KINDS)
     if n_eval_workers is not None:
         check_int("n_eval_workers (or None: one per CPU core)", n_eval_workers, low=1)
     if eval_timeout is not None:

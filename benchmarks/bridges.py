@@ -143,9 +143,15 @@ def _origins(env: str, name: str, seed: int) -> list[str] | None:
     return [str(len(rows)), *shares, *beaten]
 
 
+def _deployed(final: dict) -> float:
+    """:return: A run's deployed mean (an algorithm without a deployed policy of its own, SB3's DDPG, deploys its
+    agent)"""
+    dists = final["distributions"]
+    return dists.get("deployed", dists.get("agent"))["mean"]
+
+
 def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict]) -> None:
-    """Print a variant's row per seed and the mean of its deployed scores (an algorithm without a deployed policy of its
-    own, SB3's DDPG, deploys its agent)"""
+    """Print a variant's row per seed and the mean of its deployed scores"""
     for seed, final in runs.items():
         dists = final["distributions"]
         cpu, base = _cpu_per_1k(final), baseline.get(seed)
@@ -154,7 +160,7 @@ def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict])
             env,
             name,
             seed,
-            f"{dists.get('deployed', dists.get('agent'))['mean']:.1f}",
+            f"{_deployed(final):.1f}",
             f"{dists['agent']['mean']:.1f}" if "agent" in dists else "",
             f"{dists['champion']['mean']:.1f}" if "champion" in dists else "",
             final.get("champion_origin", ""),
@@ -163,7 +169,7 @@ def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict])
         ]
         print("| " + " | ".join(str(c) for c in cells) + " |")
     if runs:
-        deployed = [f["distributions"].get("deployed", f["distributions"].get("agent"))["mean"] for f in runs.values()]
+        deployed = [_deployed(final) for final in runs.values()]
         error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
         print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | | |")
 

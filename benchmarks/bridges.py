@@ -13,6 +13,7 @@ checkpoint every 50k env steps; the same command continues a stopped run)::
 
     python benchmarks/bridges.py run --variant LL_guided --seeds 0 1 2
     python benchmarks/bridges.py run --variant SW_GA --seeds 0 1 2   # the GA alone, side by side
+    python benchmarks/bridges.py run --variant SW_both_XTD3 --seeds 0  # XTD3, without bridges and with both
     python benchmarks/bridges.py report
 
 The pull changed after main 8b9e3af (see docs/guide/generation.md): the runs of both with the pull before it are
@@ -63,8 +64,11 @@ BASES = {
     "LL300": dict(ZOO_DDPG, out=OUT, budget=300_000, checkpoint_freq=50_000),
 }
 LABELS = {"LL": "LunarLanderContinuous-v3", "SW": "Swimmer-v5", "LL300": "LunarLanderContinuous-v3_300k"}
-# The runs without bridges that another benchmark published with the same settings and code behaviour.
-PUBLISHED_NONE = {"LL300": "docs/study_300k/LunarLanderContinuous-v3_0.6/XDDPG"}
+# The runs without bridges that another benchmark published with the same settings and code behaviour (XDDPG and XTD3).
+PUBLISHED_NONE = {"LL300": "docs/study_300k/LunarLanderContinuous-v3_0.6"}
+# The hybrid classes searched, and the bridges XTD3 is run with (its runs go into an XTD3 folder beside XDDPG's).
+HYBRIDS = ("XDDPG", "XTD3")
+XTD3_BRIDGES = ("none", "both")
 PUBLISHED_ONLY = {"both_trial"}
 # The halves alone at the same budget, side by side in the report: the GA on Swimmer 300k (run here) and SB3's DDPG
 # and TD3 on LunarLander 300k (benchmarks/zoo_budget.py's runs).
@@ -77,6 +81,12 @@ VARIANTS = {
         for env in BASES
         for name in BRIDGES
         if (env, name) != ("LL300", "none") and name not in PUBLISHED_ONLY
+    },
+    **{
+        f"{env}_{name}_XTD3": (env, name, "XTD3")
+        for env in ("SW", "LL300")
+        for name in XTD3_BRIDGES
+        if env not in PUBLISHED_NONE or name != "none"
     },
     **{
         f"{env}_{algorithm}": (env, "alone", algorithm)
@@ -101,7 +111,7 @@ def _folder(env: str, name: str, algorithm: str = "XDDPG") -> str:
         halves alone)
     """
     if name == "none" and env in PUBLISHED_NONE:
-        return PUBLISHED_NONE[env]
+        return os.path.join(PUBLISHED_NONE[env], algorithm)
     if name == "alone" and env in PUBLISHED_ALONE:
         return os.path.join(PUBLISHED_ALONE[env], algorithm)
     return os.path.join(OUT, f"{LABELS[env]}_{name}", algorithm)
@@ -121,14 +131,14 @@ def _cpu_per_1k(final: dict) -> float | None:
     return 1000 * cpu / final["env_steps"] if cpu else None
 
 
-def _origins(env: str, name: str, seed: int) -> list[str] | None:
+def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None:
     """
     :return: From a run's generations.csv (the runs of main 9161906 on): the share of the elites of every generation
         from each origin, and the generations in which the champion beat the injected actor and those in which the last
         generation's fittest did (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite"; the
         latter blank for a run of a version before it); None for a run whose generations.csv predates those columns
     """
-    with open(os.path.join(_folder(env, name), f"seed_{seed}", "generations.csv"), newline="") as file:
+    with open(os.path.join(_folder(env, name, algorithm), f"seed_{seed}", "generations.csv"), newline="") as file:
         rows = list(csv.DictReader(file))
     if not rows or "injected_beaten" not in rows[0]:
         return None
@@ -141,6 +151,11 @@ def _origins(env: str, name: str, seed: int) -> list[str] | None:
         count = sum(int(row[column]) for row in rows if row.get(column, ""))
         beaten.append(f"{count} of {len(rows)}" if column in rows[0] else "")
     return [str(len(rows)), *shares, *beaten]
+
+
+def _name(bridges: str, hybrid: str) -> str:
+    """:return: The bridges column of a run: the bridges, and the class when it is not XDDPG"""
+    return bridges if hybrid == "XDDPG" else f"{bridges} ({hybrid})"
 
 
 def _deployed(final: dict) -> float:
@@ -178,20 +193,22 @@ def report() -> None:
     print("| env | bridges | seed | deployed | agent | champion | deployed origin | train CPU s / 1k steps | CPU ratio |")
     print("|---|---|---:|---:|---:|---:|---|---:|---:|")
     for env in BASES:
-        baseline = _runs(env, "none")
-        for name in BRIDGES:
-            _rows(env, name, _runs(env, name), baseline)
+        for hybrid in HYBRIDS:
+            baseline = _runs(env, "none", hybrid)
+            for name in BRIDGES:
+                _rows(env, _name(name, hybrid), _runs(env, name, hybrid), baseline)
         for algorithm in ALONE.get(env, ()):
             _rows(env, f"{algorithm} alone", _runs(env, "alone", algorithm), {})
     elites = " | ".join(f"elites {o}" for o in ORIGINS)
     print(f"\n| env | bridges | seed | generations | {elites} | champion beat it | last fittest beat it |")
     print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|")
     for env in BASES:
-        for name in BRIDGES:
-            for seed in _runs(env, name):
-                cells = _origins(env, name, seed)
-                if cells is not None:
-                    print(f"| {env} | {name} | {seed} | " + " | ".join(cells) + " |")
+        for hybrid in HYBRIDS:
+            for name in BRIDGES:
+                for seed in _runs(env, name, hybrid):
+                    cells = _origins(env, name, seed, hybrid)
+                    if cells is not None:
+                        print(f"| {env} | {_name(name, hybrid)} | {seed} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:

@@ -1,23 +1,22 @@
 """
-The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4): X-DDPG with the GA of 0.6 and
-critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's half), the pull toward the elite (``elite_pull`` 0.1,
-Supe-RL's soft update), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening; and
-20 with a population of 5, ``screen5``, which spends half the evaluation steps; and both with 1000 actor steps per
-guided row, ``both_long``, where the others take 100; and both pulling toward the last generation's fittest,
-``both_elite``, where the others pull toward the champion), beside the same X-DDPG without
-them, at the search's budgets:
-LunarLanderContinuous-v3 at 100k and at 300k (``LL300``: the zoo's settings, as benchmarks/zoo_budget.py, whose
-0.6 proof runs, seeds 0-4, are its run without bridges) and Swimmer-v5 at 300k (the zoo's Swimmer settings, as
-benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
+The bridges back from the population (the Gradient Bias issue's items 1, 2 and 4), searched at budgets that fit:
+X-DDPG with the GA of 0.6 and, as set in ``BRIDGES``, critic-guided offspring (``guided_fraction`` 0.5, CEM-RL's
+half; ``both_long`` with 1000 actor steps per guided row where the others take 100), the pull toward the elite
+(``elite_pull`` 0.1, Supe-RL's soft update; ``both_elite`` toward the last generation's fittest where the others pull
+toward the champion), both, and critic-screened offspring (``prescreen_candidates`` 10, PGPS's pre-screening;
+``screen5`` 20 with a population of 5, which spends half the evaluation steps), beside the same X-DDPG without them;
+XTD3 without bridges and with both. The budgets: LunarLanderContinuous-v3 at 100k and at 300k (``LL300``: the zoo's
+settings, as benchmarks/zoo_budget.py, whose 0.6 proof runs are its runs without bridges) and Swimmer-v5 at 300k (the
+zoo's Swimmer settings, as benchmarks/swimmer_1m.py). Runs go into ``docs/study_bridges`` with the study runner (a
 checkpoint every 50k env steps; the same command continues a stopped run)::
 
     python benchmarks/bridges.py run --variant LL_guided --seeds 0 1 2
-    python benchmarks/bridges.py run --variant SW_GA --seeds 0 1 2   # the GA alone, side by side
-    python benchmarks/bridges.py run --variant SW_both_XTD3 --seeds 0  # XTD3, without bridges and with both
+    python benchmarks/bridges.py run --variant SW_GA --seeds 0 1 2      # the GA alone, side by side
+    python benchmarks/bridges.py run --variant SW_both_XTD3 --seeds 0   # XTD3, without bridges and with both
     python benchmarks/bridges.py report
 
-The pull changed after main 8b9e3af (see docs/guide/generation.md): the runs of both with the pull before it are
-published as ``both_trial`` and not run again.
+``both_trial`` is published only: the runs of both by main 8b9e3af, whose pull followed only the generations' held-out
+trials (see docs/results.md).
 
 The report gives each run's deployed, agent and champion means, the deployed policy's origin, the train CPU time per 1k
 env steps and its ratio to the run without bridges on the same env and seed (the issue's goal: at most 1.5), with the

@@ -21,6 +21,8 @@ import glob
 import json
 import os
 
+from swimmer_1m import NO_BRIDGES
+
 from sb3_xddpg.study.runner import StudyConfig, run_study
 
 OUT = "docs/study_allocation"
@@ -46,8 +48,8 @@ COMMON = dict(
     champion_eval_episodes=3,
 )
 # The GA's settings, the same for every variant: one fitness episode, the search's best elite fraction on Swimmer
-# (docs/results.md, "Tuning the GA"), a champion rule held to 10% of the evaluation steps.
-GA_SETTINGS = dict(elite_fraction=0.1, mutation_sigma=0.1, champion_budget=0.1)
+# (docs/results.md, "Tuning the GA"), a champion rule held to 10% of the evaluation steps; no bridges, as run.
+GA_SETTINGS = dict(elite_fraction=0.1, mutation_sigma=0.1, champion_budget=0.1, **NO_BRIDGES)
 VARIANTS = {
     "fixed": {},
     "follow": dict(generation_freq_bounds=(625, 40_000)),

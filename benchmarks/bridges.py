@@ -34,18 +34,19 @@ import json
 import os
 
 import numpy as np
-from swimmer_1m import GA_06, GA_06_KWARGS, ZOO_SWIMMER
+from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.common.results import ORIGINS
 from sb3_xddpg.study.runner import StudyConfig, run_study
 
 OUT = "docs/study_bridges"
+# Each variant's bridges over NO_BRIDGES (so a variant names all it turns on, whatever the package defaults are).
 BRIDGES = {
     "none": {},
     "guided": dict(guided_fraction=0.5),
     "pull": dict(elite_pull=0.1),
-    "both": dict(guided_fraction=0.5, elite_pull=0.1),
+    "both": BOTH_BRIDGES,
     "screen": dict(prescreen_candidates=10),
     # The settings of both, run by main 8b9e3af, whose elite_pull pulled only after a generation's held-out trial in
     # which the champion beat the injected actor (two generations in thirty or none): published, not run again.
@@ -53,9 +54,9 @@ BRIDGES = {
     "screen5": dict(prescreen_candidates=20, population_size=5),
     # both, with ten times the actor steps per guided row: about 0.4 of a generation's learner updates, the most the
     # issue's CPU goal (1.5x) leaves (CEM-RL gives each guided actor as many steps as its last generation's env steps)
-    "both_long": dict(guided_fraction=0.5, elite_pull=0.1, guided_steps=1000),
+    "both_long": dict(BOTH_BRIDGES, guided_steps=1000),
     # both, pulling toward the last generation's fittest (re-evaluated in each generation) instead of the champion
-    "both_elite": dict(guided_fraction=0.5, elite_pull=0.1, pull_target="elite"),
+    "both_elite": dict(BOTH_BRIDGES, pull_target="elite"),
 }
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),
@@ -98,7 +99,7 @@ VARIANTS = {
 
 def config(variant: str, seeds: list[int]) -> StudyConfig:
     env, name, algorithm = VARIANTS[variant]
-    kwargs = {**GA_06_KWARGS, **BRIDGES.get(name, {})}
+    kwargs = GA_06_KWARGS if name == "alone" else {**GA_06_KWARGS, **NO_BRIDGES, **BRIDGES[name]}
     label = f"{LABELS[env]}_{name}"
     settings = dict(GA_06, algorithm_kwargs={algorithm: kwargs})
     return StudyConfig(**{**BASES[env], **settings}, seeds=seeds, algorithms=[algorithm], label=label)

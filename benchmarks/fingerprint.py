@@ -25,18 +25,28 @@ from sb3_xddpg import GA, XDDPG, XTD3
 
 SMALL = dict(policy_kwargs=dict(net_arch=[16, 16]), evaluator="in_process", population_size=6, seed=3)
 LEARNER = dict(population_size=4, learning_starts=100, buffer_size=20_000, batch_size=32, episodic_buffer_size=2_000)
+# The hybrids' cases recorded before the bridges were defaults pin them off; XDDPG_bridges has the defaults.
+NO_BRIDGES = dict(guided_fraction=0.0, elite_pull=0.0)
 CASES: dict[str, tuple[type, dict[str, Any], int, int]] = {
     "GA": (GA, dict(SMALL), 6_000, 3_000),
     "GA_champion_every_generation": (GA, dict(SMALL, champion_budget=1.0, n_eval_episodes=2), 10_000, 5_000),
     "GA_best_in_history": (GA, dict(SMALL, champion_eval_episodes=0, common_random_numbers=False), 4_000, 2_000),
-    "XDDPG": (XDDPG, dict(SMALL, **LEARNER, generation_freq=400), 8_000, 4_000),
+    "XDDPG": (XDDPG, dict(SMALL, **LEARNER, **NO_BRIDGES, generation_freq=400), 8_000, 4_000),
+    "XDDPG_bridges": (XDDPG, dict(SMALL, **LEARNER, generation_freq=400), 8_000, 4_000),
     "XDDPG_updates_bounds": (
         XDDPG,
-        dict(SMALL, **LEARNER, generation_freq=400, genetic_updates_per_step=0.5, generation_freq_bounds=(200, 800)),
+        dict(
+            SMALL,
+            **LEARNER,
+            **NO_BRIDGES,
+            generation_freq=400,
+            genetic_updates_per_step=0.5,
+            generation_freq_bounds=(200, 800),
+        ),
         8_000,
         4_000,
     ),
-    "XTD3": (XTD3, dict(SMALL, **LEARNER, generation_freq=400, champion_budget=0.5), 8_000, 4_000),
+    "XTD3": (XTD3, dict(SMALL, **LEARNER, **NO_BRIDGES, generation_freq=400, champion_budget=0.5), 8_000, 4_000),
 }
 
 
@@ -99,14 +109,18 @@ def main() -> None:
         Path(args.out).write_text(json.dumps(prints, indent=1))
     if args.compare:
         recorded = json.loads(Path(args.compare).read_text())
+        unrecorded = [name for name in prints if name not in recorded]
+        if unrecorded:
+            print(f"not in {args.compare}, so not compared: {', '.join(unrecorded)}")
         differences = [
             f"{name} {stage} {key}: {recorded[name][stage].get(key)} -> {value}"
             for name in prints
+            if name in recorded
             for stage, values in prints[name].items()
             for key, value in values.items()
             if recorded[name][stage].get(key) != value
         ]
-        print("\n".join(differences) or f"identical: {', '.join(prints)}")
+        print("\n".join(differences) or f"identical: {', '.join(name for name in prints if name in recorded)}")
         sys.exit(1 if differences else 0)
     if not args.out:
         print(json.dumps(prints, indent=1))

@@ -8,6 +8,8 @@ zoo's Swimmer settings (zoo_configs/ddpg.yml: the MuJoCo defaults with gamma 0.9
     python benchmarks/swimmer_1m.py run --variant GA --seeds 0 1 2
     python benchmarks/swimmer_1m.py run --variant XDDPG --seeds 0 1 2
     python benchmarks/swimmer_1m.py run --variant XTD3 --seeds 0          # and TD3: the X-TD3 issue's runs
+    python benchmarks/swimmer_1m.py run --variant XDDPG_bridges --seeds 0 1 2   # with the bridges (defaults)
+    python benchmarks/swimmer_1m.py run --variant XTD3_bridges --seeds 0 1 2
 
 A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
 continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 50k env
@@ -43,14 +45,23 @@ ZOO_SWIMMER = dict(
 # out so that a run records them whatever the defaults become (zoo_budget.py's 0.6 variants take them too).
 GA_06 = dict(n_eval_episodes=1, n_champion_candidates=2, champion_eval_episodes=3)
 GA_06_KWARGS = dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)
+# The hybrids' bridges back from the population, written out for the same reason: none (the runs made before they
+# became defaults, and the search's runs without them), and the defaults chosen by benchmarks/bridges.py.
+NO_BRIDGES = dict(guided_fraction=0.0, elite_pull=0.0)
+BOTH_BRIDGES = dict(guided_fraction=0.5, elite_pull=0.1)
+HYBRID_06_KWARGS = {**GA_06_KWARGS, **NO_BRIDGES}
+BRIDGED_KWARGS = {**GA_06_KWARGS, **BOTH_BRIDGES}
 # variant: (algorithm, folder label, settings over ZOO_SWIMMER)
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "GA": ("GA", ENV_ID, dict(GA_06, algorithm_kwargs={"GA": GA_06_KWARGS})),
-    "XDDPG": ("XDDPG", ENV_ID, dict(GA_06, algorithm_kwargs={"XDDPG": GA_06_KWARGS})),
+    "XDDPG": ("XDDPG", ENV_ID, dict(GA_06, algorithm_kwargs={"XDDPG": HYBRID_06_KWARGS})),
     # The X-TD3 issue's runs: the zoo's TD3 Swimmer entry is the same as its DDPG one, with TD3's own defaults.
     "TD3": ("TD3", ENV_ID, {}),
-    "XTD3": ("XTD3", ENV_ID, dict(GA_06, algorithm_kwargs={"XTD3": GA_06_KWARGS})),
+    "XTD3": ("XTD3", ENV_ID, dict(GA_06, algorithm_kwargs={"XTD3": HYBRID_06_KWARGS})),
+    # The Gradient Bias issue's proof runs: with the bridges that became defaults, written out.
+    "XDDPG_bridges": ("XDDPG", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XDDPG": BRIDGED_KWARGS})),
+    "XTD3_bridges": ("XTD3", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XTD3": BRIDGED_KWARGS})),
 }
 
 

@@ -21,7 +21,7 @@ import json
 import os
 
 import numpy as np
-from swimmer_1m import GA_06, GA_06_KWARGS, ZOO_SWIMMER
+from swimmer_1m import GA_06, HYBRID_06_KWARGS, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.study.runner import StudyConfig, run_study
@@ -35,7 +35,7 @@ BASES = {
 # variant: (settings over the env's base, folder label). LL_g0 is the published proof run folder.
 VARIANTS = {
     f"{env}_{name}": (
-        dict(GA_06, genetic_updates_per_step=rate, algorithm_kwargs={"XDDPG": GA_06_KWARGS}),
+        dict(GA_06, genetic_updates_per_step=rate, algorithm_kwargs={"XDDPG": HYBRID_06_KWARGS}),
         f"{BASES[env]['env_id']}_{name}",
     )
     for env in BASES

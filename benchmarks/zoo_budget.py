@@ -12,6 +12,8 @@ skipped, an unfinished one continues from its last checkpoint, written every 50k
     python benchmarks/zoo_budget.py run --variant XDDPG_0.6 --seeds 0 1 2 3 4  # the defaults of 0.6
     python benchmarks/zoo_budget.py run --variant TD3 --seeds 0                # SB3 TD3, the zoo's settings
     python benchmarks/zoo_budget.py run --variant XTD3_0.6 --seeds 0           # X-TD3 with the defaults of 0.6
+    python benchmarks/zoo_budget.py run --variant XDDPG_bridges --seeds 0 1 2 3 4  # with the bridges (defaults)
+    python benchmarks/zoo_budget.py run --variant XTD3_bridges --seeds 0 1
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -27,7 +29,7 @@ import json
 import os
 
 import numpy as np
-from swimmer_1m import GA_06, GA_06_KWARGS  # the 0.6 defaults, written out once for both envs' proof runs
+from swimmer_1m import BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # the defaults, written out once for both envs
 
 from sb3_xddpg.study.runner import StudyConfig, run_study
 
@@ -50,25 +52,51 @@ ZOO_DDPG = dict(
 )
 # variant: (algorithm, folder label, settings over ZOO_DDPG). The X-DDPG variants that compare with the runs made
 # before common random numbers existed (sb3-xddpg < 0.4) pin common_random_numbers=False, so that a rerun from this
-# version plays as those did; XDDPG_g0_0.4.0 has 0.4's default.
+# version plays as those did; XDDPG_g0_0.4.0 has 0.4's default. Every X-DDPG variant pins the bridges off
+# (NO_BRIDGES), as they all were run without them.
+UNBRIDGED = {"XDDPG": NO_BRIDGES}
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "AEDDPG": ("AEDDPG", ENV_ID, {}),
-    "XDDPG_g1": ("XDDPG", f"{ENV_ID}_g1", dict(genetic_updates_per_step=1.0, common_random_numbers=False)),
-    "XDDPG_g0": ("XDDPG", f"{ENV_ID}_g0", dict(genetic_updates_per_step=0.0, common_random_numbers=False)),
-    "XDDPG_g0.3": ("XDDPG", f"{ENV_ID}_g0.3", dict(genetic_updates_per_step=0.3, common_random_numbers=False)),
+    "XDDPG_g1": (
+        "XDDPG",
+        f"{ENV_ID}_g1",
+        dict(genetic_updates_per_step=1.0, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
+    ),
+    "XDDPG_g0": (
+        "XDDPG",
+        f"{ENV_ID}_g0",
+        dict(genetic_updates_per_step=0.0, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
+    ),
+    "XDDPG_g0.3": (
+        "XDDPG",
+        f"{ENV_ID}_g0.3",
+        dict(genetic_updates_per_step=0.3, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
+    ),
     # The settings of XDDPG_g0, for runs made with sb3-xddpg 0.3.0 (its generation loop and champion rule): the
     # other X-DDPG runs used the 0.2.0 code, and a folder holds the runs of one code version only.
-    "XDDPG_g0_0.3.0": ("XDDPG", f"{ENV_ID}_g0_0.3.0", dict(genetic_updates_per_step=0.0, common_random_numbers=False)),
+    "XDDPG_g0_0.3.0": (
+        "XDDPG",
+        f"{ENV_ID}_g0_0.3.0",
+        dict(genetic_updates_per_step=0.0, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
+    ),
     # The defaults of sb3-xddpg 0.4.0: common random numbers in selection.
-    "XDDPG_g0_0.4.0": ("XDDPG", f"{ENV_ID}_g0_0.4.0", dict(genetic_updates_per_step=0.0, common_random_numbers=True)),
+    "XDDPG_g0_0.4.0": (
+        "XDDPG",
+        f"{ENV_ID}_g0_0.4.0",
+        dict(genetic_updates_per_step=0.0, common_random_numbers=True, algorithm_kwargs=UNBRIDGED),
+    ),
     # The defaults of sb3-xddpg 0.6 (the GA's chosen by benchmarks/ga_search.py), written out so that the runs record
     # them whatever the defaults become: the tuning issue's proof runs.
-    "XDDPG_0.6": ("XDDPG", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XDDPG": GA_06_KWARGS})),
+    "XDDPG_0.6": ("XDDPG", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XDDPG": HYBRID_06_KWARGS})),
     # X-TD3 against SB3's TD3 (the X-TD3 issue): the zoo's TD3 entry for this env is its DDPG one with TD3's own
     # defaults (zoo_configs/td3.yml), the GA part that of XDDPG_0.6.
     "TD3": ("TD3", ENV_ID, {}),
-    "XTD3_0.6": ("XTD3", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XTD3": GA_06_KWARGS})),
+    "XTD3_0.6": ("XTD3", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XTD3": HYBRID_06_KWARGS})),
+    # The Gradient Bias issue's proof runs: the 0.6 GA and the bridges that became defaults (guided offspring and
+    # the pull, chosen by benchmarks/bridges.py), written out.
+    "XDDPG_bridges": ("XDDPG", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XDDPG": BRIDGED_KWARGS})),
+    "XTD3_bridges": ("XTD3", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XTD3": BRIDGED_KWARGS})),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"
@@ -209,6 +237,8 @@ def draw(rows: list[dict], path: str) -> None:
         "XDDPG_0.6": "tab:olive",
         "TD3": "tab:cyan",
         "XTD3_0.6": "tab:gray",
+        "XDDPG_bridges": "black",
+        "XTD3_bridges": "darkgoldenrod",
     }
     for variant in VARIANTS:
         for member, style in (("agent", "-"), ("champion", "--")):

@@ -25,6 +25,7 @@ from sb3_xddpg.common.evaluation import (
 )
 from sb3_xddpg.common.evaluation.workers import split_population, usable_cores
 from sb3_xddpg.common.population import initial_population
+from sb3_xddpg.common.results import GUIDED, INJECTED
 
 ENV_ID = "LunarLanderContinuous-v3"  # deterministic for a reset seed, and episodes of different lengths
 NAN_SEED, RAISE_SEED, EXIT_SEED = 1_000, 2_000, 3_000
@@ -251,8 +252,12 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     assert all(g.held_out for g in generations)
     assert model.replay_buffer.memory_sizes()["genetic"] == model.eval_timesteps
     # Until the first submission both runs are the same; the GA draws its randomness in the same order, so the
-    # second generation differs only by the injected actor (trained on different transitions meanwhile).
+    # second generation differs only by the rows the learner made: the injected actor and the guided offspring
+    # (trained on critics that saw different transitions meanwhile).
     np.testing.assert_allclose(generations[0].fitness, reference[0].fitness, **RETURN_TOLERANCE)
     assert (generations[0].population == reference[0].population).all()
-    assert (generations[1].population[:-1] == reference[1].population[:-1]).all()
+    assert (generations[1].origins == reference[1].origins).all()
+    drawn = th.as_tensor(~np.isin(generations[1].origins, (GUIDED, INJECTED)))
+    assert 0 < drawn.sum() < len(drawn)
+    assert (generations[1].population[drawn] == reference[1].population[drawn]).all()
     assert not (generations[1].population[-1] == reference[1].population[-1]).all()

@@ -29,10 +29,10 @@ default: &default
   champion_budget: 0.1
   generation_freq: 5000
   genetic_fraction: 0.3
-  guided_fraction: 0.0
+  guided_fraction: 0.5
   guided_steps: 100
   guided_learning_rate: !!float 1e-3
-  elite_pull: 0.0
+  elite_pull: 0.1
   pull_target: champion
   prescreen_candidates: 1
   episodic_buffer_size: 100000

@@ -97,7 +97,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param guided_fraction: Fraction of each generation's offspring that take ``guided_steps`` actor-gradient steps on
-        the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``
+        the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``;
+        0: none
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (>= 1)
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
     :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` after a generation in
@@ -164,10 +165,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         genetic_updates_per_step: float = 0.0,
         genetic_buffer_size: int | None = None,
         genetic_fraction: float = 0.3,
-        guided_fraction: float = 0.0,
+        guided_fraction: float = 0.5,
         guided_steps: int = 100,
         guided_learning_rate: float = 1e-3,
-        elite_pull: float = 0.0,
+        elite_pull: float = 0.1,
         pull_target: str = "champion",
         prescreen_candidates: int = 1,
         population_env: str | EnvFactory | None = None,

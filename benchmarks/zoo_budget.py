@@ -50,42 +50,29 @@ ZOO_DDPG = dict(
     n_curve_episodes=10,
     n_distribution_episodes=50,
 )
+
+
+def _before_bridges(label: str, rate: float, common_random_numbers: bool) -> tuple[str, str, dict]:
+    """:return: An X-DDPG variant of a version before the bridges (pinned off), as it was run"""
+    settings = dict(genetic_updates_per_step=rate, common_random_numbers=common_random_numbers)
+    return "XDDPG", f"{ENV_ID}_{label}", dict(settings, algorithm_kwargs={"XDDPG": NO_BRIDGES})
+
+
 # variant: (algorithm, folder label, settings over ZOO_DDPG). The X-DDPG variants that compare with the runs made
 # before common random numbers existed (sb3-xddpg < 0.4) pin common_random_numbers=False, so that a rerun from this
-# version plays as those did; XDDPG_g0_0.4.0 has 0.4's default. Every X-DDPG variant pins the bridges off
-# (NO_BRIDGES), as they all were run without them.
-UNBRIDGED = {"XDDPG": NO_BRIDGES}
+# version plays as those did; XDDPG_g0_0.4.0 has 0.4's default. Every X-DDPG variant run before the bridges pins
+# them off (NO_BRIDGES).
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "AEDDPG": ("AEDDPG", ENV_ID, {}),
-    "XDDPG_g1": (
-        "XDDPG",
-        f"{ENV_ID}_g1",
-        dict(genetic_updates_per_step=1.0, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
-    ),
-    "XDDPG_g0": (
-        "XDDPG",
-        f"{ENV_ID}_g0",
-        dict(genetic_updates_per_step=0.0, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
-    ),
-    "XDDPG_g0.3": (
-        "XDDPG",
-        f"{ENV_ID}_g0.3",
-        dict(genetic_updates_per_step=0.3, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
-    ),
+    "XDDPG_g1": _before_bridges("g1", 1.0, common_random_numbers=False),
+    "XDDPG_g0": _before_bridges("g0", 0.0, common_random_numbers=False),
+    "XDDPG_g0.3": _before_bridges("g0.3", 0.3, common_random_numbers=False),
     # The settings of XDDPG_g0, for runs made with sb3-xddpg 0.3.0 (its generation loop and champion rule): the
     # other X-DDPG runs used the 0.2.0 code, and a folder holds the runs of one code version only.
-    "XDDPG_g0_0.3.0": (
-        "XDDPG",
-        f"{ENV_ID}_g0_0.3.0",
-        dict(genetic_updates_per_step=0.0, common_random_numbers=False, algorithm_kwargs=UNBRIDGED),
-    ),
+    "XDDPG_g0_0.3.0": _before_bridges("g0_0.3.0", 0.0, common_random_numbers=False),
     # The defaults of sb3-xddpg 0.4.0: common random numbers in selection.
-    "XDDPG_g0_0.4.0": (
-        "XDDPG",
-        f"{ENV_ID}_g0_0.4.0",
-        dict(genetic_updates_per_step=0.0, common_random_numbers=True, algorithm_kwargs=UNBRIDGED),
-    ),
+    "XDDPG_g0_0.4.0": _before_bridges("g0_0.4.0", 0.0, common_random_numbers=True),
     # The defaults of sb3-xddpg 0.6 (the GA's chosen by benchmarks/ga_search.py), written out so that the runs record
     # them whatever the defaults become: the tuning issue's proof runs.
     "XDDPG_0.6": ("XDDPG", f"{ENV_ID}_0.6", dict(GA_06, algorithm_kwargs={"XDDPG": HYBRID_06_KWARGS})),
@@ -209,8 +196,9 @@ def report(figure: str | None) -> None:
         with_deployed = [f["distributions"] for f in mine if "deployed" in f["distributions"]]
         if with_deployed:
             deployed = f"{np.mean([d['deployed']['mean'] for d in with_deployed]):.1f}"
-            gap = [d["deployed"]["mean"] - max(d["agent"]["mean"], d["champion"]["mean"]) for d in with_deployed]
-            gaps = f"{np.mean(gap):+.1f}" if all("champion" in d for d in with_deployed) else ""
+            if all("champion" in d for d in with_deployed):  # SB3's algorithms deploy their agent: no gap
+                gap = [d["deployed"]["mean"] - max(d["agent"]["mean"], d["champion"]["mean"]) for d in with_deployed]
+                gaps = f"{np.mean(gap):+.1f}"
         cells = [variant, len(mine), deployed, gaps, f"{agent:.1f}", champion, curve_means, population, updates]
         cells.append(f"{wall:,.0f}")
         print("| " + " | ".join(str(c) for c in cells) + " |")

@@ -20,13 +20,14 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from swimmer_1m import NO_BRIDGES
 
 from sb3_xddpg import GA, XDDPG, XTD3
 
 SMALL = dict(policy_kwargs=dict(net_arch=[16, 16]), evaluator="in_process", population_size=6, seed=3)
 LEARNER = dict(population_size=4, learning_starts=100, buffer_size=20_000, batch_size=32, episodic_buffer_size=2_000)
-# The hybrids' cases recorded before the bridges were defaults pin them off; XDDPG_bridges has the defaults.
-NO_BRIDGES = dict(guided_fraction=0.0, elite_pull=0.0)
+# The hybrids' cases recorded before the bridges were defaults pin them off (NO_BRIDGES); XDDPG_bridges has the
+# defaults.
 CASES: dict[str, tuple[type, dict[str, Any], int, int]] = {
     "GA": (GA, dict(SMALL), 6_000, 3_000),
     "GA_champion_every_generation": (GA, dict(SMALL, champion_budget=1.0, n_eval_episodes=2), 10_000, 5_000),
@@ -109,18 +110,17 @@ def main() -> None:
         Path(args.out).write_text(json.dumps(prints, indent=1))
     if args.compare:
         recorded = json.loads(Path(args.compare).read_text())
-        unrecorded = [name for name in prints if name not in recorded]
-        if unrecorded:
-            print(f"not in {args.compare}, so not compared: {', '.join(unrecorded)}")
+        compared = [name for name in prints if name in recorded]
+        if len(compared) < len(prints):
+            print(f"not in {args.compare}, so not compared: {', '.join(n for n in prints if n not in recorded)}")
         differences = [
             f"{name} {stage} {key}: {recorded[name][stage].get(key)} -> {value}"
-            for name in prints
-            if name in recorded
+            for name in compared
             for stage, values in prints[name].items()
             for key, value in values.items()
             if recorded[name][stage].get(key) != value
         ]
-        print("\n".join(differences) or f"identical: {', '.join(name for name in prints if name in recorded)}")
+        print("\n".join(differences) or f"identical: {', '.join(compared)}")
         sys.exit(1 if differences else 0)
     if not args.out:
         print(json.dumps(prints, indent=1))

@@ -27,14 +27,13 @@ Run it with one torch thread (the runner sets it).
 """
 
 import argparse
-import csv
 import dataclasses
-import glob
 import json
 import os
 
 import numpy as np
 from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
+from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.common.results import ORIGINS
@@ -118,39 +117,22 @@ def _folder(env: str, name: str, algorithm: str = "XDDPG") -> str:
 
 
 def _runs(env: str, name: str, algorithm: str = "XDDPG") -> dict[int, dict]:
-    runs = {}
-    for path in sorted(glob.glob(os.path.join(_folder(env, name, algorithm), "seed_*", "final.json"))):
-        with open(path) as file:
-            final = json.load(file)
-        runs[final["seed"]] = final
-    return runs
-
-
-def _cpu_per_1k(final: dict) -> float | None:
-    cpu = final.get("train_cpu_s")
-    return 1000 * cpu / final["env_steps"] if cpu else None
+    return finished_runs(_folder(env, name, algorithm))
 
 
 def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None:
     """
-    :return: From a run's generations.csv (the runs of main 9161906 on): the share of the elites of every generation
-        from each origin, and the generations in which the champion beat the injected actor and those in which the last
-        generation's fittest did (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite"; the
-        latter blank for a run of a version before it); None for a run whose generations.csv predates those columns
+    :return: A run's cells of the origins table (see :func:`records.generation_origins`): its generations, the
+        share of the elites from each origin, and the generations in which the champion and the last generation's
+        fittest beat the injected actor; None for a run whose generations.csv predates those columns
     """
-    with open(os.path.join(_folder(env, name, algorithm), f"seed_{seed}", "generations.csv"), newline="") as file:
-        rows = list(csv.DictReader(file))
-    if not rows or "injected_beaten" not in rows[0]:
+    origins = generation_origins(os.path.join(_folder(env, name, algorithm), f"seed_{seed}"))
+    if origins is None:
         return None
-    selected = [row for row in rows if row["elites_initial"] != ""]  # a generation the budget cut selects none
-    counts = {origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS}
-    total = sum(counts.values())
-    shares = [f"{100 * counts[origin] / total:.0f}%" if total else "" for origin in ORIGINS]
-    beaten = []
-    for column in ("injected_beaten", "injected_beaten_by_elite"):
-        count = sum(int(row[column]) for row in rows if row.get(column, ""))
-        beaten.append(f"{count} of {len(rows)}" if column in rows[0] else "")
-    return [str(len(rows)), *shares, *beaten]
+    shares = [f"{100 * share:.0f}%" if share is not None else "" for share in elite_shares(origins).values()]
+    n = origins["generations"]
+    beaten = [f"{origins[key]} of {n}" if origins[key] is not None else "" for key in ("champion_beat", "fittest_beat")]
+    return [str(n), *shares, *beaten]
 
 
 def _name(bridges: str, hybrid: str) -> str:
@@ -158,24 +140,17 @@ def _name(bridges: str, hybrid: str) -> str:
     return bridges if hybrid == "XDDPG" else f"{bridges} ({hybrid})"
 
 
-def _deployed(final: dict) -> float:
-    """:return: A run's deployed mean (an algorithm without a deployed policy of its own, SB3's DDPG, deploys its
-    agent)"""
-    dists = final["distributions"]
-    return dists.get("deployed", dists.get("agent"))["mean"]
-
-
 def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict]) -> None:
     """Print a variant's row per seed and the mean of its deployed scores"""
     for seed, final in runs.items():
         dists = final["distributions"]
-        cpu, base = _cpu_per_1k(final), baseline.get(seed)
-        base_cpu = _cpu_per_1k(base) if base else None
+        cpu, base = cpu_per_1k(final), baseline.get(seed)
+        base_cpu = cpu_per_1k(base) if base else None
         cells = [
             env,
             name,
             seed,
-            f"{_deployed(final):.1f}",
+            f"{deployed(final):.1f}",
             f"{dists['agent']['mean']:.1f}" if "agent" in dists else "",
             f"{dists['champion']['mean']:.1f}" if "champion" in dists else "",
             final.get("champion_origin", ""),
@@ -184,9 +159,9 @@ def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict])
         ]
         print("| " + " | ".join(str(c) for c in cells) + " |")
     if runs:
-        deployed = [_deployed(final) for final in runs.values()]
-        error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
-        print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | | |")
+        scores = [deployed(final) for final in runs.values()]
+        error = np.std(scores, ddof=1) / np.sqrt(len(scores)) if len(scores) > 1 else float("nan")
+        print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(scores):.1f} +- {error:.1f} | | | | | |")
 
 
 def report() -> None:

@@ -1,0 +1,207 @@
+"""
+The Gradient Bias issue's proof, read from the runs that benchmarks/zoo_budget.py (LunarLanderContinuous-v3 at 300k)
+and benchmarks/swimmer_1m.py (Swimmer-v5 at 1M) made: XDDPG and XTD3 with the bridges of the defaults
+(``XDDPG_bridges``, ``XTD3_bridges``) beside the same hybrids without them (the 0.6 proof runs) and the halves alone,
+side by side at the same budget::
+
+    python benchmarks/proof.py          # markdown: one row per run, one per variant, then the issue's goals
+
+A run's row gives its deployed, agent and champion 50-episode means, the deployed policy's origin, the mean of its
+agent's and its champion's learning curves, the share of env steps the GA evaluated, the learner's updates, the
+training wall and CPU time, and, for the runs whose generations.csv records them, the share of the elites from each
+origin and the generations in which the champion beat the injected actor (with ``elite_pull``: the pulls). The goals
+are checked on the finished runs; a goal over seeds still running says how many it has.
+"""
+
+import os
+
+import numpy as np
+import swimmer_1m
+import zoo_budget
+from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins
+from zoo_budget import curve_mean, read_csv
+
+from sb3_xddpg.common.results import ORIGINS
+
+# env: (benchmark module, the variants shown in order, the proof's variants, the seeds the issue asks of each)
+ENVS = {
+    "LunarLander 300k": (
+        zoo_budget,
+        ("XDDPG_bridges", "XTD3_bridges", "XDDPG_0.6", "XTD3_0.6", "DDPG", "TD3"),
+        {"XDDPG_bridges": 5, "XTD3_bridges": 2},
+    ),
+    "Swimmer 1M": (
+        swimmer_1m,
+        ("XDDPG_bridges", "XTD3_bridges", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
+        {"XDDPG_bridges": 3, "XTD3_bridges": 3},
+    ),
+}
+# The variant of each proof variant that is today's X-DDPG without the bridges (the CPU goal's baseline).
+WITHOUT_BRIDGES = {
+    "LunarLander 300k": {"XDDPG_bridges": "XDDPG_0.6", "XTD3_bridges": "XTD3_0.6"},
+    "Swimmer 1M": {"XDDPG_bridges": "XDDPG", "XTD3_bridges": "XTD3"},
+}
+
+
+def _folder(module, variant: str) -> str:
+    algorithm, label, _ = module.VARIANTS[variant]
+    return os.path.join(module.OUT, label, algorithm)
+
+
+def runs(env: str, variant: str) -> dict[int, dict]:
+    """:return: The finished runs of a variant of an env of :data:`ENVS`, by seed"""
+    return finished_runs(_folder(ENVS[env][0], variant))
+
+
+def _curve_means(run_dir: str) -> dict[str, float]:
+    curves: dict[str, list[tuple[int, float]]] = {}
+    for point in read_csv(os.path.join(run_dir, "curve.csv")):
+        curves.setdefault(point["member"], []).append((int(point["timesteps"]), float(point["mean"])))
+    return {member: curve_mean(curve) for member, curve in curves.items()}
+
+
+def _f(value: float | None, digits: int = 1) -> str:
+    return "" if value is None else f"{value:.{digits}f}"
+
+
+def _mean_error(values: list[float]) -> str:
+    error = np.std(values, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else float("nan")
+    return f"{np.mean(values):.1f} +- {error:.1f}"
+
+
+def run_table() -> None:
+    elites = " | ".join(f"elites {origin}" for origin in ORIGINS)
+    print(
+        "| env | variant | seed | deployed | agent | champion | deployed origin | curve mean (agent / champion) "
+        f"| GA share | updates | train wall s | train CPU s / 1k steps | generations | {elites} | champion beat it |"
+    )
+    print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(ORIGINS) + "---:|")
+    for env, (module, variants, _) in ENVS.items():
+        for variant in variants:
+            for seed, final in runs(env, variant).items():
+                run_dir = os.path.join(_folder(module, variant), f"seed_{seed}")
+                dists = final["distributions"]
+                curves = _curve_means(run_dir)
+                origins = generation_origins(run_dir)
+                shares = elite_shares(origins).values() if origins else [None] * len(ORIGINS)
+                cells = [
+                    env,
+                    variant,
+                    seed,
+                    _f(deployed(final)),
+                    *(_f(dists[member]["mean"]) if member in dists else "" for member in ("agent", "champion")),
+                    final.get("champion_origin", ""),
+                    " / ".join(_f(curves[m]) for m in ("agent", "champion") if m in curves),
+                    f"{final['eval_steps'] / final['env_steps']:.0%}" if "eval_steps" in final else "",
+                    final.get("gradient_steps", ""),
+                    f"{final['train_wall_s']:.0f}",
+                    _f(cpu_per_1k(final), 2),
+                    final.get("generations") or "",
+                    *("" if share is None else f"{share:.0%}" for share in shares),
+                    f"{origins['champion_beat']}" if origins else "",
+                ]
+                print("| " + " | ".join(str(c) for c in cells) + " |")
+
+
+def variant_table() -> None:
+    print("\n| env | variant | seeds | deployed mean +- s.e. | agent mean | updates mean | train CPU s / 1k steps |")
+    print("|---|---|---|---:|---:|---:|---:|")
+    for env, (_, variants, _) in ENVS.items():
+        for variant in variants:
+            finals = runs(env, variant)
+            if not finals:
+                continue
+            cpu = [c for c in map(cpu_per_1k, finals.values()) if c is not None]
+            updates = [f["gradient_steps"] for f in finals.values() if "gradient_steps" in f]
+            agents = [f["distributions"]["agent"]["mean"] for f in finals.values() if "agent" in f["distributions"]]
+            cells = [
+                env,
+                variant,
+                " ".join(map(str, finals)),
+                _mean_error([deployed(f) for f in finals.values()]),
+                _f(np.mean(agents)) if agents else "",
+                f"{np.mean(updates):,.0f}" if updates else "",
+                _f(float(np.mean(cpu)), 2) if cpu else "",
+            ]
+            print("| " + " | ".join(str(c) for c in cells) + " |")
+
+
+def _status(met: bool, have: int, want: int) -> str:
+    verdict = "met" if met else "not met"
+    return verdict if have >= want else f"{verdict} so far ({have} of {want} seeds)"
+
+
+def _mean(env: str, variant: str) -> float | None:
+    finals = runs(env, variant)
+    return float(np.mean([deployed(f) for f in finals.values()])) if finals else None
+
+
+def goals() -> list[tuple[str, str, str]]:
+    """:return: The issue's goals as (goal, measured, status), on the proof runs finished so far"""
+    rows: list[tuple[str, str, str]] = []
+    ll, sw = "LunarLander 300k", "Swimmer 1M"
+    for env, (_, _, wanted) in ENVS.items():
+        for variant in wanted:
+            if not runs(env, variant):
+                rows.append((f"{env} {variant}", "no finished run", "open"))
+    proof = runs(ll, "XDDPG_bridges")
+    if proof:
+        scores = [deployed(f) for f in proof.values()]
+        have, want = len(scores), ENVS[ll][2]["XDDPG_bridges"]
+        mean = float(np.mean(scores))
+        rows.append((f"{ll}: X-DDPG's deployed mean >= 250", f"{mean:.1f}", _status(mean >= 250, have, want)))
+        rows.append((f"{ll} moonshot: >= 270", f"{mean:.1f}", _status(mean >= 270, have, want)))
+        sides = {name: _mean(ll, name) for name in ("DDPG", "TD3")}
+        side = ", ".join(f"{name} {value:.1f}" for name, value in sides.items() if value is not None)
+        above = all(value is None or mean > value for value in sides.values())
+        rows.append((f"{ll}: above SB3 DDPG and TD3", f"{mean:.1f} against {side}", _status(above, have, want)))
+        low = min(scores)
+        rows.append((f"{ll}: no seed below 150", f"lowest {low:.1f}", _status(low >= 150, have, want)))
+    proof = runs(sw, "XDDPG_bridges")
+    if proof:
+        scores = [deployed(f) for f in proof.values()]
+        have, want = len(scores), ENVS[sw][2]["XDDPG_bridges"]
+        mean = float(np.mean(scores))
+        rows.append((f"{sw}: X-DDPG's deployed mean >= 350", f"{mean:.1f}", _status(mean >= 350, have, want)))
+        rows.append((f"{sw} moonshot: >= 360", f"{mean:.1f}", _status(mean >= 360, have, want)))
+        ga = runs(sw, "GA")
+        pairs = [(seed, deployed(f), deployed(ga[seed])) for seed, f in proof.items() if seed in ga]
+        measured = ", ".join(f"seed {seed}: {mine:.1f} against {alone:.1f}" for seed, mine, alone in pairs)
+        at_least = all(mine >= alone for _, mine, alone in pairs)
+        rows.append((f"{sw}: at least the GA alone on every seed", measured, _status(at_least, have, want)))
+    for env, (_, _, wanted) in ENVS.items():
+        xddpg, xtd3 = _mean(env, "XDDPG_bridges"), _mean(env, "XTD3_bridges")
+        if xddpg is not None and xtd3 is not None:
+            have = len(runs(env, "XTD3_bridges"))
+            status = _status(xtd3 >= xddpg, have, wanted["XTD3_bridges"])
+            rows.append((f"{env}: XTD3 at least X-DDPG", f"{xtd3:.1f} against {xddpg:.1f}", status))
+        for variant, baseline in WITHOUT_BRIDGES[env].items():
+            with_, without = runs(env, variant), runs(env, baseline)
+            cpu = [cpu_per_1k(f) for f in with_.values()]
+            base = [cpu_per_1k(f) for f in without.values()]
+            if with_ and all(cpu) and base and all(base):
+                ratio = np.mean(cpu) / np.mean(base)
+                updates = np.mean([f["gradient_steps"] for f in with_.values()]) / np.mean(
+                    [f["gradient_steps"] for f in without.values()]
+                )
+                rows.append(
+                    (
+                        f"{env} {variant}: CPU per env step at most 1.5x {baseline}'s",
+                        f"{ratio:.2f}x (updates {updates:.2f}x; runs under different loads)",
+                        _status(bool(ratio <= 1.5), len(with_), wanted[variant]),
+                    )
+                )
+    return rows
+
+
+def main() -> None:
+    run_table()
+    variant_table()
+    print("\n| goal | measured | status |")
+    print("|---|---|---|")
+    for row in goals():
+        print("| " + " | ".join(row) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -36,6 +36,8 @@ ENVS = {
         {"XDDPG_bridges": 3, "XTD3_bridges": 3},
     ),
 }
+# env: (the deployed mean over seeds X-DDPG with the bridges is to reach, the moonshot)
+TARGETS = {"LunarLander 300k": (250, 270), "Swimmer 1M": (350, 360)}
 # The variant of each proof variant that is today's X-DDPG without the bridges (the CPU goal's baseline).
 WITHOUT_BRIDGES = {
     "LunarLander 300k": {"XDDPG_bridges": "XDDPG_0.6", "XTD3_bridges": "XTD3_0.6"},
@@ -136,61 +138,60 @@ def _mean(env: str, variant: str) -> float | None:
     return float(np.mean([deployed(f) for f in finals.values()])) if finals else None
 
 
+def _side_by_side(env: str, mean: float, scores: dict[int, float]) -> list[tuple[str, str, bool]]:
+    """:return: An env's goals against the halves alone, as (goal, measured, met), for X-DDPG's deployed scores"""
+    if env == "LunarLander 300k":
+        sides = {name: _mean(env, name) for name in ("DDPG", "TD3")}
+        side = ", ".join(f"{name} {value:.1f}" for name, value in sides.items() if value is not None)
+        above = all(value is None or mean > value for value in sides.values())
+        low = min(scores.values())
+        return [
+            ("above SB3 DDPG and TD3", f"{mean:.1f} against {side}", above),
+            ("no seed below 150", f"lowest {low:.1f}", low >= 150),
+        ]
+    ga = runs(env, "GA")
+    pairs = [(seed, score, deployed(ga[seed])) for seed, score in scores.items() if seed in ga]
+    measured = ", ".join(f"seed {seed}: {mine:.1f} against {alone:.1f}" for seed, mine, alone in pairs)
+    return [("at least the GA alone on every seed", measured, all(mine >= alone for _, mine, alone in pairs))]
+
+
+def _cpu_goal(env: str, variant: str, want: int) -> tuple[str, str, str] | None:
+    """:return: The CPU goal of a proof variant against the same hybrid without bridges (None before both ran)"""
+    baseline = WITHOUT_BRIDGES[env][variant]
+    with_, without = runs(env, variant), runs(env, baseline)
+    cpu, base = [cpu_per_1k(f) for f in with_.values()], [cpu_per_1k(f) for f in without.values()]
+    if not (with_ and all(cpu) and base and all(base)):
+        return None
+    ratio = np.mean(cpu) / np.mean(base)
+    updates = np.mean([f["gradient_steps"] for f in with_.values()]) / np.mean([f["gradient_steps"] for f in without.values()])
+    return (
+        f"{env} {variant}: CPU per env step at most 1.5x {baseline}'s",
+        f"{ratio:.2f}x (updates {updates:.2f}x; runs under different loads)",
+        _status(bool(ratio <= 1.5), len(with_), want),
+    )
+
+
 def goals() -> list[tuple[str, str, str]]:
     """:return: The issue's goals as (goal, measured, status), on the proof runs finished so far"""
     rows: list[tuple[str, str, str]] = []
-    ll, sw = "LunarLander 300k", "Swimmer 1M"
     for env, (_, _, wanted) in ENVS.items():
-        for variant in wanted:
-            if not runs(env, variant):
-                rows.append((f"{env} {variant}", "no finished run", "open"))
-    proof = runs(ll, "XDDPG_bridges")
-    if proof:
-        scores = [deployed(f) for f in proof.values()]
-        have, want = len(scores), ENVS[ll][2]["XDDPG_bridges"]
-        mean = float(np.mean(scores))
-        rows.append((f"{ll}: X-DDPG's deployed mean >= 250", f"{mean:.1f}", _status(mean >= 250, have, want)))
-        rows.append((f"{ll} moonshot: >= 270", f"{mean:.1f}", _status(mean >= 270, have, want)))
-        sides = {name: _mean(ll, name) for name in ("DDPG", "TD3")}
-        side = ", ".join(f"{name} {value:.1f}" for name, value in sides.items() if value is not None)
-        above = all(value is None or mean > value for value in sides.values())
-        rows.append((f"{ll}: above SB3 DDPG and TD3", f"{mean:.1f} against {side}", _status(above, have, want)))
-        low = min(scores)
-        rows.append((f"{ll}: no seed below 150", f"lowest {low:.1f}", _status(low >= 150, have, want)))
-    proof = runs(sw, "XDDPG_bridges")
-    if proof:
-        scores = [deployed(f) for f in proof.values()]
-        have, want = len(scores), ENVS[sw][2]["XDDPG_bridges"]
-        mean = float(np.mean(scores))
-        rows.append((f"{sw}: X-DDPG's deployed mean >= 350", f"{mean:.1f}", _status(mean >= 350, have, want)))
-        rows.append((f"{sw} moonshot: >= 360", f"{mean:.1f}", _status(mean >= 360, have, want)))
-        ga = runs(sw, "GA")
-        pairs = [(seed, deployed(f), deployed(ga[seed])) for seed, f in proof.items() if seed in ga]
-        measured = ", ".join(f"seed {seed}: {mine:.1f} against {alone:.1f}" for seed, mine, alone in pairs)
-        at_least = all(mine >= alone for _, mine, alone in pairs)
-        rows.append((f"{sw}: at least the GA alone on every seed", measured, _status(at_least, have, want)))
-    for env, (_, _, wanted) in ENVS.items():
+        rows += [(f"{env} {variant}", "no finished run", "open") for variant in wanted if not runs(env, variant)]
+        scores = {seed: deployed(final) for seed, final in runs(env, "XDDPG_bridges").items()}
+        if scores:
+            have, want = len(scores), wanted["XDDPG_bridges"]
+            mean = float(np.mean(list(scores.values())))
+            target, moonshot = TARGETS[env]
+            checks = [
+                (f"X-DDPG's deployed mean >= {target}", f"{mean:.1f}", mean >= target),
+                (f"moonshot, a deployed mean >= {moonshot}", f"{mean:.1f}", mean >= moonshot),
+                *_side_by_side(env, mean, scores),
+            ]
+            rows += [(f"{env}: {goal}", measured, _status(met, have, want)) for goal, measured, met in checks]
         xddpg, xtd3 = _mean(env, "XDDPG_bridges"), _mean(env, "XTD3_bridges")
         if xddpg is not None and xtd3 is not None:
-            have = len(runs(env, "XTD3_bridges"))
-            status = _status(xtd3 >= xddpg, have, wanted["XTD3_bridges"])
+            status = _status(xtd3 >= xddpg, len(runs(env, "XTD3_bridges")), wanted["XTD3_bridges"])
             rows.append((f"{env}: XTD3 at least X-DDPG", f"{xtd3:.1f} against {xddpg:.1f}", status))
-        for variant, baseline in WITHOUT_BRIDGES[env].items():
-            with_, without = runs(env, variant), runs(env, baseline)
-            cpu = [cpu_per_1k(f) for f in with_.values()]
-            base = [cpu_per_1k(f) for f in without.values()]
-            if with_ and all(cpu) and base and all(base):
-                ratio = np.mean(cpu) / np.mean(base)
-                updates = np.mean([f["gradient_steps"] for f in with_.values()]) / np.mean(
-                    [f["gradient_steps"] for f in without.values()]
-                )
-                rows.append(
-                    (
-                        f"{env} {variant}: CPU per env step at most 1.5x {baseline}'s",
-                        f"{ratio:.2f}x (updates {updates:.2f}x; runs under different loads)",
-                        _status(bool(ratio <= 1.5), len(with_), wanted[variant]),
-                    )
-                )
+        rows += [row for row in (_cpu_goal(env, variant, want) for variant, want in wanted.items()) if row]
     return rows
 
 

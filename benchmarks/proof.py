@@ -5,6 +5,7 @@ and benchmarks/swimmer_1m.py (Swimmer-v5 at 1M) made: XDDPG and XTD3 with the br
 side by side at the same budget::
 
     python benchmarks/proof.py          # markdown: one row per run, one per variant, then the issue's goals
+    python benchmarks/proof.py --figure docs/figures/proof_curves.png   # and the learning curves, mean over seeds
 
 A run's row gives its deployed, agent and champion 50-episode means, the deployed policy's origin, the mean of its
 agent's and its champion's learning curves, the share of env steps the GA evaluated, the learner's updates, the
@@ -13,7 +14,10 @@ origin and the generations in which the champion beat the injected actor (with `
 are checked on the finished runs; a goal over seeds still running says how many it has.
 """
 
+import argparse
 import os
+from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 import swimmer_1m
@@ -23,15 +27,28 @@ from zoo_budget import curve_mean, read_csv
 
 from sb3_xddpg.common.results import ORIGINS
 
-# env: (benchmark module, the variants shown in order, the proof's variants, the seeds the issue asks of each)
+
+@dataclass(frozen=True)
+class ProofEnv:
+    """An env of the proof: the benchmark that runs it, its budget, the variants shown (in order), and the proof's
+    variants with the seeds the issue asks of each"""
+
+    module: ModuleType
+    budget: int
+    variants: tuple[str, ...]
+    wanted: dict[str, int]
+
+
 ENVS = {
-    "LunarLander 300k": (
+    "LunarLander 300k": ProofEnv(
         zoo_budget,
+        zoo_budget.ZOO_DDPG["budget"],
         ("XDDPG_bridges", "XTD3_bridges", "XDDPG_0.6", "XTD3_0.6", "DDPG", "TD3"),
         {"XDDPG_bridges": 5, "XTD3_bridges": 2},
     ),
-    "Swimmer 1M": (
+    "Swimmer 1M": ProofEnv(
         swimmer_1m,
+        swimmer_1m.ZOO_SWIMMER["budget"],
         ("XDDPG_bridges", "XTD3_bridges", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
         {"XDDPG_bridges": 3, "XTD3_bridges": 3},
     ),
@@ -45,21 +62,22 @@ WITHOUT_BRIDGES = {
 }
 
 
-def _folder(module, variant: str) -> str:
+def _folder(module: ModuleType, variant: str) -> str:
     algorithm, label, _ = module.VARIANTS[variant]
     return os.path.join(module.OUT, label, algorithm)
 
 
 def runs(env: str, variant: str) -> dict[int, dict]:
     """:return: The finished runs of a variant of an env of :data:`ENVS`, by seed"""
-    return finished_runs(_folder(ENVS[env][0], variant))
+    return finished_runs(_folder(ENVS[env].module, variant))
 
 
-def _curve_means(run_dir: str) -> dict[str, float]:
+def _curves(run_dir: str) -> dict[str, list[tuple[int, float]]]:
+    """:return: A run's learning curves (10 noise-free episodes), by member: (env steps, mean return) points"""
     curves: dict[str, list[tuple[int, float]]] = {}
     for point in read_csv(os.path.join(run_dir, "curve.csv")):
         curves.setdefault(point["member"], []).append((int(point["timesteps"]), float(point["mean"])))
-    return {member: curve_mean(curve) for member, curve in curves.items()}
+    return curves
 
 
 def _f(value: float | None, digits: int = 1) -> str:
@@ -78,12 +96,12 @@ def run_table() -> None:
         f"| GA share | updates | train wall s | train CPU s / 1k steps | generations | {elites} | champion beat it |"
     )
     print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(ORIGINS) + "---:|")
-    for env, (module, variants, _) in ENVS.items():
-        for variant in variants:
+    for env, proof in ENVS.items():
+        for variant in proof.variants:
             for seed, final in runs(env, variant).items():
-                run_dir = os.path.join(_folder(module, variant), f"seed_{seed}")
+                run_dir = os.path.join(_folder(proof.module, variant), f"seed_{seed}")
                 dists = final["distributions"]
-                curves = _curve_means(run_dir)
+                curves = {member: curve_mean(curve) for member, curve in _curves(run_dir).items()}
                 origins = generation_origins(run_dir)
                 shares = elite_shares(origins).values() if origins else [None] * len(ORIGINS)
                 cells = [
@@ -108,8 +126,8 @@ def run_table() -> None:
 def variant_table() -> None:
     print("\n| env | variant | seeds | deployed mean +- s.e. | agent mean | updates mean | train CPU s / 1k steps |")
     print("|---|---|---|---:|---:|---:|---:|")
-    for env, (_, variants, _) in ENVS.items():
-        for variant in variants:
+    for env, proof in ENVS.items():
+        for variant in proof.variants:
             finals = runs(env, variant)
             if not finals:
                 continue
@@ -174,7 +192,8 @@ def _cpu_goal(env: str, variant: str, want: int) -> tuple[str, str, str] | None:
 def goals() -> list[tuple[str, str, str]]:
     """:return: The issue's goals as (goal, measured, status), on the proof runs finished so far"""
     rows: list[tuple[str, str, str]] = []
-    for env, (_, _, wanted) in ENVS.items():
+    for env, proof in ENVS.items():
+        wanted = proof.wanted
         rows += [(f"{env} {variant}", "no finished run", "open") for variant in wanted if not runs(env, variant)]
         scores = {seed: deployed(final) for seed, final in runs(env, "XDDPG_bridges").items()}
         if scores:
@@ -195,13 +214,47 @@ def goals() -> list[tuple[str, str, str]]:
     return rows
 
 
+def draw(path: str) -> None:
+    """Draw each env's learning curves (agent solid, champion dashed), the mean over each variant's seeds"""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(ENVS), figsize=(12, 4.5))
+    for ax, (env, proof) in zip(axes, ENVS.items(), strict=True):
+        grid = np.linspace(0, proof.budget, 61)
+        for color, variant in enumerate(proof.variants):
+            folders = [os.path.join(_folder(proof.module, variant), f"seed_{seed}") for seed in runs(env, variant)]
+            for member, style in (("agent", "-"), ("champion", "--")):
+                curves = [curve for curve in (_curves(d).get(member) for d in folders) if curve]
+                if not curves:
+                    continue
+                values = np.array([np.interp(grid, *zip(*curve, strict=True)) for curve in curves])
+                label = f"{variant} {member} ({len(curves)})"
+                ax.plot(grid, values.mean(axis=0), style, color=f"C{color}", label=label)
+        ax.set_title(f"{env}, mean over seeds")
+        ax.set_xlabel("environment steps (all counted)")
+        ax.set_ylabel("mean return, 10 noise-free episodes")
+        ax.legend(fontsize=6, loc="upper left")
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"\nfigure: {path}")
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("::")[0])
+    parser.add_argument("--figure", help="also draw the learning curves into this file")
+    args = parser.parse_args()
     run_table()
     variant_table()
     print("\n| goal | measured | status |")
     print("|---|---|---|")
     for row in goals():
         print("| " + " | ".join(row) + " |")
+    if args.figure:
+        draw(args.figure)
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ import os
 
 import numpy as np
 from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
-from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins
+from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, pulls_below_agent
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.common.results import ORIGINS
@@ -124,15 +124,18 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
     """
     :return: A run's cells of the origins table (see :func:`records.generation_origins`): its generations, the
         share of the elites from each origin, and the generations in which the champion and the last generation's
-        fittest beat the injected actor; None for a run whose generations.csv predates those columns
+        fittest beat the injected actor, and of the former, those in which the champion was below the agent's last
+        curve point (:func:`records.pulls_below_agent`); None for a run whose generations.csv predates those columns
     """
-    origins = generation_origins(os.path.join(_folder(env, name, algorithm), f"seed_{seed}"))
+    run_dir = os.path.join(_folder(env, name, algorithm), f"seed_{seed}")
+    origins = generation_origins(run_dir)
     if origins is None:
         return None
     shares = [f"{100 * share:.0f}%" if share is not None else "" for share in elite_shares(origins).values()]
     n = origins["generations"]
     beaten = [f"{origins[key]} of {n}" if origins[key] is not None else "" for key in ("champion_beat", "fittest_beat")]
-    return [str(n), *shares, *beaten]
+    below = pulls_below_agent(run_dir)
+    return [str(n), *shares, *beaten, f"{below} of {origins['champion_beat']}"]
 
 
 def _name(bridges: str, hybrid: str) -> str:
@@ -175,8 +178,11 @@ def report() -> None:
         for algorithm in ALONE.get(env, ()):
             _rows(env, f"{algorithm} alone", _runs(env, "alone", algorithm), {})
     elites = " | ".join(f"elites {o}" for o in ORIGINS)
-    print(f"\n| env | bridges | seed | generations | {elites} | champion beat it | last fittest beat it |")
-    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|")
+    print(
+        f"\n| env | bridges | seed | generations | {elites} | champion beat it | last fittest beat it "
+        "| of the first, the champion below the agent's curve |"
+    )
+    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|---:|")
     for env in BASES:
         for hybrid in HYBRIDS:
             for name in BRIDGES:

@@ -34,6 +34,17 @@ def cpu_per_1k(final: dict) -> float | None:
     return 1000 * cpu / final["env_steps"] if cpu else None
 
 
+def _generation_rows(run_dir: str) -> list[dict[str, str]] | None:
+    """:return: A run's generations.csv rows; None without the file (an algorithm without a GA) or when it predates
+    the origin columns (the runs before main 9161906)"""
+    path = os.path.join(run_dir, "generations.csv")
+    if not os.path.exists(path):
+        return None
+    with open(path, newline="") as file:
+        rows = list(csv.DictReader(file))
+    return rows if rows and "injected_beaten" in rows[0] else None
+
+
 def generation_origins(run_dir: str) -> dict | None:
     """
     :param run_dir: A run's folder (``seed_<n>``)
@@ -41,15 +52,10 @@ def generation_origins(run_dir: str) -> dict | None:
         of all generations' elites came from each origin of :data:`~sb3_xddpg.common.results.ORIGINS`), and
         ``champion_beat`` / ``fittest_beat``: in how many generations the champion, or the last generation's
         fittest, beat the injected actor (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite";
-        None for a run of a version before the latter was recorded); None for a run without a generations.csv (an
-        algorithm without a GA) or whose generations.csv predates those columns
+        None for a run of a version before the latter was recorded); None as :func:`_generation_rows`
     """
-    path = os.path.join(run_dir, "generations.csv")
-    if not os.path.exists(path):
-        return None
-    with open(path, newline="") as file:
-        rows = list(csv.DictReader(file))
-    if not rows or "injected_beaten" not in rows[0]:
+    rows = _generation_rows(run_dir)
+    if rows is None:
         return None
     selected = [row for row in rows if row["elites_initial"] != ""]  # a generation the budget cut selects none
     beaten = {}
@@ -66,3 +72,26 @@ def elite_shares(origins: dict) -> dict[str, float | None]:
     """:return: The share of the elites from each origin, from :func:`generation_origins` (None without elites)"""
     total = sum(origins["elites"].values())
     return {origin: origins["elites"][origin] / total if total else None for origin in ORIGINS}
+
+
+def pulls_below_agent(run_dir: str) -> int | None:
+    """
+    :param run_dir: A run's folder (``seed_<n>``)
+    :return: Of the generations in which the champion beat the injected actor (``injected_beaten``: with
+        ``elite_pull`` and ``pull_target="champion"``, the pulls), in how many the champion's held-out mean was below
+        the agent's last learning-curve point before the generation (10 noise-free episodes of the learner's actor,
+        of which the injected actor is a copy): a pull toward a worse policy, which the injected actor's one episode
+        let through; None as :func:`_generation_rows`
+    """
+    rows = _generation_rows(run_dir)
+    if rows is None:
+        return None
+    with open(os.path.join(run_dir, "curve.csv"), newline="") as file:
+        agent = [(int(p["timesteps"]), float(p["mean"])) for p in csv.DictReader(file) if p["member"] == "agent"]
+    below = 0
+    for row in rows:
+        if row["injected_beaten"] != "1":
+            continue
+        before = [mean for steps, mean in agent if steps <= int(row["timesteps"])]
+        below += bool(before) and float(row["champion_fitness"]) < before[-1]
+    return below

@@ -123,9 +123,10 @@ def _runs(env: str, name: str, algorithm: str = "XDDPG") -> dict[int, dict]:
 def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None:
     """
     :return: A run's cells of the origins table (see :func:`records.generation_origins`): its generations, the
-        share of the elites from each origin, and the generations in which the champion and the last generation's
-        fittest beat the injected actor, and of the former, those in which the champion was below the agent's last
-        curve point (:func:`records.pulls_below_agent`); None for a run whose generations.csv predates those columns
+        share of the elites from each origin, the last generation whose elites held a guided row, the generations in
+        which the champion and the last generation's fittest beat the injected actor, and of the former, those in
+        which the champion was below the agent's last curve point (:func:`records.pulls_below_agent`); None for a
+        run whose generations.csv predates those columns
     """
     run_dir = os.path.join(_folder(env, name, algorithm), f"seed_{seed}")
     origins = generation_origins(run_dir)
@@ -135,7 +136,14 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
     n = origins["generations"]
     beaten = [f"{origins[key]} of {n}" if origins[key] is not None else "" for key in ("champion_beat", "fittest_beat")]
     below = pulls_below_agent(run_dir)
-    return [str(n), *shares, *beaten, f"{below} of {origins['champion_beat']}"]
+    last_guided = origins["last_guided_elite"]
+    return [
+        str(n),
+        *shares,
+        "" if last_guided is None else str(last_guided),
+        *beaten,
+        f"{below} of {origins['champion_beat']}",
+    ]
 
 
 def _name(bridges: str, hybrid: str) -> str:
@@ -179,10 +187,10 @@ def report() -> None:
             _rows(env, f"{algorithm} alone", _runs(env, "alone", algorithm), {})
     elites = " | ".join(f"elites {o}" for o in ORIGINS)
     print(
-        f"\n| env | bridges | seed | generations | {elites} | champion beat it | last fittest beat it "
+        f"\n| env | bridges | seed | generations | {elites} | last guided elite | champion beat it | last fittest beat it "
         "| of the first, the champion below the agent's curve |"
     )
-    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|---:|")
+    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|---:|---:|")
     for env in BASES:
         for hybrid in HYBRIDS:
             for name in BRIDGES:

@@ -10,9 +10,10 @@ side by side at the same budget::
 A run's row gives its deployed, agent and champion 50-episode means, the deployed policy's origin, the mean of its
 agent's and its champion's learning curves, the share of env steps the GA evaluated, the learner's updates, the
 training wall and CPU time, and, for the runs whose generations.csv records them, the share of the elites from each
-origin, the generations in which the champion beat the injected actor (with ``elite_pull``: the pulls) and of those,
-the ones in which the champion was below the agent's last learning-curve point (a pull toward a worse policy). The goals
-are checked on the finished runs; a goal over seeds still running says how many it has.
+origin, the last generation whose elites held a guided row, the generations in which the champion beat the injected
+actor (with ``elite_pull``: the pulls) and of those, the ones in which the champion was below the agent's last
+learning-curve point (a pull toward a worse policy). The goals are checked on the finished runs; a goal over seeds
+still running says how many it has.
 """
 
 import argparse
@@ -94,10 +95,11 @@ def run_table() -> None:
     elites = " | ".join(f"elites {origin}" for origin in ORIGINS)
     print(
         "| env | variant | seed | deployed | agent | champion | deployed origin | curve mean (agent / champion) "
-        f"| GA share | updates | train wall s | train CPU s / 1k steps | generations | {elites} | champion beat it "
+        f"| GA share | updates | train wall s | train CPU s / 1k steps | generations | {elites} | last guided elite "
+        "| champion beat it "
         "| it below the agent's curve |"
     )
-    print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|---:|")
     for env, proof in ENVS.items():
         for variant in proof.variants:
             for seed, final in runs(env, variant).items():
@@ -120,6 +122,7 @@ def run_table() -> None:
                     _f(cpu_per_1k(final), 2),
                     final.get("generations") or "",
                     *("" if share is None else f"{share:.0%}" for share in shares),
+                    origins["last_guided_elite"] if origins and origins["last_guided_elite"] is not None else "",
                     f"{origins['champion_beat']}" if origins else "",
                     f"{pulls_below_agent(run_dir)}" if origins else "",
                 ]

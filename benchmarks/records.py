@@ -49,7 +49,8 @@ def generation_origins(run_dir: str) -> dict | None:
     """
     :param run_dir: A run's folder (``seed_<n>``)
     :return: From its generations.csv (the runs of main 9161906 on): ``generations`` (how many), ``elites`` (how many
-        of all generations' elites came from each origin of :data:`~sb3_xddpg.common.results.ORIGINS`), and
+        of all generations' elites came from each origin of :data:`~sb3_xddpg.common.results.ORIGINS`),
+        ``last_guided_elite`` (the last generation whose elites held a guided row; None: none did), and
         ``champion_beat`` / ``fittest_beat``: in how many generations the champion, or the last generation's
         fittest, beat the injected actor (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite";
         None for a run of a version before the latter was recorded); None as :func:`_generation_rows`
@@ -61,9 +62,11 @@ def generation_origins(run_dir: str) -> dict | None:
     beaten = {}
     for key, column in (("champion_beat", "injected_beaten"), ("fittest_beat", "injected_beaten_by_elite")):
         beaten[key] = sum(int(row[column]) for row in rows if row[column]) if column in rows[0] else None
+    guided = [int(row["generation"]) for row in selected if int(row["elites_guided"]) > 0]
     return dict(
         generations=len(rows),
         elites={origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS},
+        last_guided_elite=guided[-1] if guided else None,
         **beaten,
     )
 

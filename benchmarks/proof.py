@@ -24,7 +24,7 @@ from types import ModuleType
 import numpy as np
 import swimmer_1m
 import zoo_budget
-from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, pulls_below_agent
+from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, pulls_below_agent, save_curve_figure
 from zoo_budget import curve_mean, read_csv
 
 from sb3_xddpg.common.results import ORIGINS
@@ -240,13 +240,8 @@ def draw(path: str) -> None:
                 label = f"{variant} {member} ({len(curves)})"
                 ax.plot(grid, values.mean(axis=0), style, color=f"C{color}", label=label)
         ax.set_title(f"{env}, mean over seeds")
-        ax.set_xlabel("environment steps (all counted)")
-        ax.set_ylabel("mean return, 10 noise-free episodes")
         ax.legend(fontsize=6, loc="upper left")
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fig.savefig(path, dpi=110)
-    print(f"\nfigure: {path}")
+    save_curve_figure(fig, list(axes), path)
 
 
 def main() -> None:

@@ -1,12 +1,14 @@
 """
 What the benchmarks' reports read from a finished study run's folder (``seed_<n>/`` under
-``<out>/<label>/<algorithm>``): its ``final.json`` and the origins its ``generations.csv`` records.
+``<out>/<label>/<algorithm>``): its ``final.json`` and the origins its ``generations.csv`` records; and how their
+learning-curve figures are labelled and saved.
 """
 
 import csv
 import glob
 import json
 import os
+from typing import Any
 
 from sb3_xddpg.common.results import ORIGINS
 
@@ -98,3 +100,14 @@ def pulls_below_agent(run_dir: str) -> int | None:
         before = [mean for steps, mean in agent if steps <= int(row["timesteps"])]
         below += bool(before) and float(row["champion_fitness"]) < before[-1]
     return below
+
+
+def save_curve_figure(fig: Any, axes: list[Any], path: str) -> None:
+    """Label ``axes`` as learning curves (env steps against 10 noise-free episodes) and save ``fig`` into ``path``"""
+    for ax in axes:
+        ax.set_xlabel("environment steps (all counted)")
+        ax.set_ylabel("mean return, 10 noise-free episodes")
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"\nfigure: {path}")

@@ -29,6 +29,7 @@ import json
 import os
 
 import numpy as np
+from records import save_curve_figure
 from swimmer_1m import BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # the defaults, written out once for both envs
 
 from sb3_xddpg.study.runner import StudyConfig, run_study
@@ -238,14 +239,9 @@ def draw(rows: list[dict], path: str) -> None:
             label = f"{variant} {member} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
             ax.plot(grid, values.mean(axis=0), style, color=colors[variant], label=label)
     ax.axhline(200, color="gray", lw=0.8, ls=":")
-    ax.set_xlabel("environment steps (all counted)")
-    ax.set_ylabel("mean return, 10 noise-free episodes")
     ax.set_title(f"{ENV_ID}, zoo DDPG settings, mean over seeds")
     ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fig.savefig(path, dpi=110)
-    print(f"figure: {path}")
+    save_curve_figure(fig, [ax], path)
 
 
 def main() -> None:

@@ -31,9 +31,8 @@ import dataclasses
 import json
 import os
 
-import numpy as np
 from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
-from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, pulls_below_agent
+from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, mean_error
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.common.results import ORIGINS
@@ -125,7 +124,7 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
     :return: A run's cells of the origins table (see :func:`records.generation_origins`): its generations, the
         share of the elites from each origin, the last generation whose elites held a guided row, the generations in
         which the champion and the last generation's fittest beat the injected actor, and of the former, those in
-        which the champion was below the agent's last curve point (:func:`records.pulls_below_agent`); None for a
+        which the champion was below the agent's last curve point (``champion_below_agent``); None for a
         run whose generations.csv predates those columns
     """
     run_dir = os.path.join(_folder(env, name, algorithm), f"seed_{seed}")
@@ -135,14 +134,13 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
     shares = [f"{100 * share:.0f}%" if share is not None else "" for share in elite_shares(origins).values()]
     n = origins["generations"]
     beaten = [f"{origins[key]} of {n}" if origins[key] is not None else "" for key in ("champion_beat", "fittest_beat")]
-    below = pulls_below_agent(run_dir)
     last_guided = origins["last_guided_elite"]
     return [
         str(n),
         *shares,
         "" if last_guided is None else str(last_guided),
         *beaten,
-        f"{below} of {origins['champion_beat']}",
+        f"{origins['champion_below_agent']} of {origins['champion_beat']}",
     ]
 
 
@@ -171,8 +169,7 @@ def _rows(env: str, name: str, runs: dict[int, dict], baseline: dict[int, dict])
         print("| " + " | ".join(str(c) for c in cells) + " |")
     if runs:
         scores = [deployed(final) for final in runs.values()]
-        error = np.std(scores, ddof=1) / np.sqrt(len(scores)) if len(scores) > 1 else float("nan")
-        print(f"| {env} | {name} | mean of {len(runs)} | {np.mean(scores):.1f} +- {error:.1f} | | | | | |")
+        print(f"| {env} | {name} | mean of {len(runs)} | {mean_error(scores)} | | | | | |")
 
 
 def report() -> None:

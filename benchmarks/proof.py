@@ -24,8 +24,17 @@ from types import ModuleType
 import numpy as np
 import swimmer_1m
 import zoo_budget
-from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, pulls_below_agent, save_curve_figure
-from zoo_budget import curve_mean, read_csv
+from records import (
+    cpu_per_1k,
+    deployed,
+    elite_shares,
+    finished_runs,
+    generation_origins,
+    learning_curves,
+    mean_error,
+    save_curve_figure,
+)
+from zoo_budget import curve_mean
 
 from sb3_xddpg.common.results import ORIGINS
 
@@ -74,21 +83,8 @@ def runs(env: str, variant: str) -> dict[int, dict]:
     return finished_runs(_folder(ENVS[env].module, variant))
 
 
-def _curves(run_dir: str) -> dict[str, list[tuple[int, float]]]:
-    """:return: A run's learning curves (10 noise-free episodes), by member: (env steps, mean return) points"""
-    curves: dict[str, list[tuple[int, float]]] = {}
-    for point in read_csv(os.path.join(run_dir, "curve.csv")):
-        curves.setdefault(point["member"], []).append((int(point["timesteps"]), float(point["mean"])))
-    return curves
-
-
 def _f(value: float | None, digits: int = 1) -> str:
     return "" if value is None else f"{value:.{digits}f}"
-
-
-def _mean_error(values: list[float]) -> str:
-    error = np.std(values, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else float("nan")
-    return f"{np.mean(values):.1f} +- {error:.1f}"
 
 
 def run_table() -> None:
@@ -105,7 +101,7 @@ def run_table() -> None:
             for seed, final in runs(env, variant).items():
                 run_dir = os.path.join(_folder(proof.module, variant), f"seed_{seed}")
                 dists = final["distributions"]
-                curves = {member: curve_mean(curve) for member, curve in _curves(run_dir).items()}
+                curves = {member: curve_mean(curve) for member, curve in learning_curves(run_dir).items()}
                 origins = generation_origins(run_dir)
                 shares = elite_shares(origins).values() if origins else [None] * len(ORIGINS)
                 cells = [
@@ -124,7 +120,7 @@ def run_table() -> None:
                     *("" if share is None else f"{share:.0%}" for share in shares),
                     origins["last_guided_elite"] if origins and origins["last_guided_elite"] is not None else "",
                     f"{origins['champion_beat']}" if origins else "",
-                    f"{pulls_below_agent(run_dir)}" if origins else "",
+                    f"{origins['champion_below_agent']}" if origins else "",
                 ]
                 print("| " + " | ".join(str(c) for c in cells) + " |")
 
@@ -144,7 +140,7 @@ def variant_table() -> None:
                 env,
                 variant,
                 " ".join(map(str, finals)),
-                _mean_error([deployed(f) for f in finals.values()]),
+                mean_error([deployed(f) for f in finals.values()]),
                 _f(np.mean(agents)) if agents else "",
                 f"{np.mean(updates):,.0f}" if updates else "",
                 _f(float(np.mean(cpu)), 2) if cpu else "",
@@ -231,9 +227,10 @@ def draw(path: str) -> None:
     for ax, (env, proof) in zip(axes, ENVS.items(), strict=True):
         grid = np.linspace(0, proof.budget, 61)
         for color, variant in enumerate(proof.variants):
-            folders = [os.path.join(_folder(proof.module, variant), f"seed_{seed}") for seed in runs(env, variant)]
+            folder = _folder(proof.module, variant)
+            seeds = [learning_curves(os.path.join(folder, f"seed_{seed}")) for seed in runs(env, variant)]
             for member, style in (("agent", "-"), ("champion", "--")):
-                curves = [curve for curve in (_curves(d).get(member) for d in folders) if curve]
+                curves = [curve[member] for curve in seeds if member in curve]
                 if not curves:
                     continue
                 values = np.array([np.interp(grid, *zip(*curve, strict=True)) for curve in curves])

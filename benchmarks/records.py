@@ -10,6 +10,8 @@ import json
 import os
 from typing import Any
 
+import numpy as np
+
 from sb3_xddpg.common.results import ORIGINS
 
 
@@ -36,6 +38,21 @@ def cpu_per_1k(final: dict) -> float | None:
     return 1000 * cpu / final["env_steps"] if cpu else None
 
 
+def learning_curves(run_dir: str) -> dict[str, list[tuple[int, float]]]:
+    """:return: A run's learning curves (``curve.csv``: 10 noise-free episodes), by member: (env steps, mean return)"""
+    curves: dict[str, list[tuple[int, float]]] = {}
+    with open(os.path.join(run_dir, "curve.csv"), newline="") as file:
+        for point in csv.DictReader(file):
+            curves.setdefault(point["member"], []).append((int(point["timesteps"]), float(point["mean"])))
+    return curves
+
+
+def mean_error(values: list[float]) -> str:
+    """:return: ``"mean +- standard error"`` of ``values`` (nan for the error of one value)"""
+    error = np.std(values, ddof=1) / np.sqrt(len(values)) if len(values) > 1 else float("nan")
+    return f"{np.mean(values):.1f} +- {error:.1f}"
+
+
 def _generation_rows(run_dir: str) -> list[dict[str, str]] | None:
     """:return: A run's generations.csv rows; None without the file (an algorithm without a GA) or when it predates
     the origin columns (the runs before main 9161906)"""
@@ -55,7 +72,9 @@ def generation_origins(run_dir: str) -> dict | None:
         ``last_guided_elite`` (the last generation whose elites held a guided row; None: none did), and
         ``champion_beat`` / ``fittest_beat``: in how many generations the champion, or the last generation's
         fittest, beat the injected actor (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite";
-        None for a run of a version before the latter was recorded); None as :func:`_generation_rows`
+        None for a run of a version before the latter was recorded), and ``champion_below_agent``: of the former, in how
+        many the champion was below the agent's own curve (:func:`_pulls_below_agent`); None as
+        :func:`_generation_rows`
     """
     rows = _generation_rows(run_dir)
     if rows is None:
@@ -69,6 +88,7 @@ def generation_origins(run_dir: str) -> dict | None:
         generations=len(rows),
         elites={origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS},
         last_guided_elite=guided[-1] if guided else None,
+        champion_below_agent=_pulls_below_agent(rows, run_dir),
         **beaten,
     )
 
@@ -79,20 +99,15 @@ def elite_shares(origins: dict) -> dict[str, float | None]:
     return {origin: origins["elites"][origin] / total if total else None for origin in ORIGINS}
 
 
-def pulls_below_agent(run_dir: str) -> int | None:
+def _pulls_below_agent(rows: list[dict[str, str]], run_dir: str) -> int:
     """
-    :param run_dir: A run's folder (``seed_<n>``)
-    :return: Of the generations in which the champion beat the injected actor (``injected_beaten``: with
+    :return: Of the generations in ``rows`` in which the champion beat the injected actor (``injected_beaten``: with
         ``elite_pull`` and ``pull_target="champion"``, the pulls), in how many the champion's held-out mean was below
         the agent's last learning-curve point before the generation (10 noise-free episodes of the learner's actor,
         of which the injected actor is a copy): a pull toward a worse policy, which the injected actor's one episode
-        let through; None as :func:`_generation_rows`
+        let through
     """
-    rows = _generation_rows(run_dir)
-    if rows is None:
-        return None
-    with open(os.path.join(run_dir, "curve.csv"), newline="") as file:
-        agent = [(int(p["timesteps"]), float(p["mean"])) for p in csv.DictReader(file) if p["member"] == "agent"]
+    agent = learning_curves(run_dir).get("agent", [])
     below = 0
     for row in rows:
         if row["injected_beaten"] != "1":

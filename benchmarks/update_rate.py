@@ -20,7 +20,7 @@ import glob
 import json
 import os
 
-import numpy as np
+from records import mean_error
 from swimmer_1m import GA_06, HYBRID_06_KWARGS, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
@@ -83,8 +83,7 @@ def report() -> None:
                 print("| " + " | ".join(str(c) for c in cells) + " |")
             if runs:
                 deployed = [f["distributions"]["deployed"]["mean"] for f in runs]
-                error = np.std(deployed, ddof=1) / np.sqrt(len(deployed)) if len(deployed) > 1 else float("nan")
-                print(f"| {env} | {rate} | mean of {len(runs)} | {np.mean(deployed):.1f} +- {error:.1f} | | | | |")
+                print(f"| {env} | {rate} | mean of {len(runs)} | {mean_error(deployed)} | | | | |")
 
 
 def main() -> None:

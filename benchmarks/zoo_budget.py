@@ -29,7 +29,7 @@ import json
 import os
 
 import numpy as np
-from records import save_curve_figure
+from records import learning_curves, save_curve_figure
 from swimmer_1m import BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # the defaults, written out once for both envs
 
 from sb3_xddpg.study.runner import StudyConfig, run_study
@@ -109,9 +109,7 @@ def load_runs() -> list[dict]:
             run_dir = os.path.dirname(path)
             with open(path) as file:
                 final = json.load(file)
-            curve: dict[str, list[tuple[int, float]]] = {}
-            for point in read_csv(os.path.join(run_dir, "curve.csv")):
-                curve.setdefault(point["member"], []).append((int(point["timesteps"]), float(point["mean"])))
+            curve = learning_curves(run_dir)
             # The 50-episode mean of each individual of the final population (GA methods only).
             distributions = os.path.join(run_dir, "distributions.csv")
             individuals = read_csv(distributions) if os.path.exists(distributions) else []

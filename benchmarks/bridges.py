@@ -31,8 +31,8 @@ import dataclasses
 import json
 import os
 
-from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
 from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, mean_error
+from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.common.results import ORIGINS

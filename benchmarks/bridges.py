@@ -32,7 +32,7 @@ import json
 import os
 
 from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, mean_error
-from swimmer_1m import BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
+from swimmer_1m import ADAPTIVE_BRIDGES, BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
 from sb3_xddpg.common.results import ORIGINS
@@ -55,6 +55,8 @@ BRIDGES = {
     "both_long": dict(BOTH_BRIDGES, guided_steps=1000),
     # both, pulling toward the last generation's fittest (re-evaluated in each generation) instead of the champion
     "both_elite": dict(BOTH_BRIDGES, pull_target="elite"),
+    # both, with a guided share that follows selection and a pull that follows the held-out duel
+    "adaptive": ADAPTIVE_BRIDGES,
 }
 BASES = {
     "LL": dict(ZOO_DDPG, out=OUT, budget=100_000, checkpoint_freq=50_000),

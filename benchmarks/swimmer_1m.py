@@ -49,8 +49,13 @@ GA_06_KWARGS = dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)
 # became defaults, and the search's runs without them), and the defaults chosen by benchmarks/bridges.py.
 NO_BRIDGES = dict(guided_fraction=0.0, elite_pull=0.0)
 BOTH_BRIDGES = dict(guided_fraction=0.5, elite_pull=0.1)
+# Both, adapted to where each went wrong in the proof runs: the guided share falls to one probe row after 3
+# generations without a guided elite (Swimmer), and the pull follows the champion's held-out duel with the injected
+# actor, 3 held-out episodes each, instead of the injected actor's one selection episode (LunarLander).
+ADAPTIVE_BRIDGES = dict(BOTH_BRIDGES, guided_patience=3, pull_target="duel")
 HYBRID_06_KWARGS = {**GA_06_KWARGS, **NO_BRIDGES}
 BRIDGED_KWARGS = {**GA_06_KWARGS, **BOTH_BRIDGES}
+ADAPTIVE_KWARGS = {**GA_06_KWARGS, **ADAPTIVE_BRIDGES}
 # variant: (algorithm, folder label, settings over ZOO_SWIMMER)
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
@@ -62,6 +67,8 @@ VARIANTS = {
     # The Gradient Bias issue's proof runs: with the bridges that became defaults, written out.
     "XDDPG_bridges": ("XDDPG", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XDDPG": BRIDGED_KWARGS})),
     "XTD3_bridges": ("XTD3", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XTD3": BRIDGED_KWARGS})),
+    # The next bridges, at the proof's budget.
+    "XDDPG_adaptive": ("XDDPG", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XDDPG": ADAPTIVE_KWARGS})),
 }
 
 

@@ -90,6 +90,8 @@ GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
 # Actor steps per guided row: the default, and ten times it (about 0.4 of a generation's learner updates).
 GUIDED_STEPS = [100, 1_000]
 ELITE_PULLS = [0.0, 0.1, 0.3]
+# Generations without a guided elite before the guided share falls to one probe row (0: a fixed share).
+GUIDED_PATIENCES = [0, 3, 10]
 PRESCREEN_CANDIDATES = [1, 5, 20]
 
 
@@ -173,6 +175,7 @@ def _sample_x_params(
     # (PGPS) and the pull toward the elite.
     params["guided_fraction"] = trial.suggest_categorical("guided_fraction", GUIDED_FRACTIONS)
     params["guided_steps"] = trial.suggest_categorical("guided_steps", GUIDED_STEPS)
+    params["guided_patience"] = trial.suggest_categorical("guided_patience", GUIDED_PATIENCES)
     params["prescreen_candidates"] = trial.suggest_categorical("prescreen_candidates", PRESCREEN_CANDIDATES)
     params["elite_pull"] = trial.suggest_categorical("elite_pull", ELITE_PULLS)
     params["pull_target"] = trial.suggest_categorical("pull_target", PULL_TARGETS)

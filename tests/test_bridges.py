@@ -13,7 +13,7 @@ from sb3_xddpg import XDDPG, XTD3
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.genetic import rank_fitness, reproduce, screen_offspring
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
-from sb3_xddpg.common.results import GUIDED, ORIGINS
+from sb3_xddpg.common.results import GUIDED, ORIGINS, Duel
 
 OPTIMUM = 0.5
 
@@ -94,6 +94,47 @@ def test_selection_drops_offspring_a_wrong_critic_misled():
         assert guided.sum() == 4
         assert (result.fitness[guided] < np.median(result.fitness)).all()  # misled: far from the optimum
         assert not (result.origins[result.elites.numpy()] == GUIDED).any()  # and never an elite
+
+
+def guided_counts(results, n_elites=2):
+    """:return: How many offspring rows were guided in each generation of ``results``"""
+    return [int((result.origins[n_elites:] == GUIDED).sum()) for result in results]
+
+
+def test_a_guided_share_that_makes_no_elite_falls_to_one_probe_row():
+    model = bandit_model(XDDPG, guided_fraction=0.5, guided_steps=30, guided_learning_rate=0.05, guided_patience=2)
+    model.learn(60)
+    set_critic(model, sign=-1)  # misled: no guided row is ever an elite (see the test above)
+    results = []
+    finish = model.finish_generation
+    model.finish_generation = lambda *a, **k: results.append(finish(*a, **k)) or results[-1]
+    model.learn(800, reset_num_timesteps=False)
+    counts = guided_counts(results)
+    assert len(counts) >= 5
+    # Two generations of the full share (4 of the 7 offspring rows) without a guided elite, then the probe alone.
+    assert counts == [4, 4] + [1] * (len(counts) - 2)
+    assert model.search.generations_without_guided_elite == len(counts)
+    assert not any((result.origins[result.elites.numpy()] == GUIDED).any() for result in results)
+
+
+def test_a_probe_that_becomes_an_elite_brings_the_guided_share_back():
+    model = bandit_model(XDDPG, guided_fraction=0.5, guided_steps=30, guided_learning_rate=0.05, guided_patience=2)
+    model.learn(60)
+    set_critic(model, sign=1)  # exact: a guided row climbs to the optimum
+    model.search.generations_without_guided_elite = 2  # as if the critic had misled until now
+    far = constant_actor(model, -0.9)
+    model.search.population[:] = far  # every row, the elites' included, far from the optimum
+    vector_to_actor(far, model.actor)
+
+    def generation():  # as run_scheduled_generation runs one
+        model.search.guide_offspring(model._train_on_critic, model.guided_fraction, patience=model.guided_patience)
+        return model.run_generation(actor_to_vector(model.actor))
+
+    probed = generation()
+    assert guided_counts([probed]) == [1]  # the probe alone
+    assert (probed.origins[probed.elites.numpy()] == GUIDED).any()  # became an elite
+    assert model.search.generations_without_guided_elite == 0
+    assert guided_counts([generation()]) == [4]  # so the full share is back
 
 
 def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_one_that_did_not():
@@ -185,6 +226,43 @@ def test_a_learner_that_lags_the_last_generations_fittest_is_pulled_toward_it(mo
         assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_learner_that_lost_the_duel_to_the_champion_is_pulled_toward_it(model_class):
+    model = bandit_model(model_class, elite_pull=0.25, pull_target="duel")
+    model.learn(60)
+    good, bad = constant_actor(model, 0.45), constant_actor(model, -0.9)  # returns -0.0025 and -1.96
+    for learner, champion, lags in ((bad, good, True), (good, bad, False)):
+        vector_to_actor(learner, model.actor)
+        returns = th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)], dtype=th.float64)
+        model.search.champion.crown(champion, returns, model.generation, held_out=True)
+        result = model.run_generation(actor_to_vector(model.actor))
+        # The injected actor played its held-out trial against the champion: it lost it, or won it and was crowned.
+        assert result.injected_beaten_in_duel is lags
+        assert th.equal(model.search.champion.params, champion if lags else learner)
+        model._pull_toward_elite(result)
+        expected = 0.75 * learner + 0.25 * champion if lags else learner
+        assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_the_duel_says_the_champion_beat_a_challenger_only_on_a_higher_trial_mean():
+    duel = Duel([], trial_episodes=3, trial_means=np.array([1.0, 2.0, -np.inf]), champion_trial_mean=1.5)
+    assert duel.champion_beat(0) and not duel.champion_beat(1) and duel.champion_beat(2)
+    duel.crowned, duel.champion_trial_mean = 1, 2.0  # the new champion is challenger 1: it beat 0, not itself
+    assert duel.champion_beat(0) and not duel.champion_beat(1)
+    assert not Duel([], trial_episodes=0, trial_means=np.zeros(0)).champion_beat(0)  # a trial that decided nothing
+
+
+def test_a_generation_without_a_duel_pulls_no_one_toward_the_champion():
+    model = bandit_model(XDDPG, elite_pull=0.25, pull_target="duel", champion_budget=1e-6)
+    model.learn(60)
+    model.search.champion.crown(constant_actor(model, 0.45), th.tensor([0.0], dtype=th.float64), model.generation,
+                                held_out=True)  # fmt: skip
+    vector_to_actor(constant_actor(model, -0.9), model.actor)
+    result = model.run_generation(actor_to_vector(model.actor))
+    assert result.held_out == [] and result.injected_beaten  # no duel: only the estimate says the champion is better
+    assert not result.injected_beaten_in_duel
+
+
 def test_the_first_generation_has_no_elite_to_pull_toward():
     model = bandit_model(XDDPG, elite_pull=0.25, pull_target="elite")
     with pytest.warns(UserWarning, match="crowned no champion"):
@@ -199,8 +277,8 @@ def test_the_first_generation_has_no_elite_to_pull_toward():
 
 def test_the_bridges_survive_save_and_load(tmp_path):
     settings = dict(
-        guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, elite_pull=0.3, pull_target="elite",
-        prescreen_candidates=3,
+        guided_fraction=0.25, guided_steps=7, guided_learning_rate=0.02, guided_patience=4, elite_pull=0.3,
+        pull_target="duel", prescreen_candidates=3,
     )  # fmt: skip
     model = bandit_model(XDDPG, **settings)
     model.learn(300)
@@ -209,6 +287,10 @@ def test_the_bridges_survive_save_and_load(tmp_path):
     assert {name: getattr(loaded, name) for name in settings} == settings
     assert np.array_equal(loaded.search.origins, model.search.origins)
     assert loaded.search.champion_origin == model.search.champion_origin
+    model.search.generations_without_guided_elite = 3
+    model.save(tmp_path / "model.zip")
+    loaded = XDDPG.load(tmp_path / "model.zip", env=model.get_env())
+    assert loaded.search.generations_without_guided_elite == 3
     loaded.learn(100, reset_num_timesteps=False)
 
 
@@ -220,7 +302,8 @@ def test_the_bridges_survive_save_and_load(tmp_path):
         ("guided_learning_rate", 0.0, "> 0.0, got 0.0"),
         ("elite_pull", -0.1, r"in \[0.0, 1.0\], got -0.1"),
         ("prescreen_candidates", 0, ">= 1, got 0"),
-        ("pull_target", "best", r"be one of \('champion', 'elite'\), got 'best'"),
+        ("guided_patience", -1, ">= 0, got -1"),
+        ("pull_target", "best", r"be one of \('champion', 'duel', 'elite'\), got 'best'"),
     ],
 )
 def test_bad_bridge_settings_are_refused_by_name(name, value, allowed):

@@ -22,7 +22,9 @@ BUDGET = {"GA": 10_000, "XDDPG": 6_000, "XDDPG_bridges": 6_000}
 # GA callbacks run once per generation (save every 2 generations, die during the 5th); XDDPG's once per explorer step.
 SAVE_FREQ, KILL_AT = {"GA": 2, "XDDPG": 300, "XDDPG_bridges": 200}, {"GA": 5, "XDDPG": 700, "XDDPG_bridges": 500}
 # The bridges back from the population, on: critic-guided and critic-screened offspring, the pull toward the elite.
-BRIDGES = dict(guided_fraction=0.5, guided_steps=5, elite_pull=0.2, pull_target="elite", prescreen_candidates=3)
+BRIDGES = dict(
+    guided_fraction=0.5, guided_steps=5, guided_patience=1, elite_pull=0.2, pull_target="duel", prescreen_candidates=3
+)
 EXTRA = {"GA": {}, "XDDPG": {}, "XDDPG_bridges": BRIDGES}
 
 TRAIN_AND_DIE = """

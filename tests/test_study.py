@@ -175,8 +175,9 @@ class _OriginHistory(BaseCallback):
         result = self.model.last_generation
         if result is not None and result.generation not in self.rows:
             origins = result.origins[result.elites.numpy()]
-            beaten = [int(result.injected_beaten), int(result.injected_beaten_by_elite)]
-            self.rows[result.generation] = [*beaten, ORIGINS[self.model.search.champion_origin]] + [
+            beaten = [int(result.injected_beaten), int(result.injected_beaten_by_elite), int(result.injected_beaten_in_duel)]
+            guided = int(np.sum(result.origins[self.model.n_elites :] == ORIGINS.index("guided")))
+            self.rows[result.generation] = [*beaten, guided, ORIGINS[self.model.search.champion_origin]] + [
                 int(np.sum(origins == code)) for code in range(len(ORIGINS))
             ]
 
@@ -192,11 +193,12 @@ def test_generation_records_say_where_the_champion_and_the_elites_come_from(tmp_
     seen = _OriginHistory()
     model.learn(6_000, callback=[tracker, seen])
     generations = pd.read_csv(tmp_path / "gen.csv")
-    columns = ["injected_beaten", "injected_beaten_by_elite", "champion_origin"]
+    columns = ["injected_beaten", "injected_beaten_by_elite", "injected_beaten_in_duel", "guided", "champion_origin"]
     columns += [f"elites_{origin}" for origin in ORIGINS]
     assert list(generations["generation"]) == sorted(seen.rows) and len(seen.rows) >= 3
     assert generations[columns].values.tolist() == [seen.rows[g] for g in sorted(seen.rows)]
-    assert (generations[columns[3:]].sum(axis=1) == model.n_elites).all()
+    assert (generations[columns[5:]].sum(axis=1) == model.n_elites).all()
+    assert generations["guided"].max() == 1  # half of the 2 offspring rows (the third is the injected actor's)
 
 
 def test_a_generation_the_budget_cut_records_no_elites(tmp_path):

@@ -32,6 +32,7 @@ default: &default
   guided_fraction: 0.5
   guided_steps: 100
   guided_learning_rate: !!float 1e-3
+  guided_patience: 0
   elite_pull: 0.1
   pull_target: champion
   prescreen_candidates: 1

@@ -208,7 +208,7 @@ class GASettings:
 #: stores each under its own name (SB3's ``load`` and rl_zoo3 read them there); :func:`check_ga_args` checks the
 #: genetic ones, and :func:`~sb3_xddpg.common.evaluation.check_evaluator_args` the last three.
 GA_ARGUMENTS = tuple(field.name for field in fields(GASettings))
-PULL_TARGETS = ("champion", "elite")
+PULL_TARGETS = ("champion", "duel", "elite")
 """What X-DDPG's ``elite_pull`` may pull the learner toward (its ``pull_target``)."""
 
 
@@ -252,9 +252,9 @@ def check_async_settings(async_generations: bool, evaluator: str) -> None:
 def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
     Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
-    ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``elite_pull``,
-    ``pull_target``, ``prescreen_candidates`` and ``async_generations`` (with ``evaluator``). The GA's arguments are
-    :func:`check_ga_args`'s, the memory settings the buffer's.
+    ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``guided_patience``,
+    ``elite_pull``, ``pull_target``, ``prescreen_candidates`` and ``async_generations`` (with ``evaluator``). The GA's
+    arguments are :func:`check_ga_args`'s, the memory settings the buffer's.
 
     :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
         them)
@@ -268,6 +268,7 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_float("guided_fraction", args["guided_fraction"], 0.0, 1.0)
     check_int("guided_steps", args["guided_steps"], low=1)
     check_float("guided_learning_rate", args["guided_learning_rate"], low=0.0, low_open=True)
+    check_int("guided_patience", args["guided_patience"], low=0)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
     check_choice("pull_target", args["pull_target"], PULL_TARGETS)
     check_int("prescreen_candidates", args["prescreen_candidates"], low=1)

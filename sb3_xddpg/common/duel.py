@@ -7,6 +7,7 @@ import torch as th
 
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.evaluation import PopulationRollout
+from sb3_xddpg.common.genetic import rank_fitness
 from sb3_xddpg.common.results import Duel
 
 #: Plays held-out episodes: ``(rows, max_steps, collect_transitions, n_episodes)`` to the rollout, or None when the
@@ -61,8 +62,11 @@ def play_duel(
         duel.played += rounds
         whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
         returns = np.concatenate([returns, *whole], axis=1)
-    winner = champion.challenge(len(challengers), returns, returns.mean(axis=1))
+    means = returns.mean(axis=1)
+    winner = champion.challenge(len(challengers), returns, means)
     duel.trial_episodes = returns.shape[1]
+    duel.trial_means = rank_fitness(th.as_tensor(means[: len(challengers)], dtype=th.float64)).numpy()
+    duel.champion_trial_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else -np.inf
     if winner is None:
         return duel
     params = challengers[winner]
@@ -74,6 +78,7 @@ def play_duel(
     if not confirmation_rollout.n_cut:
         champion.crown(params, th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64), generation, held_out=True)
         duel.crowned = winner
+        duel.champion_trial_mean = float(duel.trial_means[winner])
     return duel
 
 

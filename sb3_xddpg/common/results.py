@@ -25,11 +25,30 @@ class Duel:
     :param played: The held-out rollouts played
     :param trial_episodes: The trial episodes each row played whole (0: the trial decided nothing)
     :param crowned: The challenger crowned, None if none was
+    :param trial_means: Each challenger's trial mean return (as :func:`~sb3_xddpg.common.genetic.rank_fitness` ranks
+        it), empty when the trial decided nothing
+    :param champion_trial_mean: The trial mean of the champion after the duel: a new champion's in this trial, else the
+        champion's pooled trial mean (``-inf`` without a champion, or when the trial decided nothing)
+    :param rows: The population rows of the challengers, in order (a generation's duel; empty for the final
+        challenge)
     """
 
     played: list[PopulationRollout]
     trial_episodes: int = 0
     crowned: int | None = None
+    trial_means: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    champion_trial_mean: float = -np.inf
+    rows: list[int] = field(default_factory=list)
+
+    def champion_beat(self, challenger: int) -> bool:
+        """
+        :param challenger: A challenger's index in the duel
+        :return: Whether the trial decided, the challenger was not crowned, and the champion after the duel had a
+            trial mean above the challenger's: both on held-out episodes, the champion on at least as many
+        """
+        if not self.trial_episodes or self.crowned == challenger:
+            return False
+        return bool(self.champion_trial_mean > self.trial_means[challenger])
 
 
 @dataclass
@@ -50,6 +69,9 @@ class GenerationResult:
     :param injected_beaten: Whether the champion after the generation, another individual, has a held-out mean above
         the injected actor's fitness in this generation (:meth:`~sb3_xddpg.common.champion.Champion.beats`; the
         injected actor was not selected, so its fitness is unbiased); False in a generation the budget cut
+    :param injected_beaten_in_duel: Whether the injected actor challenged the champion in the generation's duel and
+        the champion after it beat it there (:meth:`Duel.champion_beat`): held-out trial episodes on both sides, as
+        many for the injected actor as the champion plays each trial; False without a duel or with the budget cut
     :param injected_beaten_by_elite: Whether the first row of ``population``, the first elite of the last selection
         (the fittest of the last generation the budget did not cut), has a fitness above the injected actor's in this
         generation. Both are unbiased: its episodes in this generation are not those it was selected on. False in the
@@ -74,6 +96,7 @@ class GenerationResult:
     origins: np.ndarray
     injected_beaten: bool
     injected_beaten_by_elite: bool
+    injected_beaten_in_duel: bool = False
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False

@@ -48,6 +48,7 @@ class GeneticSearch:
     def __init__(self, seed: int | None) -> None:
         self.generation = 0
         self.rng = np.random.default_rng(seed)
+        self.generations_without_guided_elite = 0
 
     def __getstate__(self) -> dict[str, Any]:
         return {
@@ -55,9 +56,11 @@ class GeneticSearch:
             "rng": self.rng,
             "origins": self.origins,
             "champion_origin": self.champion_origin,
+            "generations_without_guided_elite": self.generations_without_guided_elite,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        self.generations_without_guided_elite = 0  # a state saved before it was kept
         self.__dict__.update(state)
 
     def setup(
@@ -137,19 +140,26 @@ class GeneticSearch:
         seeds = self.rng.integers(*SELECTION_SEEDS, size=(rows, self.settings.n_eval_episodes))
         return injected_index, np.repeat(seeds, size // rows, axis=0)
 
-    def guide_offspring(self, train: Callable[[th.Tensor], th.Tensor], fraction: float) -> list[int]:
+    def guide_offspring(self, train: Callable[[th.Tensor], th.Tensor], fraction: float, *, patience: int = 0) -> list[int]:
         """
         Let ``train`` change a ``fraction`` of the offspring before they are evaluated: the first
         ``round(fraction * n)`` of the ``n`` offspring rows, the last row left out (the injected actor's). Their fitness
         is their real return, like everyone's, so selection alone keeps or drops them.
 
+        With a ``patience``, the share follows selection: after ``patience`` generations with guided rows in a row in
+        which none of them became an elite (``generations_without_guided_elite``), only the first row is trained, a
+        probe, until a guided row is an elite again; the other rows stay the offspring of crossover and mutation.
+
         :param train: Maps offspring rows ``(k, n_params)`` to their trained parameters (X-DDPG: actor-gradient steps
             on the learner's critic)
         :param fraction: The share of the offspring to train, in [0, 1]
+        :param patience: Generations without a guided elite before the share falls to the probe (0: never)
         :return: The rows trained, marked ``guided`` in ``origins``
         """
         first, last = self.settings.n_elites, self.settings.population_size - 1
         rows = list(range(first, first + min(round(fraction * (last - first)), last - first)))
+        if patience and self.generations_without_guided_elite >= patience:
+            rows = rows[:1]
         if rows:
             self.population[rows] = train(self.population[rows].clone()).detach().to("cpu", th.float32)
             self.origins[rows] = GUIDED
@@ -222,8 +232,14 @@ class GeneticSearch:
             and self.generation > 0
             and self.settings.n_elites > 0
             and bool(ranking[0] > ranking[injected_index]),
+            injected_beaten_in_duel=compared
+            and duel is not None
+            and duel.rows[:1] == [injected_index]  # the injected actor challenges first when it challenges
+            and duel.champion_beat(0),
             origins=evaluated_origins,
         )
+        if not cut:
+            self._count_guided_elites(evaluated_origins, elites)
         self.origins = origins
         self.generation += 1
         longest = None if cut else int(np.max(rollout.lengths))
@@ -267,6 +283,15 @@ class GeneticSearch:
         offspring = th.full((settings.population_size - settings.n_elites,), th.nan, dtype=th.float64)
         self.fitness = th.cat([th.as_tensor(fitness, dtype=th.float64)[elites], offspring])
         return elites, parents
+
+    def _count_guided_elites(self, origins: np.ndarray, elites: th.Tensor) -> None:
+        """Update ``generations_without_guided_elite`` after a selection of a population with ``origins``: reset when a
+        row guided in this generation (an offspring row, not an elite kept from the last) is an elite, one more when
+        guided rows were evaluated and none is, unchanged in a generation without guided rows."""
+        guided = np.flatnonzero(origins[self.settings.n_elites :] == GUIDED) + self.settings.n_elites
+        if guided.size:
+            made_elite = bool(np.isin(guided, elites.numpy()).any())
+            self.generations_without_guided_elite = 0 if made_elite else self.generations_without_guided_elite + 1
 
     def _next_origins(self, elites: th.Tensor) -> np.ndarray:
         """:return: The origins of the next population: the elites keep theirs, the rest are offspring"""
@@ -330,6 +355,7 @@ class GeneticSearch:
         if not candidates or (champion.crowned and not self.budget.champion_budget_allows(contestants, rollout)):
             return None
         duel = self.duel(self.population[candidates], self.origins[candidates], max_steps, collect_transitions)
+        duel.rows = candidates
         if not duel.trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]

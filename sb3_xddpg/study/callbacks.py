@@ -19,7 +19,7 @@ from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.genetic import fittest
 from sb3_xddpg.common.population import actor_to_vector
-from sb3_xddpg.common.results import ORIGINS
+from sb3_xddpg.common.results import GUIDED, ORIGINS
 from sb3_xddpg.study.distribution import (
     QUANTILES,
     FitnessDistribution,
@@ -58,6 +58,8 @@ GENERATION_COLUMNS = [
     "injected_rank",
     "injected_beaten",
     "injected_beaten_by_elite",
+    "injected_beaten_in_duel",
+    "guided",
     "champion_origin",
     *(f"elites_{origin}" for origin in ORIGINS),
 ]
@@ -104,8 +106,9 @@ class FitnessDistributionCallback(BaseCallback):
     (``study/best_gap``, ``study/best_true_mean``, ``study/best_true_std``, ``study/population_gap_mean``) and
     every record (kind, generation, timesteps, individual, scalar fitness, statistics, the returns) to
     ``csv_path``; one row per generation (mean / best scalar fitness, the injected actor's fitness, its rank and whether the
-    champion's held-out mean beat it (``injected_beaten``) and whether the last generation's fittest did
-    (``injected_beaten_by_elite``): what ``elite_pull`` follows, by its ``pull_target``), the champion's origin and
+    champion's held-out mean beat it (``injected_beaten``), whether the last generation's fittest did
+    (``injected_beaten_by_elite``) and whether the champion beat it in the duel (``injected_beaten_in_duel``): what
+    ``elite_pull`` follows, by its ``pull_target``), how many offspring were guided, the champion's origin and
     how many elites come from each origin, see :data:`~sb3_xddpg.common.results.ORIGINS`; none in a generation the
     budget cut) goes to ``generations_path``. Rows are
     written as they come. Measurement episodes use the model's population evaluator and are not counted in
@@ -226,6 +229,8 @@ class FitnessDistributionCallback(BaseCallback):
                 injected_rank=result.injected_rank if result.injected_index is not None else "",
                 injected_beaten=int(result.injected_beaten) if result.injected_index is not None else "",
                 injected_beaten_by_elite=int(result.injected_beaten_by_elite) if result.injected_index is not None else "",
+                injected_beaten_in_duel=int(result.injected_beaten_in_duel) if result.injected_index is not None else "",
+                guided=int((result.origins[model.n_elites :] == GUIDED).sum()),
                 champion_origin=ORIGINS[model.search.champion_origin] if model.champion_state.crowned else "",
                 # A generation the budget cut keeps its whole population and selects no elites.
                 **({} if result.cut_by_budget else elite_origins(result.origins[result.elites.numpy()])),

@@ -101,11 +101,16 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         0: none
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (>= 1)
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
+    :param guided_patience: Generations in a row in which no guided offspring became an elite, after which only one
+        offspring row is guided (a probe) until a guided row is an elite again, so that a critic that misleads gives
+        its rows back to crossover and mutation (>= 0; 0: ``guided_fraction`` always)
     :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` after a generation in
         which the target's unbiased return beat the injected actor's (Supe-RL's soft update), in [0, 1]; 0: never
-    :param pull_target: What ``elite_pull`` pulls toward: ``"champion"``, when its held-out mean beat the injected
-        actor's return (``injected_beaten``), or ``"elite"``, the last generation's fittest (the population's first
-        row), when its return in this generation beat the injected actor's (``injected_beaten_by_elite``)
+    :param pull_target: What ``elite_pull`` pulls toward, and when: ``"champion"``, when its held-out mean beat the
+        injected actor's return in the generation (``injected_beaten``); ``"duel"``, the champion when it beat the
+        injected actor in the generation's held-out duel, the injected actor on ``champion_eval_episodes`` held-out
+        episodes too (``injected_beaten_in_duel``); or ``"elite"``, the last generation's fittest (the population's
+        first row), when its return in this generation beat the injected actor's (``injected_beaten_by_elite``)
     :param prescreen_candidates: Children made per offspring row: of all of them, the offspring are those the
         learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; >= 1); 1: every child is
         kept. None are screened before ``learning_starts``
@@ -168,6 +173,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         guided_fraction: float = 0.5,
         guided_steps: int = 100,
         guided_learning_rate: float = 1e-3,
+        guided_patience: int = 0,
         elite_pull: float = 0.1,
         pull_target: str = "champion",
         prescreen_candidates: int = 1,
@@ -237,6 +243,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.guided_fraction = guided_fraction
         self.guided_steps = guided_steps
         self.guided_learning_rate = guided_learning_rate
+        self.guided_patience = guided_patience
         self.elite_pull = elite_pull
         self.pull_target = pull_target
         self.prescreen_candidates = prescreen_candidates
@@ -333,7 +340,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         collect = self.replay_buffer.genetic is not None
         max_steps = self.budget.steps_left(budget)
         if self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
-            self.logger.record("ga/guided", len(self.search.guide_offspring(self._train_on_critic, self.guided_fraction)))
+            guided = self.search.guide_offspring(self._train_on_critic, self.guided_fraction, patience=self.guided_patience)
+            self.logger.record("ga/guided", len(guided))
         if self.async_generations:
             injected_index, seeds = self.search.start_generation(actor_to_vector(self.actor))
             self._pending_generation = PendingGeneration.submit(
@@ -379,10 +387,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def _pull_toward_elite(self, result: GenerationResult) -> None:
         """With ``elite_pull``: after a generation in which ``pull_target`` beat the injected actor (the champion:
-        ``injected_beaten``; the last generation's fittest: ``injected_beaten_by_elite``), move the learner's actor
-        ``elite_pull`` of the way toward it."""
+        ``injected_beaten``, or in the duel ``injected_beaten_in_duel``; the last generation's fittest:
+        ``injected_beaten_by_elite``), move the learner's actor ``elite_pull`` of the way toward it."""
         if self.pull_target == "champion":
             beaten, target = result.injected_beaten, self.search.champion.params
+        elif self.pull_target == "duel":
+            beaten, target = result.injected_beaten_in_duel, self.search.champion.params
         else:
             beaten, target = result.injected_beaten_by_elite, result.population[0]
         pulled = self.elite_pull > 0 and beaten

@@ -194,6 +194,7 @@ def record_generation(
     if result.injected_index is not None:
         logger.record("ga/injected_beaten", int(result.injected_beaten))
         logger.record("ga/injected_beaten_by_elite", int(result.injected_beaten_by_elite))
+        logger.record("ga/injected_beaten_in_duel", int(result.injected_beaten_in_duel))
         logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))

@@ -126,8 +126,9 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
     :return: A run's cells of the origins table (see :func:`records.generation_origins`): its generations, the
         share of the elites from each origin, the last generation whose elites held a guided row, the generations in
         which the champion and the last generation's fittest beat the injected actor, and of the former, those in
-        which the champion was below the agent's last curve point (``champion_below_agent``); None for a
-        run whose generations.csv predates those columns
+        which the champion was below the agent's last curve point (``champion_below_agent``), the same two for the
+        champion in the duel, and the offspring rows guided (blank for a run that predates those columns); None for a
+        run whose generations.csv predates the origin columns
     """
     run_dir = os.path.join(_folder(env, name, algorithm), f"seed_{seed}")
     origins = generation_origins(run_dir)
@@ -143,6 +144,7 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
         "" if last_guided is None else str(last_guided),
         *beaten,
         f"{origins['champion_below_agent']} of {origins['champion_beat']}",
+        *("" if origins[key] is None else str(origins[key]) for key in ("duel_beat", "duel_below_agent", "guided")),
     ]
 
 
@@ -187,9 +189,10 @@ def report() -> None:
     elites = " | ".join(f"elites {o}" for o in ORIGINS)
     print(
         f"\n| env | bridges | seed | generations | {elites} | last guided elite | champion beat it | last fittest beat it "
-        "| of the first, the champion below the agent's curve |"
+        "| of the first, the champion below the agent's curve | champion beat it in the duel | of those, below the "
+        "agent's curve | guided rows |"
     )
-    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|---:|---:|")
+    print("|---|---|---:|---:|" + "---:|" * len(ORIGINS) + "---:|" * 7)
     for env in BASES:
         for hybrid in HYBRIDS:
             for name in BRIDGES:

@@ -60,7 +60,7 @@ ENVS = {
     "Swimmer 1M": ProofEnv(
         swimmer_1m,
         swimmer_1m.ZOO_SWIMMER["budget"],
-        ("XDDPG_bridges", "XTD3_bridges", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
+        ("XDDPG_bridges", "XTD3_bridges", "XDDPG_adaptive", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
         {"XDDPG_bridges": 3, "XTD3_bridges": 3},
     ),
 }
@@ -87,15 +87,20 @@ def _f(value: float | None, digits: int = 1) -> str:
     return "" if value is None else f"{value:.{digits}f}"
 
 
+def _count(origins: dict | None, key: str) -> str:
+    """:return: A count of :func:`records.generation_origins`, blank for a run that did not record it"""
+    return "" if origins is None or origins[key] is None else str(origins[key])
+
+
 def run_table() -> None:
     elites = " | ".join(f"elites {origin}" for origin in ORIGINS)
     print(
         "| env | variant | seed | deployed | agent | champion | deployed origin | curve mean (agent / champion) "
         f"| GA share | updates | train wall s | train CPU s / 1k steps | generations | {elites} | last guided elite "
-        "| champion beat it "
-        "| it below the agent's curve |"
+        "| champion beat it | it below the agent's curve | champion beat it in the duel | it below the agent's curve "
+        "| guided rows |"
     )
-    print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(ORIGINS) + "---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|" + "---:|" * len(ORIGINS) + "---:|" * 6)
     for env, proof in ENVS.items():
         for variant in proof.variants:
             for seed, final in runs(env, variant).items():
@@ -121,6 +126,7 @@ def run_table() -> None:
                     origins["last_guided_elite"] if origins and origins["last_guided_elite"] is not None else "",
                     f"{origins['champion_beat']}" if origins else "",
                     f"{origins['champion_below_agent']}" if origins else "",
+                    *(_count(origins, key) for key in ("duel_beat", "duel_below_agent", "guided")),
                 ]
                 print("| " + " | ".join(str(c) for c in cells) + " |")
 

@@ -70,25 +70,30 @@ def generation_origins(run_dir: str) -> dict | None:
     :return: From its generations.csv (the runs of main 9161906 on): ``generations`` (how many), ``elites`` (how many
         of all generations' elites came from each origin of :data:`~sb3_xddpg.common.results.ORIGINS`),
         ``last_guided_elite`` (the last generation whose elites held a guided row; None: none did), and
-        ``champion_beat`` / ``fittest_beat``: in how many generations the champion, or the last generation's
-        fittest, beat the injected actor (with ``elite_pull``, the pulls of ``pull_target`` "champion" and "elite";
-        None for a run of a version before the latter was recorded), and ``champion_below_agent``: of the former, in how
-        many the champion was below the agent's own curve (:func:`_pulls_below_agent`); None as
-        :func:`_generation_rows`
+        ``champion_beat`` / ``fittest_beat`` / ``duel_beat``: in how many generations the champion, the last
+        generation's fittest, or the champion in the generation's duel beat the injected actor (with ``elite_pull``,
+        the pulls of ``pull_target`` "champion", "elite" and "duel"; None for a run of a version before the column
+        was recorded), and ``champion_below_agent`` / ``duel_below_agent``: of the first and the third, in how many
+        the champion was below the agent's own curve (:func:`_pulls_below_agent`); ``guided``: the offspring rows
+        guided over the run (None before the column); None as :func:`_generation_rows`
     """
     rows = _generation_rows(run_dir)
     if rows is None:
         return None
     selected = [row for row in rows if row["elites_initial"] != ""]  # a generation the budget cut selects none
     beaten = {}
-    for key, column in (("champion_beat", "injected_beaten"), ("fittest_beat", "injected_beaten_by_elite")):
-        beaten[key] = sum(int(row[column]) for row in rows if row[column]) if column in rows[0] else None
+    columns = (("champion", "injected_beaten"), ("fittest", "injected_beaten_by_elite"), ("duel", "injected_beaten_in_duel"))
+    for key, column in columns:
+        beaten[f"{key}_beat"] = sum(int(row[column]) for row in rows if row[column]) if column in rows[0] else None
+    duel_below = _pulls_below_agent(rows, run_dir, "injected_beaten_in_duel") if beaten["duel_beat"] is not None else None
     guided = [int(row["generation"]) for row in selected if int(row["elites_guided"]) > 0]
     return dict(
         generations=len(rows),
         elites={origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS},
         last_guided_elite=guided[-1] if guided else None,
-        champion_below_agent=_pulls_below_agent(rows, run_dir),
+        champion_below_agent=_pulls_below_agent(rows, run_dir, "injected_beaten"),
+        duel_below_agent=duel_below,
+        guided=sum(int(row["guided"]) for row in rows) if "guided" in rows[0] else None,
         **beaten,
     )
 
@@ -99,18 +104,17 @@ def elite_shares(origins: dict) -> dict[str, float | None]:
     return {origin: origins["elites"][origin] / total if total else None for origin in ORIGINS}
 
 
-def _pulls_below_agent(rows: list[dict[str, str]], run_dir: str) -> int:
+def _pulls_below_agent(rows: list[dict[str, str]], run_dir: str, column: str) -> int:
     """
-    :return: Of the generations in ``rows`` in which the champion beat the injected actor (``injected_beaten``: with
-        ``elite_pull`` and ``pull_target="champion"``, the pulls), in how many the champion's held-out mean was below
-        the agent's last learning-curve point before the generation (10 noise-free episodes of the learner's actor,
-        of which the injected actor is a copy): a pull toward a worse policy, which the injected actor's one episode
-        let through
+    :return: Of the generations in ``rows`` in which the champion beat the injected actor by ``column``
+        (``injected_beaten`` or ``injected_beaten_in_duel``: with ``elite_pull``, the pulls), in how many the
+        champion's held-out mean was below the agent's last learning-curve point before the generation (10 noise-free
+        episodes of the learner's actor, of which the injected actor is a copy): a pull toward a worse policy
     """
     agent = learning_curves(run_dir).get("agent", [])
     below = 0
     for row in rows:
-        if row["injected_beaten"] != "1":
+        if row[column] != "1":
             continue
         before = [mean for steps, mean in agent if steps <= int(row["timesteps"])]
         below += bool(before) and float(row["champion_fitness"]) < before[-1]

@@ -192,8 +192,9 @@ def constant_actor(model, action):
 
 
 @pytest.mark.parametrize("model_class", [XDDPG, XTD3])
-def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generation(model_class):
-    model = bandit_model(model_class, elite_pull=0.25)
+@pytest.mark.parametrize(("pull_target", "beaten"), [("champion", "injected_beaten"), ("duel", "injected_beaten_in_duel")])
+def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generation(model_class, pull_target, beaten):
+    model = bandit_model(model_class, elite_pull=0.25, pull_target=pull_target)
     model.learn(60)
     good, bad = constant_actor(model, 0.45), constant_actor(model, -0.9)  # returns -0.0025 and -1.96
     for learner, champion, lags in ((bad, good, True), (good, bad, False)):
@@ -201,9 +202,11 @@ def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generati
         returns = th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)], dtype=th.float64)
         model.search.champion.crown(champion, returns, model.generation, held_out=True)
         result = model.run_generation(actor_to_vector(model.actor))
-        assert result.injected_beaten is lags
+        assert getattr(result, beaten) is lags
+        # The injected actor played its held-out trial against the champion: it lost it, or won it and was crowned.
+        assert th.equal(model.search.champion.params, champion if lags else learner)
         model._pull_toward_elite(result)
-        expected = 0.75 * learner + 0.25 * model.search.champion.params if lags else learner
+        expected = 0.75 * learner + 0.25 * champion if lags else learner
         assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
 
@@ -223,24 +226,6 @@ def test_a_learner_that_lags_the_last_generations_fittest_is_pulled_toward_it(mo
         assert result.injected_beaten_by_elite is lags
         model._pull_toward_elite(result)
         expected = 0.75 * learner + 0.25 * elite if lags else learner
-        assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
-
-
-@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
-def test_a_learner_that_lost_the_duel_to_the_champion_is_pulled_toward_it(model_class):
-    model = bandit_model(model_class, elite_pull=0.25, pull_target="duel")
-    model.learn(60)
-    good, bad = constant_actor(model, 0.45), constant_actor(model, -0.9)  # returns -0.0025 and -1.96
-    for learner, champion, lags in ((bad, good, True), (good, bad, False)):
-        vector_to_actor(learner, model.actor)
-        returns = th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)], dtype=th.float64)
-        model.search.champion.crown(champion, returns, model.generation, held_out=True)
-        result = model.run_generation(actor_to_vector(model.actor))
-        # The injected actor played its held-out trial against the champion: it lost it, or won it and was crowned.
-        assert result.injected_beaten_in_duel is lags
-        assert th.equal(model.search.champion.params, champion if lags else learner)
-        model._pull_toward_elite(result)
-        expected = 0.75 * learner + 0.25 * champion if lags else learner
         assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
 

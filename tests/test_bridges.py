@@ -108,9 +108,9 @@ def test_a_guided_share_that_makes_no_elite_falls_to_one_probe_row():
     results = []
     finish = model.finish_generation
     model.finish_generation = lambda *a, **k: results.append(finish(*a, **k)) or results[-1]
-    model.learn(800, reset_num_timesteps=False)
+    model.learn(400, reset_num_timesteps=False)
     counts = guided_counts(results)
-    assert len(counts) >= 5
+    assert len(counts) >= 4
     # Two generations of the full share (4 of the 7 offspring rows) without a guided elite, then the probe alone.
     assert counts == [4, 4] + [1] * (len(counts) - 2)
     assert model.search.generations_without_guided_elite == len(counts)

@@ -31,7 +31,7 @@ import dataclasses
 import json
 import os
 
-from records import cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, mean_error
+from records import count_cell, cpu_per_1k, deployed, elite_shares, finished_runs, generation_origins, mean_error
 from swimmer_1m import ADAPTIVE_BRIDGES, BOTH_BRIDGES, GA_06, GA_06_KWARGS, NO_BRIDGES, ZOO_SWIMMER
 from zoo_budget import ZOO_DDPG
 
@@ -144,7 +144,7 @@ def _origins(env: str, name: str, seed: int, algorithm: str) -> list[str] | None
         "" if last_guided is None else str(last_guided),
         *beaten,
         f"{origins['champion_below_agent']} of {origins['champion_beat']}",
-        *("" if origins[key] is None else str(origins[key]) for key in ("duel_beat", "duel_below_agent", "guided")),
+        *(count_cell(origins, key) for key in ("duel_beat", "duel_below_agent", "guided")),
     ]
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import swimmer_1m
 import zoo_budget
 from records import (
+    count_cell,
     cpu_per_1k,
     deployed,
     elite_shares,
@@ -87,11 +88,6 @@ def _f(value: float | None, digits: int = 1) -> str:
     return "" if value is None else f"{value:.{digits}f}"
 
 
-def _count(origins: dict | None, key: str) -> str:
-    """:return: A count of :func:`records.generation_origins`, blank for a run that did not record it"""
-    return "" if origins is None or origins[key] is None else str(origins[key])
-
-
 def run_table() -> None:
     elites = " | ".join(f"elites {origin}" for origin in ORIGINS)
     print(
@@ -126,7 +122,7 @@ def run_table() -> None:
                     origins["last_guided_elite"] if origins and origins["last_guided_elite"] is not None else "",
                     f"{origins['champion_beat']}" if origins else "",
                     f"{origins['champion_below_agent']}" if origins else "",
-                    *(_count(origins, key) for key in ("duel_beat", "duel_below_agent", "guided")),
+                    *(count_cell(origins, key) for key in ("duel_beat", "duel_below_agent", "guided")),
                 ]
                 print("| " + " | ".join(str(c) for c in cells) + " |")
 

@@ -85,17 +85,23 @@ def generation_origins(run_dir: str) -> dict | None:
     columns = (("champion", "injected_beaten"), ("fittest", "injected_beaten_by_elite"), ("duel", "injected_beaten_in_duel"))
     for key, column in columns:
         beaten[f"{key}_beat"] = sum(int(row[column]) for row in rows if row[column]) if column in rows[0] else None
-    duel_below = _pulls_below_agent(rows, run_dir, "injected_beaten_in_duel") if beaten["duel_beat"] is not None else None
+    agent = learning_curves(run_dir).get("agent", [])
+    duel_below = _pulls_below_agent(rows, agent, "injected_beaten_in_duel") if beaten["duel_beat"] is not None else None
     guided = [int(row["generation"]) for row in selected if int(row["elites_guided"]) > 0]
     return dict(
         generations=len(rows),
         elites={origin: sum(int(row[f"elites_{origin}"]) for row in selected) for origin in ORIGINS},
         last_guided_elite=guided[-1] if guided else None,
-        champion_below_agent=_pulls_below_agent(rows, run_dir, "injected_beaten"),
+        champion_below_agent=_pulls_below_agent(rows, agent, "injected_beaten"),
         duel_below_agent=duel_below,
         guided=sum(int(row["guided"]) for row in rows) if "guided" in rows[0] else None,
         **beaten,
     )
+
+
+def count_cell(origins: dict | None, key: str) -> str:
+    """:return: A count of :func:`generation_origins` as a table cell, blank for a run that did not record it"""
+    return "" if origins is None or origins[key] is None else str(origins[key])
 
 
 def elite_shares(origins: dict) -> dict[str, float | None]:
@@ -104,14 +110,14 @@ def elite_shares(origins: dict) -> dict[str, float | None]:
     return {origin: origins["elites"][origin] / total if total else None for origin in ORIGINS}
 
 
-def _pulls_below_agent(rows: list[dict[str, str]], run_dir: str, column: str) -> int:
+def _pulls_below_agent(rows: list[dict[str, str]], agent: list[tuple[int, float]], column: str) -> int:
     """
+    :param agent: The run's agent learning curve (:func:`learning_curves`)
     :return: Of the generations in ``rows`` in which the champion beat the injected actor by ``column``
         (``injected_beaten`` or ``injected_beaten_in_duel``: with ``elite_pull``, the pulls), in how many the
         champion's held-out mean was below the agent's last learning-curve point before the generation (10 noise-free
         episodes of the learner's actor, of which the injected actor is a copy): a pull toward a worse policy
     """
-    agent = learning_curves(run_dir).get("agent", [])
     below = 0
     for row in rows:
         if row[column] != "1":

@@ -16,6 +16,16 @@ ORIGINS = ("initial", "offspring", "guided", "injected")
 INITIAL, OFFSPRING, GUIDED, INJECTED = range(len(ORIGINS))
 
 
+def guided_rows(origins: np.ndarray, n_elites: int) -> np.ndarray:
+    """
+    :param origins: The origins of an evaluated population (its first ``n_elites`` rows are the elites kept from the
+        last generation, which keep the origin they were born with)
+    :param n_elites: The elites kept per generation
+    :return: The rows guided in this generation: the offspring rows marked ``guided``
+    """
+    return np.flatnonzero(origins[n_elites:] == GUIDED) + n_elites
+
+
 @dataclass
 class Duel:
     """

@@ -19,7 +19,16 @@ from sb3_xddpg.common.duel import play_duel
 from sb3_xddpg.common.evaluation import ObservationNormalizer, PopulationEvaluator, PopulationRollout
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
-from sb3_xddpg.common.results import GUIDED, INITIAL, INJECTED, OFFSPRING, Duel, FinalChallenge, GenerationResult
+from sb3_xddpg.common.results import (
+    GUIDED,
+    INITIAL,
+    INJECTED,
+    OFFSPRING,
+    Duel,
+    FinalChallenge,
+    GenerationResult,
+    guided_rows,
+)
 
 # Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
@@ -288,7 +297,7 @@ class GeneticSearch:
         """Update ``generations_without_guided_elite`` after a selection of a population with ``origins``: reset when a
         row guided in this generation (an offspring row, not an elite kept from the last) is an elite, one more when
         guided rows were evaluated and none is, unchanged in a generation without guided rows."""
-        guided = np.flatnonzero(origins[self.settings.n_elites :] == GUIDED) + self.settings.n_elites
+        guided = guided_rows(origins, self.settings.n_elites)
         if guided.size:
             made_elite = bool(np.isin(guided, elites.numpy()).any())
             self.generations_without_guided_elite = 0 if made_elite else self.generations_without_guided_elite + 1

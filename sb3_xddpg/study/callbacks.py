@@ -19,7 +19,7 @@ from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.genetic import fittest
 from sb3_xddpg.common.population import actor_to_vector
-from sb3_xddpg.common.results import GUIDED, ORIGINS
+from sb3_xddpg.common.results import ORIGINS, guided_rows
 from sb3_xddpg.study.distribution import (
     QUANTILES,
     FitnessDistribution,
@@ -230,7 +230,7 @@ class FitnessDistributionCallback(BaseCallback):
                 injected_beaten=int(result.injected_beaten) if result.injected_index is not None else "",
                 injected_beaten_by_elite=int(result.injected_beaten_by_elite) if result.injected_index is not None else "",
                 injected_beaten_in_duel=int(result.injected_beaten_in_duel) if result.injected_index is not None else "",
-                guided=int((result.origins[model.n_elites :] == GUIDED).sum()),
+                guided=len(guided_rows(result.origins, model.n_elites)),
                 champion_origin=ORIGINS[model.search.champion_origin] if model.champion_state.crowned else "",
                 # A generation the budget cut keeps its whole population and selects no elites.
                 **({} if result.cut_by_budget else elite_origins(result.origins[result.elites.numpy()])),

@@ -234,6 +234,13 @@ def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
             when = data["last_generation_explorer_timesteps"]
             assert model.explorer_timesteps_at_last_generation == when > 0
             assert "last_generation_explorer_timesteps" not in vars(model)
+            # Saved before the bridges: it trains on without them, as it was trained, not with today's defaults.
+            assert (model.guided_fraction, model.elite_pull, model.guided_patience, model.pull_target) == (
+                0.0, 0.0, 0, "champion",
+            )  # fmt: skip
+    if model_class is XDDPG:  # unless the bridges are given to load
+        given = model_class.load(FIXTURES / f"{stem}.zip", guided_fraction=0.25, elite_pull=0.3)
+        assert (given.guided_fraction, given.elite_pull) == (0.25, 0.3)
     # It keeps learning where it stopped.
     model.learn(3_000, reset_num_timesteps=False)
     assert model.generation > expected["generation"] and model.num_timesteps > expected["num_timesteps"]

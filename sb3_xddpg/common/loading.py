@@ -24,6 +24,11 @@ from sb3_xddpg.common.budget import StepBudget
 from sb3_xddpg.common.learner import has_ddpg_learner
 from sb3_xddpg.common.search import GeneticSearch
 
+# The hybrids' settings added after 0.5.0, each with the behaviour of the versions before it: no critic-guided
+# offspring and no pull (0.6.0.dev0 and 0.5.0), the guided share of every generation, the pull decided by the
+# champion's held-out mean.
+HYBRID_SETTINGS_BEFORE: dict[str, Any] = dict(guided_fraction=0.0, elite_pull=0.0, guided_patience=0, pull_target="champion")
+
 # This package's algorithms whose files can be told apart by their data, most specific first.
 ALGORITHMS = ("XDDPG", "XTD3", "GA", "AEDDPG", "AETD3")
 
@@ -93,17 +98,16 @@ def saved_data(path: Any, custom_objects: dict[str, Any] | None = None) -> dict[
         return None
 
 
-def load_failure_message(path: Any, cls: type, custom_objects: dict[str, Any] | None = None) -> str | None:
+def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> str | None:
     """
     Why ``cls.load(path)`` refuses the file, when it holds another kind of model.
 
+    :param data: The file's data (:func:`saved_data`)
     :param path: The file ``load`` was given
     :param cls: The class whose ``load`` was called
-    :param custom_objects: The ``custom_objects`` it was given
     :return: A message naming the kind of model in the file and the ``load`` to use; None when the file holds the
         kind ``cls`` loads (SB3's ``load`` then decides) or cannot be read
     """
-    data = saved_data(path, custom_objects)
     if data is None:
         return None
     family, expected = saved_family(data), class_family(cls)
@@ -121,6 +125,20 @@ def load_failure_message(path: Any, cls: type, custom_objects: dict[str, Any] | 
         f"{path} holds {_a(family)} model (what {family} or a subclass of it saves), which {what} cannot load: load it "
         f"with {family}.load, or with the subclass that saved it"
     )
+
+
+def settings_trained_with(data: dict[str, Any] | None) -> dict[str, Any]:
+    """
+    The hybrids' settings that a file of an earlier version lacks, with the values it was trained with
+    (:data:`HYBRID_SETTINGS_BEFORE`). SB3's ``load`` gives a setting the file lacks the class's default, which would
+    change how the loaded model trains on where that default is another.
+
+    :param data: The file's data (:func:`saved_data`)
+    :return: Those settings, by name; none for a file of this version, or of a GA, an AEDDPG or an AETD3
+    """
+    if data is None or saved_family(data) not in ("XDDPG", "XTD3"):
+        return {}
+    return {name: value for name, value in HYBRID_SETTINGS_BEFORE.items() if name not in data}
 
 
 def check_loaded_population(search: Any, path: Any) -> None:
@@ -227,14 +245,17 @@ class CheckedLoadMixin(BaseAlgorithm):
         :param custom_objects: Saved values to replace, by name (see SB3)
         :param print_system_info: Whether to print the system info the file was saved with
         :param force_reset: Whether the env is reset before the next ``learn`` (see SB3)
-        :param kwargs: Attributes to set on the loaded model (see SB3)
+        :param kwargs: Attributes to set on the loaded model (see SB3); a hybrid's file of an earlier version gets the
+            settings it lacks with the values it was trained with (:func:`settings_trained_with`), unless given here
         :return: The loaded model
         :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
             the class's own kind is raised as it is
         """
         # Checked before SB3's load, which fails deep inside on another kind of model, or completes it with the
         # class's defaults for what the file lacks.
-        message = load_failure_message(path, cls, custom_objects)
+        data = saved_data(path, custom_objects)
+        message = load_failure_message(data, path, cls)
         if message is not None:
             raise ValueError(message)
+        kwargs = {**settings_trained_with(data), **kwargs}
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)

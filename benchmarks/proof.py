@@ -1,8 +1,8 @@
 """
 The Gradient Bias issue's proof, read from the runs that benchmarks/zoo_budget.py (LunarLanderContinuous-v3 at 300k)
 and benchmarks/swimmer_1m.py (Swimmer-v5 at 1M) made: XDDPG and XTD3 with the bridges of the defaults
-(``XDDPG_bridges``, ``XTD3_bridges``) beside the same hybrids without them (the 0.6 proof runs) and the halves alone,
-side by side at the same budget::
+(``XDDPG_adaptive``, ``XTD3_adaptive``) beside the first defaults' bridges (``XDDPG_bridges``, ``XTD3_bridges``), the
+same hybrids without bridges (the 0.6 proof runs) and the halves alone, side by side at the same budget::
 
     python benchmarks/proof.py          # markdown: one row per run, one per variant, then the issue's goals
     python benchmarks/proof.py --figure docs/figures/proof_curves.png   # and the learning curves, mean over seeds
@@ -42,36 +42,41 @@ from sb3_xddpg.common.results import ORIGINS
 
 @dataclass(frozen=True)
 class ProofEnv:
-    """An env of the proof: the benchmark that runs it, its budget, the variants shown (in order), and the proof's
-    variants with the seeds the issue asks of each"""
+    """An env of the proof: the benchmark that runs it, its budget, the variants shown (in order), the proof's X-DDPG
+    and X-TD3 variants (the defaults), the seeds the issue asks of each, and the variant of each that is the same
+    hybrid without the bridges (the CPU goal's baseline)"""
 
     module: ModuleType
     budget: int
     variants: tuple[str, ...]
+    xddpg: str
+    xtd3: str
     wanted: dict[str, int]
+    without_bridges: dict[str, str]
 
 
 ENVS = {
     "LunarLander 300k": ProofEnv(
         zoo_budget,
         zoo_budget.ZOO_DDPG["budget"],
-        ("XDDPG_bridges", "XTD3_bridges", "XDDPG_0.6", "XTD3_0.6", "DDPG", "TD3"),
-        {"XDDPG_bridges": 5, "XTD3_bridges": 2},
+        ("XDDPG_adaptive", "XTD3_adaptive", "XDDPG_bridges", "XTD3_bridges", "XDDPG_0.6", "XTD3_0.6", "DDPG", "TD3"),
+        "XDDPG_adaptive",
+        "XTD3_adaptive",
+        {"XDDPG_adaptive": 5, "XTD3_adaptive": 2},
+        {"XDDPG_adaptive": "XDDPG_0.6", "XTD3_adaptive": "XTD3_0.6"},
     ),
     "Swimmer 1M": ProofEnv(
         swimmer_1m,
         swimmer_1m.ZOO_SWIMMER["budget"],
-        ("XDDPG_bridges", "XTD3_bridges", "XDDPG_adaptive", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
-        {"XDDPG_bridges": 3, "XTD3_bridges": 3},
+        ("XDDPG_adaptive", "XTD3_adaptive", "XDDPG_bridges", "XTD3_bridges", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
+        "XDDPG_adaptive",
+        "XTD3_adaptive",
+        {"XDDPG_adaptive": 3, "XTD3_adaptive": 3},
+        {"XDDPG_adaptive": "XDDPG", "XTD3_adaptive": "XTD3"},
     ),
 }
 # env: (the deployed mean over seeds X-DDPG with the bridges is to reach, the moonshot)
 TARGETS = {"LunarLander 300k": (250, 270), "Swimmer 1M": (350, 360)}
-# The variant of each proof variant that is today's X-DDPG without the bridges (the CPU goal's baseline).
-WITHOUT_BRIDGES = {
-    "LunarLander 300k": {"XDDPG_bridges": "XDDPG_0.6", "XTD3_bridges": "XTD3_0.6"},
-    "Swimmer 1M": {"XDDPG_bridges": "XDDPG", "XTD3_bridges": "XTD3"},
-}
 
 
 def _folder(module: ModuleType, variant: str) -> str:
@@ -179,7 +184,7 @@ def _side_by_side(env: str, mean: float, scores: dict[int, float]) -> list[tuple
 
 def _cpu_goal(env: str, variant: str, want: int) -> tuple[str, str, str] | None:
     """:return: The CPU goal of a proof variant against the same hybrid without bridges (None before both ran)"""
-    baseline = WITHOUT_BRIDGES[env][variant]
+    baseline = ENVS[env].without_bridges[variant]
     with_, without = runs(env, variant), runs(env, baseline)
     cpu, base = [cpu_per_1k(f) for f in with_.values()], [cpu_per_1k(f) for f in without.values()]
     if not (with_ and all(cpu) and base and all(base)):
@@ -199,9 +204,9 @@ def goals() -> list[tuple[str, str, str]]:
     for env, proof in ENVS.items():
         wanted = proof.wanted
         rows += [(f"{env} {variant}", "no finished run", "open") for variant in wanted if not runs(env, variant)]
-        scores = {seed: deployed(final) for seed, final in runs(env, "XDDPG_bridges").items()}
+        scores = {seed: deployed(final) for seed, final in runs(env, proof.xddpg).items()}
         if scores:
-            have, want = len(scores), wanted["XDDPG_bridges"]
+            have, want = len(scores), wanted[proof.xddpg]
             mean = float(np.mean(list(scores.values())))
             target, moonshot = TARGETS[env]
             checks = [
@@ -210,9 +215,9 @@ def goals() -> list[tuple[str, str, str]]:
                 *_side_by_side(env, mean, scores),
             ]
             rows += [(f"{env}: {goal}", measured, _status(met, have, want)) for goal, measured, met in checks]
-        xddpg, xtd3 = _mean(env, "XDDPG_bridges"), _mean(env, "XTD3_bridges")
+        xddpg, xtd3 = _mean(env, proof.xddpg), _mean(env, proof.xtd3)
         if xddpg is not None and xtd3 is not None:
-            status = _status(xtd3 >= xddpg, len(runs(env, "XTD3_bridges")), wanted["XTD3_bridges"])
+            status = _status(xtd3 >= xddpg, len(runs(env, proof.xtd3)), wanted[proof.xtd3])
             rows.append((f"{env}: XTD3 at least X-DDPG", f"{xtd3:.1f} against {xddpg:.1f}", status))
         rows += [row for row in (_cpu_goal(env, variant, want) for variant, want in wanted.items()) if row]
     return rows

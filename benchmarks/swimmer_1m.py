@@ -46,10 +46,11 @@ ZOO_SWIMMER = dict(
 GA_06 = dict(n_eval_episodes=1, n_champion_candidates=2, champion_eval_episodes=3)
 GA_06_KWARGS = dict(elite_fraction=0.2, mutation_sigma=0.3, champion_budget=0.1)
 # The hybrids' bridges back from the population, written out for the same reason: none (the runs made before they
-# became defaults, and the search's runs without them), and the defaults chosen by benchmarks/bridges.py.
+# became defaults, and the search's runs without them), both (the first defaults, chosen by benchmarks/bridges.py),
+# and the defaults now.
 NO_BRIDGES = dict(guided_fraction=0.0, elite_pull=0.0)
-BOTH_BRIDGES = dict(guided_fraction=0.5, elite_pull=0.1)
-# Both, adapted to where each went wrong in the proof runs: the guided share falls to one probe row after 3
+BOTH_BRIDGES = dict(guided_fraction=0.5, elite_pull=0.1, guided_patience=0, pull_target="champion")
+# Both, adapted to where each went wrong in their proof runs: the guided share falls to one probe row after 3
 # generations without a guided elite (Swimmer), and the pull follows the champion's held-out duel with the injected
 # actor, 3 held-out episodes each, instead of the injected actor's one selection episode (LunarLander).
 ADAPTIVE_BRIDGES = dict(BOTH_BRIDGES, guided_patience=3, pull_target="duel")
@@ -69,6 +70,7 @@ VARIANTS = {
     "XTD3_bridges": ("XTD3", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XTD3": BRIDGED_KWARGS})),
     # The next bridges, at the proof's budget.
     "XDDPG_adaptive": ("XDDPG", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XDDPG": ADAPTIVE_KWARGS})),
+    "XTD3_adaptive": ("XTD3", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XTD3": ADAPTIVE_KWARGS})),
 }
 
 

@@ -30,7 +30,7 @@ import os
 
 import numpy as np
 from records import learning_curves, save_curve_figure
-from swimmer_1m import BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # the defaults, written out once for both envs
+from swimmer_1m import ADAPTIVE_KWARGS, BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # written out once for both envs
 
 from sb3_xddpg.study.runner import StudyConfig, run_study
 
@@ -85,6 +85,9 @@ VARIANTS = {
     # the pull, chosen by benchmarks/bridges.py), written out.
     "XDDPG_bridges": ("XDDPG", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XDDPG": BRIDGED_KWARGS})),
     "XTD3_bridges": ("XTD3", f"{ENV_ID}_bridges", dict(GA_06, algorithm_kwargs={"XTD3": BRIDGED_KWARGS})),
+    # Its second proof: the adaptive bridges that replaced them as defaults (benchmarks/bridges.py's "adaptive").
+    "XDDPG_adaptive": ("XDDPG", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XDDPG": ADAPTIVE_KWARGS})),
+    "XTD3_adaptive": ("XTD3", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XTD3": ADAPTIVE_KWARGS})),
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"
@@ -226,6 +229,8 @@ def draw(rows: list[dict], path: str) -> None:
         "XTD3_0.6": "tab:gray",
         "XDDPG_bridges": "black",
         "XTD3_bridges": "darkgoldenrod",
+        "XDDPG_adaptive": "tab:red",
+        "XTD3_adaptive": "gold",
     }
     for variant in VARIANTS:
         for member, style in (("agent", "-"), ("champion", "--")):

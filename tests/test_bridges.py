@@ -81,7 +81,7 @@ def test_the_guided_rows_are_offspring_and_marked_guided():
 
 
 def test_selection_drops_offspring_a_wrong_critic_misled():
-    model = bandit_model(XDDPG, guided_fraction=0.5, guided_steps=30, guided_learning_rate=0.05)
+    model = bandit_model(XDDPG, guided_fraction=0.5, guided_steps=30, guided_learning_rate=0.05, guided_patience=0)
     model.learn(60)
     set_critic(model, sign=-1)  # it rates the worst actions best
     results = []
@@ -138,7 +138,7 @@ def test_a_probe_that_becomes_an_elite_brings_the_guided_share_back():
 
 
 def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_one_that_did_not():
-    model = bandit_model(XDDPG, elite_pull=0.25)
+    model = bandit_model(XDDPG, elite_pull=0.25, pull_target="champion")
     model.learn(1)
     model.search.champion.params = th.ones_like(model.search.champion.params)
     own = actor_to_vector(model.actor)

@@ -34,9 +34,9 @@ default: &default
   guided_fraction: 0.5
   guided_steps: 100
   guided_learning_rate: !!float 1e-3
-  guided_patience: 0
+  guided_patience: 3
   elite_pull: 0.1
-  pull_target: champion
+  pull_target: duel
   prescreen_candidates: 1
   episodic_buffer_size: 100000
   episodic_fraction: 0.1

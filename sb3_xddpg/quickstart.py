@@ -8,6 +8,7 @@ the untrained actor's.
 
 import argparse
 import time
+from pathlib import Path
 from typing import cast
 
 import gymnasium as gym
@@ -49,6 +50,16 @@ def check_env_id(parser: argparse.ArgumentParser, env_id: str) -> None:
         )
 
 
+def save_path(name: str) -> Path:
+    """
+    :param name: The ``--save`` argument
+    :return: The file the model is saved to: ``name``, with ``.zip`` added when it has no suffix, as SB3's ``save``
+        does (given a suffix, SB3 keeps the path as it is)
+    """
+    path = Path(name)
+    return path if path.suffix else path.with_name(f"{path.name}.zip")
+
+
 def main(argv: list[str] | None = None) -> None:
     """
     Train, save and evaluate as the module's docstring says.
@@ -62,7 +73,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium env id, with a Box (continuous) action space")
     parser.add_argument("--timesteps", type=int, default=20_000, help="Environment steps, explorers' and evaluations'")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the model and its envs, in [0, 2**32 - 1]")
-    parser.add_argument("--save", default="xddpg_quickstart", help="Where to save the model (.zip added)")
+    parser.add_argument(
+        "--save", default="xddpg_quickstart", help="Where to save the model (.zip added to a name without a suffix)"
+    )
     args = parser.parse_args(argv)
     if not 0 <= args.seed < 2**32:
         parser.error(f"--seed must be an integer in [0, 2**32 - 1] (numpy's seeds), got {args.seed}")
@@ -80,7 +93,8 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     model.learn(args.timesteps, progress_bar=True)
     wall = time.perf_counter() - start
-    model.save(args.save)
+    saved = save_path(args.save)
+    model.save(saved)
 
     deployed_mean, deployed_std = evaluate_policy(model.champion, env, n_eval_episodes=20)
     gain = cast(float, deployed_mean) - cast(float, initial_mean)  # floats without return_episode_rewards
@@ -91,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
         f"deployed policy (model.champion): {deployed_mean:.1f} +- {deployed_std:.1f} over 20 episodes, "
         f"{gain:+.1f} from the untrained actor's {initial_mean:.1f} +- {initial_std:.1f}\n"
         f"DDPG actor: {agent_mean:.1f} +- {agent_std:.1f}\n"
-        f"saved to {args.save}.zip"
+        f"saved to {saved}"
     )
 
 

@@ -3,6 +3,7 @@ what the README measures, too long for a test)."""
 
 import pytest
 import torch as th
+from stable_baselines3.common.save_util import open_path
 
 from sb3_xddpg import quickstart
 
@@ -45,3 +46,10 @@ def test_the_quickstart_runs_on_one_torch_thread():
     with pytest.raises(SystemExit):
         quickstart.main(["--help"])
     assert th.get_num_threads() == 1
+
+
+@pytest.mark.parametrize(("name", "file"), [("model", "model.zip"), ("model.zip", "model.zip"), ("run.v2", "run.v2")])
+def test_the_printed_save_path_is_the_file_sb3_writes(tmp_path, name, file):
+    path = quickstart.save_path(str(tmp_path / name))
+    open_path(path, "w", suffix="zip").close()  # what SB3's save opens
+    assert path == tmp_path / file and [p.name for p in tmp_path.iterdir()] == [file]

@@ -25,8 +25,9 @@ from swimmer_1m import ADAPTIVE_BRIDGES, BOTH_BRIDGES, NO_BRIDGES
 from sb3_xddpg import GA, XDDPG, XTD3
 
 SMALL = dict(policy_kwargs=dict(net_arch=[16, 16]), evaluator="in_process", population_size=6, seed=3)
-DUELS = dict(generation_freq=400, champion_budget=0.5, population_size=8)
 LEARNER = dict(population_size=4, learning_starts=100, buffer_size=20_000, batch_size=32, episodic_buffer_size=2_000)
+# A learner's case with duels in most generations (champion_budget=0.5) and a guided share above one row.
+DUELS = dict(LEARNER, generation_freq=400, champion_budget=0.5, population_size=8)
 # The hybrids' cases recorded before the bridges were defaults pin them off (NO_BRIDGES); XDDPG_bridges has the first
 # defaults' bridges written out (BOTH_BRIDGES), XDDPG_adaptive today's (ADAPTIVE_BRIDGES), and XDDPG_defaults none
 # written out, so that on one commit it equals the case of that commit's defaults.
@@ -36,11 +37,10 @@ CASES: dict[str, tuple[type, dict[str, Any], int, int]] = {
     "GA_best_in_history": (GA, dict(SMALL, champion_eval_episodes=0, common_random_numbers=False), 4_000, 2_000),
     "XDDPG": (XDDPG, dict(SMALL, **LEARNER, **NO_BRIDGES, generation_freq=400), 8_000, 4_000),
     "XDDPG_bridges": (XDDPG, dict(SMALL, **LEARNER, **BOTH_BRIDGES, generation_freq=400), 8_000, 4_000),
-    # With duels in most generations (champion_budget=0.5) and a guided share above one row, where the adaptive
-    # bridges differ from both.
-    "XDDPG_adaptive": (XDDPG, dict(SMALL, **{**LEARNER, **DUELS}, **ADAPTIVE_BRIDGES), 20_000, 4_000),
-    "XDDPG_defaults": (XDDPG, dict(SMALL, **{**LEARNER, **DUELS}), 20_000, 4_000),
-    "XDDPG_bridges_duels": (XDDPG, dict(SMALL, **{**LEARNER, **DUELS}, **BOTH_BRIDGES), 20_000, 4_000),
+    # With DUELS, where the adaptive bridges differ from both.
+    "XDDPG_adaptive": (XDDPG, dict(SMALL, **DUELS, **ADAPTIVE_BRIDGES), 20_000, 4_000),
+    "XDDPG_defaults": (XDDPG, dict(SMALL, **DUELS), 20_000, 4_000),
+    "XDDPG_bridges_duels": (XDDPG, dict(SMALL, **DUELS, **BOTH_BRIDGES), 20_000, 4_000),
     "XDDPG_updates_bounds": (
         XDDPG,
         dict(
@@ -55,8 +55,8 @@ CASES: dict[str, tuple[type, dict[str, Any], int, int]] = {
         4_000,
     ),
     "XTD3": (XTD3, dict(SMALL, **LEARNER, **NO_BRIDGES, generation_freq=400, champion_budget=0.5), 8_000, 4_000),
-    "XTD3_adaptive": (XTD3, dict(SMALL, **{**LEARNER, **DUELS}, **ADAPTIVE_BRIDGES), 20_000, 4_000),
-    "XTD3_bridges_duels": (XTD3, dict(SMALL, **{**LEARNER, **DUELS}, **BOTH_BRIDGES), 20_000, 4_000),
+    "XTD3_adaptive": (XTD3, dict(SMALL, **DUELS, **ADAPTIVE_BRIDGES), 20_000, 4_000),
+    "XTD3_bridges_duels": (XTD3, dict(SMALL, **DUELS, **BOTH_BRIDGES), 20_000, 4_000),
 }
 
 

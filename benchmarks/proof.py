@@ -41,18 +41,30 @@ from sb3_xddpg.common.results import ORIGINS
 
 
 @dataclass(frozen=True)
+class Proved:
+    """A variant whose goals the proof checks: its name, the seeds the issue asks of it, and the variant that is the
+    same hybrid without the bridges (the CPU goal's baseline)"""
+
+    variant: str
+    seeds: int
+    without_bridges: str
+
+
+@dataclass(frozen=True)
 class ProofEnv:
-    """An env of the proof: the benchmark that runs it, its budget, the variants shown (in order), the proof's X-DDPG
-    and X-TD3 variants (the defaults), the seeds the issue asks of each, and the variant of each that is the same
-    hybrid without the bridges (the CPU goal's baseline)"""
+    """An env of the proof: the benchmark that runs it, its budget, the variants shown (in order), and the proof's
+    X-DDPG and X-TD3 variants (the defaults)"""
 
     module: ModuleType
     budget: int
     variants: tuple[str, ...]
-    xddpg: str
-    xtd3: str
-    wanted: dict[str, int]
-    without_bridges: dict[str, str]
+    xddpg: Proved
+    xtd3: Proved
+
+    @property
+    def proved(self) -> tuple[Proved, Proved]:
+        """:return: The variants whose goals the proof checks"""
+        return self.xddpg, self.xtd3
 
 
 ENVS = {
@@ -60,19 +72,15 @@ ENVS = {
         zoo_budget,
         zoo_budget.ZOO_DDPG["budget"],
         ("XDDPG_adaptive", "XTD3_adaptive", "XDDPG_bridges", "XTD3_bridges", "XDDPG_0.6", "XTD3_0.6", "DDPG", "TD3"),
-        "XDDPG_adaptive",
-        "XTD3_adaptive",
-        {"XDDPG_adaptive": 5, "XTD3_adaptive": 2},
-        {"XDDPG_adaptive": "XDDPG_0.6", "XTD3_adaptive": "XTD3_0.6"},
+        xddpg=Proved("XDDPG_adaptive", 5, "XDDPG_0.6"),
+        xtd3=Proved("XTD3_adaptive", 2, "XTD3_0.6"),
     ),
     "Swimmer 1M": ProofEnv(
         swimmer_1m,
         swimmer_1m.ZOO_SWIMMER["budget"],
         ("XDDPG_adaptive", "XTD3_adaptive", "XDDPG_bridges", "XTD3_bridges", "XDDPG", "XTD3", "GA", "DDPG", "TD3"),
-        "XDDPG_adaptive",
-        "XTD3_adaptive",
-        {"XDDPG_adaptive": 3, "XTD3_adaptive": 3},
-        {"XDDPG_adaptive": "XDDPG", "XTD3_adaptive": "XTD3"},
+        xddpg=Proved("XDDPG_adaptive", 3, "XDDPG"),
+        xtd3=Proved("XTD3_adaptive", 3, "XTD3"),
     ),
 }
 # env: (the deployed mean over seeds X-DDPG with the bridges is to reach, the moonshot)
@@ -182,9 +190,9 @@ def _side_by_side(env: str, mean: float, scores: dict[int, float]) -> list[tuple
     return [("at least the GA alone on every seed", measured, all(mine >= alone for _, mine, alone in pairs))]
 
 
-def _cpu_goal(env: str, variant: str, want: int) -> tuple[str, str, str] | None:
+def _cpu_goal(env: str, proved: Proved) -> tuple[str, str, str] | None:
     """:return: The CPU goal of a proof variant against the same hybrid without bridges (None before both ran)"""
-    baseline = ENVS[env].without_bridges[variant]
+    variant, baseline = proved.variant, proved.without_bridges
     with_, without = runs(env, variant), runs(env, baseline)
     cpu, base = [cpu_per_1k(f) for f in with_.values()], [cpu_per_1k(f) for f in without.values()]
     if not (with_ and all(cpu) and base and all(base)):
@@ -194,7 +202,7 @@ def _cpu_goal(env: str, variant: str, want: int) -> tuple[str, str, str] | None:
     return (
         f"{env} {variant}: CPU per env step at most 1.5x {baseline}'s",
         f"{ratio:.2f}x (updates {updates:.2f}x; runs under different loads)",
-        _status(bool(ratio <= 1.5), len(with_), want),
+        _status(bool(ratio <= 1.5), len(with_), proved.seeds),
     )
 
 
@@ -202,11 +210,9 @@ def goals() -> list[tuple[str, str, str]]:
     """:return: The issue's goals as (goal, measured, status), on the proof runs finished so far"""
     rows: list[tuple[str, str, str]] = []
     for env, proof in ENVS.items():
-        wanted = proof.wanted
-        rows += [(f"{env} {variant}", "no finished run", "open") for variant in wanted if not runs(env, variant)]
-        scores = {seed: deployed(final) for seed, final in runs(env, proof.xddpg).items()}
+        rows += [(f"{env} {p.variant}", "no finished run", "open") for p in proof.proved if not runs(env, p.variant)]
+        scores = {seed: deployed(final) for seed, final in runs(env, proof.xddpg.variant).items()}
         if scores:
-            have, want = len(scores), wanted[proof.xddpg]
             mean = float(np.mean(list(scores.values())))
             target, moonshot = TARGETS[env]
             checks = [
@@ -214,12 +220,13 @@ def goals() -> list[tuple[str, str, str]]:
                 (f"moonshot, a deployed mean >= {moonshot}", f"{mean:.1f}", mean >= moonshot),
                 *_side_by_side(env, mean, scores),
             ]
+            have, want = len(scores), proof.xddpg.seeds
             rows += [(f"{env}: {goal}", measured, _status(met, have, want)) for goal, measured, met in checks]
-        xddpg, xtd3 = _mean(env, proof.xddpg), _mean(env, proof.xtd3)
+        xddpg, xtd3 = _mean(env, proof.xddpg.variant), _mean(env, proof.xtd3.variant)
         if xddpg is not None and xtd3 is not None:
-            status = _status(xtd3 >= xddpg, len(runs(env, proof.xtd3)), wanted[proof.xtd3])
+            status = _status(xtd3 >= xddpg, len(runs(env, proof.xtd3.variant)), proof.xtd3.seeds)
             rows.append((f"{env}: XTD3 at least X-DDPG", f"{xtd3:.1f} against {xddpg:.1f}", status))
-        rows += [row for row in (_cpu_goal(env, variant, want) for variant, want in wanted.items()) if row]
+        rows += [row for row in (_cpu_goal(env, proved) for proved in proof.proved) if row]
     return rows
 
 

@@ -1,6 +1,7 @@
 """The bridges back from the population to the learner: critic-guided and critic-screened offspring, and the learner's
 pull toward the elite."""
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -232,7 +233,7 @@ def test_a_learner_that_lags_the_last_generations_fittest_is_pulled_toward_it(mo
 def test_the_duel_says_the_champion_beat_a_challenger_only_on_a_higher_trial_mean():
     duel = Duel([], trial_episodes=3, trial_means=np.array([1.0, 2.0, -np.inf]), champion_trial_mean=1.5)
     assert duel.champion_beat(0) and not duel.champion_beat(1) and duel.champion_beat(2)
-    duel.crowned, duel.champion_trial_mean = 1, 2.0  # the new champion is challenger 1: it beat 0, not itself
+    duel = replace(duel, crowned=1, champion_trial_mean=2.0)  # the new champion is challenger 1: it beat 0, not itself
     assert duel.champion_beat(0) and not duel.champion_beat(1)
     assert not Duel([], trial_episodes=0, trial_means=np.zeros(0)).champion_beat(0)  # a trial that decided nothing
 

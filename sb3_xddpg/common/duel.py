@@ -54,32 +54,30 @@ def play_duel(
     trial = play(rows, max_steps, collect_transitions, None)
     if trial is None or trial.n_cut:
         return Duel([] if trial is None else [trial])
-    duel = Duel([trial])
+    played = [trial]
     returns = np.asarray(trial.returns, dtype=np.float64)
     if allowance is not None:
         confirmation = n_episodes * max(int(np.max(trial.lengths)), int(episode_length or 0))
         rounds = _extra_trial_rounds(rows, trial, play, allowance, confirmation, max_steps, collect_transitions)
-        duel.played += rounds
+        played += rounds
         whole = [np.asarray(r.returns, dtype=np.float64) for r in rounds if not r.n_cut]
         returns = np.concatenate([returns, *whole], axis=1)
     means = returns.mean(axis=1)
     winner = champion.challenge(len(challengers), returns, means)
-    duel.trial_episodes = returns.shape[1]
-    duel.trial_means = rank_fitness(th.as_tensor(means[: len(challengers)], dtype=th.float64)).numpy()
-    duel.champion_trial_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else -np.inf
-    if winner is None:
-        return duel
-    params = challengers[winner]
-    left = None if max_steps is None else max_steps - sum(r.n_steps for r in duel.played)
-    confirmation_rollout = play(params[None], left, collect_transitions, None)
-    if confirmation_rollout is None:
-        return duel
-    duel.played.append(confirmation_rollout)
-    if not confirmation_rollout.n_cut:
-        champion.crown(params, th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64), generation, held_out=True)
-        duel.crowned = winner
-        duel.champion_trial_mean = float(duel.trial_means[winner])
-    return duel
+    trial_means = rank_fitness(th.as_tensor(means[: len(challengers)], dtype=th.float64)).numpy()
+    champion_trial_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else -np.inf
+    crowned = None
+    if winner is not None:
+        params = challengers[winner]
+        left = None if max_steps is None else max_steps - sum(r.n_steps for r in played)
+        confirmation_rollout = play(params[None], left, collect_transitions, None)
+        if confirmation_rollout is not None:
+            played.append(confirmation_rollout)
+            if not confirmation_rollout.n_cut:
+                returns_after = th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64)
+                champion.crown(params, returns_after, generation, held_out=True)
+                crowned, champion_trial_mean = winner, float(trial_means[winner])
+    return Duel(played, returns.shape[1], crowned, trial_means, champion_trial_mean)
 
 
 def _extra_trial_rounds(

@@ -26,7 +26,7 @@ def guided_rows(origins: np.ndarray, n_elites: int) -> np.ndarray:
     return np.flatnonzero(origins[n_elites:] == GUIDED) + n_elites
 
 
-@dataclass
+@dataclass(frozen=True)
 class Duel:
     """
     What a duel of challengers and the champion played and decided

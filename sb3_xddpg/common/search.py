@@ -6,6 +6,7 @@ may spend is its :class:`~sb3_xddpg.common.budget.StepBudget`'s to say, the cham
 """
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -364,7 +365,7 @@ class GeneticSearch:
         if not candidates or (champion.crowned and not self.budget.champion_budget_allows(contestants, rollout)):
             return None
         duel = self.duel(self.population[candidates], self.origins[candidates], max_steps, collect_transitions)
-        duel.rows = candidates
+        duel = replace(duel, rows=candidates)
         if not duel.trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]

@@ -7,14 +7,17 @@ Worker pools are started once per module (starting processes that import torch c
 
 import os
 import sys
+import time
+from functools import partial
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import RETURN_TOLERANCE
+from conftest import RETURN_TOLERANCE, tiny_kwargs
 from stable_baselines3 import DDPG
 
+from sb3_xddpg import GA, XDDPG, XTD3
 from sb3_xddpg.common.evaluation import (
     EvaluationWorkerError,
     InProcessEvaluator,
@@ -201,7 +204,7 @@ def test_ray_evaluator_equals_in_process(actor, population):
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     evaluator = RayEvaluator(faulty_env_fn, actor, max_envs=3)
     try:
-        assert evaluator.n_workers == 2 and not evaluator.started_ray
+        assert evaluator.n_workers == 2
         seeds = np.arange(6).reshape(3, 2) + 20
         expected = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds)
         assert_same_rollout(evaluator.evaluate(population, seeds), expected)
@@ -261,3 +264,55 @@ def test_async_generations_overlap_gradient_steps_and_keep_the_ga_sequence():
     assert 0 < drawn.sum() < len(drawn)
     assert (generations[1].population[drawn] == reference[1].population[drawn]).all()
     assert not (generations[1].population[-1] == reference[1].population[-1]).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model_class", [GA, XDDPG, XTD3])
+def test_learn_stops_its_worker_processes_when_it_returns(monkeypatch, model_class):
+    # An idle model holds no workers; the next learn starts them again.
+    started = []
+    start = ProcessEvaluator._start
+
+    def recording_start(evaluator):
+        start(evaluator)
+        started.extend(evaluator.processes)
+
+    monkeypatch.setattr(ProcessEvaluator, "_start", recording_start)
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, evaluator="processes", n_eval_workers=1))
+    try:
+        model.learn(3_000)
+        assert model.generation >= 1 and len(started) == 1
+        assert not started[0].is_alive()
+        model.learn(3_000, reset_num_timesteps=False)
+        assert len(started) == 2 and not started[1].is_alive()
+    finally:
+        model.close_population_evaluator()
+
+
+@pytest.mark.slow
+def test_a_second_ray_model_gets_the_cpus_the_first_used(monkeypatch):
+    # Each Ray worker takes a CPU of the cluster while it lives: a first model that kept its workers after learn()
+    # left none to a second model's, which then waited for them for ever.
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install sb3-xddpg[ray])")
+    from sb3_xddpg.common.evaluation import RayEvaluator
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        first = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, evaluator="ray")).learn(1_500)
+        assert first.generation >= 1
+        deadline = time.monotonic() + 30  # Ray frees a killed actor's CPU asynchronously
+        while ray.available_resources().get("CPU", 0.0) < 2 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert ray.available_resources().get("CPU", 0.0) == 2, "the first model's workers still hold CPUs"
+        second = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA, evaluator="ray", seed=1)).learn(1_500)
+        assert second.generation >= 1
+        # Workers that cannot have a CPU yet are said to wait, not left to hang in silence.
+        monkeypatch.setattr(ray, "available_resources", lambda: {"CPU": 0.0})
+        evaluator = RayEvaluator(partial(gym.make, "Pendulum-v1"), first.new_actor(), n_workers=1)
+        try:
+            with pytest.warns(UserWarning, match=r"Ray has 0 free CPUs of 2 for 1 new workers .*n_eval_workers"):
+                evaluator.evaluate(first.population[:1], np.array([[7]]))
+        finally:
+            evaluator.close()
+    finally:
+        ray.shutdown()

@@ -53,7 +53,7 @@ GA_PARAMETER_DOCS = {
         '``"ray"`` (Ray actors on the cluster ``ray.init`` reaches, local by default; ``pip install sb3-xddpg[ray]``) '
         'or ``"auto"``: worker processes when ``n_eval_workers > 1``, or when it is None on a machine with at least 4 '
         "usable cores, else in-process; with X-DDPG's ``async_generations``, worker processes. All give the same "
-        "results"
+        "results. Workers start with a ``learn``'s first generation and stop when it returns"
     ),
     "n_eval_workers": "Number of worker processes / Ray actors (None: one per usable core / cluster CPU)",
     "eval_timeout": (

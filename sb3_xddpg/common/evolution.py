@@ -268,12 +268,15 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         cost = self.budget.expected_generation_cost()
         return "" if cost is None else f" (a budget of about {self.num_timesteps + cost} env steps would hold one more)"
 
-    def _warn_if_no_champion(self, deployed: str) -> None:
+    def _finish_learn(self, deployed: str) -> None:
         """
-        The end of ``learn``: warn when no champion has been crowned, saying why and what ``model.champion`` is then.
+        The end of a ``learn`` that returns: release the population's workers and environments (the next generation
+        starts them again, so that an idle model holds no Ray CPU another model's workers wait for), and warn when no
+        champion has been crowned, saying why and what ``model.champion`` is then.
 
         :param deployed: What ``model.champion`` gives meanwhile, for the warning
         """
+        self.close_population_evaluator()
         if not self.search.champion.crowned:
             warnings.warn(
                 f"{type(self).__name__}.learn() crowned no champion: {self.no_champion_reason()}. {deployed}", stacklevel=3
@@ -318,7 +321,11 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         return model
 
     def close_population_evaluator(self) -> None:
-        """Release the evaluation environments and workers (a later generation builds them again)."""
+        """
+        Release the evaluation environments and workers (a later generation builds them again). ``learn`` does it
+        when it returns; a ``learn`` that raised (Ctrl-C) keeps them, with X-TD3's evaluation in flight, which this
+        drops.
+        """
         self.search.close_evaluator()
 
     def _excluded_save_params(self) -> list[str]:

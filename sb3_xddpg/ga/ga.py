@@ -185,7 +185,7 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
             if log_interval is not None and self.generation % log_interval == 0:
                 self.dump_logs()
         callback.on_training_end()
-        self._warn_if_no_champion("model.champion raises until one is: learn on with a larger budget")
+        self._finish_learn("model.champion raises until one is: learn on with a larger budget")
         return self
 
     def dump_logs(self) -> None:

@@ -530,5 +530,5 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         )
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
-        self._warn_if_no_champion("model.champion is the learner's actor until one is crowned")
+        self._finish_learn("model.champion is the learner's actor until one is crowned")
         return self

@@ -20,6 +20,7 @@ import multiprocessing as mp
 import os
 import time
 import traceback
+import warnings
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -82,7 +83,8 @@ class ProcessEvaluator(BlockParallelEvaluator):
     """
     Evaluates the population in ``n_workers`` local worker processes, each stepping its block of episodes with
     one batched forward pass per step. Workers start on the first :meth:`evaluate` and keep their environments
-    until :meth:`close`; after a worker died, the pool is closed and the next :meth:`evaluate` starts a new one.
+    until :meth:`close` (which a model's ``learn`` calls when it returns); after a worker died, the pool is closed
+    and the next :meth:`evaluate` starts a new one.
 
     :param env_fn: Returns a new environment (cloudpickled to the workers)
     :param actor: Actor with the population's architecture
@@ -235,9 +237,11 @@ class RayEvaluator(BlockParallelEvaluator):
     """
     Evaluates the population as ``n_workers`` Ray actors (one CPU each), on the cluster this process is
     connected to: the one of an earlier ``ray.init(address=...)``, else ``ray.init(address=address)`` (None:
-    ``RAY_ADDRESS`` if set, otherwise a new local cluster, which :meth:`close` shuts down again). Every node
-    needs sb3-xddpg and the environment's packages installed. Actors keep their environments between
-    generations; an actor that died is replaced on the next :meth:`evaluate`.
+    ``RAY_ADDRESS`` if set, otherwise a new local cluster, which stays up for the process, as after a user's
+    ``ray.init``: Ray stops it at exit, ``ray.shutdown()`` sooner). Every node needs sb3-xddpg and the
+    environment's packages installed. Actors start on the first :meth:`evaluate` and keep their environments
+    between generations until :meth:`close` (which a model's ``learn`` calls when it returns) gives their CPUs back
+    to the cluster; an actor that died is replaced on the next :meth:`evaluate`.
 
     :param env_fn: Returns a new environment (cloudpickled by Ray)
     :param actor: Actor with the population's architecture
@@ -260,8 +264,7 @@ class RayEvaluator(BlockParallelEvaluator):
             raise ImportError("evaluator='ray' needs Ray: pip install sb3-xddpg[ray]")
         import ray
 
-        self.started_ray = not ray.is_initialized()
-        if self.started_ray:
+        if not ray.is_initialized():
             ray.init(address=address, include_dashboard=False, log_to_driver=False)
         if n_workers is None:
             n_workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -277,6 +280,15 @@ class RayEvaluator(BlockParallelEvaluator):
         missing = [w for w, worker in enumerate(self.workers) if worker is None]
         if not missing:
             return
+        free = ray.available_resources().get("CPU", 0.0)
+        if free < len(missing):
+            warnings.warn(
+                f"Ray has {free:g} free CPUs of {ray.cluster_resources().get('CPU', 0.0):g} for {len(missing)} new "
+                "workers of one CPU each: they wait until CPUs are free. Another model's Ray workers hold CPUs until "
+                "its learn() returns or its close_population_evaluator() is called; n_eval_workers sets how many "
+                "workers a model starts",
+                stacklevel=2,
+            )
         for w in missing:
             self.workers[w] = self.remote_class.remote(self.env_fn, self.actor, self.max_envs)
         places = ray.get([self.workers[w].where.remote() for w in missing])
@@ -323,8 +335,6 @@ class RayEvaluator(BlockParallelEvaluator):
             for worker in self.workers:
                 if worker is not None:
                     ray.kill(worker)
-            if self.started_ray:
-                ray.shutdown()
         self.workers = [None] * self.n_workers
         self.refs = []
         self._drop_running()  # an evaluation still running is dropped with its workers

@@ -163,9 +163,11 @@ def variant_table() -> None:
             print("| " + " | ".join(str(c) for c in cells) + " |")
 
 
-def _status(met: bool, have: int, want: int) -> str:
+def _status(met: bool, have: int, want: int, per_seed: bool = False) -> str:
+    """:return: A goal's status; a goal on every seed (``per_seed``) that one seed failed is not met, however many
+    seeds are still to come"""
     verdict = "met" if met else "not met"
-    return verdict if have >= want else f"{verdict} so far ({have} of {want} seeds)"
+    return verdict if have >= want or (per_seed and not met) else f"{verdict} so far ({have} of {want} seeds)"
 
 
 def _mean(env: str, variant: str) -> float | None:
@@ -173,21 +175,22 @@ def _mean(env: str, variant: str) -> float | None:
     return float(np.mean([deployed(f) for f in finals.values()])) if finals else None
 
 
-def _side_by_side(env: str, mean: float, scores: dict[int, float]) -> list[tuple[str, str, bool]]:
-    """:return: An env's goals against the halves alone, as (goal, measured, met), for X-DDPG's deployed scores"""
+def _side_by_side(env: str, mean: float, scores: dict[int, float]) -> list[tuple[str, str, bool, bool]]:
+    """:return: An env's goals against the halves alone, as (goal, measured, met, whether it is a goal on every seed),
+    for X-DDPG's deployed scores"""
     if env == "LunarLander 300k":
         sides = {name: _mean(env, name) for name in ("DDPG", "TD3")}
         side = ", ".join(f"{name} {value:.1f}" for name, value in sides.items() if value is not None)
         above = all(value is None or mean > value for value in sides.values())
         low = min(scores.values())
         return [
-            ("above SB3 DDPG and TD3", f"{mean:.1f} against {side}", above),
-            ("no seed below 150", f"lowest {low:.1f}", low >= 150),
+            ("above SB3 DDPG and TD3", f"{mean:.1f} against {side}", above, False),
+            ("no seed below 150", f"lowest {low:.1f}", low >= 150, True),
         ]
     ga = runs(env, "GA")
     pairs = [(seed, score, deployed(ga[seed])) for seed, score in scores.items() if seed in ga]
     measured = ", ".join(f"seed {seed}: {mine:.1f} against {alone:.1f}" for seed, mine, alone in pairs)
-    return [("at least the GA alone on every seed", measured, all(mine >= alone for _, mine, alone in pairs))]
+    return [("at least the GA alone on every seed", measured, all(mine >= alone for _, mine, alone in pairs), True)]
 
 
 def _cpu_goal(env: str, proved: Proved) -> tuple[str, str, str] | None:
@@ -216,12 +219,14 @@ def goals() -> list[tuple[str, str, str]]:
             mean = float(np.mean(list(scores.values())))
             target, moonshot = TARGETS[env]
             checks = [
-                (f"X-DDPG's deployed mean >= {target}", f"{mean:.1f}", mean >= target),
-                (f"moonshot, a deployed mean >= {moonshot}", f"{mean:.1f}", mean >= moonshot),
+                (f"X-DDPG's deployed mean >= {target}", f"{mean:.1f}", mean >= target, False),
+                (f"moonshot, a deployed mean >= {moonshot}", f"{mean:.1f}", mean >= moonshot, False),
                 *_side_by_side(env, mean, scores),
             ]
             have, want = len(scores), proof.xddpg.seeds
-            rows += [(f"{env}: {goal}", measured, _status(met, have, want)) for goal, measured, met in checks]
+            rows += [
+                (f"{env}: {goal}", measured, _status(met, have, want, per_seed)) for goal, measured, met, per_seed in checks
+            ]
         xddpg, xtd3 = _mean(env, proof.xddpg.variant), _mean(env, proof.xtd3.variant)
         if xddpg is not None and xtd3 is not None:
             status = _status(xtd3 >= xddpg, len(runs(env, proof.xtd3.variant)), proof.xtd3.seeds)

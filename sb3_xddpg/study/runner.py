@@ -339,9 +339,7 @@ def _measure_final(final: dict[str, Any], config: StudyConfig, model: BaseAlgori
 
 
 def _close(model: BaseAlgorithm) -> None:
-    """:param model: The run's trained model, whose population evaluator (GA / X-DDPG) and env are closed"""
-    if isinstance(model, EvolutionaryAlgorithm):
-        model.close_population_evaluator()
+    """:param model: The run's trained model, whose env is closed (``learn`` released its population's workers)"""
     if model.env is not None:
         model.env.close()
 

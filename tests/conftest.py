@@ -1,3 +1,6 @@
+import re
+import sys
+
 import pytest
 import torch as th
 
@@ -13,6 +16,15 @@ RETURN_TOLERANCE = dict(rtol=1e-4, atol=1e-3)
 def _one_torch_thread():
     # The CI machine has 2 cores; one thread per test process keeps small-network tests fast and deterministic.
     th.set_num_threads(1)
+
+
+def assert_warned_at_caller(record, pattern):
+    """The warnings in ``record`` whose message matches ``pattern`` (at least one) name the calling test's file, the
+    user's line, not the package's or SB3's."""
+    caller = sys._getframe(1).f_code.co_filename
+    found = [w for w in record if re.search(pattern, str(w.message))]
+    assert found, [str(w.message) for w in record]
+    assert all(w.filename == caller for w in found), [(w.filename, w.lineno) for w in found]
 
 
 def tiny_kwargs(model_class, **overrides):

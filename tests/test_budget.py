@@ -5,7 +5,7 @@ import warnings
 from contextlib import contextmanager
 
 import pytest
-from conftest import tiny_kwargs
+from conftest import assert_warned_at_caller, tiny_kwargs
 from gymnasium.envs.classic_control import PendulumEnv
 
 from sb3_xddpg import GA, XDDPG, XTD3
@@ -140,8 +140,10 @@ def test_a_ga_checkpoint_callback_counted_in_generations_that_would_never_save_i
 
     model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
     # A DDPG script's save_freq: the GA calls callbacks once per generation, and 3,000 steps make about 2.
-    with pytest.warns(UserWarning, match=r"CheckpointCallback\(save_freq=1000\) counts generations.*EnvStepCallback"):
+    message = r"CheckpointCallback\(save_freq=1000\) counts generations.*EnvStepCallback"
+    with pytest.warns(UserWarning, match=message) as record:
         model.learn(3_000, callback=CheckpointCallback(1_000, str(tmp_path / "generations")))
+    assert_warned_at_caller(record, "counts generations")
     assert not list((tmp_path / "generations").glob("*.zip"))
     # Wrapped, it counts environment steps and saves.
     with warnings.catch_warnings():

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import tiny_kwargs
+from conftest import assert_warned_at_caller, tiny_kwargs
 from gymnasium import spaces
 
 from sb3_xddpg import XDDPG, SplitReplayBuffer
@@ -242,8 +242,9 @@ class NanReward(gym.Wrapper):
 def test_sampling_memories_emptied_by_non_finite_rewards_says_why():
     # Every explorer transition before learning_starts is dropped: the first gradient step finds the memories empty.
     model = XDDPG("MlpPolicy", NanReward(gym.make("Pendulum-v1")), population_env="Pendulum-v1", **tiny_kwargs(XDDPG))
-    with pytest.warns(RuntimeWarning, match="NaN or infinite rewards"), pytest.raises(ValueError) as error:
+    with pytest.warns(RuntimeWarning, match="NaN or infinite rewards") as record, pytest.raises(ValueError) as error:
         model.learn(300)
+    assert_warned_at_caller(record, "NaN or infinite rewards")
     dropped = model.replay_buffer.n_non_finite["explorer"]
     assert dropped > 0 and model.replay_buffer.non_finite_fields == {"rewards"}
     message = str(error.value)

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import tiny_kwargs
+from conftest import assert_warned_at_caller, tiny_kwargs
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -333,8 +333,9 @@ def test_after_a_learn_that_crowned_no_one_the_champion_is_the_learner_and_learn
         r"crowned no champion: learn\(\) ran no generation: generations come every 1000 explorer steps and one costs "
         r"about 2000 env steps, so a budget of about 3000 would hold one\. model.champion is the learner's actor"
     )
-    with pytest.warns(UserWarning, match=message):
+    with pytest.warns(UserWarning, match=message) as record:
         model.learn(1_500)
+    assert_warned_at_caller(record, "crowned no champion")
     assert model.generation == 0 and not model.champion_state.crowned
     obs = np.random.default_rng(0).normal(size=(4, 3)).astype(np.float32)
     np.testing.assert_array_equal(
@@ -346,8 +347,10 @@ def test_after_a_learn_that_crowned_no_one_the_champion_is_the_learner_and_learn
 
 def test_a_ga_whose_only_generation_was_cut_names_the_reason_where_it_refuses():
     model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
-    with pytest.warns(UserWarning, match=r"GA.learn\(\) crowned no champion: the budget cut generation 0 \(4 of its 4"):
+    message = r"GA.learn\(\) crowned no champion: the budget cut generation 0 \(4 of its 4"
+    with pytest.warns(UserWarning, match=message) as record:
         model.learn(500)
+    assert_warned_at_caller(record, "crowned no champion")
     with pytest.raises(ValueError, match=r"GA has no champion: the budget cut generation 0.*a budget of about \d+ env steps"):
         _ = model.champion
 

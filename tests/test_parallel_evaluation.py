@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import RETURN_TOLERANCE, tiny_kwargs
+from conftest import RETURN_TOLERANCE, assert_warned_at_caller, tiny_kwargs
 from stable_baselines3 import DDPG
 
 from sb3_xddpg import GA, XDDPG, XTD3
@@ -310,8 +310,9 @@ def test_a_second_ray_model_gets_the_cpus_the_first_used(monkeypatch):
         monkeypatch.setattr(ray, "available_resources", lambda: {"CPU": 0.0})
         evaluator = RayEvaluator(partial(gym.make, "Pendulum-v1"), first.new_actor(), n_workers=1)
         try:
-            with pytest.warns(UserWarning, match=r"Ray has 0 free CPUs of 2 for 1 new workers .*n_eval_workers"):
+            with pytest.warns(UserWarning, match=r"Ray has 0 free CPUs of 2 for 1 new workers .*n_eval_workers") as record:
                 evaluator.evaluate(first.population[:1], np.array([[7]]))
+            assert_warned_at_caller(record, "free CPUs")
         finally:
             evaluator.close()
     finally:

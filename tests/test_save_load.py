@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import OUTPUT_TOLERANCE, tiny_kwargs
+from conftest import OUTPUT_TOLERANCE, assert_warned_at_caller, tiny_kwargs
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
 
@@ -147,8 +147,9 @@ def test_a_population_env_that_cannot_be_pickled_is_left_out_of_the_save_with_a_
         return gym.make("Pendulum-v1")
 
     model = GA("MlpPolicy", "Pendulum-v1", population_env=population_env, **tiny_kwargs(GA))
-    with pytest.warns(UserWarning, match=r"population_env=.* cannot be pickled.*load\(path, population_env="):
+    with pytest.warns(UserWarning, match=r"population_env=.* cannot be pickled.*load\(path, population_env=") as record:
         model.save(tmp_path / "model.zip")
+    assert_warned_at_caller(record, "cannot be pickled")
     loaded = GA.load(tmp_path / "model.zip", population_env=population_env)
     assert loaded.population_env is population_env
     assert th.equal(loaded.population, model.population)

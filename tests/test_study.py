@@ -11,6 +11,7 @@ from gymnasium import spaces
 pd = pytest.importorskip("pandas", reason="the study tests need pandas: pip install 'sb3-xddpg[study]'")
 pytest.importorskip("matplotlib", reason="the study tests need matplotlib: pip install 'sb3-xddpg[study]'")
 
+from conftest import assert_warned_at_caller
 from sb3_contrib import ARS
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -217,8 +218,9 @@ def test_a_generation_the_budget_cut_records_no_elites(tmp_path):
 def test_a_results_csv_continued_keeps_the_header_it_was_begun_with(tmp_path):
     path = str(tmp_path / "gen.csv")
     CsvWriter(path, ["generation", "best_fitness"]).write(dict(generation=0, best_fitness=1.5))
-    with pytest.warns(UserWarning, match=r"begun without the columns \['champion_origin'\]"):
+    with pytest.warns(UserWarning, match=r"begun without the columns \['champion_origin'\]") as record:
         writer = CsvWriter(path, ["generation", "champion_origin", "best_fitness"])
+    assert_warned_at_caller(record, "begun without the columns")
     writer.write(dict(generation=1, champion_origin="guided", best_fitness=2.5))
     assert pd.read_csv(path).values.tolist() == [[0, 1.5], [1, 2.5]]  # one table, in its own columns
     with pytest.raises(ValueError, match=r"columns this version does not write: \['best_fitness'\]"):

@@ -1,6 +1,5 @@
 """Replay buffer made of several memories: explorers', episodic (AE-DDPG) and genetic (X-DDPG)."""
 
-import warnings
 from collections import deque
 from typing import Any
 
@@ -14,6 +13,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_xddpg.common.checks import check_float, check_int
 from sb3_xddpg.common.evaluation import Transitions
 from sb3_xddpg.common.loading import upgrade_buffer_state
+from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.observations import stack_observations
 from sb3_xddpg.common.replay import (
     concatenate_samples,
@@ -217,12 +217,11 @@ class SplitReplayBuffer(ReplayBuffer):
         self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
-            warnings.warn(
+            warn(
                 f"SplitReplayBuffer: {n} transition(s) with NaN or infinite {name_fields(fields)} were kept "
                 f"out of the {memory} memory; every such transition is dropped and counted (memory/non_finite_dropped). "
                 "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from.",
                 RuntimeWarning,
-                stacklevel=3,
             )
         self.n_non_finite[memory] += n
 

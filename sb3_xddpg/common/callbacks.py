@@ -1,4 +1,3 @@
-import warnings
 from collections.abc import Iterator
 from typing import Any, Protocol, cast
 
@@ -11,6 +10,8 @@ from stable_baselines3.common.callbacks import (
     EventCallback,
 )
 from stable_baselines3.common.type_aliases import MaybeCallback
+
+from sb3_xddpg.common.notices import warn
 
 
 def as_callback(callback: MaybeCallback) -> BaseCallback | None:
@@ -139,9 +140,8 @@ def warn_generation_counted_frequencies(callback: BaseCallback, n_generations: i
         return
     for found, name, freq in _step_counted(callback):
         if freq > max(n_generations, 1):
-            warnings.warn(
+            warn(
                 f"GA calls callbacks once per generation, so {type(found).__name__}({name}={freq}) counts "
                 f"generations, and learn({budget}) runs about {n_generations}: it would never act. Wrap it in "
-                f"sb3_xddpg.EnvStepCallback to count environment steps, or give {name} in generations.",
-                stacklevel=4,
+                f"sb3_xddpg.EnvStepCallback to count environment steps, or give {name} in generations."
             )

@@ -5,7 +5,6 @@
 their state, a generation's log, the save hooks, ``load``'s check of the population and ``set_env``.
 """
 
-import warnings
 from collections.abc import Callable
 from typing import Any, Protocol, cast
 
@@ -29,6 +28,7 @@ from sb3_xddpg.common.evaluation import (
 )
 from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
 from sb3_xddpg.common.loading import check_loaded_population, upgrade_saved_attributes
+from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_final_challenge, record_generation
 from sb3_xddpg.common.search import GeneticSearch
 
@@ -278,9 +278,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         """
         self.close_population_evaluator()
         if not self.search.champion.crowned:
-            warnings.warn(
-                f"{type(self).__name__}.learn() crowned no champion: {self.no_champion_reason()}. {deployed}", stacklevel=3
-            )
+            warn(f"{type(self).__name__}.learn() crowned no champion: {self.no_champion_reason()}. {deployed}")
 
     # SB3's methods.
 
@@ -334,7 +332,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
             try:
                 cloudpickle.dumps(self.population_env)
             except Exception as error:
-                warnings.warn(
+                warn(
                     f"population_env={self.population_env!r} cannot be pickled ({type(error).__name__}: {error}): it is "
                     f"left out of the saved model, which loads with copies of its env for the population unless you "
                     f"pass it again: {type(self).__name__}.load(path, population_env=...)"

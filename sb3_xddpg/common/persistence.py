@@ -3,10 +3,11 @@
 import os
 import pathlib
 import uuid
-import warnings
 from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_xddpg.common.notices import warn
 
 
 class AtomicSaveMixin(BaseAlgorithm):
@@ -35,7 +36,7 @@ class AtomicSaveMixin(BaseAlgorithm):
         if target.suffix == "":
             target = pathlib.Path(f"{target}.zip")
         if target.is_dir():
-            warnings.warn(f"Path '{target}' is a folder. Will save instead to {target}_2")
+            warn(f"Path '{target}' is a folder. Will save instead to {target}_2")
             target = pathlib.Path(f"{target}_2")
         target.parent.mkdir(parents=True, exist_ok=True)
         temporary = target.with_name(f".{target.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")

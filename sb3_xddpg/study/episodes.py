@@ -9,7 +9,6 @@ takes the steps the uninterrupted one takes.
 """
 
 import copy
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,6 +16,8 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from sb3_xddpg.common.notices import warn
 
 
 @dataclass
@@ -128,6 +129,6 @@ def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> boo
             env._reset_seeds()
             env._reset_options()
             return True
-    warnings.warn(f"the explorers' episodes could not be replayed ({reason}): the resumed run begins new episodes")
+    warn(f"the explorers' episodes could not be replayed ({reason}): the resumed run begins new episodes")
     model._last_obs = None
     return False

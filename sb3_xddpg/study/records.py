@@ -7,10 +7,11 @@ their measurement out (:class:`StudyClock`) and the CSV writer that keeps every 
 import csv
 import os
 import time
-import warnings
 from typing import Any
 
 import numpy as np
+
+from sb3_xddpg.common.notices import warn
 
 
 class StudyClock:
@@ -88,7 +89,7 @@ class CsvWriter:
             raise ValueError(f"{path} has columns this version does not write: {unknown} (it writes {columns})")
         missing = [c for c in columns if c not in header]
         if missing:
-            warnings.warn(f"{path} was begun without the columns {missing}: its new rows do not have them either")
+            warn(f"{path} was begun without the columns {missing}: its new rows do not have them either")
         self.columns = header
 
     def write(self, row: dict[str, Any]) -> None:

@@ -14,7 +14,6 @@ import copy
 import dataclasses
 import functools
 import io
-import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -35,6 +34,8 @@ from stable_baselines3.common.vec_env import (
     VecTransposeImage,
     VecVideoRecorder,
 )
+
+from sb3_xddpg.common.notices import warn
 
 EnvFactory = Callable[[], gym.Env]
 
@@ -250,10 +251,9 @@ def copy_env_factory(training_env: VecEnv) -> EnvFactory:
             "gymnasium.Env like the training env's first env>"
         )
     if isinstance(inner, DummyVecEnv):
-        warnings.warn(
+        warn(
             f"The training env cannot be copied for the population, since {reason}: the population envs are rebuilt "
-            f"from its spec ({spec.id}), with the wrappers gym.make applies; pass population_env to choose them",
-            stacklevel=2,
+            f"from its spec ({spec.id}), with the wrappers gym.make applies; pass population_env to choose them"
         )
     wrappers = tuple(w for w in spec.additional_wrappers if w.kwargs is not None)
     kwargs = dict(spec.kwargs)
@@ -298,10 +298,9 @@ def observation_wrappers(training_env: VecEnv) -> tuple[WrapperSpec, ...]:
         elif isinstance(wrapper, VecExtractDictObs):
             spec = (VecExtractDictObs, dict(key=wrapper.key))
         elif wrapper.observation_space == wrapper.venv.observation_space:
-            warnings.warn(
+            warn(
                 f"The training env's {name} keeps the observation space: the population's envs do without it, "
-                "assuming it leaves observations unchanged",
-                stacklevel=3,
+                "assuming it leaves observations unchanged"
             )
             continue
         else:

@@ -20,7 +20,6 @@ import multiprocessing as mp
 import os
 import time
 import traceback
-import warnings
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -32,6 +31,7 @@ from sb3_xddpg.common.evaluation.blocks import BlockParallelEvaluator, BlockWork
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evaluation.failures import BlockFailure, EvaluationWorkerError, RemoteError, sendable_error
 from sb3_xddpg.common.evaluation.types import PopulationRollout
+from sb3_xddpg.common.notices import warn
 
 # The evaluators of this module, and the names other code imports from here.
 __all__ = [
@@ -282,12 +282,11 @@ class RayEvaluator(BlockParallelEvaluator):
             return
         free = ray.available_resources().get("CPU", 0.0)
         if free < len(missing):
-            warnings.warn(
+            warn(
                 f"Ray has {free:g} free CPUs of {ray.cluster_resources().get('CPU', 0.0):g} for {len(missing)} new "
                 "workers of one CPU each: they wait until CPUs are free. Another model's Ray workers hold CPUs until "
                 "its learn() returns or its close_population_evaluator() is called; n_eval_workers sets how many "
-                "workers a model starts",
-                stacklevel=2,
+                "workers a model starts"
             )
         for w in missing:
             self.workers[w] = self.remote_class.remote(self.env_fn, self.actor, self.max_envs)

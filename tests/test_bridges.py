@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import tiny_kwargs
+from conftest import assert_warned_at_caller, tiny_kwargs
 
 from sb3_xddpg import XDDPG, XTD3
 from sb3_xddpg.common.champion import Champion
@@ -76,9 +76,49 @@ def test_the_guided_rows_are_offspring_and_marked_guided():
     model.learn(1)
     rows = model.search.guide_offspring(lambda params: params + 1.0, 0.5)
     # 10 rows, 2 elites, the last row left to the injected actor: 7 offspring, round(3.5) = 4 guided.
-    assert rows == [2, 3, 4, 5]
+    assert rows == ([2, 3, 4, 5], [])
     assert [ORIGINS[o] for o in model.search.origins] == ["initial"] * 2 + ["guided"] * 4 + ["initial"] * 4
-    assert model.search.guide_offspring(lambda params: params, 0.0) == []
+    assert model.search.guide_offspring(lambda params: params, 0.0) == ([], [])
+
+
+def test_a_guided_row_trained_to_non_finite_parameters_keeps_its_own():
+    model = bandit_model(XDDPG)
+    model.learn(1)
+    before = model.population.clone()
+
+    def train(params):  # the second and fourth rows overflow, as steps of a far too large learning rate make them
+        params = params + 1.0
+        params[1, 0], params[3, -1] = th.nan, th.inf
+        return params
+
+    assert model.search.guide_offspring(train, 0.5) == ([2, 4], [3, 5])
+    assert th.equal(model.population[[2, 4]], before[[2, 4]] + 1.0)
+    assert th.equal(model.population[[3, 5]], before[[3, 5]])  # crossover's and mutation's, evaluated as such
+    assert th.isfinite(model.population).all()
+    assert [ORIGINS[o] for o in model.search.origins[2:6]] == ["guided", "initial", "guided", "initial"]
+
+
+def test_guided_offspring_a_too_large_learning_rate_overflows_are_counted_and_warned_about():
+    from stable_baselines3.common.logger import KVWriter, Logger
+
+    class Capture(KVWriter):
+        def __init__(self):
+            self.rows = []
+
+        def write(self, key_values, key_excluded, step=0):
+            self.rows.append(dict(key_values))
+
+    # On Pendulum, steps of 1e30 overflow the guided actors' parameters to infinity or NaN.
+    kwargs = tiny_kwargs(XDDPG, generation_freq=400, guided_fraction=1.0, guided_learning_rate=1e30, guided_patience=0)
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **kwargs)
+    capture = Capture()
+    model.set_logger(Logger(None, [capture]))
+    with pytest.warns(RuntimeWarning, match=r"non-finite parameters.*guided_learning_rate \(1e\+30\)") as record:
+        model.learn(3_000)
+    assert_warned_at_caller(record, "non-finite parameters")
+    assert model.generation >= 1 and max(row.get("ga/guided_non_finite", 0) for row in capture.rows) >= 1
+    assert th.isfinite(model.population).all()
+    assert model.replay_buffer.n_non_finite["genetic"] == 0  # no overflowed actor was evaluated
 
 
 def test_selection_drops_offspring_a_wrong_critic_misled():

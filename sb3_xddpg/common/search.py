@@ -150,11 +150,14 @@ class GeneticSearch:
         seeds = self.rng.integers(*SELECTION_SEEDS, size=(rows, self.settings.n_eval_episodes))
         return injected_index, np.repeat(seeds, size // rows, axis=0)
 
-    def guide_offspring(self, train: Callable[[th.Tensor], th.Tensor], fraction: float, *, patience: int = 0) -> list[int]:
+    def guide_offspring(
+        self, train: Callable[[th.Tensor], th.Tensor], fraction: float, *, patience: int = 0
+    ) -> tuple[list[int], list[int]]:
         """
         Let ``train`` change a ``fraction`` of the offspring before they are evaluated: the first
         ``round(fraction * n)`` of the ``n`` offspring rows, the last row left out (the injected actor's). Their fitness
-        is their real return, like everyone's, so selection alone keeps or drops them.
+        is their real return, like everyone's, so selection alone keeps or drops them. A row that ``train`` gives back
+        with a non-finite parameter keeps the parameters crossover and mutation gave it, and its origin.
 
         With a ``patience``, the share follows selection: after ``patience`` generations with guided rows in a row in
         which none of them became an elite (``generations_without_guided_elite``), only the first row is trained, a
@@ -164,16 +167,21 @@ class GeneticSearch:
             on the learner's critic)
         :param fraction: The share of the offspring to train, in [0, 1]
         :param patience: Generations without a guided elite before the share falls to the probe (0: never)
-        :return: The rows trained, marked ``guided`` in ``origins``
+        :return: The rows trained, marked ``guided`` in ``origins``, and the rows whose training was refused since it
+            gave non-finite parameters
         """
         first, last = self.settings.n_elites, self.settings.population_size - 1
         rows = list(range(first, first + min(round(fraction * (last - first)), last - first)))
         if patience and self.generations_without_guided_elite >= patience:
             rows = rows[:1]
-        if rows:
-            self.population[rows] = train(self.population[rows].clone()).detach().to("cpu", th.float32)
-            self.origins[rows] = GUIDED
-        return rows
+        if not rows:
+            return [], []
+        trained = train(self.population[rows].clone()).detach().to("cpu", th.float32)
+        finite = th.isfinite(trained).all(dim=1)
+        guided = [row for row, ok in zip(rows, finite.tolist(), strict=True) if ok]
+        self.population[guided] = trained[finite]
+        self.origins[guided] = GUIDED
+        return guided, sorted(set(rows) - set(guided))
 
     def evaluate(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PopulationRollout:
         """

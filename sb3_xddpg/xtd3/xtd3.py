@@ -15,6 +15,7 @@ from sb3_xddpg.common.checks import check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
+from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
 from sb3_xddpg.xtd3.bridges import pull_toward, score_on_critic, train_on_critic
@@ -340,8 +341,19 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         collect = self.replay_buffer.genetic is not None
         max_steps = self.budget.steps_left(budget)
         if self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
-            guided = self.search.guide_offspring(self._train_on_critic, self.guided_fraction, patience=self.guided_patience)
+            guided, non_finite = self.search.guide_offspring(
+                self._train_on_critic, self.guided_fraction, patience=self.guided_patience
+            )
             self.logger.record("ga/guided", len(guided))
+            self.logger.record("ga/guided_non_finite", len(non_finite))
+            if non_finite:
+                warn(
+                    "Guided offspring came out of their actor-gradient steps on the learner's critic with non-finite "
+                    "parameters: they are evaluated as crossover and mutation made them, not marked guided, and "
+                    f"counted as ga/guided_non_finite. Lower guided_learning_rate ({self.guided_learning_rate}) or "
+                    f"guided_steps ({self.guided_steps}), or look for non-finite values in the learner's critic",
+                    RuntimeWarning,
+                )
         if self.async_generations:
             injected_index, seeds = self.search.start_generation(actor_to_vector(self.actor))
             self._pending_generation = PendingGeneration.submit(

@@ -27,6 +27,23 @@ def assert_warned_at_caller(record, pattern):
     assert all(w.filename == caller for w in found), [(w.filename, w.lineno) for w in found]
 
 
+def capture_logs(model):
+    """Give ``model`` a logger that keeps each row it writes. :return: The rows, dicts of key to value, as written"""
+    from stable_baselines3.common.logger import KVWriter, Logger
+
+    rows = []
+
+    class Capture(KVWriter):
+        def write(self, key_values, key_excluded, step=0):
+            rows.append(dict(key_values))
+
+        def close(self):
+            pass
+
+    model.set_logger(Logger(None, [Capture()]))
+    return rows
+
+
 def tiny_kwargs(model_class, **overrides):
     """Smallest settings that exercise every part of a model class (or a subclass of one) on Pendulum-v1 (200-step
     episodes)."""

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import assert_warned_at_caller, tiny_kwargs
+from conftest import assert_warned_at_caller, capture_logs, tiny_kwargs
 
 from sb3_xddpg import XDDPG, XTD3
 from sb3_xddpg.common.champion import Champion
@@ -99,24 +99,14 @@ def test_a_guided_row_trained_to_non_finite_parameters_keeps_its_own():
 
 
 def test_guided_offspring_a_too_large_learning_rate_overflows_are_counted_and_warned_about():
-    from stable_baselines3.common.logger import KVWriter, Logger
-
-    class Capture(KVWriter):
-        def __init__(self):
-            self.rows = []
-
-        def write(self, key_values, key_excluded, step=0):
-            self.rows.append(dict(key_values))
-
     # On Pendulum, steps of 1e30 overflow the guided actors' parameters to infinity or NaN.
     kwargs = tiny_kwargs(XDDPG, generation_freq=400, guided_fraction=1.0, guided_learning_rate=1e30, guided_patience=0)
     model = XDDPG("MlpPolicy", "Pendulum-v1", **kwargs)
-    capture = Capture()
-    model.set_logger(Logger(None, [capture]))
+    rows = capture_logs(model)
     with pytest.warns(RuntimeWarning, match=r"non-finite parameters.*guided_learning_rate \(1e\+30\)") as record:
         model.learn(3_000)
     assert_warned_at_caller(record, "non-finite parameters")
-    assert model.generation >= 1 and max(row.get("ga/guided_non_finite", 0) for row in capture.rows) >= 1
+    assert model.generation >= 1 and max(row.get("ga/guided_non_finite", 0) for row in rows) >= 1
     assert th.isfinite(model.population).all()
     assert model.replay_buffer.n_non_finite["genetic"] == 0  # no overflowed actor was evaluated
 

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import assert_warned_at_caller, tiny_kwargs
+from conftest import assert_warned_at_caller, capture_logs, tiny_kwargs
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -300,23 +300,13 @@ def test_the_champion_rule_spends_at_most_its_budget_on_long_episodes(champion_b
 
 
 def test_a_cut_held_out_episode_is_logged_as_cut_by_the_budget():
-    from stable_baselines3.common.logger import KVWriter, Logger
-
-    class Capture(KVWriter):
-        def __init__(self):
-            self.rows = []
-
-        def write(self, key_values, key_excluded, step=0):
-            self.rows.append(dict(key_values))
-
-    capture = Capture()
     model = GA("MlpPolicy", "Pendulum-v1", **tiny_kwargs(GA))
-    model.set_logger(Logger(None, [capture]))
+    rows = capture_logs(model)
     # Four 200-step episodes fit 900 steps whole; the challenger's held-out episode gets the 100 left, and is cut.
     model.learn(900)
     assert model.generation == 1 and not model.last_generation.cut_by_budget
     assert any(r.n_cut for r in model.last_generation.held_out)
-    assert capture.rows[-1]["ga/cut_by_budget"] == 1
+    assert rows[-1]["ga/cut_by_budget"] == 1
 
 
 @pytest.mark.slow

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import tiny_kwargs
+from conftest import capture_logs, tiny_kwargs
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback, StopTrainingOnRewardThreshold
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -251,22 +251,10 @@ def test_tensorboard_log(tmp_path):
 
 
 def test_logged_generation_keys():
-    from stable_baselines3.common.logger import KVWriter, configure
-
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
-    logged = {}
-
-    class Recorder(KVWriter):
-        def write(self, key_values, key_excluded, step=0):
-            logged.update(key_values)
-
-        def close(self):
-            pass
-
-    logger = configure(None, [])
-    logger.output_formats = [Recorder()]
-    model.set_logger(logger)
+    rows = capture_logs(model)
     model.learn(2_600)  # a generation (1,200 steps) after 200, with 1,000 kept for the final challenge
+    logged = {key: value for row in rows for key, value in row.items()}
     for key in [
         "ga/generation",
         "ga/best_fitness",

@@ -15,6 +15,7 @@ from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.genetic import rank_fitness, reproduce, screen_offspring
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import GUIDED, ORIGINS, Duel
+from sb3_xddpg.xtd3.bridges import non_finite_networks
 
 OPTIMUM = 0.5
 
@@ -109,6 +110,18 @@ def test_guided_offspring_a_too_large_learning_rate_overflows_are_counted_and_wa
     assert model.generation >= 1 and max(row.get("ga/guided_non_finite", 0) for row in rows) >= 1
     assert th.isfinite(model.population).all()
     assert model.replay_buffer.n_non_finite["genetic"] == 0  # no overflowed actor was evaluated
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_networks_names_each_network_with_a_non_finite_parameter(value):
+    actor, critic = th.nn.Linear(3, 2), th.nn.Sequential(th.nn.Linear(3, 4), th.nn.Linear(4, 1))
+    assert non_finite_networks(actor=actor, critic=critic) == []
+    with th.no_grad():
+        critic[1].bias[0] = value
+    assert non_finite_networks(actor=actor, critic=critic) == ["critic"]
+    with th.no_grad():
+        actor.weight[1, 2] = value
+    assert non_finite_networks(actor=actor, critic=critic) == ["actor", "critic"]
 
 
 def test_selection_drops_offspring_a_wrong_critic_misled():

@@ -7,10 +7,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import RETURN_TOLERANCE, tiny_kwargs
+from conftest import RETURN_TOLERANCE, assert_warned_at_caller, capture_logs, tiny_kwargs
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_xddpg import AEDDPG, XDDPG, SplitReplayBuffer
+from sb3_xddpg import AEDDPG, XDDPG, XTD3, SplitReplayBuffer
 from sb3_xddpg.common.evaluation import InProcessEvaluator, ProcessEvaluator
 
 
@@ -85,6 +86,46 @@ def test_non_finite_population_transitions_never_enter_a_memory(fault, tmp_path)
     assert model.logger.name_to_value.get("memory/non_finite_dropped", dropped) == dropped
     assert_finite_model(model)
     save_load_train(model, tmp_path)
+
+
+class Diverge(BaseCallback):
+    """Makes the learner's actor NaN once ``num_timesteps`` reaches ``at``, as a training that diverged leaves it."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at, self.diverged_at = at, None
+
+    def _on_step(self) -> bool:
+        if self.diverged_at is None and self.num_timesteps >= self.at:
+            self.diverged_at = self.num_timesteps
+            with th.no_grad():
+                for parameter in self.model.actor.parameters():
+                    parameter.fill_(float("nan"))
+        return True
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_learner_whose_training_diverged_crosses_no_bridge_and_is_named(model_class):
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, guided_fraction=0.5, guided_steps=2))
+    rows = capture_logs(model)
+    diverge = Diverge(at=3_000)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        model.learn(8_000, callback=diverge)
+    assert diverge.diverged_at is not None
+    assert_warned_at_caller(record, r"The learner's actor.* hold NaN or infinite parameters: its training diverged")
+    assert_warned_at_caller(record, r"explorer memory.*so an actor gave them")
+    assert not [w for w in record if "Guided offspring" in str(w.message)]  # no guided steps on a NaN critic
+    # Nothing the diverged learner did reached the population: no NaN actor was evaluated, so none of the
+    # population's transitions was dropped, and every generation after it ran without it.
+    assert model.replay_buffer.n_non_finite["genetic"] == 0
+    flags = [row["ga/learner_non_finite"] for row in rows if "ga/learner_non_finite" in row]
+    assert 0 < flags.index(1) and set(flags[flags.index(1) :]) == {1}, flags  # finite, then diverged for good
+    assert model.last_generation.injected_index is None
+    assert all(th.isfinite(p).all() for p in model.champion.parameters())
+    with th.no_grad():
+        assert th.isfinite(model.champion(th.zeros(1, 3))).all()
 
 
 @pytest.mark.slow

@@ -217,10 +217,17 @@ class SplitReplayBuffer(ReplayBuffer):
         self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
+            if "actions" in fields and "observations" not in fields:
+                source = (
+                    "The actions were non-finite where the observations were not, so an actor gave them: a learner "
+                    "whose training diverged acts NaN (lower learning_rate, or scale the rewards)."
+                )
+            else:
+                source = "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from."
             warn(
                 f"SplitReplayBuffer: {n} transition(s) with NaN or infinite {name_fields(fields)} were kept "
                 f"out of the {memory} memory; every such transition is dropped and counted (memory/non_finite_dropped). "
-                "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from.",
+                + source,
                 RuntimeWarning,
             )
         self.n_non_finite[memory] += n

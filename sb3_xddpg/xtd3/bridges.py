@@ -1,6 +1,7 @@
 """
 The bridges from the population back to X-DDPG's learner, as operations on networks: offspring trained on the
-learner's critic (CEM-RL) or screened by it (PGPS), and the learner's actor pulled toward the elite (Supe-RL).
+learner's critic (CEM-RL) or screened by it (PGPS), and the learner's actor pulled toward the elite (Supe-RL); and
+the test a learner passes before it crosses any of them.
 """
 
 import copy
@@ -11,6 +12,15 @@ from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.td3.policies import Actor
 
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
+
+
+def non_finite_networks(**networks: th.nn.Module) -> list[str]:
+    """
+    :param networks: Networks by name (the learner's ``actor`` and ``critic``)
+    :return: The names of those with a NaN or infinite parameter, in the order given (a learner whose training
+        diverged: Adam keeps a non-finite parameter non-finite, and its actor acts NaN)
+    """
+    return [name for name, network in networks.items() if not all(th.isfinite(p).all() for p in network.parameters())]
 
 
 def train_on_critic(

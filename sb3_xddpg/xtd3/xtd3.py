@@ -18,7 +18,7 @@ from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
-from sb3_xddpg.xtd3.bridges import pull_toward, score_on_critic, train_on_critic
+from sb3_xddpg.xtd3.bridges import non_finite_networks, pull_toward, score_on_critic, train_on_critic
 from sb3_xddpg.xtd3.pending import PendingGeneration, next_generation_interval
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
@@ -340,7 +340,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             return folded
         collect = self.replay_buffer.genetic is not None
         max_steps = self.budget.steps_left(budget)
-        if self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
+        bridged = self._learner_may_cross()
+        injected = actor_to_vector(self.actor) if bridged else None
+        if bridged and self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
             guided, non_finite = self.search.guide_offspring(
                 self._train_on_critic, self.guided_fraction, patience=self.guided_patience
             )
@@ -355,17 +357,36 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
                     RuntimeWarning,
                 )
         if self.async_generations:
-            injected_index, seeds = self.search.start_generation(actor_to_vector(self.actor))
+            injected_index, seeds = self.search.start_generation(injected)
             self._pending_generation = PendingGeneration.submit(
                 self.search, seeds, injected_index, ObservationNormalizer.from_model(self), collect, max_steps,
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
             )  # fmt: skip
             return folded
-        result = self.run_generation(
-            actor_to_vector(self.actor), collect_transitions=collect, max_steps=max_steps, **self._offspring_screen()
-        )
+        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **self._offspring_screen())
         self._learn_from_generation(result)
         return result
+
+    def _learner_may_cross(self) -> bool:
+        """
+        Whether the learner may cross the bridges to the population now: whether its actor and critic hold only finite
+        parameters. One that does not (its training diverged) is not injected, guides and screens no offspring, is
+        never pulled and does not play the final challenge: the population goes on as a GA's. Logged as
+        ``ga/learner_non_finite`` (1: it may not), and warned about.
+
+        :return: Whether it may
+        """
+        diverged = non_finite_networks(actor=self.actor, critic=self.critic)
+        self.logger.record("ga/learner_non_finite", int(bool(diverged)))
+        if diverged:
+            warn(
+                f"The learner's {' and '.join(diverged)} hold NaN or infinite parameters: its training diverged. It is "
+                "no longer injected into the population, guides and screens no offspring and plays no final challenge; "
+                "the population goes on as a GA's (ga/learner_non_finite is 1). Lower learning_rate "
+                f"({self.learning_rate}) or scale the rewards (VecNormalize(norm_reward=True))",
+                RuntimeWarning,
+            )
+        return not diverged
 
     def _replay_observations(self) -> th.Tensor:
         """:return: A batch of ``batch_size`` replay states, normalized as the learner sees them"""
@@ -384,9 +405,14 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         """
         :return: The arguments of a generation's pre-screening (``prescreen_candidates`` children per offspring
             row, scored on the learner's first critic by :func:`~sb3_xddpg.xtd3.bridges.score_on_critic`), none
-            before ``learning_starts``; logged as ``ga/prescreened`` (1 when screened)
+            before ``learning_starts`` or from a learner with non-finite parameters; logged as ``ga/prescreened``
+            (1 when screened)
         """
-        screened = self.prescreen_candidates > 1 and self.num_timesteps >= self.learning_starts
+        screened = (
+            self.prescreen_candidates > 1
+            and self.num_timesteps >= self.learning_starts
+            and not non_finite_networks(actor=self.actor, critic=self.critic)
+        )
         self.logger.record("ga/prescreened", int(screened))
         if not screened:
             return {}
@@ -455,7 +481,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
         collect = self.replay_buffer.genetic is not None
-        result = self.search.play_final_challenge(total_timesteps, collect, agent=actor_to_vector(self.actor))
+        agent = actor_to_vector(self.actor) if self._learner_may_cross() else None
+        result = self.search.play_final_challenge(total_timesteps, collect, agent=agent)
         self._log_final_challenge(result)
         parts = [r.transitions for r in result.held_out if r.transitions is not None]
         transitions = Transitions.concatenate(parts) if parts else None

@@ -260,3 +260,25 @@ def test_sampling_memories_emptied_by_non_finite_observations_names_them():
         buffer.add_genetic(transitions(5, float("inf")))
     with pytest.raises(ValueError, match=r"5 transition\(s\) held NaN or infinite observations, next observations or rewards"):
         buffer.sample(4)
+
+
+@pytest.mark.parametrize(
+    "memory, non_finite, source",
+    [
+        ("explorer", "actions", r"so the learner's actor gave them: its training diverged \(lower learning_rate"),
+        ("genetic", "actions", r"so an individual's actor gave them: .*lower guided_learning_rate"),
+        ("explorer", "observations", "VecCheckNan"),
+        ("genetic", "observations", "VecCheckNan"),
+    ],
+)
+def test_the_non_finite_warning_names_the_actor_when_only_the_actions_were_non_finite(memory, non_finite, source):
+    buffer = SplitReplayBuffer(100, OBS, ACT, device="cpu", n_envs=2, genetic_fraction=0.5)
+    rows = transitions(2, 1.0)
+    getattr(rows, non_finite)[1] = np.nan
+    with pytest.warns(RuntimeWarning, match=source) as record:
+        if memory == "explorer":
+            buffer.add(rows.observations, rows.next_observations, rows.actions, rows.rewards, rows.dones, [{}] * 2)
+        else:
+            buffer.add_genetic(rows)
+    assert_warned_at_caller(record, source)
+    assert buffer.n_non_finite[memory] == 1

@@ -115,7 +115,7 @@ def test_a_learner_whose_training_diverged_crosses_no_bridge_and_is_named(model_
         model.learn(8_000, callback=diverge)
     assert diverge.diverged_at is not None
     assert_warned_at_caller(record, r"The learner's actor.* hold NaN or infinite parameters: its training diverged")
-    assert_warned_at_caller(record, r"explorer memory.*so an actor gave them")
+    assert_warned_at_caller(record, r"explorer memory.*so the learner.s actor gave them")
     assert not [w for w in record if "Guided offspring" in str(w.message)]  # no guided steps on a NaN critic
     # Nothing the diverged learner did reached the population: no NaN actor was evaluated, so none of the
     # population's transitions was dropped, and every generation after it ran without it.

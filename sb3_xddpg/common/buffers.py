@@ -217,10 +217,15 @@ class SplitReplayBuffer(ReplayBuffer):
         self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
-            if "actions" in fields and "observations" not in fields:
+            if "actions" in fields and "observations" not in fields and memory == "explorer":
                 source = (
-                    "The actions were non-finite where the observations were not, so an actor gave them: a learner "
-                    "whose training diverged acts NaN (lower learning_rate, or scale the rewards)."
+                    "The actions were non-finite where the observations were not, so the learner's actor gave them: "
+                    "its training diverged (lower learning_rate, or scale the rewards)."
+                )
+            elif "actions" in fields and "observations" not in fields:
+                source = (
+                    "The actions were non-finite where the observations were not, so an individual's actor gave them: "
+                    "parameters too large for float32 act NaN (a guided offspring: lower guided_learning_rate)."
                 )
             else:
                 source = "Wrap the env in stable_baselines3.common.vec_env.VecCheckNan to find where they come from."

@@ -105,9 +105,15 @@ class Diverge(BaseCallback):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
-def test_a_learner_whose_training_diverged_crosses_no_bridge_and_is_named(model_class):
-    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, guided_fraction=0.5, guided_steps=2))
+@pytest.mark.parametrize(
+    "model_class, asynchronous",
+    [(XDDPG, False), (XTD3, False), (XDDPG, True)],
+    ids=["XDDPG", "XTD3", "XDDPG-async"],
+)
+def test_a_learner_whose_training_diverged_crosses_no_bridge_and_is_named(model_class, asynchronous):
+    evaluation = dict(async_generations=True, evaluator="processes", n_eval_workers=2) if asynchronous else {}
+    kwargs = tiny_kwargs(model_class, guided_fraction=0.5, guided_steps=2, **evaluation)
+    model = model_class("MlpPolicy", "Pendulum-v1", **kwargs)
     rows = capture_logs(model)
     diverge = Diverge(at=3_000)
     with warnings.catch_warnings(record=True) as record:

@@ -217,12 +217,13 @@ class SplitReplayBuffer(ReplayBuffer):
         self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
-            if "actions" in fields and "observations" not in fields and memory == "explorer":
+            from_an_actor = "actions" in fields and "observations" not in fields
+            if from_an_actor and memory == "explorer":
                 source = (
                     "The actions were non-finite where the observations were not, so the learner's actor gave them: "
                     "its training diverged (lower learning_rate, or scale the rewards)."
                 )
-            elif "actions" in fields and "observations" not in fields:
+            elif from_an_actor:
                 source = (
                     "The actions were non-finite where the observations were not, so an individual's actor gave them: "
                     "parameters too large for float32 act NaN (a guided offspring: lower guided_learning_rate)."

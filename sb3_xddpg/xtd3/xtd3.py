@@ -376,7 +376,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
         :return: Whether it may
         """
-        diverged = non_finite_networks(actor=self.actor, critic=self.critic)
+        diverged = self._diverged_networks()
         self.logger.record("ga/learner_non_finite", int(bool(diverged)))
         if diverged:
             warn(
@@ -387,6 +387,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
                 RuntimeWarning,
             )
         return not diverged
+
+    def _diverged_networks(self) -> list[str]:
+        """:return: Which of the learner's actor and critic hold a NaN or infinite parameter (none: it may cross)"""
+        return non_finite_networks(actor=self.actor, critic=self.critic)
 
     def _replay_observations(self) -> th.Tensor:
         """:return: A batch of ``batch_size`` replay states, normalized as the learner sees them"""
@@ -409,9 +413,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             (1 when screened)
         """
         screened = (
-            self.prescreen_candidates > 1
-            and self.num_timesteps >= self.learning_starts
-            and not non_finite_networks(actor=self.actor, critic=self.critic)
+            self.prescreen_candidates > 1 and self.num_timesteps >= self.learning_starts and not self._diverged_networks()
         )
         self.logger.record("ga/prescreened", int(screened))
         if not screened:

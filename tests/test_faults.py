@@ -134,6 +134,21 @@ def test_a_learner_whose_training_diverged_crosses_no_bridge_and_is_named(model_
         assert th.isfinite(model.champion(th.zeros(1, 3))).all()
 
 
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_diverged_learner_is_not_deployed_when_no_champion_was_crowned(model_class):
+    # No generation fits 1,000 steps, so model.champion would be the learner's actor: here a NaN one.
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, generation_freq=5_000))
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        model.learn(1_000, callback=Diverge(at=100))
+    assert model.generation == 0 and not model.champion_state.crowned
+    assert_warned_at_caller(
+        record, r"crowned no champion: learn\(\) ran no generation.*model.champion raises until one is: the learner's actor"
+    )
+    with pytest.raises(ValueError, match=r"has no champion: learn\(\) ran no generation.*learner's actor.*NaN or infinite"):
+        _ = model.champion
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("model_class", [AEDDPG, XDDPG])
 def test_non_finite_explorer_transitions_never_enter_a_memory(model_class, tmp_path):

@@ -456,11 +456,21 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         ``learn`` that crowned none (a budget too small for a generation, or no finite return), a copy of the
         learner's actor, which ``learn`` then warns about.
 
-        :raises ValueError: before any ``learn``
+        :raises ValueError: before any ``learn``, and after one that crowned none when the learner's actor holds a NaN
+            or infinite parameter (its training diverged), saying why none was crowned
         """
         if not self.champion_state.crowned and self._total_timesteps > 0:
+            if self._actor_diverged():
+                raise ValueError(
+                    f"{type(self).__name__} has no champion: {self.no_champion_reason()}; and the learner's actor, "
+                    "deployed until one is crowned, holds NaN or infinite parameters (its training diverged)"
+                )
             return self.individual(actor_to_vector(self.actor))
         return super().champion
+
+    def _actor_diverged(self) -> bool:
+        """:return: Whether the learner's actor holds a NaN or infinite parameter (it acts NaN)"""
+        return bool(non_finite_networks(actor=self.actor))
 
     def _first_generation_budget(self) -> str:
         cost = self.budget.expected_generation_cost()
@@ -571,5 +581,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         )
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
-        self._finish_learn("model.champion is the learner's actor until one is crowned")
+        if self._actor_diverged():
+            self._finish_learn("model.champion raises until one is: the learner's actor holds NaN or infinite parameters")
+        else:
+            self._finish_learn("model.champion is the learner's actor until one is crowned")
         return self

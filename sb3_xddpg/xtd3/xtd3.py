@@ -460,17 +460,13 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             or infinite parameter (its training diverged), saying why none was crowned
         """
         if not self.champion_state.crowned and self._total_timesteps > 0:
-            if self._actor_diverged():
+            if "actor" in self._diverged_networks():
                 raise ValueError(
                     f"{type(self).__name__} has no champion: {self.no_champion_reason()}; and the learner's actor, "
                     "deployed until one is crowned, holds NaN or infinite parameters (its training diverged)"
                 )
             return self.individual(actor_to_vector(self.actor))
         return super().champion
-
-    def _actor_diverged(self) -> bool:
-        """:return: Whether the learner's actor holds a NaN or infinite parameter (it acts NaN)"""
-        return bool(non_finite_networks(actor=self.actor))
 
     def _first_generation_budget(self) -> str:
         cost = self.budget.expected_generation_cost()
@@ -581,7 +577,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         )
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
-        if self._actor_diverged():
+        if "actor" in self._diverged_networks():
             self._finish_learn("model.champion raises until one is: the learner's actor holds NaN or infinite parameters")
         else:
             self._finish_learn("model.champion is the learner's actor until one is crowned")

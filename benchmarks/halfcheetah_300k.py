@@ -1,0 +1,96 @@
+"""
+Where the gradient learner is strong: HalfCheetah-v5, 300,000 environment steps (every step counted, the
+population's included), run with the study runner into ``docs/study_halfcheetah_300k``. Every gradient method takes
+the zoo's HalfCheetah settings (zoo_configs/td3.yml and ddpg.yml, the MuJoCo defaults: [400, 300], gamma 0.99,
+SB3's 1M buffer, learning_starts 10k, batch 256, lr 1e-3, one env; Gaussian noise 0.1 for TD3 and DDPG)::
+
+    python benchmarks/halfcheetah_300k.py run --variant TD3 --seeds 0 1 2
+    python benchmarks/halfcheetah_300k.py run --variant DDPG --seeds 0 1 2
+    python benchmarks/halfcheetah_300k.py report
+
+A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
+continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 25k env
+steps, on measurement seeds) and, when it is complete, ``final.json`` (20 episodes on fresh measurement seeds,
+gradient steps, env steps, train wall and CPU time). Run it with one torch thread (the runner sets it).
+"""
+
+import argparse
+import dataclasses
+import json
+
+from records import cpu_per_1k, deployed, finished_runs, mean_error
+
+from sb3_xddpg.study.runner import StudyConfig, run_study
+
+OUT = "docs/study_halfcheetah_300k"
+ENV_ID = "HalfCheetah-v5"
+ZOO_HALFCHEETAH = dict(
+    env_id=ENV_ID,
+    budget=300_000,
+    out=OUT,
+    net_arch=[400, 300],
+    gamma=0.99,
+    buffer_size=1_000_000,
+    learning_starts=10_000,
+    batch_size=256,
+    ddpg_noise=0.1,
+    n_explorers=1,
+    eval_freq=25_000,
+    n_curve_episodes=10,
+    n_distribution_episodes=20,
+    checkpoint_freq=50_000,
+)
+# variant: (algorithm, folder label, settings over ZOO_HALFCHEETAH)
+VARIANTS = {
+    "TD3": ("TD3", ENV_ID, {}),
+    "DDPG": ("DDPG", ENV_ID, {}),
+}
+
+
+def config(variant: str, seeds: list[int]) -> StudyConfig:
+    algorithm, label, settings = VARIANTS[variant]
+    return StudyConfig(**{**ZOO_HALFCHEETAH, **settings}, seeds=seeds, algorithms=[algorithm], label=label)
+
+
+def report() -> None:
+    """Print each finished run and each variant's mean over seeds, with its training CPU per 1k env steps."""
+    print("| variant | seed | deployed (20 ep.) | agent (20 ep.) | gradient steps | env steps | train CPU (s) | CPU s / 1k |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for variant, (algorithm, label, _) in VARIANTS.items():
+        runs = finished_runs(f"{OUT}/{label}/{algorithm}")
+        for seed, final in runs.items():
+            agent = final["distributions"]["agent"]
+            per_1k = cpu_per_1k(final)
+            cells = [
+                variant,
+                seed,
+                f"{deployed(final):.1f}",
+                f"{agent['mean']:.1f} +- {agent['std']:.1f}",
+                final.get("gradient_steps", ""),
+                final["env_steps"],
+                f"{final.get('train_cpu_s', float('nan')):.0f}",
+                f"{per_1k:.1f}" if per_1k else "",
+            ]
+            print("| " + " | ".join(str(c) for c in cells) + " |")
+        if runs:
+            print(f"| {variant} | mean of {len(runs)} | {mean_error([deployed(f) for f in runs.values()])} | | | | | |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("::")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="train the runs not finished yet (continuing stopped ones)")
+    run.add_argument("--variant", required=True, choices=list(VARIANTS))
+    run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    commands.add_parser("report", help="table of the finished runs")
+    args = parser.parse_args()
+    if args.command == "run":
+        cfg = config(args.variant, args.seeds)
+        print(json.dumps(dataclasses.asdict(cfg)), flush=True)
+        run_study(cfg)
+    else:
+        report()
+
+
+if __name__ == "__main__":
+    main()

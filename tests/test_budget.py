@@ -189,13 +189,13 @@ def test_the_progress_bar_shows_every_environment_step(model_class):
 @pytest.mark.parametrize("model_class", [XDDPG, XTD3])
 def test_callbacks_see_every_step_the_model_counts(model_class):
     # SB3's test_callbacks with XDDPG standing in for DDPG. At 600 steps no generation fits, and the final
-    # challenge (the agent's held-out episodes) takes the last 400, after the last on_step: its steps must reach
-    # the callbacks' counters too.
+    # challenge (the agent's held-out episodes, one and a new champion's one: 70% of 600 holds no more) takes the last
+    # 400, after the last on_step: its steps must reach the callbacks' counters too.
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EveryNTimesteps
 
     event = EveryNTimesteps(n_steps=50, callback=CheckpointCallback(save_freq=1, save_path="unused", verbose=0))
     checkpoint = CheckpointCallback(save_freq=10_000, save_path="unused")
-    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
+    model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, champion_budget=0.7))
     model.learn(600, callback=CallbackList([event, checkpoint]))
     assert model.final_challenge.timesteps < model.num_timesteps == 600
     for callback in (event, event.callback, checkpoint):
@@ -259,17 +259,30 @@ def test_a_challenge_fits_the_champions_share_of_every_step_so_far():
     assert not challenge_fits(800, steps=10_800, held_out=200, **reserved)  # 1,000 > 960
 
 
-def test_the_final_challenge_takes_the_challengers_its_share_holds():
-    from sb3_xddpg.common.budget import final_challenge_size
+def test_the_final_challenge_takes_the_challengers_and_episodes_its_share_holds():
+    from sb3_xddpg.common.budget import final_challenge_shape
 
     s = settings(champion_budget=0.1)
     # 0.1 * 100,000 - 4,000 = 6,000 held-out steps, rows of 3 episodes of 500 steps: 4 rows, 3 of them the champion's.
-    assert final_challenge_size(s, 100_000, 4_000, 500.0, crowned=True, n_final_challengers=3) == 1
-    assert final_challenge_size(s, 100_000, 4_000, 500.0, crowned=False, n_final_challengers=3) == 3
-    assert final_challenge_size(s, 100_000, 4_000, 500.0, crowned=False, n_final_challengers=2) == 2  # at most
-    assert final_challenge_size(s, 100_000, 9_000, 500.0, crowned=True, n_final_challengers=3) == 0  # none fits
-    assert final_challenge_size(s, 100_000, 0, None, crowned=True, n_final_challengers=3) is None  # no price yet
-    assert final_challenge_size(settings(champion_eval_episodes=0), 100_000, 0, None, True, 3) == 0
+    assert final_challenge_shape(s, 100_000, 4_000, 500.0, crowned=True, n_final_challengers=3) == (1, 3)
+    assert final_challenge_shape(s, 100_000, 4_000, 500.0, crowned=False, n_final_challengers=3) == (3, 3)
+    assert final_challenge_shape(s, 100_000, 4_000, 500.0, crowned=False, n_final_challengers=2) == (2, 3)  # at most
+    # Less than one challenger's 3 episodes: the learner's actor alone, at fewer episodes, down to one per row.
+    assert final_challenge_shape(s, 100_000, 5_000, 500.0, crowned=True, n_final_challengers=3) == (1, 2)
+    assert final_challenge_shape(s, 100_000, 7_500, 500.0, crowned=True, n_final_challengers=3) == (1, 1)
+    assert final_challenge_shape(s, 100_000, 9_000, 500.0, crowned=True, n_final_challengers=3) == (0, 0)  # none fits
+    # The steps left in learn bound it too.
+    assert final_challenge_shape(s, 100_000, 4_000, 500.0, True, 3, steps_left=2_000) == (1, 1)
+    assert final_challenge_shape(s, 100_000, 0, None, crowned=True, n_final_challengers=3) is None  # no price yet
+    assert final_challenge_shape(settings(champion_eval_episodes=0), 100_000, 0, None, True, 3) == (0, 0)
+
+
+def test_challenge_shapes_keep_the_strongest_challengers_then_fewer_episodes():
+    from sb3_xddpg.common.budget import challenge_shapes
+
+    assert list(challenge_shapes(3, 3)) == [(3, 3), (2, 3), (1, 3), (1, 2), (1, 1)]
+    assert list(challenge_shapes(1, 1)) == [(1, 1)]
+    assert list(challenge_shapes(0, 3)) == []
 
 
 def test_limits_and_the_asynchronous_split():

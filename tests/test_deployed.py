@@ -165,13 +165,108 @@ def test_the_champion_rule_with_the_final_challenge_stays_within_champion_budget
 
 
 def test_the_champion_budget_is_a_fraction_of_every_env_step_the_explorers_included():
-    from types import SimpleNamespace
-
     # XDDPG at 10,000 steps of which 1,000 were the population's: a challenge of 4 rows of 200-step episodes (800
     # steps) fits 10% of the env steps, though not 10% of the evaluation steps.
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, champion_budget=0.1))
     model.num_timesteps, model.budget.eval_timesteps, model._total_timesteps = 10_000, 1_000, 0
-    generation = SimpleNamespace(lengths=np.full(4, 200), n_steps=800)
-    assert model.budget.champion_budget_allows(4, generation)
+    assert model.budget.challenge_shape(1, 200.0, 800, overdue=False) == (1, 1)  # one challenger, one episode
     model.budget.held_out_timesteps = 400  # 400 + 800 > 10% of 11,600
-    assert not model.budget.champion_budget_allows(4, generation)
+    assert model.budget.challenge_shape(1, 200.0, 800, overdue=False) is None
+
+
+# Episodes that grow with the policy: the champion rule must price and contest them (the deployed-policy issue).
+
+
+def test_a_held_out_episode_is_priced_at_the_envs_time_limit():
+    from growing_episodes import ENV_ID
+
+    model = XDDPG("MlpPolicy", ENV_ID, **tiny_kwargs(XDDPG))
+    model.budget.longest_episode = 3  # a population of poor policies: its episodes end at once
+    assert model.budget.episode_length_estimate() == 100.0  # a good one's last the TimeLimit: a whole one must fit
+    bandit = bandit_model()  # no TimeLimit: the longest episode seen
+    bandit.budget.longest_episode = 3
+    assert bandit.budget.episode_length_estimate() == 3.0
+
+
+def test_a_challenge_the_share_cannot_hold_whole_plays_the_strongest_challenger_fewer_episodes():
+    model = XDDPG(
+        "MlpPolicy",
+        "Pendulum-v1",
+        **tiny_kwargs(XDDPG, champion_eval_episodes=3, n_champion_candidates=2, champion_budget=0.1),
+    )
+    model.num_timesteps, model._total_timesteps = 10_000, 0
+    # 10% of 10,800 steps holds 4 rows of one 200-step episode (the challenger, the champion's trial and estimate, a
+    # new champion's), not 3 episodes of them (2,400 steps): the injected actor alone, one episode each.
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False) == (1, 1)
+    model.budget.held_out_timesteps = 2_000
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False) is None
+    # Unchallenged for too long, a challenge may take what is left of the whole learn's share (10% of 100,000).
+    model._total_timesteps = 100_000
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False) is None
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=True) == (2, 3)
+    model.budget.held_out_timesteps = 9_000  # the share of the whole learn is spent but for 1,000 steps
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=True) is None
+
+
+def test_a_trial_winner_whose_fresh_episodes_the_budget_cuts_is_crowned_on_its_trial():
+    model = bandit_model()
+    model.learn(300)
+    give_champion(model, -0.5)
+    winner = constant_policy(model, 0.5)
+    origins = np.zeros(1, dtype=np.int8)
+    # One-step episodes: the trial's 3 rows of 5 episodes fit 15 steps, a new champion's 5 fresh episodes do not.
+    duel = model.search.duel(winner[None], origins, 15, False, 5)
+    assert duel.crowned == 0 and th.equal(model.champion_params, winner)
+    assert not model.champion_state.held_out  # its fitness is the trial it won: biased by that selection
+    assert len(model.champion_returns) == 5 and float(model.champion_fitness) == pytest.approx(0.5, abs=0.1)
+
+
+def test_a_nan_in_a_new_champions_fresh_episodes_does_not_crown_it():
+    model = bandit_model()
+    model.learn(300)
+    give_champion(model, -0.5)
+    champion = model.champion_params.clone()
+    play = model.search._held_out_rollout
+
+    def nan_fresh_episodes(params, max_steps, collect_transitions, n_episodes=None):
+        rollout = play(params, max_steps, collect_transitions, n_episodes)
+        if len(params) == 1:  # a new champion's fresh episodes: one returns NaN
+            rollout.returns[0, -1] = np.nan
+        return rollout
+
+    model.search._held_out_rollout = nan_fresh_episodes
+    with pytest.warns(UserWarning, match=r"challenger 0 .*won its trial.*nan.*never the champion"):
+        duel = model.search.duel(constant_policy(model, 0.5)[None], np.zeros(1, dtype=np.int8), None, False, 5)
+    assert duel.crowned is None and duel.unconfirmed == 0
+    assert th.equal(model.champion_params, champion) and np.isfinite(float(model.champion_fitness))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_on_growing_episodes_the_deployed_policy_ends_at_the_agents_level(model_class):
+    # The champion rule's defaults (champion_budget 0.1, 3 held-out episodes, 2 candidates) on an env whose episodes
+    # last 1-2 steps for a poor policy and 100 for a good one; small networks and generations, so that it takes seconds.
+    from growing_episodes import ENV_ID
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from conftest import capture_logs
+
+    kwargs = dict(policy_kwargs=dict(net_arch=[32, 32]), evaluator="in_process", buffer_size=20_000, seed=0)
+    model = model_class("MlpPolicy", make_vec_env(ENV_ID, seed=0), generation_freq=1_000, **kwargs)
+    logs = capture_logs(model)
+    model.learn(12_000)
+    final = model.final_challenge
+    assert final is not None and final.trial_episodes > 0, "the final challenge decided nothing"
+    env = make_vec_env(ENV_ID, seed=1_000)
+    returns = {}
+    for name, policy in [("agent", model), ("deployed", model.champion)]:
+        returns[name] = np.asarray(evaluate_policy(policy, env, n_eval_episodes=20, return_episode_rewards=True)[0])
+    if final.previous_champion is not None:
+        previous = model.individual(final.previous_champion)
+        returns["champion"] = np.asarray(evaluate_policy(previous, env, n_eval_episodes=20, return_episode_rewards=True)[0])
+    better = max((r for name, r in returns.items() if name != "deployed"), key=np.mean)
+    error = better.std(ddof=1) / np.sqrt(len(better))
+    assert returns["deployed"].mean() >= better.mean() - 2 * error, {k: float(v.mean()) for k, v in returns.items()}
+    since = [row["ga/generations_since_challenge"] for row in logs if "ga/generations_since_challenge" in row]
+    assert since and max(since) <= 5  # the title was contested all along

@@ -8,7 +8,7 @@ champion or the final challenge may take steps. The rule's arithmetic is in the 
   does. ``eval_timesteps`` and ``held_out_timesteps`` hold the evaluations' part, ``explorer_timesteps`` is the
   rest, and the progress bar of ``learn(progress_bar=True)`` shows every step of the ``learn`` call.
 - **The rule.** :meth:`StepBudget.generation_can_start` and :meth:`StepBudget.generation_fits_budget`
-  (generations), :meth:`StepBudget.champion_budget_allows` (the champion's share, ``champion_budget``),
+  (generations), :meth:`StepBudget.challenge_shape` (the champion's share, ``champion_budget``),
   :meth:`StepBudget.generation_budget` and :meth:`StepBudget.final_challenge_due` (the final challenge's
   reserve), :func:`async_evaluation_steps` (X-DDPG's asynchronous split).
 """
@@ -24,8 +24,11 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings
-from sb3_xddpg.common.evaluation import PopulationRollout
 from sb3_xddpg.common.results import FinalChallenge
+
+#: Generations the champion may go unchallenged before a challenge may take what is left of the share of the whole
+#: ``learn`` (:meth:`StepBudget.challenge_shape`), not only its pro-rata part of the steps so far.
+MAX_UNCHALLENGED_GENERATIONS = 5
 
 
 class StepBudget:
@@ -229,86 +232,106 @@ class StepBudget:
         """
         return total_timesteps - self.final_challenge_reserve(total_timesteps)
 
-    def final_challenge_reserve(self, total_timesteps: int) -> int:
+    def challenge_shape(self, n_candidates: int, price: float, generation_steps: int, overdue: bool) -> tuple[int, int] | None:
         """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: The steps kept for the final challenge: its :meth:`expected_final_challenge_cost` until it is played
-            in this ``learn`` (0 once played, or while its cost is unknown)
-        """
-        if self.final_challenge is not None:
-            return 0
-        return self.expected_final_challenge_cost(total_timesteps) or 0
-
-    def champion_budget_allows(self, n_contestants: int, rollout: PopulationRollout) -> bool:
-        """
-        :param n_contestants: Rows a challenge would play ``champion_eval_episodes`` held-out episodes for (a new
-            champion's estimate included)
-        :param rollout: The generation's evaluation (its mean episode length prices the challenge)
-        :return: Whether the challenge fits the champion's share (:func:`challenge_fits`), with the final
-            challenge's expected cost set aside until it is played
+        :param n_candidates: The challengers a generation's challenge may take, strongest first
+        :param price: The expected steps of one of its held-out episodes
+        :param generation_steps: The steps of the generation's evaluation, not counted yet
+        :param overdue: Whether the title has gone unchallenged for :data:`MAX_UNCHALLENGED_GENERATIONS`: the
+            challenge may then take what is left of ``champion_budget`` of the whole ``learn``, not only of the steps
+            so far
+        :return: The first of :func:`challenge_shapes` (challengers, held-out episodes each) that fits the champion's
+            share (:func:`challenge_fits`), with the final challenge's reserve set aside; None if none fits
         """
         budget = self.model._total_timesteps
         reserve = self.final_challenge_reserve(budget) if budget > 0 else 0
-        cost = n_contestants * self.settings.champion_eval_episodes * float(np.mean(rollout.lengths))
-        return challenge_fits(
-            cost,
-            steps=self.model.num_timesteps + rollout.n_steps,
-            held_out=self.held_out_timesteps,
-            champion_budget=self.settings.champion_budget,
-            total=budget,
-            final_reserve=reserve,
-        )
+        steps = self.model.num_timesteps + generation_steps
+        for challengers, episodes in challenge_shapes(n_candidates, self.settings.champion_eval_episodes):
+            cost = (challengers + champion_plays(True)) * episodes * price
+            fits = challenge_fits(
+                cost,
+                steps=steps,
+                held_out=self.held_out_timesteps,
+                champion_budget=self.settings.champion_budget,
+                total=budget,
+                final_reserve=reserve,
+            )
+            if overdue and budget > 0:
+                fits = self.held_out_timesteps + cost <= self.settings.champion_budget * budget - reserve
+            if fits:
+                return challengers, episodes
+        return None
 
     def final_challenge_due(self, total_timesteps: int, margin: int) -> bool:
         """
         :param total_timesteps: The budget ``learn`` works to
         :param margin: The steps of the next step of the training loop (a GA generation, an XDDPG rollout)
         :return: Whether the final challenge is to be played now: not played yet in this ``learn``, a challenger
-            that fits (:meth:`final_challenge_size`), and the next step of the loop would leave fewer steps than
+            that fits (:meth:`final_challenge_shape`), and the next step of the loop would leave fewer steps than
             its cost
         """
         cost = None if self.final_challenge is not None else self.expected_final_challenge_cost(total_timesteps)
         return cost is not None and cost > 0 and self.steps_left(total_timesteps) < cost + margin
 
-    def final_challenge_size(self, total_timesteps: int) -> int | None:
+    def final_challenge_shape(self, total_timesteps: int, steps_left: int | None = None) -> tuple[int, int] | None:
         """
-        The final challenge is part of the champion rule, whose held-out episodes take at most ``champion_budget``
-        of the budget (:func:`final_challenge_size`).
-
         :param total_timesteps: The budget ``learn`` works to
-        :return: How many challengers the final challenge takes (0: none fits, or no held-out episodes); None
-            before an episode length is known
+        :param steps_left: The steps the final challenge may take at most (None: no bound but the share)
+        :return: The final challenge's challengers and held-out episodes each (:func:`final_challenge_shape`), each
+            episode priced at :meth:`episode_length_estimate`; None before an episode length is known
         """
-        return final_challenge_size(
+        return final_challenge_shape(
             self.settings,
             total_timesteps,
             self.held_out_timesteps,
             self.episode_length_estimate(),
             self.champion.crowned,
             self.n_final_challengers,
+            steps_left,
         )
 
     def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
         """
         :param total_timesteps: The budget ``learn`` works to
-        :return: The environment steps the final challenge may take: ``champion_eval_episodes`` for each of its
-            :meth:`final_challenge_size` challengers, twice for the champion (if any) and once for a new champion, at
-            the longest episode length seen (so that its episodes fit whole); 0 without challengers; None if unknown
+        :return: The environment steps the final challenge may take: its :meth:`final_challenge_shape`'s episodes, its
+            challengers' and :func:`champion_plays` rows', at :meth:`episode_length_estimate`; 0 without challengers;
+            None if unknown
         """
-        size = self.final_challenge_size(total_timesteps)
-        length = self.episode_length_estimate()
-        if size is None or length is None:
+        shape = self.final_challenge_shape(total_timesteps)
+        if shape is None:
             return None
-        if size == 0:
+        return self._final_challenge_cost(*shape)
+
+    def final_challenge_reserve(self, total_timesteps: int) -> int:
+        """
+        :param total_timesteps: The budget ``learn`` works to
+        :return: The steps kept for the final challenge until it is played in this ``learn``: the cost of its smallest
+            shape, one challenger and one held-out episode per row (the learner's actor first, against a champion),
+            if the champion's share holds it; 0 once played, while the price of an episode is unknown, or when the
+            share holds none
+        """
+        shape = None if self.final_challenge is not None else self.final_challenge_shape(total_timesteps)
+        if shape is None or shape == (0, 0):
             return 0
-        plays = size + champion_plays(self.champion.crowned)
-        return int(np.ceil(plays * self.settings.champion_eval_episodes * length))
+        return int(np.ceil((1 + champion_plays(True)) * (self.episode_length_estimate() or 0.0)))
+
+    def _final_challenge_cost(self, challengers: int, episodes: int) -> int:
+        """:return: The steps of a final challenge of ``challengers`` playing ``episodes`` each, beside the champion's
+        rows (:func:`champion_plays`), at :meth:`episode_length_estimate`"""
+        if challengers == 0:
+            return 0
+        price = self.episode_length_estimate() or 0.0
+        return int(np.ceil((challengers + champion_plays(self.champion.crowned)) * episodes * price))
 
     def episode_length_estimate(self) -> float | None:
         """
-        :return: The price of a held-out episode: the longest episode a whole generation played
-            (``longest_episode``); before one, the longest of the explorers' recent episodes; None before either
+        :return: The price of a held-out episode: the env's ``TimeLimit`` when it has one (:func:`episode_step_limit`,
+            so that a whole episode always fits), else the longest episode a whole generation played
+            (``longest_episode``), else the longest of the explorers' recent episodes; None before any of these
         """
+        limit = episode_step_limit(self.model.env)
+        if limit is not None:
+            return float(limit)
         if self.longest_episode > 0:
             return float(self.longest_episode)
         if self.explorer_episode_lengths:
@@ -370,14 +393,15 @@ def champion_plays(crowned: bool) -> int:
     return 3 if crowned else 1
 
 
-def final_challenge_size(
+def final_challenge_shape(
     settings: GASettings,
     total_timesteps: int,
     held_out_timesteps: int,
     episode_length: float | None,
     crowned: bool,
     n_final_challengers: int,
-) -> int | None:
+    steps_left: int | None = None,
+) -> tuple[int, int] | None:
     """
     :param settings: The GA's settings
     :param total_timesteps: The budget of ``learn``
@@ -385,17 +409,39 @@ def final_challenge_size(
     :param episode_length: The price of a held-out episode (None: unknown)
     :param crowned: Whether a champion is crowned
     :param n_final_challengers: The most challengers
-    :return: How many challengers fit ``champion_budget * total_timesteps`` less ``held_out_timesteps``, each
-        playing ``champion_eval_episodes`` episodes beside the champion's (:func:`champion_plays`), best first;
-        0 without held-out episodes; None when ``episode_length`` is unknown
+    :param steps_left: The steps the final challenge may take at most (None: no bound but the share)
+    :return: The first of :func:`challenge_shapes` (challengers, held-out episodes per row) whose rows, the
+        champion's included (:func:`champion_plays`), fit ``champion_budget * total_timesteps`` less
+        ``held_out_timesteps`` and ``steps_left``; ``(0, 0)`` when none fits or without held-out episodes; None when
+        ``episode_length`` is unknown
     """
     if settings.champion_eval_episodes == 0:
-        return 0
+        return 0, 0
     if episode_length is None:
         return None
-    allowance = settings.champion_budget * total_timesteps - held_out_timesteps
-    fitting = int(allowance // (settings.champion_eval_episodes * episode_length)) - champion_plays(crowned)
-    return max(0, min(n_final_challengers, fitting))
+    room = settings.champion_budget * total_timesteps - held_out_timesteps
+    if steps_left is not None:
+        room = min(room, steps_left)
+    plays = champion_plays(crowned)
+    shapes = challenge_shapes(n_final_challengers, settings.champion_eval_episodes)
+    return next(((c, n) for c, n in shapes if (c + plays) * n * episode_length <= room), (0, 0))
+
+
+def challenge_shapes(n_challengers: int, n_episodes: int) -> Iterator[tuple[int, int]]:
+    """
+    The shapes a challenge of the champion may take, largest first: every challenger at ``n_episodes`` held-out
+    episodes each, then fewer challengers (the strongest kept), then the strongest alone at fewer episodes, down to
+    one (the one place this order is written).
+
+    :param n_challengers: The challengers, strongest first
+    :param n_episodes: ``champion_eval_episodes``
+    :return: (challengers, episodes per row) pairs
+    """
+    for challengers in range(n_challengers, 0, -1):
+        yield challengers, n_episodes
+    if n_challengers > 0:
+        for episodes in range(n_episodes - 1, 0, -1):
+            yield 1, episodes
 
 
 def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:

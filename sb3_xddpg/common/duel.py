@@ -31,7 +31,8 @@ def play_duel(
     The challengers and the champion (if there is one) play ``n_episodes`` held-out trial episodes each, and the
     champion plays as many estimate episodes; the champion's trial and estimate returns are pooled with its earlier
     ones. The challenger with the best trial mean is crowned if that mean beats the champion's pooled trial mean (any
-    finite mean when there is no champion), after ``n_episodes`` fresh episodes that start its ``returns``.
+    finite mean when there is no champion), after ``n_episodes`` fresh episodes that start its ``returns``: not if
+    one of them returns a non-finite value, and on its trial returns (``held_out=False``) if the budget cuts them.
 
     With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per row
     while a round, priced at the longest episode of the trial so far, fits the allowance left after the new
@@ -41,7 +42,7 @@ def play_duel(
     :param champion: The champion, settled and crowned in place
     :param challengers: Flat parameters of the challengers, ``(n, n_params)``
     :param play: Plays the held-out episodes
-    :param n_episodes: ``champion_eval_episodes``
+    :param n_episodes: Trial episodes per row (``champion_eval_episodes``, or fewer when the share holds fewer)
     :param generation: The generation count a new champion is crowned in
     :param max_steps: Steps the held-out episodes may take (None: no limit)
     :param collect_transitions: Whether the held-out rollouts keep their transitions
@@ -51,7 +52,7 @@ def play_duel(
     :return: What was played and decided
     """
     rows = champion.trial_rows(challengers)
-    trial = play(rows, max_steps, collect_transitions, None)
+    trial = play(rows, max_steps, collect_transitions, n_episodes)
     if trial is None or trial.n_cut:
         return Duel([] if trial is None else [trial])
     played = [trial]
@@ -66,18 +67,25 @@ def play_duel(
     winner = champion.challenge(len(challengers), returns, means)
     trial_means = rank_fitness(th.as_tensor(means[: len(challengers)], dtype=th.float64)).numpy()
     champion_trial_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else -np.inf
-    crowned = None
+    crowned, unconfirmed, unconfirmed_returns = None, None, []
     if winner is not None:
         params = challengers[winner]
         left = None if max_steps is None else max_steps - sum(r.n_steps for r in played)
-        confirmation_rollout = play(params[None], left, collect_transitions, None)
-        if confirmation_rollout is not None:
-            played.append(confirmation_rollout)
-            if not confirmation_rollout.n_cut:
-                returns_after = th.as_tensor(confirmation_rollout.returns[0], dtype=th.float64)
-                champion.crown(params, returns_after, generation, held_out=True)
-                crowned, champion_trial_mean = winner, float(trial_means[winner])
-    return Duel(played, returns.shape[1], crowned, trial_means, champion_trial_mean)
+        fresh = play(params[None], left, collect_transitions, n_episodes)
+        if fresh is not None:
+            played.append(fresh)
+        if fresh is None or fresh.n_cut:
+            # No room for its fresh episodes: crowned on the trial it won, a fitness selection biases (held_out False).
+            champion.crown(params, th.as_tensor(returns[winner], dtype=th.float64), generation, held_out=False)
+            crowned = winner
+        elif np.isfinite(fresh.returns[0]).all():
+            champion.crown(params, th.as_tensor(fresh.returns[0], dtype=th.float64), generation, held_out=True)
+            crowned = winner
+        else:
+            unconfirmed, unconfirmed_returns = winner, np.asarray(fresh.returns[0]).tolist()
+        if crowned is not None:
+            champion_trial_mean = float(trial_means[winner])
+    return Duel(played, returns.shape[1], crowned, trial_means, champion_trial_mean, [], unconfirmed, unconfirmed_returns)
 
 
 def _extra_trial_rounds(

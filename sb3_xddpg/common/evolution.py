@@ -272,13 +272,26 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         """
         The end of a ``learn`` that returns: release the population's workers and environments (the next generation
         starts them again, so that an idle model holds no Ray CPU another model's workers wait for), and warn when no
-        champion has been crowned, saying why and what ``model.champion`` is then.
+        champion has been crowned, saying why and what ``model.champion`` is then, or when the final challenge did
+        not decide between the champion and its challengers.
 
         :param deployed: What ``model.champion`` gives meanwhile, for the warning
         """
         self.close_population_evaluator()
-        if not self.search.champion.crowned:
+        champion = self.search.champion
+        if not champion.crowned:
             warn(f"{type(self).__name__}.learn() crowned no champion: {self.no_champion_reason()}. {deployed}")
+        elif self.search.settings.champion_eval_episodes > 0 and self._total_timesteps > 0:
+            final, budget, share = self.budget.final_challenge, self.budget, self.search.settings.champion_budget
+            cut = final is not None and final.held_out and final.trial_episodes == 0
+            if cut or (final is None and budget.final_challenge_shape(self._total_timesteps) == (0, 0)):
+                why = "its trial was cut by the budget" if cut else "no trial fits"
+                warn(
+                    f"{type(self).__name__}.learn()'s final challenge decided nothing ({why}: {budget.held_out_timesteps} "
+                    f"held-out steps of champion_budget={share} of {self._total_timesteps} spent, a trial takes 4 episodes "
+                    f"of up to {budget.episode_length_estimate()} steps): model.champion is generation "
+                    f"{champion.generation}'s champion (fitness {float(champion.fitness):.2f})"
+                )
 
     # SB3's methods.
 

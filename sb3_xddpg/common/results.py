@@ -41,6 +41,9 @@ class Duel:
         champion's pooled trial mean (``-inf`` without a champion, or when the trial decided nothing)
     :param rows: The population rows of the challengers, in order (a generation's duel; empty for the final
         challenge)
+    :param unconfirmed: The challenger that won the trial but was not crowned, since a confirmation episode returned
+        a non-finite value (None: none)
+    :param unconfirmed_returns: Its confirmation returns
     """
 
     played: list[PopulationRollout]
@@ -49,6 +52,8 @@ class Duel:
     trial_means: np.ndarray = field(default_factory=lambda: np.zeros(0))
     champion_trial_mean: float = -np.inf
     rows: list[int] = field(default_factory=list)
+    unconfirmed: int | None = None
+    unconfirmed_returns: list[float] = field(default_factory=list)
 
     def champion_beat(self, challenger: int) -> bool:
         """
@@ -93,6 +98,8 @@ class GenerationResult:
     :param cut_by_budget: Whether the budget truncated some of the generation's evaluation episodes (the population
         and the champion then stay as they were; logged as ``ga/cut_by_budget``, with held-out episodes the budget
         cut, which decide nothing)
+    :param generations_since_challenge: Generations since a challenge of the champion decided, after this one (0: it
+        played one)
     """
 
     generation: int
@@ -110,6 +117,7 @@ class GenerationResult:
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False
+    generations_since_challenge: int = 0
 
     @property
     def held_out_cut(self) -> bool:
@@ -194,6 +202,7 @@ def record_generation(
     logger.record("ga/champion_trial_episodes", len(champion.trial_returns))
     logger.record("ga/held_out_timesteps", sum(r.n_steps for r in result.held_out))
     logger.record("ga/cut_by_budget", int(result.cut_by_budget or result.held_out_cut))
+    logger.record("ga/generations_since_challenge", result.generations_since_challenge)
     logger.record("ga/eval_timesteps", eval_timesteps)
     logger.record("ga/eval_time_s", result.rollout.seconds)
     logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))

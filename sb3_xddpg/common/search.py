@@ -13,18 +13,20 @@ import numpy as np
 import torch as th
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.budget import StepBudget, champion_plays, episode_limit
+from sb3_xddpg.common.budget import MAX_UNCHALLENGED_GENERATIONS, StepBudget, episode_limit
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.duel import play_duel
 from sb3_xddpg.common.evaluation import ObservationNormalizer, PopulationEvaluator, PopulationRollout
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
+from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.results import (
     GUIDED,
     INITIAL,
     INJECTED,
     OFFSPRING,
+    ORIGINS,
     Duel,
     FinalChallenge,
     GenerationResult,
@@ -59,6 +61,7 @@ class GeneticSearch:
         self.generation = 0
         self.rng = np.random.default_rng(seed)
         self.generations_without_guided_elite = 0
+        self.generations_since_challenge = 0
 
     def __getstate__(self) -> dict[str, Any]:
         return {
@@ -67,10 +70,12 @@ class GeneticSearch:
             "origins": self.origins,
             "champion_origin": self.champion_origin,
             "generations_without_guided_elite": self.generations_without_guided_elite,
+            "generations_since_challenge": self.generations_since_challenge,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.generations_without_guided_elite = 0  # a state saved before it was kept
+        self.generations_without_guided_elite = 0  # a state saved before they were kept
+        self.generations_since_challenge = 0
         self.__dict__.update(state)
 
     def setup(
@@ -255,6 +260,7 @@ class GeneticSearch:
             and duel.rows[:1] == [injected_index]  # the injected actor challenges first when it challenges
             and duel.champion_beat(0),
             origins=evaluated_origins,
+            generations_since_challenge=self.generations_since_challenge,
         )
         if not cut:
             self._count_guided_elites(evaluated_origins, elites)
@@ -344,11 +350,13 @@ class GeneticSearch:
         fitness ever seen (``champion_eval_episodes == 0``, no extra episode).
 
         With held-out episodes, in a generation whose challenge fits ``champion_budget``
-        (:meth:`StepBudget.champion_budget_allows`; always the first that has no champion yet): the
-        :meth:`champion_candidates` and the champion :meth:`duel` on seeds selection never uses. A new champion's
-        ``fitness`` is the mean of fresh episodes played after it was crowned, and grows by ``champion_eval_episodes``
-        each generation it keeps the title; they decide nothing, so that it is an unbiased estimate of its mean
-        return (the user guide's "The champion" says why). Truncated by the budget, held-out episodes decide nothing.
+        (:meth:`StepBudget.challenge_shape`, which may take fewer challengers and episodes than the settings;
+        always the first that has no champion yet): the :meth:`champion_candidates` and the champion :meth:`duel` on
+        seeds selection never uses; ``generations_since_challenge`` counts the generations since a challenge decided. A
+        new champion's ``fitness`` is the mean of fresh episodes played after it was crowned, and grows by
+        ``champion_eval_episodes`` each generation it keeps the title; they decide nothing, so that it is an unbiased
+        estimate of its mean return (the user guide's "The champion" says why). Truncated by the budget, held-out
+        episodes decide nothing.
 
         :param rollout: The generation's evaluation of ``population``
         :param ranking: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
@@ -369,11 +377,22 @@ class GeneticSearch:
             for row in self.champion_candidates(ranking, injected_index)
             if not (champion.crowned and th.equal(self.population[row], champion.params))  # it plays as the champion
         ]
-        contestants = len(candidates) + champion_plays(crowned=True)
-        if not candidates or (champion.crowned and not self.budget.champion_budget_allows(contestants, rollout)):
+        shape = None
+        if candidates:
+            # Priced at the candidates' episodes in this generation: where episodes grow with the policy, the strongest
+            # play the longest.
+            price = float(np.max(rollout.lengths[candidates].mean(axis=1)))
+            overdue = self.generations_since_challenge >= MAX_UNCHALLENGED_GENERATIONS
+            shape = self.budget.challenge_shape(len(candidates), price, rollout.n_steps, overdue)
+            if not champion.crowned:  # the first challenge is always played, at least one episode of one challenger
+                shape = shape or (1, 1)
+        if shape is None:
+            self.generations_since_challenge += 1
             return None
-        duel = self.duel(self.population[candidates], self.origins[candidates], max_steps, collect_transitions)
+        candidates = candidates[: shape[0]]
+        duel = self.duel(self.population[candidates], self.origins[candidates], max_steps, collect_transitions, shape[1])
         duel = replace(duel, rows=candidates)
+        self.generations_since_challenge = 0 if duel.trial_episodes else self.generations_since_challenge + 1
         if not duel.trial_episodes and not champion.crowned:  # (a trial that decides nothing crowns no one)
             # No held-out episode fits the budget yet: until one does, the best scalar fitness stands in.
             best = candidates[int(th.argmax(ranking[candidates]))]
@@ -387,24 +406,28 @@ class GeneticSearch:
         origins: np.ndarray,
         max_steps: int | None,
         collect_transitions: bool,
+        n_episodes: int,
         allowance: int | None = None,
     ) -> Duel:
         """
-        The challengers and the champion :func:`~sb3_xddpg.common.duel.play_duel` on held-out episodes.
+        The challengers and the champion :func:`~sb3_xddpg.common.duel.play_duel` on held-out episodes; a challenger
+        that won its trial but whose confirmation episodes returned a non-finite value is not crowned, and a warning
+        names it.
 
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
         :param origins: Their origins (:data:`~sb3_xddpg.common.results.ORIGINS`), for a challenger crowned
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :param n_episodes: Held-out trial episodes per row, and a new champion's confirmation episodes
         :param allowance: Held-out steps the whole duel may take for a longer trial (the final challenge; None: no
-            round beyond ``champion_eval_episodes``)
+            round beyond ``n_episodes``)
         :return: What was played and decided
         """
         duel = play_duel(
             self.champion,
             challengers,
             self._held_out_rollout,
-            n_episodes=self.settings.champion_eval_episodes,
+            n_episodes=n_episodes,
             generation=self.generation,
             max_steps=max_steps,
             collect_transitions=collect_transitions,
@@ -413,6 +436,13 @@ class GeneticSearch:
         )
         if duel.crowned is not None:
             self.champion_origin = int(origins[duel.crowned])
+        if duel.unconfirmed is not None:
+            warn(
+                f"generation {self.generation}: challenger {duel.unconfirmed} of the champion's duel (origin "
+                f"{ORIGINS[origins[duel.unconfirmed]]}) won its trial, but its confirmation episodes returned "
+                f"{duel.unconfirmed_returns}: an individual with a non-finite return is never the champion, so it was "
+                "not crowned (NaN or infinite rewards come from the env, or from a policy whose actions overflow)"
+            )
         return duel
 
     def _held_out_rollout(
@@ -441,7 +471,7 @@ class GeneticSearch:
         :param agent: The learner's actor's flat parameters, which challenge first (None: a GA's, none)
         :return: The rows that may challenge the champion at the end of ``learn``, best first: ``agent``, then the
             population's fittest elites by their last scalar fitness, ``n_champion_candidates`` at most, the champion
-            left out, ``(n, n_params)``, and their origins; :meth:`StepBudget.final_challenge_size` says how many of
+            left out, ``(n, n_params)``, and their origins; :meth:`StepBudget.final_challenge_shape` says how many of
             them play
         """
         fitness = self.fitness
@@ -460,8 +490,9 @@ class GeneticSearch:
         self, total_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
     ) -> FinalChallenge:
         """
-        The deployed-policy rule: the first :meth:`StepBudget.final_challenge_size` of :meth:`final_challengers` and
-        the champion duel (:meth:`duel`) within the budget left, their trial lengthened by rounds of one more episode
+        The deployed-policy rule: the challengers and episodes of :meth:`StepBudget.final_challenge_shape` (the
+        first of :meth:`final_challengers`, the learner's actor first) and the champion duel (:meth:`duel`) within the
+        budget left, their trial lengthened by rounds of one more episode
         each while what is left of ``champion_budget * total_timesteps`` allows; its episodes count as environment
         steps. Played once per ``learn``, when :meth:`StepBudget.final_challenge_due` (a ``learn`` that a callback
         stops, or whose budget never had room for it, plays none).
@@ -474,13 +505,13 @@ class GeneticSearch:
         budget = self.budget
         before = self.champion.params
         previous = before.clone() if self.champion.crowned else None
-        size = budget.final_challenge_size(total_timesteps) or 0
+        steps_left = budget.steps_left(total_timesteps)
+        size, n_episodes = budget.final_challenge_shape(total_timesteps, steps_left) or (0, 0)
         challengers, origins = self.final_challengers(agent)
         duel = Duel([])
         if len(challengers[:size]):
             allowance = int(self.settings.champion_budget * total_timesteps) - budget.held_out_timesteps
-            steps_left = budget.steps_left(total_timesteps)
-            duel = self.duel(challengers[:size], origins[:size], steps_left, collect_transitions, allowance)
+            duel = self.duel(challengers[:size], origins[:size], steps_left, collect_transitions, n_episodes, allowance)
         played, trial_episodes = duel.played, duel.trial_episodes
         start = budget.model.num_timesteps
         budget.count(0, sum(r.n_steps for r in played))

@@ -1,9 +1,11 @@
 import pytest
+import torch as th
 from conftest import tiny_kwargs
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_xddpg import AEDDPG, AETD3, GA, XDDPG, XTD3
 from sb3_xddpg.common.noise import RandomWalkActionNoise, ScaledActionNoise
+from sb3_xddpg.common.results import ORIGINS
 
 GENETIC_CASES = [
     (dict(population_size=1), "population_size"),
@@ -236,3 +238,167 @@ def test_a_population_of_another_shape_is_refused():
         with pytest.raises(ValueError, match=r"population must be a float32 tensor of shape \(4, "):
             model.population = bad
     assert th.equal(model.population, rows + 1.0)
+
+
+# Issue 48: what SB3 users type works, and settings are checked whenever they change.
+def short_pendulum():
+    import gymnasium as gym
+
+    return gym.make("Pendulum-v1", max_episode_steps=20)
+
+
+def tiny_model(model_class, **overrides):
+    kwargs = tiny_kwargs(model_class, evaluator="in_process", **overrides)
+    return model_class("MlpPolicy", short_pendulum(), **kwargs)
+
+
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+@pytest.mark.parametrize("budget", [2e3, "np.float64", "np.int64"])
+def test_learn_takes_a_whole_number_budget_as_sb3_does(model_class, budget):
+    # learn(2e3) crashed at the first generation, naming max_episode_steps, a setting the user never gave.
+    import numpy as np
+
+    budget = {"np.float64": np.float64(2_000.0), "np.int64": np.int64(2_000)}.get(budget, budget)
+    model = tiny_model(model_class).learn(total_timesteps=budget)
+    assert model.generation > 0 and 1_900 <= model.num_timesteps <= 2_000
+    assert type(model._total_timesteps) is int
+
+
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+@pytest.mark.parametrize("budget", [2_000.5, float("nan"), float("inf"), -1, True, "2000"])
+def test_learn_refuses_a_budget_that_is_not_a_whole_number_naming_total_timesteps(model_class, budget):
+    model = tiny_model(model_class)
+    with pytest.raises(ValueError, match=r"total_timesteps must be a whole number of environment steps >= 0.*got"):
+        model.learn(budget)
+    assert model.num_timesteps == 0 and not model.learn_called  # refused before anything started
+
+
+# A setting changed after construction is checked where it is used: at the start of every learn, and at save, so that
+# the file save writes loads.
+CHANGED_AFTER_CONSTRUCTION = [
+    (HYBRID_CLASSES, "pull_target", "dual"),  # took the "elite" rule: the dispatch ended in else
+    (HYBRID_CLASSES, "elite_pull", 5.0),  # moved the actor 5 times the distance to the champion
+    (HYBRID_CLASSES, "guided_fraction", 2.0),  # capped in silence
+    (HYBRID_CLASSES, "guided_steps", 0),  # marked rows guided that took no step
+    (HYBRID_CLASSES, "guided_patience", "x"),  # failed in the middle of learn
+    (HYBRID_CLASSES, "guided_learning_rate", -1.0),
+    (HYBRID_CLASSES, "prescreen_candidates", 10**12),
+    (HYBRID_CLASSES, "generation_freq", 0),
+    (POPULATION_CLASSES, "mutation_sigma", -0.1),
+    (POPULATION_CLASSES, "tournament_size", 99),
+    (POPULATION_CLASSES, "evaluator", "threads"),
+    (POPULATION_CLASSES, "population_size", 6),  # kept 4 rows, and the file save wrote did not load
+]
+
+
+@pytest.mark.parametrize(
+    "model_class, name, value",
+    [(cls, name, value) for classes, name, value in CHANGED_AFTER_CONSTRUCTION for cls in classes],
+    ids=lambda x: x.__name__ if isinstance(x, type) else None if isinstance(x, str) else repr(x),
+)
+def test_a_setting_changed_after_construction_is_refused_by_name_at_learn_and_save(tmp_path, model_class, name, value):
+    model = tiny_model(model_class)
+    model.save(tmp_path / "model.zip")
+    before = (tmp_path / "model.zip").read_bytes()
+    setattr(model, name, value)
+    with pytest.raises(ValueError, match=name):
+        model.learn(100)
+    with pytest.raises(ValueError, match=name):
+        model.save(tmp_path / "model.zip")
+    assert (tmp_path / "model.zip").read_bytes() == before  # the file saved before is intact, and loads
+    model_class.load(tmp_path / "model.zip")
+
+
+def test_a_pull_target_no_rule_knows_is_never_taken_for_one():
+    from types import SimpleNamespace
+
+    model = tiny_model(XDDPG)
+    model.pull_target = "dual"  # learn refuses it first; the dispatch itself takes no unknown value for a known one
+    result = SimpleNamespace(injected_beaten_by_elite=True, population=model.population)
+    with pytest.raises(ValueError, match=r"pull_target must be one of \('champion', 'duel', 'elite'\), got 'dual'"):
+        model._pull_toward_elite(result)
+
+
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+def test_ga_settings_changed_between_learn_calls_are_used_as_after_a_load(tmp_path, model_class):
+    # mutation_sigma = 0.0 was ignored until a save and load; now learn uses it, as the loaded model does.
+    model = tiny_model(model_class)
+    model.learn(400)
+    model.crossover_prob, model.mutation_sigma = 0.0, 0.0  # offspring: copies of their first parent
+    model.learn(600, reset_num_timesteps=False)
+    last = model.last_generation
+    assert last is not None and last.generation > 0
+    for row in model.population:
+        assert any(th.equal(row, parent) for parent in last.population)
+    model.save(tmp_path / "model.zip")
+    loaded = model_class.load(tmp_path / "model.zip")
+    assert loaded.search.settings == model.search.settings
+
+
+@pytest.mark.parametrize("model_class", HYBRID_CLASSES)
+def test_generation_freq_changed_between_learn_calls_is_used_as_after_a_load(tmp_path, model_class):
+    # m.generation_freq = 200 kept the interval at 1000 until a save and load.
+    model = tiny_model(model_class, generation_freq=1_000)
+    model.generation_freq = 150
+    model.learn(400)
+    assert model.generation_interval == 150 and model.generation > 0
+    model.save(tmp_path / "model.zip")
+    assert model_class.load(tmp_path / "model.zip").generation_interval == 150
+
+
+@pytest.mark.parametrize(
+    "name, allowed",
+    [
+        ("prescreen_candidates", r"in \[1, 100\]"),
+        ("guided_steps", r"in \[1, 100000\]"),
+        ("guided_patience", r"in \[0, 1000\]"),
+    ],
+)
+@pytest.mark.parametrize("model_class", HYBRID_CLASSES)
+def test_settings_that_multiply_a_generations_work_have_an_upper_bound(model_class, name, allowed):
+    # 10**12 was accepted: the first generation then ran out of memory building n_offspring * k children.
+    with pytest.raises(ValueError, match=rf"{name} must be an integer {allowed}, got 1000000000000"):
+        model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class, **{name: 10**12}))
+
+
+# The population setter copies what it is given and refuses what no generation could train on (issue 48).
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+def test_the_population_setter_copies_and_learn_never_writes_into_the_callers_tensor(model_class):
+    source = tiny_model(model_class, seed=1)
+    model = tiny_model(model_class)
+    model.learn(300)
+    given = source.population
+    before = given.clone()
+    model.population = given  # the setter's stated use: seeding one model from another
+    assert model.population is not given
+    assert th.isnan(model.population_fitness).all()  # unknown until evaluated, not the old rows' fitness
+    assert (model.search.origins == ORIGINS.index("unknown")).all()
+    model.learn(700)
+    assert model.generation > 0 and th.equal(given, before)  # the guided offspring and the injected actor are b's
+    # An expanded view is taken as rows of their own: one write changes one row.
+    one = before[:1].expand(len(before), -1)
+    model.population = one
+    model.population[0, 0] += 1.0
+    assert th.equal(model.population[1:], one[1:]) and not th.equal(model.population[0], one[0])
+
+
+@pytest.mark.parametrize("model_class", POPULATION_CLASSES)
+def test_the_population_setter_refuses_what_no_generation_can_train_on(model_class):
+    model = tiny_model(model_class)
+    rows = model.population.clone()
+    meta = th.empty(rows.shape, device="meta")
+    with pytest.raises(
+        ValueError, match=r"population must be a float32 tensor .*\(not a meta tensor\), got a meta tensor of dtype"
+    ):
+        model.population = meta
+    for value in (float("nan"), float("inf"), 1e30):
+        bad = rows.clone()
+        bad[2, 5] = value
+        with pytest.raises(ValueError, match=r"population must hold finite parameters .* in rows \[2\]"):
+            model.population = bad
+    assert th.equal(model.population, rows)  # unchanged by what was refused
+    # A tensor that requires grad is copied without it, and trains.
+    model.population = rows.clone().requires_grad_(True)
+    assert not model.population.requires_grad
+    model.learn(400)
+    assert model.generation > 0

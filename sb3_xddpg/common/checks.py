@@ -16,6 +16,7 @@ has restored the settings, since what ``load`` is given (its keywords, its ``cus
 constructor. So each takes the settings as the model holds them (``locals()`` in a constructor, ``vars(model)``).
 """
 
+import math
 import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -131,6 +132,23 @@ def check_float(
         raise ValueError(f"{name} must be a finite number {_interval(low, high, high_open, low_open)}, got {value!r}")
 
 
+def check_total_timesteps(total_timesteps: Any) -> int:
+    """
+    :param total_timesteps: What ``learn`` was given: an integer, or an integral float such as ``1e5``, as SB3 takes it
+    :return: It as an int
+    :raises ValueError: unless it is a whole number >= 0 (not a bool, a NaN or an infinity), naming ``total_timesteps``
+    """
+    valid = isinstance(total_timesteps, numbers.Real) and not isinstance(total_timesteps, bool | np.bool_)
+    if valid and not isinstance(total_timesteps, numbers.Integral):
+        valid = math.isfinite(float(total_timesteps)) and float(total_timesteps).is_integer()
+    if not valid or total_timesteps < 0:
+        raise ValueError(
+            f"total_timesteps must be a whole number of environment steps >= 0 (an int, or a float such as 1e5), "
+            f"got {total_timesteps!r}"
+        )
+    return int(total_timesteps)
+
+
 def check_ga_args(args: Mapping[str, Any]) -> None:
     """
     Validate the genetic ones of :data:`GA_ARGUMENTS` (their ranges: see GA's or XDDPG's docstring).
@@ -211,6 +229,16 @@ GA_ARGUMENTS = tuple(field.name for field in fields(GASettings))
 PULL_TARGETS = ("champion", "duel", "elite")
 """What X-DDPG's ``elite_pull`` may pull the learner toward (its ``pull_target``)."""
 
+#: The largest ``prescreen_candidates``: a generation holds ``n_offspring * prescreen_candidates`` children at once
+#: (with 400-300 hidden units and 8 offspring, 100 candidates take 400 MB); PGPS screens a few per row.
+MAX_PRESCREEN_CANDIDATES = 100
+#: The largest ``guided_steps``: each guided row takes them one after the other before the generation is evaluated
+#: (CEM-RL's rows take about a generation's environment steps, some thousands).
+MAX_GUIDED_STEPS = 100_000
+#: The largest ``guided_patience``, in generations: a patience longer than a run's generations is never reached, the
+#: same as 0 (which says so).
+MAX_GUIDED_PATIENCE = 1_000
+
 
 def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
     """
@@ -266,11 +294,11 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     bounds = check_generation_freq_bounds(args["generation_freq_bounds"], generation_freq)
     check_float("genetic_updates_per_step", args["genetic_updates_per_step"], low=0.0)
     check_float("guided_fraction", args["guided_fraction"], 0.0, 1.0)
-    check_int("guided_steps", args["guided_steps"], low=1)
+    check_int("guided_steps", args["guided_steps"], 1, MAX_GUIDED_STEPS)
     check_float("guided_learning_rate", args["guided_learning_rate"], low=0.0, low_open=True)
-    check_int("guided_patience", args["guided_patience"], low=0)
+    check_int("guided_patience", args["guided_patience"], 0, MAX_GUIDED_PATIENCE)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
     check_choice("pull_target", args["pull_target"], PULL_TARGETS)
-    check_int("prescreen_candidates", args["prescreen_candidates"], low=1)
+    check_int("prescreen_candidates", args["prescreen_candidates"], 1, MAX_PRESCREEN_CANDIDATES)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

@@ -18,7 +18,7 @@ from stable_baselines3.td3.policies import Actor
 from sb3_xddpg.common.budget import StepBudget
 from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
 from sb3_xddpg.common.champion import Champion
-from sb3_xddpg.common.checks import GASettings
+from sb3_xddpg.common.checks import GASettings, check_total_timesteps
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
     PopulationEvaluator,
@@ -60,6 +60,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     search: GeneticSearch
     budget: StepBudget
+    # Whether learn() has been called on the model (a file saved before it was kept: whether its budget was set).
+    _learn_called: bool = False
     # The GA's arguments (GASettings) are attributes under their own names; this one is read as the model holds it.
     population_env: Any
 
@@ -72,17 +74,15 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         check_evaluator_args(settings.evaluator, settings.n_eval_workers, settings.eval_timeout)
         vars(self).update(vars(settings))
 
-    def _setup_search(self, learner_challenges: bool, async_generations: bool = False) -> None:
+    def _setup_search(self, learner_challenges: bool) -> None:
         """
         Build the search and the budget (``load`` then puts the saved tensors in place), or restore those ``load``
         found in the file, from the GA's arguments as the model holds them (checked again: ``load`` may change them).
 
         :param learner_challenges: Whether the learner's actor challenges the champion in the final challenge, beside
             the ``n_champion_candidates`` fittest elites
-        :param async_generations: Whether the evaluator runs X-DDPG's asynchronous generations
         """
-        settings = GASettings.from_args(vars(self))
-        check_evaluator_args(settings.evaluator, settings.n_eval_workers, settings.eval_timeout)
+        settings = self._checked_ga_settings()
         n_final_challengers = settings.n_champion_candidates + int(learner_challenges)
         if self.env is not None:
             self._population_env_factory()  # fail here, not at the first generation
@@ -93,13 +93,14 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
         def evaluator() -> PopulationEvaluator:
             env_fn = self._population_env_factory()
+            current = search.settings  # the settings of the moment (see _apply_settings)
             return make_evaluator(
-                settings.evaluator,
+                current.evaluator,
                 env_fn,
                 self.new_actor(),
-                settings.n_eval_workers,
-                settings.eval_timeout,
-                async_generations=async_generations,
+                current.n_eval_workers,
+                current.eval_timeout,
+                async_generations=self._evaluator_is_async(),
             )
 
         search.setup(settings, template, budget, evaluator, lambda: ObservationNormalizer.from_model(self), self.new_actor)
@@ -107,6 +108,79 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         if champion_generation is not None:
             search.champion._generation = th.tensor(champion_generation, dtype=th.int64)
         self.search, self.budget = search, budget
+
+    def _evaluator_is_async(self) -> bool:
+        """:return: Whether the population's evaluator runs asynchronous generations (X-DDPG's ``async_generations``)"""
+        return False
+
+    def _checked_ga_settings(self) -> GASettings:
+        """
+        :return: The GA's arguments as the model holds them, checked as the constructor checks them
+        :raises ValueError: naming the offending parameter and what is allowed
+        """
+        settings = GASettings.from_args(vars(self))
+        check_evaluator_args(settings.evaluator, settings.n_eval_workers, settings.eval_timeout)
+        return settings
+
+    def _check_settings(self) -> GASettings:
+        """
+        Check the settings as the model holds them now, as construction and ``load`` check them: at the start of every
+        ``learn`` and at ``save`` (a file that ``save`` writes loads), so that a setting changed after construction is
+        refused by name where it would be used. Subclasses add their own settings.
+
+        :return: The GA's settings
+        :raises ValueError: naming the offending parameter and what is allowed; ``population_size`` cannot change once
+            the population is made (its rows are the individuals)
+        """
+        settings = self._checked_ga_settings()
+        rows = len(self.search.population)
+        if settings.population_size != rows:
+            raise ValueError(
+                f"population_size is {settings.population_size}, but this model's population has {rows} rows: it is "
+                f"fixed once the population is made. Set it back to {rows}, or make a new model with population_size="
+                f"{settings.population_size} (and seed it with model.population = ...)"
+            )
+        return settings
+
+    def _apply_settings(self) -> None:
+        """
+        The start of every ``learn``: :meth:`_check_settings`, then the search and the budget use the GA's settings as
+        the model holds them, as after ``load`` (which builds them from the same attributes); an evaluator left open
+        whose settings changed is closed, to be built again with them at the next generation.
+
+        :raises ValueError: see :meth:`_check_settings`
+        """
+        settings = self._check_settings()
+        if settings != self.search.settings:
+            self.search.close_evaluator()
+            self.search.settings = self.budget.settings = settings
+
+    def _start_learn(self, total_timesteps: Any) -> int:
+        """
+        What every ``learn`` does first, before it trains: ``total_timesteps`` checked (:func:`check_total_timesteps`)
+        and the settings applied (:meth:`_apply_settings`).
+
+        :param total_timesteps: What ``learn`` was given
+        :return: It as an int
+        :raises ValueError: naming ``total_timesteps``, or the setting that is refused
+        """
+        total_timesteps = check_total_timesteps(total_timesteps)
+        self._apply_settings()
+        self._learn_called = True
+        return total_timesteps
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """
+        SB3's ``save``, after :meth:`_check_settings`, so that a setting changed after construction to a value ``load``
+        would refuse is refused here, by name, and the file written loads.
+
+        :param path: Where to save (a path, or a file object)
+        :param exclude: Names of parameters to leave out, on top of the default ones (see SB3)
+        :param include: Names of parameters that would be left out by default, to save anyway (see SB3)
+        :raises ValueError: see :meth:`_check_settings`
+        """
+        self._check_settings()
+        super().save(path, exclude, include)
 
     def new_actor(self) -> Actor:
         """:return: A new actor of the architecture every individual has (both SB3's TD3Policy and GAPolicy make one)."""
@@ -230,7 +304,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
             process ran or folded in), and the budget that would have held one
         """
         last = self.search.last_generation
-        if self._total_timesteps == 0:
+        if not self.learn_called:
             return "learn() has not been called yet"
         if last is None and self.generation > 0:
             return f"none of its {self.generation} generations, all run before it was saved, crowned one"
@@ -255,6 +329,11 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
             f"the held-out episodes that crown a champion did not fit the budget left after generation {last.generation}"
             f"{self._next_generation_budget()}"
         )
+
+    @property
+    def learn_called(self) -> bool:
+        """Whether ``learn`` has been called on the model (``learn(0)`` included), here or before it was saved."""
+        return self._learn_called or self._total_timesteps > 0
 
     def _first_generation_budget(self) -> str:
         """:return: What budget a first generation needs, as the end of :meth:`no_champion_reason`'s sentence"""
@@ -353,19 +432,19 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     @population.setter
     def population(self, population: th.Tensor) -> None:
-        """Set the population (to seed it, say): a float32 tensor of the shape it has."""
-        current = self.search.population
-        if not isinstance(population, th.Tensor) or population.shape != current.shape or population.dtype != th.float32:
-            raise ValueError(
-                f"population must be a float32 tensor of shape {tuple(current.shape)} (population_size, n_params), got "
-                f"{population.dtype if isinstance(population, th.Tensor) else type(population).__name__} of shape "
-                f"{tuple(getattr(population, 'shape', ()))}"
-            )
-        self.search.population = population
+        """
+        Set the population (to seed it, say) to a copy of ``population`` (:meth:`~sb3_xddpg.common.search.GeneticSearch.
+        set_population`): its fitness is unknown (NaN) until a generation evaluates it, and its origins ``unknown``.
+
+        :param population: A float32 tensor of the shape the population has, of finite values (see
+            :func:`~sb3_xddpg.common.search.check_population`)
+        :raises ValueError: naming ``population`` and what is allowed; the population is then unchanged
+        """
+        self.search.set_population(population)
 
     @property
     def population_fitness(self) -> th.Tensor:
-        """The last scalar fitness of each row (NaN for an offspring not evaluated yet)."""
+        """The last scalar fitness of each row (NaN for an offspring not evaluated yet, and for a row that was set)."""
         return self.search.fitness
 
     @property

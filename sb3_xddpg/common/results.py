@@ -11,9 +11,10 @@ from sb3_xddpg.common.evaluation import PopulationRollout, Transitions
 
 #: Where a row of the population comes from (``model.search.origins``, ``model.search.champion_origin``): a row of the initial
 #: population, an offspring of crossover and mutation, an offspring trained on the learner's critic, the learner's
-#: injected actor (an elite keeps the origin it was born with).
-ORIGINS = ("initial", "offspring", "guided", "injected")
-INITIAL, OFFSPRING, GUIDED, INJECTED = range(len(ORIGINS))
+#: injected actor (an elite keeps the origin it was born with), or unknown: a row set through ``model.population``, or
+#: of a file saved before origins were kept (0.5.0, 0.6.0.dev0).
+ORIGINS = ("initial", "offspring", "guided", "injected", "unknown")
+INITIAL, OFFSPRING, GUIDED, INJECTED, UNKNOWN = range(len(ORIGINS))
 
 
 def guided_rows(origins: np.ndarray, n_elites: int) -> np.ndarray:

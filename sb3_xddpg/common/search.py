@@ -25,11 +25,50 @@ from sb3_xddpg.common.results import (
     INITIAL,
     INJECTED,
     OFFSPRING,
+    UNKNOWN,
     Duel,
     FinalChallenge,
     GenerationResult,
     guided_rows,
 )
+
+#: The largest magnitude a parameter set through ``model.population`` may have: the square root of float32's largest
+#: value, above which the product of two parameters (a layer's weight times the previous layer's) overflows to inf.
+MAX_PARAMETER = float(np.sqrt(np.finfo(np.float32).max))
+
+
+def check_population(population: Any, shape: tuple[int, ...]) -> None:
+    """
+    :param population: What ``model.population`` is set to
+    :param shape: The population's shape, ``(population_size, n_params)``
+    :raises ValueError: naming ``population``, unless it is a dense float32 tensor of ``shape`` with values (not a
+        ``meta`` tensor) that are all finite and of magnitude below :data:`MAX_PARAMETER`: a row that is not acts NaN
+        or infinite, which no generation can rank or train on
+    """
+    if (
+        not isinstance(population, th.Tensor)
+        or tuple(population.shape) != shape
+        or population.dtype != th.float32
+        or population.is_meta
+        or population.layout != th.strided
+    ):
+        kind = type(population).__name__
+        if isinstance(population, th.Tensor):
+            layout = "" if population.layout == th.strided else f"{str(population.layout).split('.')[-1]} "
+            kind = f"{'meta ' if population.is_meta else ''}{layout}tensor of dtype {population.dtype}"
+        raise ValueError(
+            f"population must be a float32 tensor of shape {shape} (population_size, n_params), dense and holding "
+            f"values (not a meta tensor), got a {kind} of shape {tuple(getattr(population, 'shape', ()))}"
+        )
+    values = population.detach()
+    bad = (~th.isfinite(values) | (values.abs() >= MAX_PARAMETER)).any(dim=1)
+    if bad.any():
+        rows = th.nonzero(bad).flatten().tolist()
+        raise ValueError(
+            f"population must hold finite parameters of magnitude below {MAX_PARAMETER:.3g} (above it a layer's "
+            f"product overflows float32), got NaN, infinite or larger values in rows {rows}: such a row would act NaN"
+        )
+
 
 # Reset seeds of the evaluations that select (GA fitness) and of the held-out episodes that choose and estimate
 # the champion come from disjoint ranges, so that no held-out episode was ever seen by selection.
@@ -70,7 +109,9 @@ class GeneticSearch:
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.generations_without_guided_elite = 0  # a state saved before it was kept
+        # A state saved before they were kept: no generation without a guided elite, the origins unknown (see setup).
+        self.generations_without_guided_elite = 0
+        self.origins, self.champion_origin = np.zeros(0, dtype=np.int8), UNKNOWN
         self.__dict__.update(state)
 
     def setup(
@@ -97,9 +138,11 @@ class GeneticSearch:
         self.population = initial_population(template, settings.population_size)
         self.fitness = th.full((settings.population_size,), th.nan, dtype=th.float64)
         self.champion = Champion(self.population[0])
-        if len(getattr(self, "origins", ())) != settings.population_size:  # a new search, or a state without them
+        if not hasattr(self, "origins"):  # a new search: the initial population
             self.origins = np.full(settings.population_size, INITIAL, dtype=np.int8)
             self.champion_origin = INITIAL
+        elif len(self.origins) != settings.population_size:  # a state saved without them
+            self.origins = np.full(settings.population_size, UNKNOWN, dtype=np.int8)
         self.block_ids = StackedActor(template).block_ids()
         self._evaluator: PopulationEvaluator | None = None
         self.last_generation: GenerationResult | None = None
@@ -117,11 +160,25 @@ class GeneticSearch:
             self._evaluator.close()
             self._evaluator = None
 
+    def set_population(self, population: th.Tensor) -> None:
+        """
+        Replace the population by a copy of ``population`` (checked by :func:`check_population`); the caller's
+        tensor is never written to. The new rows' fitness is unknown (NaN) until a generation evaluates them, so that
+        the final challenge takes none of them for an elite, and their origins are ``unknown``.
+
+        :param population: The new rows, ``(population_size, n_params)``
+        :raises ValueError: naming ``population``; the population is then unchanged
+        """
+        check_population(population, tuple(self.population.shape))
+        self.population = population.detach().to("cpu").clone(memory_format=th.contiguous_format)
+        self.fitness = th.full_like(self.fitness, th.nan)
+        self.origins = np.full(len(self.population), UNKNOWN, dtype=np.int8)
+
     def individual(self, params: th.Tensor, device: th.device | str) -> Actor:
         """
         :param params: Flat parameters, e.g. a row of ``population``
         :param device: The device of the actor
-        :return: A new SB3 actor with these parameters
+        :return: A new SB3 actor with a copy of these parameters (editing it changes neither ``params`` nor the model)
         """
         actor = self._make_actor().to(device)
         vector_to_actor(params, actor)

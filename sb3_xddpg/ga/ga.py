@@ -153,14 +153,17 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         """
         Evolve the population for ``total_timesteps`` environment steps (all evaluation steps).
 
-        :param total_timesteps: Budget of environment steps
+        :param total_timesteps: Budget of environment steps: an int, or a whole float such as 1e5 (checked first, with
+            the settings as the model holds them now: see the user guide's "Settings between learn calls")
         :param callback: Callback(s) called once per generation
         :param log_interval: Dump the logs every ``log_interval`` generations
         :param tb_log_name: Name of the run for TensorBoard logging
         :param reset_num_timesteps: Whether or not to reset the current timestep number (used in logging)
         :param progress_bar: Display a progress bar using tqdm and rich
         :return: The trained model
+        :raises ValueError: naming ``total_timesteps``, or a setting changed to a value construction would refuse
         """
+        total_timesteps = self._start_learn(total_timesteps)
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )

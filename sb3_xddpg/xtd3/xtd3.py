@@ -11,7 +11,7 @@ from stable_baselines3.td3.policies import Actor, TD3Policy
 
 from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import check_xtd3_args
+from sb3_xddpg.common.checks import PULL_TARGETS, GASettings, check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
@@ -100,11 +100,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param guided_fraction: Fraction of each generation's offspring that take ``guided_steps`` actor-gradient steps on
         the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``;
         0: none
-    :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (>= 1)
+    :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (1 to 100,000)
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
     :param guided_patience: Generations in a row in which no guided offspring became an elite, after which only one
         offspring row is guided (a probe) until a guided row is an elite again, so that a critic that misleads gives
-        its rows back to crossover and mutation (>= 0; 0: ``guided_fraction`` always)
+        its rows back to crossover and mutation (0 to 1,000; 0: ``guided_fraction`` always)
     :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` after a generation in
         which the target's unbiased return beat the injected actor's (Supe-RL's soft update), in [0, 1]; 0: never
     :param pull_target: What ``elite_pull`` pulls toward, and when: ``"champion"``, when its held-out mean beat the
@@ -113,7 +113,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         episodes too (``injected_beaten_in_duel``); or ``"elite"``, the last generation's fittest (the population's
         first row), when its return in this generation beat the injected actor's (``injected_beaten_by_elite``)
     :param prescreen_candidates: Children made per offspring row: of all of them, the offspring are those the
-        learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; >= 1); 1: every child is
+        learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; 1 to 100); 1: every child is
         kept. None are screened before ``learning_starts``
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
@@ -264,11 +264,36 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def _setup_model(self) -> None:
         # Again, as the constructor checks them, for what load() restored or was given (keywords, custom_objects).
+        self._apply_hybrid_settings()
+        super()._setup_model()
+        self._setup_search(learner_challenges=True)
+
+    def _apply_hybrid_settings(self) -> None:
+        """
+        Check X-DDPG's own settings as the model holds them (:func:`~sb3_xddpg.common.checks.check_xtd3_args`) and
+        apply ``generation_freq`` (the interval, when it is fixed): in ``_setup_model`` (construction, ``load``) and at
+        the start of every ``learn``, so that a setting changed in between is used, or refused by name, as ``load``
+        would use or refuse it.
+
+        :raises ValueError: naming the offending parameter and what is allowed
+        """
         self.generation_freq_bounds = check_xtd3_args(vars(self))
         if self.generation_freq_bounds is None:  # a fixed interval
             self.generation_interval = self.generation_freq
-        super()._setup_model()
-        self._setup_search(learner_challenges=True, async_generations=self.async_generations)
+
+    def _evaluator_is_async(self) -> bool:
+        return self.async_generations
+
+    def _check_settings(self) -> GASettings:
+        check_xtd3_args(vars(self))
+        return super()._check_settings()
+
+    def _apply_settings(self) -> None:
+        if self._pending_generation is not None:
+            # Left by a learn() that was interrupted: folded in under the settings it was submitted with.
+            self._fold_in_generation()
+        self._apply_hybrid_settings()
+        super()._apply_settings()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
@@ -433,8 +458,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             beaten, target = result.injected_beaten, self.search.champion.params
         elif self.pull_target == "duel":
             beaten, target = result.injected_beaten_in_duel, self.search.champion.params
-        else:
+        elif self.pull_target == "elite":
             beaten, target = result.injected_beaten_by_elite, result.population[0]
+        else:  # learn checks it first (check_xtd3_args): no unknown value is taken for a known one
+            raise ValueError(f"pull_target must be one of {PULL_TARGETS}, got {self.pull_target!r}")
         pulled = self.elite_pull > 0 and beaten
         if pulled:
             pull_toward(self.actor, target, self.elite_pull)
@@ -459,7 +486,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         :raises ValueError: before any ``learn``, and after one that crowned none when the learner's actor holds a NaN
             or infinite parameter (its training diverged), saying why none was crowned
         """
-        if not self.champion_state.crowned and self._total_timesteps > 0:
+        if not self.champion_state.crowned and self.learn_called:
             if "actor" in self._diverged_networks():
                 raise ValueError(
                     f"{type(self).__name__} has no champion: {self.no_champion_reason()}; and the learner's actor, "
@@ -567,6 +594,20 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfXTD3:
+        """
+        SB3's ``learn``, with the generations; first ``total_timesteps`` is checked and the settings as the model holds
+        them now are checked and applied (see the user guide's "Settings between learn calls").
+
+        :param total_timesteps: Environment steps, explorers' and evaluations': an int, or a whole float such as 1e5
+        :param callback: Callback(s) called at every explorer step (SB3's)
+        :param log_interval: Log every ``log_interval`` explorer episodes (SB3's)
+        :param tb_log_name: Name of the run for TensorBoard logging
+        :param reset_num_timesteps: Whether or not to reset the current timestep number (used in logging)
+        :param progress_bar: Display a progress bar using tqdm and rich
+        :return: The trained model
+        :raises ValueError: naming ``total_timesteps``, or a setting changed to a value construction would refuse
+        """
+        total_timesteps = self._start_learn(total_timesteps)
         super().learn(
             total_timesteps=total_timesteps,
             callback=callback,

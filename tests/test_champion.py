@@ -359,3 +359,49 @@ def test_when_no_return_is_finite_the_warning_says_so_and_the_learner_is_deploye
             model.learn(2_500)
     assert model.generation >= 1
     assert th.equal(actor_to_vector(model.champion), actor_to_vector(model.actor))
+
+
+def short_pendulum():
+    return gym.make("Pendulum-v1", max_episode_steps=20)
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG, XTD3])
+def test_the_champion_and_an_individual_are_copies_that_share_no_memory_with_the_model(tmp_path, model_class):
+    # vector_to_parameters made the actor's parameters views of the champion's vector (and .to(device) copies nothing
+    # on the CPU): fine-tuning the actor one got back rewrote the model's champion, and save kept the change.
+    model = model_class("MlpPolicy", short_pendulum(), **tiny_kwargs(model_class, evaluator="in_process"))
+    model.learn(1_500)
+    assert model.champion_state.crowned
+    saved, population = model.champion_params.clone(), model.population.clone()
+    obs = np.random.default_rng(0).normal(size=(4, 3)).astype(np.float32)
+    actions = model.champion.predict(obs, deterministic=True)[0]
+    champion = model.champion
+    champion.load_state_dict(model.new_actor().state_dict())  # the user fine-tunes their copy
+    with th.no_grad():
+        for parameter in champion.parameters():
+            parameter.mul_(0)
+    individual = model.individual(model.population[0])
+    with th.no_grad():
+        for parameter in individual.parameters():
+            parameter.add_(1.0)
+    assert th.equal(model.champion_params, saved) and th.equal(model.population, population)
+    np.testing.assert_array_equal(model.champion.predict(obs, deterministic=True)[0], actions)
+    model.save(tmp_path / "model.zip")
+    assert th.equal(model_class.load(tmp_path / "model.zip").champion_params, saved)
+
+
+@pytest.mark.parametrize("model_class", [GA, XDDPG, XTD3])
+def test_after_learn_of_zero_steps_the_warning_and_the_champion_say_the_same(model_class):
+    # learn(0) warned "learn() has not been called yet. model.champion is the learner's actor", then model.champion
+    # raised "learn() has not been called yet": learn had been called, and ran no generation.
+    model = model_class("MlpPolicy", short_pendulum(), **tiny_kwargs(model_class, evaluator="in_process"))
+    with pytest.raises(ValueError, match=r"has no champion: learn\(\) has not been called yet"):
+        _ = model.champion
+    with pytest.warns(UserWarning, match=r"crowned no champion: learn\(\) ran no generation") as record:
+        model.learn(0)
+    assert not any("has not been called" in str(w.message) for w in record)
+    if model_class is GA:  # the GA has no learner: it refuses, with the reason the warning gave
+        with pytest.raises(ValueError, match=r"GA has no champion: learn\(\) ran no generation"):
+            _ = model.champion
+    else:  # the learner's actor, as the warning says
+        assert th.equal(actor_to_vector(model.champion), actor_to_vector(model.actor))

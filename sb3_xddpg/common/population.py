@@ -45,13 +45,24 @@ def actor_to_vector(actor: nn.Module) -> th.Tensor:
 
 def vector_to_actor(vector: th.Tensor, actor: nn.Module) -> None:
     """
-    Load a flat parameter vector into ``actor`` in place.
+    Copy a flat parameter vector into ``actor``'s parameters, in place. A copy: the actor shares no memory with
+    ``vector`` (PyTorch's ``vector_to_parameters`` makes the parameters views of it, so that editing the actor would
+    edit the vector, a row of the population or the champion's parameters).
 
     :param vector: Parameters in ``actor.parameters()`` order
     :param actor: The actor to overwrite
+    :raises ValueError: if ``vector`` does not hold one value per parameter of ``actor``
     """
-    device = next(actor.parameters()).device
-    th.nn.utils.vector_to_parameters(vector.to(device), actor.parameters())
+    parameters = list(actor.parameters())
+    n_params = sum(p.numel() for p in parameters)
+    if vector.numel() != n_params:
+        raise ValueError(f"the vector holds {vector.numel()} values, the actor has {n_params} parameters")
+    flat = vector.detach().reshape(-1)
+    offset = 0
+    with th.no_grad():
+        for parameter in parameters:
+            parameter.copy_(flat[offset : offset + parameter.numel()].view_as(parameter))
+            offset += parameter.numel()
 
 
 def initial_population(template: Actor, population_size: int) -> th.Tensor:

@@ -245,3 +245,40 @@ def test_zips_of_earlier_versions_load_and_act_as_they_did(stem):
     # It keeps learning where it stopped.
     model.learn(3_000, reset_num_timesteps=False)
     assert model.generation > expected["generation"] and model.num_timesteps > expected["num_timesteps"]
+
+
+@pytest.mark.parametrize("version", ["0.5.0", "0.6.0.dev0"])
+def test_a_setting_an_older_file_lacks_given_in_custom_objects_wins_as_given_as_a_keyword(version):
+    # SB3 replaces only the values a file holds by custom_objects: guided_fraction=0.5 there read 0.0 (the value the
+    # file was trained with), while the keyword gave 0.5.
+    path = FIXTURES / f"xddpg_{version}.zip"
+    for given in (
+        dict(guided_fraction=0.5, prescreen_candidates=3),
+        dict(custom_objects=dict(guided_fraction=0.5, prescreen_candidates=3)),
+    ):
+        model = XDDPG.load(path, **given)
+        assert (model.guided_fraction, model.prescreen_candidates) == (0.5, 3)
+        assert model.elite_pull == 0.0  # what it was trained with, where nothing is given
+    with pytest.raises(ValueError, match="guided_fraction"):  # and checked as given to the constructor
+        XDDPG.load(path, custom_objects=dict(guided_fraction=2.0))
+
+
+@pytest.mark.parametrize("stem", ["ga_0.5.0", "ga_0.6.0.dev0", "xddpg_0.5.0", "xddpg_0.6.0.dev0"])
+def test_origins_a_file_saved_before_they_were_kept_are_unknown(stem):
+    # They read "initial", so that the next generation logged wrong ga/elites_* and ga/champion_origin.
+    from conftest import capture_logs
+
+    from sb3_xddpg.common.results import UNKNOWN
+
+    model_class = {"ga": GA, "xddpg": XDDPG}[stem.split("_")[0]]
+    model = model_class.load(FIXTURES / f"{stem}.zip", env=make_vec_env("Pendulum-v1"), evaluator="in_process")
+    assert (model.search.origins == UNKNOWN).all() and model.search.champion_origin == UNKNOWN
+    crowned_in_the_file = model.champion_generation
+    rows = capture_logs(model)
+    model.learn(4_000, reset_num_timesteps=False)
+    logged = [row for row in rows if "ga/elites_unknown" in row]
+    assert logged and all(row["ga/elites_initial"] == 0.0 for row in logged)
+    assert logged[0]["ga/elites_unknown"] > 0  # the first generation's elites are rows of the file
+    for row in logged:  # while the file's champion holds the title, where it came from is unknown
+        if row["ga/champion_generation"] == crowned_in_the_file:
+            assert row["ga/champion_origin"] == "unknown"

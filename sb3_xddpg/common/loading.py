@@ -11,6 +11,7 @@ those of its DDPG or TD3 counterpart, whose learner settings then come from the 
 TD3's file and ``TD3.load`` a DDPG's.
 """
 
+import inspect
 import os
 import warnings
 import zipfile
@@ -242,11 +243,13 @@ class CheckedLoadMixin(BaseAlgorithm):
         :param path: The file to load (a path, or a file object)
         :param env: The env to run the loaded model in (None: none, as SB3)
         :param device: Device to load onto
-        :param custom_objects: Saved values to replace, by name (see SB3)
+        :param custom_objects: Saved values to replace, by name (see SB3); one the file lacks (a setting added after
+            the version that saved it) is set as the keyword of that name would be, where SB3 would drop it
         :param print_system_info: Whether to print the system info the file was saved with
         :param force_reset: Whether the env is reset before the next ``learn`` (see SB3)
         :param kwargs: Attributes to set on the loaded model (see SB3); a hybrid's file of an earlier version gets the
             settings it lacks with the values it was trained with (:func:`settings_trained_with`), unless given here
+            or in ``custom_objects``
         :return: The loaded model
         :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
             the class's own kind is raised as it is
@@ -257,5 +260,22 @@ class CheckedLoadMixin(BaseAlgorithm):
         message = load_failure_message(data, path, cls)
         if message is not None:
             raise ValueError(message)
-        kwargs = {**settings_trained_with(data), **kwargs}
+        kwargs = {**settings_trained_with(data), **settings_the_file_lacks(data, custom_objects, cls), **kwargs}
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+
+
+def settings_the_file_lacks(data: dict[str, Any] | None, custom_objects: dict[str, Any] | None, cls: type) -> dict[str, Any]:
+    """
+    SB3's ``load`` replaces only the values a file holds by ``custom_objects``: one the file lacks is dropped, so that a
+    setting added after the file's version would silently get :func:`settings_trained_with`'s value or the class's
+    default. Given in ``custom_objects``, such a setting wins, as given as a keyword.
+
+    :param data: The file's data (:func:`saved_data`)
+    :param custom_objects: What ``load`` was given
+    :param cls: The class whose ``load`` was called
+    :return: The constructor arguments of ``cls`` in ``custom_objects`` that the file lacks, by name
+    """
+    if data is None or not custom_objects:
+        return {}
+    arguments = inspect.signature(cls).parameters
+    return {name: value for name, value in custom_objects.items() if name not in data and name in arguments}

@@ -18,6 +18,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_xddpg import XDDPG
+from sb3_xddpg.common.budget import StepBudget, episode_step_limit
 
 #: Envs the quickstart runs on as installed (Box actions), for its error messages.
 EXAMPLE_ENVS = "Pendulum-v1 (the default), MountainCarContinuous-v0 or LunarLanderContinuous-v3"
@@ -60,6 +61,30 @@ def save_path(name: str) -> Path:
     return path if path.suffix else path.with_name(f"{path.name}.zip")
 
 
+def minimum_timesteps(model: XDDPG) -> int | None:
+    """
+    The smallest budget in which the budget rule lets ``model``'s first generation run whole, and so crown a champion:
+    ``generation_freq`` explorer steps, then the generation's expected cost (its population's and held-out episodes'
+    at the env's ``TimeLimit``, :meth:`~sb3_xddpg.common.budget.StepBudget.expected_generation_cost`) within what the
+    budget leaves beside the final challenge's reserve (:meth:`~sb3_xddpg.common.budget.StepBudget.generation_budget`),
+    priced as the generation will price it, at episodes of the ``TimeLimit``.
+
+    :param model: A new model, with its env
+    :return: That budget, None when the env's episodes have no ``TimeLimit`` (the cost is then unknown)
+    """
+    cost, length = model.budget.expected_generation_cost(), episode_step_limit(model.env)
+    if cost is None or length is None:
+        return None
+    needed = model.generation_interval + cost
+    priced = StepBudget()
+    priced.setup(model.budget.settings, model.champion_state, model, model.budget.n_final_challengers)
+    priced.longest_episode = length
+    total = needed
+    while total - priced.final_challenge_reserve(total) < needed:  # the reserve grows with the budget: a fixed point
+        total = needed + priced.final_challenge_reserve(total)
+    return total
+
+
 def main(argv: list[str] | None = None) -> None:
     """
     Train, save and evaluate as the module's docstring says.
@@ -69,7 +94,9 @@ def main(argv: list[str] | None = None) -> None:
     # One torch thread: the small networks gain nothing from more, and two threads contending for the one core another
     # process leaves free made the default run take 779 s instead of 135 s on 2 cores.
     th.set_num_threads(1)
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=_HelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_xddpg.quickstart", description=__doc__, formatter_class=_HelpFormatter
+    )
     parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium env id, with a Box (continuous) action space")
     parser.add_argument("--timesteps", type=int, default=20_000, help="Environment steps, explorers' and evaluations'")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the model and its envs, in [0, 2**32 - 1]")
@@ -82,10 +109,14 @@ def main(argv: list[str] | None = None) -> None:
     check_env_id(parser, args.env)
 
     model = XDDPG("MlpPolicy", args.env, seed=args.seed, verbose=0)
-    if args.timesteps <= model.generation_freq:
+    floor = minimum_timesteps(model)
+    if floor is None:
+        parser.error(f"--env {args.env!r} has no TimeLimit: the cost of a generation is unknown, and none would run")
+    if args.timesteps < floor:
         parser.error(
-            f"--timesteps must be above generation_freq={model.generation_freq} explorer steps, so that a generation "
-            f"runs and there is a champion to evaluate; got {args.timesteps}"
+            f"--timesteps must be at least {floor} on {args.env}: generation_freq={model.generation_freq} explorer "
+            f"steps, then room for a generation of about {model.budget.expected_generation_cost()} env steps beside "
+            f"the final challenge's, so that it runs and crowns a champion to evaluate; got {args.timesteps}"
         )
     env = Monitor(gym.make(args.env))
     # The untrained actor's return, so that what the training changed is visible.

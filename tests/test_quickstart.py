@@ -1,6 +1,8 @@
 """The README's first command, ``python -m sb3_xddpg.quickstart``: its options and its errors (the training itself is
 what the README measures, too long for a test)."""
 
+import warnings
+
 import pytest
 import torch as th
 from stable_baselines3.common.save_util import open_path
@@ -53,3 +55,34 @@ def test_the_printed_save_path_is_the_file_sb3_writes(tmp_path, name, file):
     path = quickstart.save_path(str(tmp_path / name))
     open_path(path, "w", suffix="zip").close()  # what SB3's save opens
     assert path == tmp_path / file and [p.name for p in tmp_path.iterdir()] == [file]
+
+
+def test_the_usage_line_is_the_command_that_runs_the_quickstart(capsys):
+    # It said "usage: quickstart.py", a file the user never ran.
+    assert quickstart_error(["--seed", "-1"], capsys).startswith("usage: python -m sb3_xddpg.quickstart [-h]")
+
+
+def test_a_budget_below_what_the_budget_rule_needs_for_a_champion_is_refused_naming_timesteps(capsys):
+    # The floor was generation_freq (5000): a generation of the defaults on Pendulum costs 19 episodes of 200 steps more.
+    error = quickstart_error(["--timesteps", "8799"], capsys)
+    assert "error: --timesteps must be at least 8800 on Pendulum-v1: generation_freq=5000 explorer steps" in error
+
+
+@pytest.mark.parametrize("champion_budget", [0.1, 1.0])  # 1.0: the final challenge keeps steps aside at the floor
+def test_the_floor_is_the_smallest_budget_whose_first_generation_runs(champion_budget):
+    import gymnasium as gym
+    from conftest import tiny_kwargs
+
+    from sb3_xddpg import XDDPG
+
+    def model():
+        kwargs = tiny_kwargs(XDDPG, evaluator="in_process", champion_budget=champion_budget)
+        return XDDPG("MlpPolicy", gym.make("Pendulum-v1", max_episode_steps=20), **kwargs)
+
+    floor = quickstart.minimum_timesteps(model())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # crowned no champion, or only the learner's actor in the final challenge
+        assert model().learn(floor - 1).generation == 0
+    at_floor = model().learn(floor)
+    assert at_floor.generation >= 1 and not at_floor.search.last_generation.cut_by_budget
+    assert at_floor.champion_generation == 0  # crowned by it

@@ -287,6 +287,7 @@ CHANGED_AFTER_CONSTRUCTION = [
     (POPULATION_CLASSES, "mutation_sigma", -0.1),
     (POPULATION_CLASSES, "tournament_size", 99),
     (POPULATION_CLASSES, "evaluator", "threads"),
+    (POPULATION_CLASSES, "population_env", 42),
     (POPULATION_CLASSES, "population_size", 6),  # kept 4 rows, and the file save wrote did not load
 ]
 
@@ -325,6 +326,7 @@ def test_ga_settings_changed_between_learn_calls_are_used_as_after_a_load(tmp_pa
     model = tiny_model(model_class)
     model.learn(400)
     model.crossover_prob, model.mutation_sigma = 0.0, 0.0  # offspring: copies of their first parent
+    model.n_champion_candidates = 2  # and the final challenge takes as many elites as a loaded model's would
     model.learn(600, reset_num_timesteps=False)
     last = model.last_generation
     assert last is not None and last.generation > 0
@@ -333,6 +335,7 @@ def test_ga_settings_changed_between_learn_calls_are_used_as_after_a_load(tmp_pa
     model.save(tmp_path / "model.zip")
     loaded = model_class.load(tmp_path / "model.zip")
     assert loaded.search.settings == model.search.settings
+    assert loaded.budget.n_final_challengers == model.budget.n_final_challengers == 2 + (model_class is not GA)
 
 
 @pytest.mark.parametrize("model_class", HYBRID_CLASSES)

@@ -130,7 +130,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
         :return: The GA's settings
         :raises ValueError: naming the offending parameter and what is allowed; ``population_size`` cannot change once
-            the population is made (its rows are the individuals)
+            the population is made (its rows are the individuals); a changed ``population_env`` is checked as
+            construction checks it
         """
         settings = self._checked_ga_settings()
         rows = len(self.search.population)
@@ -140,6 +141,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
                 f"fixed once the population is made. Set it back to {rows}, or make a new model with population_size="
                 f"{settings.population_size} (and seed it with model.population = ...)"
             )
+        if settings.population_env is not self.search.settings.population_env and self.env is not None:
+            self._population_env_factory()  # as construction checks it, not at the first generation
         return settings
 
     def _apply_settings(self) -> None:
@@ -151,9 +154,12 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         :raises ValueError: see :meth:`_check_settings`
         """
         settings = self._check_settings()
-        if settings != self.search.settings:
-            self.search.close_evaluator()
-            self.search.settings = self.budget.settings = settings
+        search, budget = self.search, self.budget
+        if settings != search.settings:
+            search.close_evaluator()
+            learner = budget.n_final_challengers - search.settings.n_champion_candidates  # XDDPG's learner's actor
+            search.settings = settings
+            budget.setup(settings, search.champion, self, settings.n_champion_candidates + learner)
 
     def _start_learn(self, total_timesteps: Any) -> int:
         """

@@ -154,7 +154,7 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         Evolve the population for ``total_timesteps`` environment steps (all evaluation steps).
 
         :param total_timesteps: Budget of environment steps: an int, or a whole float such as 1e5 (checked first, with
-            the settings as the model holds them now: see the user guide's "Settings between learn calls")
+            the settings as the model holds them now: see the user guide's Reliability, "Settings between learn calls")
         :param callback: Callback(s) called once per generation
         :param log_interval: Dump the logs every ``log_interval`` generations
         :param tb_log_name: Name of the run for TensorBoard logging

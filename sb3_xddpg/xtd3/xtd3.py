@@ -596,7 +596,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     ) -> SelfXTD3:
         """
         SB3's ``learn``, with the generations; first ``total_timesteps`` is checked and the settings as the model holds
-        them now are checked and applied (see the user guide's "Settings between learn calls").
+        them now are checked and applied (see the user guide's Reliability, "Settings between learn calls").
 
         :param total_timesteps: Environment steps, explorers' and evaluations': an int, or a whole float such as 1e5
         :param callback: Callback(s) called at every explorer step (SB3's)

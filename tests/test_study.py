@@ -397,3 +397,143 @@ def test_study_command_refuses_a_non_positive_layer_size(sizes, capsys):
 def test_study_config_refuses_a_non_positive_layer_size(net_arch, message):
     with pytest.raises(ValueError, match=message):
         StudyConfig(env_id="Pendulum-v1", budget=1, seeds=[0], net_arch=net_arch)
+
+
+@pytest.mark.parametrize(
+    "arguments, flag",
+    [
+        (["--env", "Pendulum-v1", "--budget", "100", "--seeds", "-3"], "argument --seeds: a seed must be an integer in"),
+        (["--env", "Pendulum-v1", "--budget", "100", "--seeds", "4294967296"], "argument --seeds"),
+        (["--env", "CartPole-v1", "--budget", "100", "--seeds", "0"], "--env 'CartPole-v1' has the action space Discrete(2)"),
+        (["--env", "NoSuchEnv-v0", "--budget", "100", "--seeds", "0"], "--env 'NoSuchEnv-v0' is not an env"),
+        (["--env", "Pendulum-v1", "--budget", "0", "--seeds", "0"], "argument --budget: the budget must be a positive"),
+        (["--env", "Pendulum-v1", "--budget", "100", "--algorithm-kwargs", "[1]"], "argument --algorithm-kwargs"),
+    ],
+)
+def test_study_run_refuses_bad_arguments_before_writing_anything(arguments, flag, tmp_path, capsys):
+    from sb3_xddpg.study.__main__ import main
+
+    out = tmp_path / "results"
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", *arguments, "--algorithms", "GA", "--out", str(out)])
+    assert exit_.value.code == 2  # argparse's status for a usage error
+    error = capsys.readouterr().err
+    assert flag in error and error.startswith("usage: python -m sb3_xddpg.study run")
+    assert not out.exists()  # no folder, no config.json
+
+
+def test_study_report_refuses_a_folder_that_does_not_exist(tmp_path, capsys):
+    from sb3_xddpg.study.__main__ import main
+
+    out = tmp_path / "missing"
+    with pytest.raises(SystemExit) as exit_:
+        main(["report", "--out", str(out)])
+    assert exit_.value.code == 2
+    assert f"--out '{out}' is not a folder" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_study_run_takes_constructor_arguments_per_algorithm():
+    from sb3_xddpg.study.__main__ import build_parser
+
+    args = build_parser().parse_args(
+        ["run", "--env", "Pendulum-v1", "--budget", "1", "--algorithm-kwargs", '{"XDDPG": {"mutation_sigma": 0.02}}']
+    )
+    assert args.algorithm_kwargs == {"XDDPG": {"mutation_sigma": 0.02}}
+
+
+THIRTY_K = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "study_data", "LunarLanderContinuous-v3")
+
+
+def test_rerun_of_a_published_run_pins_the_defaults_changed_since():
+    from sb3_xddpg.study.rerun import rerun_config
+
+    # The 30k study (0.1.0): one gradient step per VecEnv step, mutation 0.02, a champion challenged every generation
+    # by its best scalar fitness, no shared start states and no bridges, whatever today's defaults.
+    config = rerun_config(os.path.join(THIRTY_K, "XDDPG", "seed_3", "config.json"), out="again", as_of="0.1.0")
+    assert config.algorithm_kwargs == {
+        "XDDPG": dict(
+            gradient_steps=1,
+            common_random_numbers=False,
+            mutation_sigma=0.02,
+            champion_budget=1.0,
+            guided_fraction=0.0,
+            elite_pull=0.0,
+            guided_patience=0,
+            pull_target="champion",
+        )
+    }
+    assert (config.champion_eval_episodes, config.seeds, config.algorithms, config.out) == (0, [3], ["XDDPG"], "again")
+    assert (config.n_eval_episodes, config.generation_freq, config.net_arch, config.batch_size) == (5, 2000, [64, 64], 64)
+    model = make_model(config, "XDDPG", seed=3)
+    assert (model.gradient_steps, model.mutation_sigma, model.guided_fraction, model.elite_pull) == (1, 0.02, 0.0, 0.0)
+    # DDPG's defaults have not changed: nothing to pin. A later stage pins less: at 0.5.0 only the 0.6 changes.
+    assert rerun_config(os.path.join(THIRTY_K, "DDPG", "seed_0", "config.json"), "again", "0.1.0").algorithm_kwargs == {}
+    later = rerun_config(os.path.join(THIRTY_K, "XDDPG", "seed_3", "config.json"), out="again", as_of="0.5.0")
+    bridges_off = dict(guided_fraction=0.0, elite_pull=0.0, guided_patience=0, pull_target="champion")
+    assert later.algorithm_kwargs["XDDPG"] == dict(mutation_sigma=0.02, champion_budget=1.0, **bridges_off)
+    assert later.champion_eval_episodes == 3  # the runner's default since 0.2.0
+
+
+def test_rerun_refuses_a_config_without_a_stage_and_a_setting_it_does_not_know(tmp_path, capsys):
+    from sb3_xddpg.study.__main__ import main
+    from sb3_xddpg.study.rerun import rerun_config
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["rerun", THIRTY_K, "--out", str(tmp_path / "again")])
+    assert exit_.value.code == 2 and "records no stage" in capsys.readouterr().err
+    assert not (tmp_path / "again").exists()
+    saved = json.load(open(os.path.join(THIRTY_K, "XDDPG", "seed_0", "config.json")))
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(dict(saved, mutation_sgima=0.1)))
+    with pytest.raises(ValueError, match=r"settings the study does not know: \['mutation_sgima'\]"):
+        rerun_config(str(path), "again", "0.1.0")
+
+
+def test_a_run_records_its_stage_and_its_rerun_has_its_settings(tmp_path, capsys):
+    from sb3_xddpg.study.__main__ import main
+    from sb3_xddpg.study.rerun import CURRENT_STAGE, rerun_config
+    from sb3_xddpg.study.runner import _start_run
+    from sb3_xddpg.study.checkpoint import RunCheckpoint
+
+    config = StudyConfig(
+        env_id="Pendulum-v1",
+        budget=500,
+        seeds=[7],
+        algorithms=["XDDPG"],
+        out=str(tmp_path / "first"),
+        population_size=4,
+        algorithm_kwargs={"XDDPG": {"mutation_sigma": 0.05}},
+    )
+    _start_run(config, "XDDPG", 7, RunCheckpoint(config.run_dir("XDDPG", 7)))
+    path = os.path.join(config.run_dir("XDDPG", 7), "config.json")
+    assert json.load(open(path))["as_of"] == CURRENT_STAGE
+    again = rerun_config(path, out=str(tmp_path / "again"))
+    assert again == StudyConfig(**{**vars(config), "out": str(tmp_path / "again")})
+    # The command prints what it would run, one JSON line per run.
+    main(["rerun", str(tmp_path / "first"), "--out", str(tmp_path / "again"), "--dry-run"])
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["algorithm_kwargs"] == {"XDDPG": {"mutation_sigma": 0.05}} and printed["seeds"] == [7]
+    assert not (tmp_path / "again").exists()
+
+
+def test_the_default_changes_end_at_todays_defaults():
+    import dataclasses
+    import inspect
+
+    from sb3_xddpg.study.config import MODEL_CLASSES
+    from sb3_xddpg.study.rerun import DEFAULT_CHANGES, STAGES
+
+    latest = {}
+    for change in DEFAULT_CHANGES:
+        assert change.stage in STAGES[1:]
+        for algorithm in change.algorithms:
+            latest[algorithm, change.setting] = change
+    study_defaults = {item.name: item.default for item in dataclasses.fields(StudyConfig)}
+    for (algorithm, setting), change in latest.items():
+        if algorithm == "study":
+            today = study_defaults[setting]
+        else:
+            today = inspect.signature(MODEL_CLASSES[algorithm]).parameters[setting].default
+        assert today == change.after, (algorithm, setting)
+    assert [STAGES.index(change.stage) for change in DEFAULT_CHANGES] == sorted(STAGES.index(c.stage) for c in DEFAULT_CHANGES)

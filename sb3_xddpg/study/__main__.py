@@ -3,16 +3,29 @@ Command line of the study::
 
     python -m sb3_xddpg.study run --env LunarLanderContinuous-v3 --budget 60000 --seeds 0 1 2 --out results
     python -m sb3_xddpg.study report --out results --figures docs/figures --table docs/results_table.md
+    python -m sb3_xddpg.study rerun docs/study_data/Swimmer-v5 --as-of 0.1.0 --out rerun_30k
 
 ``run`` trains every algorithm for every seed (skipping completed runs, so the same command resumes a study
-cut short); ``report`` draws the four figures and writes the table from whatever runs the folder holds.
+cut short); ``report`` draws the four figures and writes the table from whatever runs the folder holds; ``rerun``
+trains again, with today's code, the runs whose ``config.json`` a file or folder holds, each with the settings it
+was made with (the defaults changed since pinned: :mod:`sb3_xddpg.study.rerun`).
 """
 
 import argparse
+import json
+import os
 import sys
+from typing import Any
+
+import gymnasium as gym
+from gymnasium import spaces
 
 from sb3_xddpg.study.config import ALGORITHMS, PAPER_ALGORITHMS, StudyConfig
+from sb3_xddpg.study.rerun import STAGES, config_files, rerun_config
 from sb3_xddpg.study.runner import run_study
+
+MAX_SEED = 2**32 - 1
+"""The largest seed: SB3 and numpy take seeds in ``[0, 2**32 - 1]``."""
 
 
 def layer_size(text: str) -> int:
@@ -30,14 +43,83 @@ def layer_size(text: str) -> int:
     return size
 
 
+def seed_value(text: str) -> int:
+    """
+    :param text: One value of ``--seeds``
+    :return: It as a seed
+    :raises argparse.ArgumentTypeError: unless it is an integer in ``[0, 2**32 - 1]`` (argparse names ``--seeds``)
+    """
+    try:
+        seed = int(text)
+    except ValueError:
+        seed = -1
+    if not 0 <= seed <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed must be an integer in [0, 2**32 - 1], got {text!r}")
+    return seed
+
+
+def budget_value(text: str) -> int:
+    """
+    :param text: The value of ``--budget``
+    :return: It as a number of environment steps
+    :raises argparse.ArgumentTypeError: unless it is a positive integer (argparse names ``--budget``)
+    """
+    try:
+        budget = int(text)
+    except ValueError:
+        budget = 0
+    if budget < 1:
+        raise argparse.ArgumentTypeError(f"the budget must be a positive integer of environment steps, got {text!r}")
+    return budget
+
+
+def algorithm_kwargs_value(text: str) -> dict[str, dict[str, Any]]:
+    """
+    :param text: The value of ``--algorithm-kwargs``: a JSON object of constructor arguments per algorithm
+    :return: It as :attr:`StudyConfig.algorithm_kwargs`
+    :raises argparse.ArgumentTypeError: unless it is such an object of objects
+    """
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not JSON ({error}): {text!r}") from error
+    if not isinstance(value, dict) or not all(isinstance(kwargs, dict) for kwargs in value.values()):
+        raise argparse.ArgumentTypeError(
+            f'a JSON object of constructor arguments per algorithm, such as \'{{"XDDPG": {{"mutation_sigma": 0.02}}}}\', '
+            f"got {text!r}"
+        )
+    return value
+
+
+def check_env_id(parser: argparse.ArgumentParser, env_id: str) -> None:
+    """
+    Exit through ``parser.error`` (status 2, the usage and the message) unless ``env_id`` makes an env with Box
+    actions, which every algorithm of the study needs.
+
+    :param parser: The ``run`` command's parser
+    :param env_id: What ``--env`` was given
+    """
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as error:  # unknown id, namespace or version, a missing dependency, a malformed id
+        parser.error(f"--env {env_id!r} is not an env this Gymnasium can make ({error})")
+    action_space = env.action_space
+    env.close()
+    if not isinstance(action_space, spaces.Box):
+        parser.error(
+            f"--env {env_id!r} has the action space {action_space}: the study's algorithms need a Box (continuous) "
+            "action space"
+        )
+
+
 def add_run_arguments(run: argparse.ArgumentParser, defaults: StudyConfig) -> None:
     """
     :param run: The ``run`` command's parser, given its arguments here
     :param defaults: The study settings whose values are the arguments' defaults
     """
     run.add_argument("--env", required=True, help="Gymnasium env id")
-    run.add_argument("--budget", type=int, required=True, help="environment steps per run, all steps counted")
-    run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    run.add_argument("--budget", type=budget_value, required=True, help="environment steps per run, all steps counted")
+    run.add_argument("--seeds", type=seed_value, nargs="+", default=[0, 1, 2], help="in [0, 2**32 - 1]")
     run.add_argument(
         "--algorithms", nargs="+", default=list(PAPER_ALGORITHMS), choices=ALGORITHMS, help="default: the paper's five"
     )
@@ -62,6 +144,12 @@ def add_run_arguments(run: argparse.ArgumentParser, defaults: StudyConfig) -> No
         type=int,
         default=defaults.checkpoint_freq,
         help="env steps between two checkpoints of a run in progress (0: none)",
+    )
+    run.add_argument(
+        "--algorithm-kwargs",
+        type=algorithm_kwargs_value,
+        default={},
+        help='further constructor arguments per algorithm, JSON: \'{"XDDPG": {"mutation_sigma": 0.02}}\'',
     )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.add_argument("--report", action="store_true", help="write the figures and table into --out afterwards")
@@ -109,19 +197,67 @@ def add_report_arguments(report: argparse.ArgumentParser, defaults: StudyConfig)
     report.add_argument("--table", default=None, help="markdown table file (default: <out>/table.md)")
 
 
+def add_rerun_arguments(rerun: argparse.ArgumentParser) -> None:
+    """:param rerun: The ``rerun`` command's parser, given its arguments here"""
+    rerun.add_argument("config", help="a run's config.json, its folder, or a folder of runs (every config.json below)")
+    rerun.add_argument("--out", required=True, help="results folder of the rerun (the runs' layout under it)")
+    rerun.add_argument(
+        "--as-of",
+        choices=STAGES,
+        default=None,
+        help="the code's state the runs were made with, for a config.json that does not record it (its 'as_of')",
+    )
+    rerun.add_argument("--seeds", type=seed_value, nargs="+", default=None, help="default: each run's own")
+    rerun.add_argument("--dry-run", action="store_true", help="print each rerun's settings as JSON, train nothing")
+    rerun.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """:return: The parser of ``python -m sb3_xddpg.study`` and its ``run`` and ``report`` commands"""
+    """:return: The parser of ``python -m sb3_xddpg.study`` and its ``run``, ``report`` and ``rerun`` commands"""
     parser = argparse.ArgumentParser(prog="python -m sb3_xddpg.study", description=__doc__.split("::")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     defaults = StudyConfig(env_id="", budget=1, seeds=[0])
-    add_run_arguments(commands.add_parser("run", help="train the algorithms on one env (resumable)"), defaults)
-    add_report_arguments(commands.add_parser("report", help="figures and table from a results folder"), defaults)
+    run = commands.add_parser("run", help="train the algorithms on one env (resumable)")
+    report = commands.add_parser("report", help="figures and table from a results folder")
+    rerun = commands.add_parser("rerun", help="train published runs again from their config.json")
+    add_run_arguments(run, defaults)
+    add_report_arguments(report, defaults)
+    add_rerun_arguments(rerun)
+    for command in (run, report, rerun):
+        command.set_defaults(command_parser=command)  # whose error() gives the command's usage
     return parser
+
+
+def rerun(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """
+    Train again every run ``args.config`` names (:func:`~sb3_xddpg.study.rerun.rerun_config`), or print its settings.
+
+    :param parser: The ``rerun`` command's parser, for its errors
+    :param args: Its arguments
+    :return: The exit status
+    """
+    try:
+        configs = [rerun_config(path, args.out, args.as_of, args.seeds) for path in config_files(args.config)]
+    except (OSError, ValueError) as error:
+        parser.error(str(error))
+    for config in configs:
+        config.verbose = 0 if args.quiet else 1
+        if args.dry_run:
+            print(json.dumps({**vars(config), "verbose": config.verbose}))
+        else:
+            run_study(config)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    command_parser = args.command_parser
+    if args.command == "rerun":
+        return rerun(command_parser, args)
+    if args.command == "report" and not os.path.isdir(args.out):
+        command_parser.error(f"--out {args.out!r} is not a folder: report reads the runs of a results folder")
     if args.command == "run":
+        check_env_id(command_parser, args.env)
         config = StudyConfig(
             env_id=args.env,
             budget=args.budget,
@@ -148,6 +284,7 @@ def main(argv: list[str] | None = None) -> int:
             n_curve_episodes=args.n_curve_episodes,
             n_distribution_episodes=args.n_distribution_episodes,
             checkpoint_freq=args.checkpoint_freq,
+            algorithm_kwargs=args.algorithm_kwargs,
             verbose=0 if args.quiet else 1,
         )
         run_study(config)

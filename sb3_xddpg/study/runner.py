@@ -45,6 +45,7 @@ from sb3_xddpg.study.config import (
 from sb3_xddpg.study.distribution import FitnessDistribution, estimate_fitness_distribution, learner_actor
 from sb3_xddpg.study.episodes import record_episodes
 from sb3_xddpg.study.records import StudyClock
+from sb3_xddpg.study.rerun import RUN_KEYS, stamp
 
 __all__ = [
     "ALGORITHMS",
@@ -138,7 +139,9 @@ def _resume_run(
     config_path = os.path.join(run_dir, "config.json")
     with open(config_path) as file:
         saved = json.load(file)
-    saved.pop("seeds", None)
+    for key in RUN_KEYS:
+        if key not in ("algorithm", "seed"):
+            saved.pop(key, None)  # the study's seeds and the stage stamp do not change this run
     for name, default in _field_defaults().items():
         saved.setdefault(name, default)  # a setting added since the checkpoint's run: it ran with the default
     if saved != json.loads(json.dumps(_run_settings(config, algorithm, seed))):
@@ -170,7 +173,7 @@ def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCh
         shutil.rmtree(run_dir)  # an incomplete earlier try without a checkpoint: restart it
     os.makedirs(run_dir)
     with open(os.path.join(run_dir, "config.json"), "w") as file:
-        json.dump(dict(_run_settings(config, algorithm, seed), seeds=config.seeds), file, indent=1)
+        json.dump(dict(_run_settings(config, algorithm, seed), seeds=config.seeds, **stamp()), file, indent=1)
     th.manual_seed(seed)
     return make_model(config, algorithm, seed), None
 

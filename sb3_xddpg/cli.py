@@ -8,9 +8,11 @@ registered (xddpg, aeddpg, xtd3, aetd3, ga).
 
 Every rl_zoo3 flag passes through unchanged; the defaults that differ from the zoo's: ``--algo`` is ``xddpg``,
 ``-conf`` is this package's ``zoo_configs/<algo>.yml`` when there is one (xddpg, aeddpg, xtd3, aetd3, ga, ddpg,
-td3), and enjoy's ``-f`` is ``logs`` (where train writes). ``enjoy --champion`` acts with the population's best
-individual (xddpg, xtd3, ga) instead of the learner's agent; ``enjoy --record`` records a video with the zoo's
-``record_video`` (its flags: ``-o`` output folder, ``-n`` video length, ...).
+td3; for ddpg and td3 only when it has an entry for ``--env``, else rl_zoo3's own hyperparameters, as
+``xddpg train --algo ddpg --env MountainCarContinuous-v0``), and enjoy's ``-f`` is ``logs`` (where train writes).
+``enjoy --champion`` acts with the population's best individual (xddpg, xtd3, ga) instead of the learner's agent;
+``enjoy --record`` records a video with the zoo's ``record_video`` (its flags: ``-o`` output folder, ``-n`` video
+length, ...). ``xddpg enjoy --help`` lists these two, then rl_zoo3's flags.
 """
 
 import argparse
@@ -41,6 +43,20 @@ def _find_flag(argv: Sequence[str], *names: str) -> str | None:
     return value
 
 
+def covers(config: str, env: str) -> bool:
+    """
+    :param config: A hyperparameters YAML of the zoo's form (one entry per env id)
+    :param env: The ``--env`` value
+    :return: Whether the zoo finds hyperparameters for ``env`` in it: an entry under its id, or a ``default`` one
+    """
+    import yaml  # rl_zoo3's dependency, as the import below
+    from rl_zoo3.utils import EnvironmentName
+
+    with open(config) as file:
+        entries = yaml.safe_load(file) or {}
+    return EnvironmentName(env).gym_id in entries or "default" in entries
+
+
 def zoo_arguments(command: str, argv: Sequence[str]) -> list[str]:
     """
     The arguments rl_zoo3 receives for one of our commands: the user's, plus our defaults for what is missing.
@@ -50,15 +66,21 @@ def zoo_arguments(command: str, argv: Sequence[str]) -> list[str]:
     :return: Arguments for rl_zoo3's parser
     :raises FileNotFoundError: if ``--algo`` is one of ours, no ``-conf`` is given and ``zoo_configs/`` is missing
     """
+    # zoo_configs/ddpg.yml and td3.yml hold the SB3 baselines beside ours on the package's envs; on any other env
+    # the zoo's own file of its algorithm (rl_zoo3/hyperparams/<algo>.yml) answers, as without this package.
     args = list(argv)
     algo = _find_flag(args, "--algo")
     if algo is None:
         algo = DEFAULT_ALGO
         args = ["--algo", algo, *args]
     if command in ("train", "tune"):
+        env = _find_flag(args, "--env")
         if _find_flag(args, "-conf", "--conf-file") is None:
-            if zoo.config_path(algo).is_file():
-                args += ["-conf", str(zoo.config_path(algo))]
+            config = zoo.config_path(algo)
+            # Ours covers our algorithms on any env (the zoo's error names a missing entry), SB3's only where it has one.
+            theirs = algo not in zoo.ZOO_ALGOS and env is not None and config.is_file() and not covers(str(config), env)
+            if config.is_file() and not theirs:
+                args += ["-conf", str(config)]
             elif algo in zoo.ZOO_ALGOS:
                 # Otherwise the zoo would look for rl_zoo3/hyperparams/<algo>.yml, which does not exist.
                 raise FileNotFoundError(
@@ -104,6 +126,9 @@ def enjoy(argv: Sequence[str]) -> None:
     parser.add_argument("--champion", action="store_true", help="Act with the population's champion (xddpg, xtd3, ga)")
     parser.add_argument("--record", action="store_true", help="Record a video with rl_zoo3's record_video")
     ours, rest = parser.parse_known_args(argv)
+    if "-h" in rest or "--help" in rest:
+        # rl_zoo3's parser prints its own help and exits: ours first, so that --help lists every flag enjoy takes.
+        print(f"xddpg enjoy's own flags (the others are rl_zoo3's, below):\n{parser.format_help().split(chr(10), 1)[1]}")
     args = zoo_arguments("enjoy", rest)
     algo = _find_flag(args, "--algo")
     assert algo is not None  # zoo_arguments always sets it

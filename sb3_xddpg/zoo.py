@@ -18,7 +18,8 @@ its optuna samplers and converters live in ``rl_zoo3.hyperparams_opt.HYPERPARAMS
 no rl_zoo3 file is changed.
 """
 
-from collections.abc import Iterator
+import inspect
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -81,10 +82,35 @@ ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"xddpg": XDDPG, "aeddpg": AEDDPG, "
 POPULATION_ALGOS = ("xddpg", "xtd3", "ga")
 """The registered algorithms that have a population, hence a champion."""
 
-# Search spaces of the genetic part. Population of 10 and elite fractions of 0.1-0.3 are ERL's and CEM-RL's
-# practice; 1 to 5 fitness episodes spans ERL's choices (1 on Swimmer, 3-5 on Hopper) up to the paper's 5;
-# mutation strength and rate are searched on a log scale around the defaults (0.02 and 0.1).
+
+def constructor_defaults(algorithm_class: type[BaseAlgorithm]) -> dict[str, Any]:
+    """
+    :param algorithm_class: One of the package's algorithms
+    :return: The default of each constructor argument that has one, read from the constructor (the one place it is
+        defined), so that the search spaces below are built around it
+    """
+    parameters = inspect.signature(algorithm_class.__init__).parameters.values()
+    return {p.name: p.default for p in parameters if p.default is not inspect.Parameter.empty}
+
+
+def around(choices: Sequence[Any], default: Any) -> list[Any]:
+    """
+    :param choices: The values a categorical search tries beside the default
+    :param default: The constructor's default
+    :return: ``choices`` with ``default`` among them, in order (so that the default is always a trial's choice)
+    """
+    return list(choices) if default in choices else sorted([*choices, default])
+
+
+# Search spaces of the genetic part, each around the constructor's default. Population of 10 and elite fractions of
+# 0.1-0.3 are ERL's and CEM-RL's practice; 1 to 5 fitness episodes spans ERL's choices (1 on Swimmer, 3-5 on Hopper)
+# up to the paper's 5; mutation strength and rate are searched on a log scale from a tenth of the default to
+# MUTATION_SIGMA_SPAN / MUTATION_RATE_SPAN times it.
 POPULATION_SIZES = [5, 10, 20]
+N_EVAL_EPISODES = (1, 5)
+ELITE_FRACTIONS = (0.1, 0.3)
+MUTATION_SIGMA_SPAN = (0.1, 3.0)
+MUTATION_RATE_SPAN = (0.1, 5.0)
 GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
 GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
 # Actor steps per guided row: the default, and ten times it (about 0.4 of a generation's learner updates).
@@ -103,9 +129,37 @@ def config_path(algo: str) -> Path:
     return CONFIG_DIR / f"{algo}.yml"
 
 
+def sample_genetic_params(trial: "optuna.Trial", defaults: dict[str, Any]) -> dict[str, Any]:
+    """
+    :param trial: The optuna trial
+    :param defaults: The constructor's defaults (:func:`constructor_defaults`) of the algorithm sampled
+    :return: The GA's arguments, each searched around its default (which every space holds)
+    """
+    sigma, rate = defaults["mutation_sigma"], defaults["mutation_rate"]
+    episodes = defaults["n_eval_episodes"]
+    elite = defaults["elite_fraction"]
+    return {
+        "population_size": trial.suggest_categorical("population_size", around(POPULATION_SIZES, defaults["population_size"])),
+        "n_eval_episodes": trial.suggest_int(
+            "n_eval_episodes", min(N_EVAL_EPISODES[0], episodes), max(N_EVAL_EPISODES[1], episodes)
+        ),
+        "elite_fraction": trial.suggest_float(
+            "elite_fraction", min(ELITE_FRACTIONS[0], elite), max(ELITE_FRACTIONS[1], elite)
+        ),
+        "mutation_sigma": trial.suggest_float(
+            "mutation_sigma", sigma * MUTATION_SIGMA_SPAN[0], sigma * MUTATION_SIGMA_SPAN[1], log=True
+        ),
+        # A rate is a probability: at most 1.
+        "mutation_rate": trial.suggest_float(
+            "mutation_rate", rate * MUTATION_RATE_SPAN[0], min(1.0, rate * MUTATION_RATE_SPAN[1]), log=True
+        ),
+    }
+
+
 def sample_ga_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of the GA's hyperparameters (the zoo's sampler signature).
+    Optuna sampler of the GA's hyperparameters (the zoo's sampler signature), around :class:`~sb3_xddpg.GA`'s
+    defaults.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space (unused: the GA has no action noise)
@@ -113,15 +167,7 @@ def sample_ga_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additio
     :param additional_args: The zoo's extra arguments (unused)
     :return: Constructor arguments of :class:`~sb3_xddpg.GA`
     """
-    return convert_ga_params(
-        {
-            "population_size": trial.suggest_categorical("population_size", POPULATION_SIZES),
-            "n_eval_episodes": trial.suggest_int("n_eval_episodes", 1, 5),
-            "elite_fraction": trial.suggest_float("elite_fraction", 0.1, 0.3),
-            "mutation_sigma": trial.suggest_float("mutation_sigma", 0.002, 0.2, log=True),
-            "mutation_rate": trial.suggest_float("mutation_rate", 0.01, 0.5, log=True),
-        }
-    )
+    return convert_ga_params(sample_genetic_params(trial, constructor_defaults(GA)))
 
 
 def convert_ga_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
@@ -138,11 +184,13 @@ def convert_ga_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
-def _sample_memory_params(trial: "optuna.Trial", genetic: bool) -> dict[str, Any]:
-    # AE-DDPG's rho: 0.05-0.25 is the recommended range; 0 (no episodic replay) is kept as the ablation.
-    params = {"episodic_fraction": trial.suggest_float("episodic_fraction", 0.0, 0.25)}
+def _sample_memory_params(trial: "optuna.Trial", defaults: dict[str, Any], genetic: bool) -> dict[str, Any]:
+    # AE-DDPG's rho: 0.05-0.25 is the recommended range; 0 (no episodic replay) is kept as the ablation. Each range
+    # reaches the constructor's default.
+    episodic = defaults["episodic_fraction"]
+    params = {"episodic_fraction": trial.suggest_float("episodic_fraction", 0.0, max(0.25, episodic))}
     if genetic:
-        params["genetic_fraction"] = trial.suggest_float("genetic_fraction", 0.0, 0.5)
+        params["genetic_fraction"] = trial.suggest_float("genetic_fraction", 0.0, max(0.5, defaults["genetic_fraction"]))
     return params
 
 
@@ -160,25 +208,33 @@ def _sample_ae_params(
     learner: str, trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict
 ) -> dict[str, Any]:
     params = _sample_learner_params(learner, trial, n_actions, n_envs, additional_args)
-    params.update(_sample_memory_params(trial, genetic=False))
+    defaults = constructor_defaults(AEDDPG if learner == "ddpg" else AETD3)
+    params.update(_sample_memory_params(trial, defaults, genetic=False))
     return params
 
 
 def _sample_x_params(
     learner: str, trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict
 ) -> dict[str, Any]:
+    defaults = constructor_defaults(XDDPG if learner == "ddpg" else XTD3)
     params = _sample_learner_params(learner, trial, n_actions, n_envs, additional_args)
-    params.update(sample_ga_params(trial, n_actions, n_envs, additional_args))
-    params["generation_freq"] = trial.suggest_categorical("generation_freq", GENERATION_FREQS)
-    params.update(_sample_memory_params(trial, genetic=True))
+    params.update(convert_ga_params(sample_genetic_params(trial, defaults)))
+    params["generation_freq"] = trial.suggest_categorical(
+        "generation_freq", around(GENERATION_FREQS, defaults["generation_freq"])
+    )
+    params.update(_sample_memory_params(trial, defaults, genetic=True))
     # The bridges back from the population: critic-guided offspring (CEM-RL's half), critic-screened offspring
     # (PGPS) and the pull toward the elite.
-    params["guided_fraction"] = trial.suggest_categorical("guided_fraction", GUIDED_FRACTIONS)
-    params["guided_steps"] = trial.suggest_categorical("guided_steps", GUIDED_STEPS)
-    params["guided_patience"] = trial.suggest_categorical("guided_patience", GUIDED_PATIENCES)
-    params["prescreen_candidates"] = trial.suggest_categorical("prescreen_candidates", PRESCREEN_CANDIDATES)
-    params["elite_pull"] = trial.suggest_categorical("elite_pull", ELITE_PULLS)
-    params["pull_target"] = trial.suggest_categorical("pull_target", PULL_TARGETS)
+    categorical = {
+        "guided_fraction": GUIDED_FRACTIONS,
+        "guided_steps": GUIDED_STEPS,
+        "guided_patience": GUIDED_PATIENCES,
+        "prescreen_candidates": PRESCREEN_CANDIDATES,
+        "elite_pull": ELITE_PULLS,
+        "pull_target": list(PULL_TARGETS),
+    }
+    for name, choices in categorical.items():
+        params[name] = trial.suggest_categorical(name, around(choices, defaults[name]))
     return params
 
 

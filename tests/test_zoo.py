@@ -3,6 +3,7 @@
 import argparse
 import copy
 import importlib.metadata
+import inspect
 import shutil
 import subprocess
 import sys
@@ -333,3 +334,72 @@ def test_module_and_console_script_run():
     assert result.returncode == 0 and "xddpg train [rl_zoo3 train flags]" in result.stdout
     (script,) = [entry for entry in importlib.metadata.entry_points(group="console_scripts") if entry.name == "xddpg"]
     assert script.load() is cli.main and shutil.which("xddpg") is not None
+
+
+class SpaceRecorder:
+    """Stands in for an optuna trial: records each space a sampler asks for and answers its first value."""
+
+    def __init__(self):
+        self.spaces = {}
+
+    def suggest_categorical(self, name, choices):
+        self.spaces[name] = ("categorical", list(choices))
+        return choices[0]
+
+    def suggest_float(self, name, low, high, log=False, step=None):
+        self.spaces[name] = ("range", (low, high))
+        return low
+
+    def suggest_int(self, name, low, high, log=False, step=1):
+        self.spaces[name] = ("range", (low, high))
+        return low
+
+    def set_user_attr(self, key, value):
+        pass
+
+
+@pytest.mark.parametrize(
+    "algo, model_class", [("xddpg", XDDPG), ("xtd3", XTD3), ("ga", GA), ("aeddpg", AEDDPG), ("aetd3", AETD3)]
+)
+def test_tune_can_sample_every_default(algo, model_class):
+    recorder = SpaceRecorder()
+    rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER[algo](recorder, 1, 1, {"using_her_replay_buffer": False})
+    defaults = {p.name: p.default for p in inspect.signature(model_class).parameters.values()}
+    ours = [
+        name for name in recorder.spaces if name in defaults and name not in ("gamma", "learning_rate", "batch_size", "tau")
+    ]
+    if algo != "ga":
+        assert "episodic_fraction" in ours
+    if algo in ("xddpg", "xtd3", "ga"):
+        assert {"mutation_sigma", "mutation_rate", "population_size", "n_eval_episodes", "elite_fraction"} <= set(ours)
+    for name in ours:
+        kind, space = recorder.spaces[name]
+        default = defaults[name]
+        if kind == "categorical":
+            assert default in space, (name, default, space)
+        else:
+            assert space[0] <= default <= space[1], (name, default, space)
+
+
+def test_train_ddpg_off_the_package_envs_takes_the_zoos_hyperparameters(tmp_path, monkeypatch):
+    # zoo_configs/ddpg.yml has no MountainCarContinuous-v0 entry (nor a default): rl_zoo3's own ddpg.yml has one.
+    assert "-conf" not in cli.zoo_arguments("train", ["--algo", "ddpg", "--env", "MountainCarContinuous-v0"])
+    assert "-conf" not in cli.zoo_arguments("tune", ["--algo=td3", "--env=MountainCarContinuous-v0"])
+    assert cli.zoo_arguments("train", ["--algo", "ddpg", "--env", "Pendulum-v1"])[-1] == str(zoo.config_path("ddpg"))
+    monkeypatch.chdir(tmp_path)
+    run_cli(
+        "train", "--algo", "ddpg", "--env", "MountainCarContinuous-v0", "-n", 300, "--seed", 0, "--eval-freq", -1,
+        "-f", tmp_path / "logs", "--num-threads", 1, "-params", *TINY,
+    )  # fmt: skip
+    run = tmp_path / "logs" / "ddpg" / "MountainCarContinuous-v0_1"
+    config = dict(yaml.load((run / "MountainCarContinuous-v0/config.yml").read_text(), Loader=yaml.UnsafeLoader))
+    assert config["noise_type"] == "ornstein-uhlenbeck"  # rl_zoo3's entry for this env
+    assert DDPG.load(run / "MountainCarContinuous-v0.zip").num_timesteps == 300
+
+
+def test_enjoy_help_lists_our_flags_and_the_zoos(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_cli("enjoy", "--help")
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert "--champion" in out and "--record" in out and "--no-render" in out  # ours, then rl_zoo3's

@@ -225,7 +225,7 @@ def _sample_x_params(
     params.update(_sample_memory_params(trial, defaults, genetic=True))
     # The bridges back from the population: critic-guided offspring (CEM-RL's half), critic-screened offspring
     # (PGPS) and the pull toward the elite.
-    categorical = {
+    categorical: dict[str, Sequence[Any]] = {
         "guided_fraction": GUIDED_FRACTIONS,
         "guided_steps": GUIDED_STEPS,
         "guided_patience": GUIDED_PATIENCES,

@@ -53,16 +53,22 @@ ZOO_DDPG = dict(
 )
 
 
+# The GA's constructor defaults before 0.6 (3d7c4ec), pinned for the variants run before them: a rerun of those with
+# today's code would otherwise take mutation_sigma=0.3 and champion_budget=0.1 (n_eval_episodes is the study's, 5).
+GA_05_KWARGS = dict(mutation_sigma=0.02, champion_budget=1.0)
+
+
 def _before_bridges(label: str, rate: float, common_random_numbers: bool) -> tuple[str, str, dict]:
-    """:return: An X-DDPG variant of a version before the bridges (pinned off), as it was run"""
+    """:return: An X-DDPG variant of a version before the bridges and the 0.6 GA (both pinned), as it was run"""
     settings = dict(genetic_updates_per_step=rate, common_random_numbers=common_random_numbers)
-    return "XDDPG", f"{ENV_ID}_{label}", dict(settings, algorithm_kwargs={"XDDPG": NO_BRIDGES})
+    return "XDDPG", f"{ENV_ID}_{label}", dict(settings, algorithm_kwargs={"XDDPG": {**GA_05_KWARGS, **NO_BRIDGES}})
 
 
 # variant: (algorithm, folder label, settings over ZOO_DDPG). The X-DDPG variants that compare with the runs made
 # before common random numbers existed (sb3-xddpg < 0.4) pin common_random_numbers=False, so that a rerun from this
 # version plays as those did; XDDPG_g0_0.4.0 has 0.4's default. Every X-DDPG variant run before the bridges pins
-# them off (NO_BRIDGES).
+# them off (NO_BRIDGES), and the GA's settings of before 0.6 (GA_05_KWARGS). python -m sb3_xddpg.study rerun pins the
+# same from the runs' config.json (sb3_xddpg.study.rerun).
 VARIANTS = {
     "DDPG": ("DDPG", ENV_ID, {}),
     "AEDDPG": ("AEDDPG", ENV_ID, {}),

@@ -2,6 +2,7 @@
 # Every value is the zoo's tuned TD3 entry from rl_zoo3 2.9.2 hyperparams/td3.yml, unchanged. The zoo has no
 # MuJoCo -v5 entries: Swimmer-v5, HalfCheetah-v5 and Hopper-v5 take its -v4 values (mujoco-defaults; Swimmer
 # with the zoo's gamma 0.9999).
+# An env not listed here takes rl_zoo3's own td3.yml (xddpg train --algo td3 falls back to it).
 
 # zoo defaults: rl_zoo3 td3.yml Pendulum-v1
 Pendulum-v1:

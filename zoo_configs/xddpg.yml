@@ -4,9 +4,12 @@
 # as in the README example), and gradient_steps -1 takes one gradient step per transition collected, which keeps
 # the zoo DDPG's update-to-data ratio (train_freq 1, gradient_steps 1, one env) with 4 explorers.
 # GA settings: the package defaults, chosen by benchmarks/ga_search.py (docs/results.md, "Tuning the GA");
-# generation and memory settings: the package defaults (not tuned yet); all written out so that they can be edited.
-# n_timesteps counts every environment step, explorers' and GA evaluations' (README, "Counting environment
-# steps"), so the zoo's DDPG budget leaves the explorers fewer steps than DDPG gets; learning_starts counts both.
+# generation and memory settings: the package defaults (not tuned yet), written out so that they can be edited, but
+# for n_champion_candidates, champion_eval_episodes, common_random_numbers, generation_freq_bounds and
+# genetic_updates_per_step, which are left to the package defaults (as are the evaluator's settings); add them here
+# to change them. n_timesteps counts every environment step, explorers' and GA evaluations' (docs/guide/budget.md,
+# "Counting environment steps"), so the zoo's DDPG budget leaves the explorers fewer steps than DDPG gets;
+# learning_starts counts both.
 # action_noise (noise_type / noise_std) is the explorers' base noise, scaled from 0.5 to 2 across explorers.
 
 # Envs not listed: the zoo's DDPG 'default' entry, our n_envs / gradient_steps, package defaults

@@ -6,9 +6,12 @@
 # settings (policy_delay 2, target_policy_noise 0.2, target_noise_clip 0.5, n_critics 2) are TD3's defaults, as
 # in the zoo, which does not set them.
 # GA settings: the package defaults, chosen by benchmarks/ga_search.py (docs/results.md, "Tuning the GA");
-# generation and memory settings: the package defaults (not tuned yet); all written out so that they can be edited.
-# n_timesteps counts every environment step, explorers' and GA evaluations' (README, "Counting environment
-# steps"), so the zoo's TD3 budget leaves the explorers fewer steps than TD3 gets; learning_starts counts both.
+# generation and memory settings: the package defaults (not tuned yet), written out so that they can be edited, but
+# for n_champion_candidates, champion_eval_episodes, common_random_numbers, generation_freq_bounds and
+# genetic_updates_per_step, which are left to the package defaults (as are the evaluator's settings); add them here
+# to change them. n_timesteps counts every environment step, explorers' and GA evaluations' (docs/guide/budget.md,
+# "Counting environment steps"), so the zoo's TD3 budget leaves the explorers fewer steps than TD3 gets;
+# learning_starts counts both.
 # action_noise (noise_type / noise_std) is the explorers' base noise, scaled from 0.5 to 2 across explorers.
 
 # Envs not listed: the zoo's TD3 'default' entry, our n_envs / gradient_steps, package defaults

@@ -11,6 +11,13 @@ each env, the share of cases whose mean is within 10 (``within 10``), the share 
 a policy more than 10 below (``missed``), and the trial episodes each contestant plays::
 
     python benchmarks/deployed_rule.py --trials 2000   # the table in docs/results.md
+    python benchmarks/deployed_rule.py --growing --seeds 0 1 2   # the rule itself, where episodes grow
+
+With ``--growing`` it measures the package's rule itself where episodes end early: XDDPG and XTD3 with the champion
+rule's defaults train on ``tests/growing_episodes.py`` (episodes of 1-2 steps for a poor policy, 100 for a good one;
+small networks and 1,000-step generations), and the agent, the champion before the final challenge and the
+deployed policy each play 50 fresh episodes; it prints each run's deployed mean minus the better of the other two,
+and that gap in standard errors.
 
 Rules (``layout/criterion``): ``all`` plays the agent, the elites and the champion (its trial and its estimate
 rows, as the package does); ``pair`` plays only the agent and the champion. Both split the same ``--episodes``
@@ -66,8 +73,50 @@ def deploy(members: dict[str, np.ndarray], rule: str, n_episodes: int, pool: int
     return (best if score(draw[best], criterion) > bar else "champion"), n
 
 
+def growing(seeds: list[int], timesteps: int) -> None:
+    """Print the deployed policy against the agent and the champion before the final challenge, on growing episodes."""
+    import sys
+
+    import torch as th
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+    from growing_episodes import ENV_ID
+
+    from sb3_xddpg import XDDPG, XTD3
+
+    th.set_num_threads(1)
+    print("| algorithm | seed | agent | champion before the final challenge | deployed | deployed - better | in SE |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for model_class in (XDDPG, XTD3):
+        for seed in seeds:
+            kwargs = dict(policy_kwargs=dict(net_arch=[32, 32]), evaluator="in_process", buffer_size=20_000, seed=seed)
+            model = model_class("MlpPolicy", make_vec_env(ENV_ID, seed=seed), generation_freq=1_000, **kwargs)
+            model.learn(timesteps)
+            env = make_vec_env(ENV_ID, seed=10_000 + seed)
+            final = model.final_challenge
+            policies = {"agent": model, "deployed": model.champion}
+            if final is not None and final.previous_champion is not None:
+                policies["champion"] = model.individual(final.previous_champion)
+            returns = {
+                name: np.asarray(evaluate_policy(policy, env, n_eval_episodes=50, return_episode_rewards=True)[0])
+                for name, policy in policies.items()
+            }
+            better = max((r for name, r in returns.items() if name != "deployed"), key=np.mean)
+            error = better.std(ddof=1) / np.sqrt(len(better))
+            gap = returns["deployed"].mean() - better.mean()
+            champion = f"{returns['champion'].mean():.1f}" if "champion" in returns else "-"
+            cells = [model_class.__name__, seed, f"{returns['agent'].mean():.1f}", champion]
+            cells += [f"{returns['deployed'].mean():.1f}", f"{gap:+.1f}", f"{gap / max(error, 1e-9):+.1f}"]
+            print("| " + " | ".join(str(c) for c in cells) + " |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--growing", action="store_true", help="measure the rule itself on growing episodes")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="--growing: the seeds")
+    parser.add_argument("--timesteps", type=int, default=12_000, help="--growing: each run's budget")
     parser.add_argument("--root", default=os.path.join(os.path.dirname(__file__), "..", "docs"))
     parser.add_argument("--episodes", type=int, default=35, help="trial episodes of the final challenge, all rows")
     parser.add_argument("--pool", type=int, default=3, help="the champion's trial returns before the final challenge")
@@ -75,6 +124,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--verbose", action="store_true", help="print each run's result and picks")
     args = parser.parse_args()
+    if args.growing:
+        growing(args.seeds, args.timesteps)
+        return
     rng = np.random.default_rng(args.seed)
     found = cases(args.root)
     print(f"{len(found)} runs with the agent's and the champion's measured returns")

@@ -63,7 +63,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     ``predict`` acts with the learner's actor, as in SB3. **The deployed policy** is ``model.champion``, chosen on
     held-out episodes; near the end of ``learn`` the learner's actor and the fittest elites challenge it (the final
-    challenge), so that it is never the worse of the agent and the population's best.
+    challenge: the user guide's "The champion" says what it promises, measured).
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env

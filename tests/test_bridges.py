@@ -327,11 +327,11 @@ def test_the_bridges_survive_save_and_load(tmp_path):
     ("name", "value", "allowed"),
     [
         ("guided_fraction", 1.5, r"in \[0.0, 1.0\], got 1.5"),
-        ("guided_steps", 0, ">= 1, got 0"),
+        ("guided_steps", 0, r"in \[1, 100000\], got 0"),
         ("guided_learning_rate", 0.0, "> 0.0, got 0.0"),
         ("elite_pull", -0.1, r"in \[0.0, 1.0\], got -0.1"),
-        ("prescreen_candidates", 0, ">= 1, got 0"),
-        ("guided_patience", -1, ">= 0, got -1"),
+        ("prescreen_candidates", 0, r"in \[1, 100\], got 0"),
+        ("guided_patience", -1, r"in \[0, 1000\], got -1"),
         ("pull_target", "best", r"be one of \('champion', 'duel', 'elite'\), got 'best'"),
     ],
 )

@@ -63,9 +63,10 @@ def test_the_usage_line_is_the_command_that_runs_the_quickstart(capsys):
 
 
 def test_a_budget_below_what_the_budget_rule_needs_for_a_champion_is_refused_naming_timesteps(capsys):
-    # The floor was generation_freq (5000): a generation of the defaults on Pendulum costs 19 episodes of 200 steps more.
-    error = quickstart_error(["--timesteps", "8799"], capsys)
-    assert "error: --timesteps must be at least 8800 on Pendulum-v1: generation_freq=5000 explorer steps" in error
+    # The floor was generation_freq (5000): a generation of the defaults on Pendulum costs 19 episodes of 200 steps more,
+    # and the final challenge's reserve (its smallest trial, 4 episodes) 800 beside it.
+    error = quickstart_error(["--timesteps", "9599"], capsys)
+    assert "error: --timesteps must be at least 9600 on Pendulum-v1: generation_freq=5000 explorer steps" in error
 
 
 @pytest.mark.parametrize("champion_budget", [0.1, 1.0])  # 1.0: the final challenge keeps steps aside at the floor
@@ -85,4 +86,4 @@ def test_the_floor_is_the_smallest_budget_whose_first_generation_runs(champion_b
         assert model().learn(floor - 1).generation == 0
     at_floor = model().learn(floor)
     assert at_floor.generation >= 1 and not at_floor.search.last_generation.cut_by_budget
-    assert at_floor.champion_generation == 0  # crowned by it
+    assert at_floor.champion_state.crowned  # by it (or by the final challenge after it, which its reserve holds)

@@ -315,9 +315,9 @@ def test_a_pull_target_no_rule_knows_is_never_taken_for_one():
 
     model = tiny_model(XDDPG)
     model.pull_target = "dual"  # learn refuses it first; the dispatch itself takes no unknown value for a known one
-    result = SimpleNamespace(injected_beaten_by_elite=True, population=model.population)
+    result = SimpleNamespace(elite_fitness=1.0, injected_fitness=0.0, population=model.population)
     with pytest.raises(ValueError, match=r"pull_target must be one of \('champion', 'duel', 'elite'\), got 'dual'"):
-        model._pull_toward_elite(result)
+        model.bridge.pull(result)
 
 
 @pytest.mark.parametrize("model_class", POPULATION_CLASSES)

@@ -15,7 +15,7 @@ from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.genetic import rank_fitness, reproduce, screen_offspring
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import GUIDED, ORIGINS, Duel
-from sb3_xddpg.xtd3.bridges import non_finite_networks
+from sb3_xddpg.xtd3.bridges import beaten_by_champion, beaten_by_elite, beaten_in_duel, non_finite_networks
 
 OPTIMUM = 0.5
 
@@ -64,10 +64,10 @@ def test_guided_offspring_climb_an_exact_critic(model_class):
     set_critic(model, sign=1)
     rows = model.population[2:6].clone()
     before = np.abs(actions_of(model, rows) - OPTIMUM)
-    after = np.abs(actions_of(model, model._train_on_critic(rows)) - OPTIMUM)
+    after = np.abs(actions_of(model, model.bridge.train_on_critic(rows)) - OPTIMUM)
     assert (after < 0.25 * before).all()  # each guided child is at least four times closer to the optimum
     critic = [p.detach().clone() for p in model.critic.parameters()]
-    model._train_on_critic(rows)
+    model.bridge.train_on_critic(rows)
     assert all(th.equal(a, b) for a, b in zip(critic, model.critic.parameters(), strict=True))  # the critic does not learn
     assert all(p.requires_grad for p in model.critic.parameters())
 
@@ -171,7 +171,7 @@ def test_a_probe_that_becomes_an_elite_brings_the_guided_share_back():
     vector_to_actor(far, model.actor)
 
     def generation():  # as run_scheduled_generation runs one
-        model.search.guide_offspring(model._train_on_critic, model.guided_fraction, patience=model.guided_patience)
+        model.search.guide_offspring(model.bridge.train_on_critic, model.guided_fraction, patience=model.guided_patience)
         return model.run_generation(actor_to_vector(model.actor))
 
     probed = generation()
@@ -187,13 +187,14 @@ def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_o
     model.search.champion.params = th.ones_like(model.search.champion.params)
     own = actor_to_vector(model.actor)
     elite = th.full_like(own, -1.0)[None]  # the elite's outcome is not the champion's business
-    model._pull_toward_elite(SimpleNamespace(injected_beaten=False, injected_beaten_by_elite=True, population=elite))
+    lost, won = dict(champion_fitness=-1.0, elite_fitness=1.0), dict(champion_fitness=1.0, elite_fitness=-1.0)
+    assert not model.bridge.pull(SimpleNamespace(**lost, injected_fitness=0.0, population=elite))
     assert th.equal(actor_to_vector(model.actor), own)
-    model._pull_toward_elite(SimpleNamespace(injected_beaten=True, injected_beaten_by_elite=False, population=elite))
+    assert model.bridge.pull(SimpleNamespace(**won, injected_fitness=0.0, population=elite))
     assert th.allclose(actor_to_vector(model.actor), 0.75 * own + 0.25, rtol=1e-5, atol=1e-6)
     model.elite_pull = 0.0
     pulled = actor_to_vector(model.actor)
-    model._pull_toward_elite(SimpleNamespace(injected_beaten=True, injected_beaten_by_elite=True, population=elite))
+    model.bridge.pull(SimpleNamespace(champion_fitness=1.0, elite_fitness=1.0, injected_fitness=0.0, population=elite))
     assert th.equal(actor_to_vector(model.actor), pulled)
 
 
@@ -222,7 +223,7 @@ def test_the_best_in_history_champion_never_pulls_the_learner():
     model.finish_generation = lambda *a, **k: results.append(finish(*a, **k)) or results[-1]
     model.learn(600)
     assert len(results) >= 3 and model.champion_state.crowned
-    assert not any(result.injected_beaten for result in results)
+    assert not any(beaten_by_champion(result) for result in results)
 
 
 def constant_actor(model, action):
@@ -236,7 +237,7 @@ def constant_actor(model, action):
 
 
 @pytest.mark.parametrize("model_class", [XDDPG, XTD3])
-@pytest.mark.parametrize(("pull_target", "beaten"), [("champion", "injected_beaten"), ("duel", "injected_beaten_in_duel")])
+@pytest.mark.parametrize(("pull_target", "beaten"), [("champion", beaten_by_champion), ("duel", beaten_in_duel)])
 def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generation(model_class, pull_target, beaten):
     model = bandit_model(model_class, elite_pull=0.25, pull_target=pull_target)
     model.learn(60)
@@ -246,10 +247,10 @@ def test_a_learner_that_lags_the_champion_is_pulled_toward_it_after_any_generati
         returns = th.tensor([-(((0.45 if lags else -0.9) - OPTIMUM) ** 2)], dtype=th.float64)
         model.search.champion.crown(champion, returns, model.generation, held_out=True)
         result = model.run_generation(actor_to_vector(model.actor))
-        assert getattr(result, beaten) is lags
+        assert beaten(result) is lags
         # The injected actor played its held-out trial against the champion: it lost it, or won it and was crowned.
         assert th.equal(model.search.champion.params, champion if lags else learner)
-        model._pull_toward_elite(result)
+        model.bridge.pull(result)
         expected = 0.75 * learner + 0.25 * champion if lags else learner
         assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
@@ -267,8 +268,8 @@ def test_a_learner_that_lags_the_last_generations_fittest_is_pulled_toward_it(mo
         vector_to_actor(learner, model.actor)
         model.search.population[0] = elite  # the first row: the last selection's fittest
         result = model.run_generation(actor_to_vector(model.actor))
-        assert result.injected_beaten_by_elite is lags
-        model._pull_toward_elite(result)
+        assert beaten_by_elite(result) is lags
+        model.bridge.pull(result)
         expected = 0.75 * learner + 0.25 * elite if lags else learner
         assert th.allclose(actor_to_vector(model.actor), expected, rtol=1e-5, atol=1e-6)
 
@@ -288,8 +289,8 @@ def test_a_generation_without_a_duel_pulls_no_one_toward_the_champion():
                                 held_out=True)  # fmt: skip
     vector_to_actor(constant_actor(model, -0.9), model.actor)
     result = model.run_generation(actor_to_vector(model.actor))
-    assert result.held_out == [] and result.injected_beaten  # no duel: only the estimate says the champion is better
-    assert not result.injected_beaten_in_duel
+    assert result.held_out == [] and beaten_by_champion(result)  # no duel: only the estimate says the champion is better
+    assert not beaten_in_duel(result)
 
 
 def test_the_first_generation_has_no_elite_to_pull_toward():
@@ -301,7 +302,7 @@ def test_the_first_generation_has_no_elite_to_pull_toward():
     vector_to_actor(constant_actor(model, -0.9), model.actor)
     result = model.run_generation(actor_to_vector(model.actor))
     assert result.generation == 0 and result.fitness[0] > result.fitness[result.injected_index]
-    assert not result.injected_beaten_by_elite
+    assert not beaten_by_elite(result)
 
 
 def test_the_bridges_survive_save_and_load(tmp_path):
@@ -327,11 +328,11 @@ def test_the_bridges_survive_save_and_load(tmp_path):
     ("name", "value", "allowed"),
     [
         ("guided_fraction", 1.5, r"in \[0.0, 1.0\], got 1.5"),
-        ("guided_steps", 0, ">= 1, got 0"),
+        ("guided_steps", 0, r"in \[1, 100000\], got 0"),
         ("guided_learning_rate", 0.0, "> 0.0, got 0.0"),
         ("elite_pull", -0.1, r"in \[0.0, 1.0\], got -0.1"),
-        ("prescreen_candidates", 0, ">= 1, got 0"),
-        ("guided_patience", -1, ">= 0, got -1"),
+        ("prescreen_candidates", 0, r"in \[1, 100\], got 0"),
+        ("guided_patience", -1, r"in \[0, 1000\], got -1"),
         ("pull_target", "best", r"be one of \('champion', 'duel', 'elite'\), got 'best'"),
     ],
 )
@@ -358,11 +359,11 @@ def test_screen_offspring_keeps_the_best_scored_rows_in_order():
 def test_prescreening_keeps_the_children_the_critic_scores_highest(sign):
     model = bandit_model(XDDPG, prescreen_candidates=6, learning_starts=20)
     model.learn(10)
-    assert model._offspring_screen() == {}  # nothing before learning_starts
+    assert model.bridge.screen(True) == {}  # nothing before learning_starts
     assert model.logger.name_to_value["ga/prescreened"] == 0
     model.learn(50, reset_num_timesteps=False)
     set_critic(model, sign)
-    screen = model._offspring_screen()
+    screen = model.bridge.screen(True)
     assert screen["n_candidates"] == 6 and model.logger.name_to_value["ga/prescreened"] == 1
     scored = []
 

@@ -29,6 +29,7 @@ from sb3_xddpg.study.__main__ import build_parser
 from sb3_xddpg.study.plots import load_runs, write_report
 from sb3_xddpg.study.records import CsvWriter
 from sb3_xddpg.study.runner import make_model
+from sb3_xddpg.xtd3.bridges import beaten_by_champion, beaten_by_elite, beaten_in_duel
 
 
 class ConstantRewardEnv(gym.Env):
@@ -176,7 +177,7 @@ class _OriginHistory(BaseCallback):
         result = self.model.last_generation
         if result is not None and result.generation not in self.rows:
             origins = result.origins[result.elites.numpy()]
-            beaten = [int(result.injected_beaten), int(result.injected_beaten_by_elite), int(result.injected_beaten_in_duel)]
+            beaten = [int(rule(result)) for rule in (beaten_by_champion, beaten_by_elite, beaten_in_duel)]
             guided = int(np.sum(result.origins[self.model.n_elites :] == ORIGINS.index("guided")))
             self.rows[result.generation] = [*beaten, guided, ORIGINS[self.model.search.champion_origin]] + [
                 int(np.sum(origins == code)) for code in range(len(ORIGINS))

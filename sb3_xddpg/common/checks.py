@@ -277,12 +277,22 @@ def check_async_settings(async_generations: bool, evaluator: str) -> None:
         )
 
 
+def check_copy_margin(copy_margin: Any) -> None:
+    """
+    :param copy_margin: X-DDPG's ``copy_margin``
+    :raises ValueError: unless it is None or a finite number >= 0
+    """
+    valid = isinstance(copy_margin, numbers.Real) and not isinstance(copy_margin, bool | np.bool_)
+    if copy_margin is not None and not (valid and 0.0 <= float(copy_margin) < float("inf")):
+        raise ValueError(f"copy_margin must be None (no hard copy) or a finite number >= 0.0, got {copy_margin!r}")
+
+
 def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
     Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
     ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``guided_patience``,
-    ``elite_pull``, ``pull_target``, ``prescreen_candidates`` and ``async_generations`` (with ``evaluator``). The GA's
-    arguments are :func:`check_ga_args`'s, the memory settings the buffer's.
+    ``elite_pull``, ``pull_target``, ``copy_margin``, ``prescreen_candidates`` and ``async_generations`` (with
+    ``evaluator``). The GA's arguments are :func:`check_ga_args`'s, the memory settings the buffer's.
 
     :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
         them)
@@ -299,6 +309,7 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_int("guided_patience", args["guided_patience"], 0, MAX_GUIDED_PATIENCE)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
     check_choice("pull_target", args["pull_target"], PULL_TARGETS)
+    check_copy_margin(args["copy_margin"])
     check_int("prescreen_candidates", args["prescreen_candidates"], 1, MAX_PRESCREEN_CANDIDATES)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

@@ -1,6 +1,7 @@
 """What a generation and the final challenge did, and the log of a generation."""
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -82,16 +83,15 @@ class GenerationResult:
     :param elites: Rows of ``population`` kept unchanged in the next generation
     :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
     :param origins: Where each evaluated row came from (:data:`ORIGINS`)
-    :param injected_beaten: Whether the champion after the generation, another individual, has a held-out mean above
-        the injected actor's fitness in this generation (:meth:`~sb3_xddpg.common.champion.Champion.beats`; the
-        injected actor was not selected, so its fitness is unbiased); False in a generation the budget cut
-    :param injected_beaten_in_duel: Whether the injected actor challenged the champion in the generation's duel and
-        the champion after it beat it there (:meth:`Duel.champion_beat`): held-out trial episodes on both sides, as
-        many for the injected actor as the champion plays each trial; False without a duel or with the budget cut
-    :param injected_beaten_by_elite: Whether the first row of ``population``, the first elite of the last selection
-        (the fittest of the last generation the budget did not cut), has a fitness above the injected actor's in this
-        generation. Both are unbiased: its episodes in this generation are not those it was selected on. False in the
-        first generation, without elites, and in a generation the budget cut
+    :param champion_fitness: The champion's held-out mean after the generation, when it was crowned on held-out
+        episodes and is not the injected actor; ``-inf`` otherwise, and in a generation the budget cut
+    :param elite_fitness: The generation's fitness of the first row of ``population``, the fittest of the last
+        selection (None: in the first generation, without elites, or in a generation the budget cut)
+    :param duel_injected_mean: The injected actor's trial mean in the generation's held-out duel (None: it did not
+        challenge, the trial decided nothing, or it was crowned)
+    :param duel_injected_episodes: Its trial episodes there (0: none)
+    :param duel_champion_mean: The trial mean there of the champion after the duel (``-inf``: none)
+    :param duel_champion_episodes: The champion's trial episodes behind that mean (pooled over its trials)
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
@@ -112,9 +112,12 @@ class GenerationResult:
     elites: th.Tensor
     parents: th.Tensor
     origins: np.ndarray
-    injected_beaten: bool
-    injected_beaten_by_elite: bool
-    injected_beaten_in_duel: bool = False
+    champion_fitness: float = -np.inf
+    elite_fitness: float | None = None
+    duel_injected_mean: float | None = None
+    duel_injected_episodes: int = 0
+    duel_champion_mean: float = -np.inf
+    duel_champion_episodes: int = 0
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False
@@ -134,6 +137,11 @@ class GenerationResult:
         """:return: Every transition of the generation (evaluation, then held-out), or None if none was collected"""
         parts = [r.transitions for r in (self.rollout, *self.held_out) if r.transitions is not None]
         return Transitions.concatenate(parts) if parts else None
+
+    @property
+    def injected_fitness(self) -> float:
+        """The injected actor's ranking fitness (``-inf`` without one): unbiased, as it was not selected."""
+        return -np.inf if self.injected_index is None else float(self.ranking_fitness[self.injected_index])
 
     @property
     def injected_rank(self) -> int | None:
@@ -156,6 +164,40 @@ class GenerationResult:
         if self.injected_index is None:
             return None
         return int((self.parents == self.injected_index).sum())
+
+
+def injected_comparison(
+    champion: Champion,
+    evaluated: th.Tensor,
+    ranking: th.Tensor,
+    injected_index: int | None,
+    duel: Duel | None,
+    elite_known: bool,
+) -> dict[str, Any]:
+    """
+    :param champion: The champion after the generation
+    :param evaluated: The evaluated population
+    :param ranking: Its ranking fitness
+    :param injected_index: The injected actor's row (None: none)
+    :param duel: The generation's duel, if one was played
+    :param elite_known: Whether the first row is the last selection's fittest
+    :return: The numbers the learner's bridges compare the injected actor by, as :class:`GenerationResult` fields
+    """
+    if injected_index is None:
+        return {}
+    rival = champion.crowned and champion.held_out and not th.equal(champion.params, evaluated[injected_index])
+    numbers: dict[str, Any] = dict(champion_fitness=float(champion.fitness) if rival else -np.inf)
+    if elite_known:
+        numbers["elite_fitness"] = float(ranking[0])
+    # The injected actor challenges first when it challenges.
+    if duel is not None and duel.rows[:1] == [injected_index] and duel.trial_episodes and duel.crowned != 0:
+        numbers.update(
+            duel_injected_mean=float(duel.trial_means[0]),
+            duel_injected_episodes=duel.trial_episodes,
+            duel_champion_mean=duel.champion_trial_mean,
+            duel_champion_episodes=duel.trial_episodes if duel.crowned is not None else len(champion.trial_returns),
+        )
+    return numbers
 
 
 @dataclass
@@ -212,9 +254,6 @@ def record_generation(
         logger.record(f"ga/elites_{origin}", float(np.mean(elites == code)) if len(elites) else float("nan"))
     logger.record("ga/champion_origin", ORIGINS[champion_origin])
     if result.injected_index is not None:
-        logger.record("ga/injected_beaten", int(result.injected_beaten))
-        logger.record("ga/injected_beaten_by_elite", int(result.injected_beaten_by_elite))
-        logger.record("ga/injected_beaten_in_duel", int(result.injected_beaten_in_duel))
         logger.record("ga/injected_fitness", float(result.fitness[result.injected_index]))
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))

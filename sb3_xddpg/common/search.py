@@ -32,6 +32,7 @@ from sb3_xddpg.common.results import (
     FinalChallenge,
     GenerationResult,
     guided_rows,
+    injected_comparison,
 )
 
 #: The largest magnitude a parameter set through ``model.population`` may have: the square root of float32's largest
@@ -295,7 +296,7 @@ class GeneticSearch:
             duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
             elites, parents = self._reproduce(evaluated, ranking, rollout.fitness, n_candidates, score)
         origins = self.origins.copy() if cut else self._next_origins(elites)
-        compared = injected_index is not None and not cut
+        elite_known = self.generation > 0 and self.settings.n_elites > 0  # row 0 is the last selection's fittest
         result = GenerationResult(
             generation=self.generation,
             population=evaluated.clone(),
@@ -308,15 +309,7 @@ class GeneticSearch:
             gradient_steps_during_evaluation=gradient_steps_during_evaluation,
             held_out=[] if duel is None else duel.played,
             cut_by_budget=cut,
-            injected_beaten=compared and self.champion.beats(evaluated[injected_index], ranking[injected_index]),
-            injected_beaten_by_elite=compared
-            and self.generation > 0
-            and self.settings.n_elites > 0
-            and bool(ranking[0] > ranking[injected_index]),
-            injected_beaten_in_duel=compared
-            and duel is not None
-            and duel.rows[:1] == [injected_index]  # the injected actor challenges first when it challenges
-            and duel.champion_beat(0),
+            **({} if cut else injected_comparison(self.champion, evaluated, ranking, injected_index, duel, elite_known)),
             origins=evaluated_origins,
             generations_since_challenge=self.generations_since_challenge,
         )

@@ -30,6 +30,7 @@ from sb3_xddpg.study.distribution import (
     rollout_policy,
 )
 from sb3_xddpg.study.records import CsvWriter, StudyClock
+from sb3_xddpg.xtd3.bridges import beaten_by_champion, beaten_by_elite, beaten_in_duel
 
 DISTRIBUTION_COLUMNS = [
     "kind",
@@ -227,9 +228,9 @@ class FitnessDistributionCallback(BaseCallback):
                 champion_fitness=float(model.champion_fitness),
                 injected_fitness=float(result.fitness[result.injected_index]) if result.injected_index is not None else "",
                 injected_rank=result.injected_rank if result.injected_index is not None else "",
-                injected_beaten=int(result.injected_beaten) if result.injected_index is not None else "",
-                injected_beaten_by_elite=int(result.injected_beaten_by_elite) if result.injected_index is not None else "",
-                injected_beaten_in_duel=int(result.injected_beaten_in_duel) if result.injected_index is not None else "",
+                injected_beaten=int(beaten_by_champion(result)) if result.injected_index is not None else "",
+                injected_beaten_by_elite=int(beaten_by_elite(result)) if result.injected_index is not None else "",
+                injected_beaten_in_duel=int(beaten_in_duel(result)) if result.injected_index is not None else "",
                 guided=len(guided_rows(result.origins, model.n_elites)),
                 champion_origin=ORIGINS[model.search.champion_origin] if model.champion_state.crowned else "",
                 # A generation the budget cut keeps its whole population and selects no elites.

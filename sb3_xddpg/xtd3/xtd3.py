@@ -11,14 +11,13 @@ from stable_baselines3.td3.policies import Actor, TD3Policy
 
 from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import PULL_TARGETS, GASettings, check_xtd3_args
+from sb3_xddpg.common.checks import GASettings, check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
-from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
-from sb3_xddpg.xtd3.bridges import non_finite_networks, pull_toward, score_on_critic, train_on_critic
+from sb3_xddpg.xtd3.bridges import LearnerBridge
 from sb3_xddpg.xtd3.pending import PendingGeneration, next_generation_interval
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
@@ -27,43 +26,12 @@ SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
 @with_ga_parameters
 class XTD3(EvolutionaryAlgorithm, AETD3):
     """
-    X-TD3: X-DDPG's hybrid with SB3's TD3 as the learner, the learner of CEM-RL and PDERL: a Genetic Algorithm over
-    actors of the learner's architecture (TD3's actor is DDPG's) run beside an :class:`~sb3_xddpg.AETD3` learner. TD3's
-    own arguments (``policy_delay``, ``target_policy_noise``, ``target_noise_clip``, ``n_critics`` in
-    ``policy_kwargs``) work as in SB3, with TD3's defaults; :class:`~sb3_xddpg.XDDPG` is the special case that fixes
-    them as SB3's DDPG does.
+    X-TD3: X-DDPG's hybrid with SB3's TD3 as the learner (CEM-RL's and PDERL's): a Genetic Algorithm over actors of the
+    learner's architecture beside an :class:`~sb3_xddpg.AETD3` learner; :class:`~sb3_xddpg.XDDPG` is its DDPG case.
 
-    Every ``generation_freq`` explorer steps one generation runs, at the end of SB3's rollout (a
-    :class:`~sb3_xddpg.common.callbacks.GenerationCallback` after the user's callbacks: the rollout's transitions
-    are stored first, and no generation runs after a callback stopped training):
-
-    1. **Gradient Bias**: a copy of the learner's current actor replaces the last row of the population (the
-       offspring of the weakest selected parent; elites are never replaced);
-    2. the GA's generation (:class:`~sb3_xddpg.common.search.GeneticSearch`): every individual plays
-       ``n_eval_episodes`` episodes without noise, with observations normalized as the learner's; the champion is
-       challenged on held-out episodes; the fittest survive and the others are replaced by offspring;
-    3. the transitions of all these episodes go to the genetic memory of the :class:`~sb3_xddpg.SplitReplayBuffer`,
-       from which ``genetic_fraction`` of each batch is drawn, and the learner takes
-       ``round(genetic_updates_per_step * n)`` gradient steps for the generation's ``n`` environment steps (ERL's
-       rule is 1; steps before ``learning_starts`` earn none). The explorers earn one gradient step per transition
-       (``gradient_steps=-1``); ``train/explorer_updates`` and ``train/genetic_updates`` count the two kinds.
-
-    ``num_timesteps`` counts every environment step, explorers' and evaluations' (``learn(T)`` means T
-    environment interactions, and ``learning_starts`` counts both kinds); ``explorer_timesteps`` and
-    ``eval_timesteps`` hold the two parts. Callbacks' ``on_step`` runs once per explorer step (VecEnv step), so
-    ``EvalCallback(eval_freq=...)`` / ``CheckpointCallback(save_freq=...)`` count explorer steps. Generations never
-    pass ``T`` (the budget rule, :class:`~sb3_xddpg.common.budget.StepBudget`); with ``n`` explorers the last
-    explorer step may pass it by ``n - 1``, as SB3's DDPG's does.
-
-    With ``async_generations=True`` a generation is evaluated in the evaluator's workers while the learner goes on
-    training, and folded in at the first explorer step after it has finished (waiting for it at the next generation
-    point, and before ``learn`` returns): the steps taken meanwhile do not see its transitions yet, and its injected
-    actor is the one of its submission. It needs workers (``"auto"`` then means worker processes);
-    ``evaluator="in_process"`` is refused. See the user guide's "What happens in a generation".
-
-    ``predict`` acts with the learner's actor, as in SB3. **The deployed policy** is ``model.champion``, chosen on
-    held-out episodes; near the end of ``learn`` the learner's actor and the fittest elites challenge it (the final
-    challenge: the user guide's "The champion" says what it promises, measured).
+    Every ``generation_freq`` explorer steps the learner's actor joins the population for a generation whose
+    transitions feed the learner (the user guide's "What happens in a generation"); ``num_timesteps`` counts every
+    environment step, and the deployed policy is ``model.champion`` (the guide's "Budget" and "The champion").
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The explorers' environment (if registered in Gym, can be str); one explorer per env
@@ -75,63 +43,42 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param gamma: the discount factor
     :param train_freq: Update the model every ``train_freq`` explorer steps (int or tuple ``(n, "step")``)
     :param gradient_steps: How many gradient steps to do after each rollout (-1: one per explorer transition)
-    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``); an
-        :class:`~sb3_xddpg.common.noise.ExplorerActionNoise` with one scale per env, without
-        ``explorer_noise_scales``, is taken as it is, its scales becoming ``explorer_noise_scales``
-    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
-        0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
-        it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``
+    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``)
+    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0; None: from 0.5 to 2)
     :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
     :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
-    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
-        episodic memory, in [0, 1]
+    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to be kept, in [0, 1]
     .. GA parameters: population_size to common_random_numbers
-    :param generation_freq: Explorer steps (summed over explorers) between two generations (>= 1); with
-        ``generation_freq_bounds``, those before the second generation
-    :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, around
-        ``generation_freq``, for an interval that follows the learner: doubled after a generation in which the
-        injected actor ranks among the ``max(1, n_elites)`` fittest, halved after one in which it does not, kept
-        within the bounds (``generation_interval``). So the explorers get more of the steps while the learner's actor
-        wins in the population and fewer while the GA's individuals beat it. None: a fixed ``generation_freq``
-    :param genetic_updates_per_step: Gradient steps the learner takes after each generation per environment step
-        of the generation (a finite number >= 0; ERL's rule is 1)
+    :param generation_freq: Explorer steps (summed over explorers) between two generations, or before the second (>= 1)
+    :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, for an interval that doubles
+        while the injected actor is among the fittest and halves otherwise; None: a fixed ``generation_freq``
+    :param genetic_updates_per_step: Gradient steps per environment step of a generation (>= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
-    :param guided_fraction: Fraction of each generation's offspring that take ``guided_steps`` actor-gradient steps on
-        the learner's (first) critic before evaluation, in [0, 1] (CEM-RL: 0.5); none before ``learning_starts``;
-        0: none
+    :param guided_fraction: Fraction of the offspring trained on the learner's first critic (CEM-RL), in [0, 1]
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (1 to 100,000)
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
-    :param guided_patience: Generations in a row in which no guided offspring became an elite, after which only one
-        offspring row is guided (a probe) until a guided row is an elite again, so that a critic that misleads gives
-        its rows back to crossover and mutation (0 to 1,000; 0: ``guided_fraction`` always)
-    :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` after a generation in
-        which the target's unbiased return beat the injected actor's (Supe-RL's soft update), in [0, 1]; 0: never
-    :param pull_target: What ``elite_pull`` pulls toward, and when: ``"champion"``, when its held-out mean beat the
-        injected actor's return in the generation (``injected_beaten``); ``"duel"``, the champion when it beat the
-        injected actor in the generation's held-out duel, the injected actor on ``champion_eval_episodes`` held-out
-        episodes too (``injected_beaten_in_duel``); or ``"elite"``, the last generation's fittest (the population's
-        first row), when its return in this generation beat the injected actor's (``injected_beaten_by_elite``)
-    :param prescreen_candidates: Children made per offspring row: of all of them, the offspring are those the
-        learner's (first) critic scores highest on a replay batch (PGPS's pre-screening; 1 to 100); 1: every child is
-        kept. None are screened before ``learning_starts``
+    :param guided_patience: Generations without a guided elite after which one row only is guided (0 to 1,000; 0: off)
+    :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` when it beat the injected
+        actor (Supe-RL's soft update), in [0, 1]; 0: never
+    :param pull_target: Whom ``elite_pull`` follows, by which comparison: ``"duel"`` (the champion, in the held-out
+        duel), ``"champion"`` (its held-out mean) or ``"elite"`` (the last generation's fittest)
+    :param copy_margin: Replace the learner's actor by the champion (ERL's hard copy) when the champion's held-out
+        trial mean in the generation's duel exceeds the injected actor's by more than this, in units of return, on
+        at least as many episodes (a float >= 0); None: never
+    :param prescreen_candidates: Children per offspring row, screened by the learner's first critic (PGPS; 1 to 100)
     .. GA parameters: population_env to eval_timeout
-    :param async_generations: Evaluate each generation in the workers while the learner keeps training, folding
-        its fitness and transitions in when they arrive (see above); False: the synchronous loop
-    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
-        :class:`~sb3_xddpg.common.buffers.DictSplitReplayBuffer` for a Dict observation space)
+    :param async_generations: Evaluate each generation in the evaluator's workers while the learner keeps training
+    :param replay_buffer_class: :class:`SplitReplayBuffer` or a subclass (None: it, or ``DictSplitReplayBuffer``)
     :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
     :param n_steps: Must be 1 (SplitReplayBuffer stores one-step transitions)
-    :param policy_delay: The actor and the target networks are updated once every ``policy_delay`` critic updates,
-        explorers' and generations' alike (TD3's delayed policy updates; 1: at every update, as DDPG)
+    :param policy_delay: The actor and the target networks are updated once every ``policy_delay`` critic updates
     :param target_policy_noise: Standard deviation of the Gaussian noise added to the target policy's actions
-        (TD3's target policy smoothing)
     :param target_noise_clip: Limit of the absolute value of that noise (0: no smoothing, as DDPG)
     :param stats_window_size: Window size for the rollout logging, in explorer episodes (SB3's)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation (``n_critics``: the number of
-        critics, by default TD3's 2, or DDPG's 1 for the DDPG classes; the individuals have the actor's architecture)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (``n_critics``: TD3's 2)
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) of the learner; the population is always evaluated on the CPU
@@ -177,6 +124,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         guided_patience: int = 3,
         elite_pull: float = 0.1,
         pull_target: str = "duel",
+        copy_margin: float | None = None,
         prescreen_candidates: int = 1,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
@@ -199,8 +147,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         _init_setup_model: bool = True,
     ) -> None:
         generation_freq_bounds = check_xtd3_args(locals())  # and again in _setup_model, for load()
-        # AETD3's constructor by name: in XDDPG's MRO the next class with one is AEDDPG, whose constructor takes
-        # none of TD3's own arguments (XDDPG passes DDPG's settings here instead).
+        # AETD3's by name: in XDDPG's MRO the next constructor is AEDDPG's, which takes none of TD3's own arguments.
         AETD3.__init__(
             self,
             policy=policy,
@@ -247,20 +194,18 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.guided_patience = guided_patience
         self.elite_pull = elite_pull
         self.pull_target = pull_target
+        self.copy_margin = copy_margin
         self.prescreen_candidates = prescreen_candidates
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.generation_interval = generation_freq
+        self.bridge = LearnerBridge(self)
         if _init_setup_model:
             self._setup_model()
 
     def _memory_kwargs(self) -> dict[str, Any]:
-        kwargs = super()._memory_kwargs()
-        kwargs.update(
-            genetic_buffer_size=self.genetic_buffer_size,  # None: the buffer takes buffer_size
-            genetic_fraction=self.genetic_fraction,
-        )
-        return kwargs
+        memory = dict(genetic_buffer_size=self.genetic_buffer_size, genetic_fraction=self.genetic_fraction)
+        return {**super()._memory_kwargs(), **memory}  # genetic_buffer_size None: the buffer takes buffer_size
 
     def _setup_model(self) -> None:
         # Again, as the constructor checks them, for what load() restored or was given (keywords, custom_objects).
@@ -269,14 +214,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self._setup_search(learner_challenges=True)
 
     def _apply_hybrid_settings(self) -> None:
-        """
-        Check X-DDPG's own settings as the model holds them (:func:`~sb3_xddpg.common.checks.check_xtd3_args`) and
-        apply ``generation_freq`` (the interval, when it is fixed): in ``_setup_model`` (construction, ``load``) and at
-        the start of every ``learn``, so that a setting changed in between is used, or refused by name, as ``load``
-        would use or refuse it.
-
-        :raises ValueError: naming the offending parameter and what is allowed
-        """
+        """Check X-DDPG's own settings as the model holds them and apply ``generation_freq`` (at construction, ``load``
+        and every ``learn``); raise a ValueError naming the offending parameter."""
         self.generation_freq_bounds = check_xtd3_args(vars(self))
         if self.generation_freq_bounds is None:  # a fixed interval
             self.generation_interval = self.generation_freq
@@ -296,7 +235,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         super()._apply_settings()
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_pending_generation"]  # an evaluation in flight is not saved
+        return [*super()._excluded_save_params(), "_pending_generation", "bridge"]  # not an evaluation in flight
 
     def close_population_evaluator(self) -> None:
         super().close_population_evaluator()
@@ -325,37 +264,26 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return total_timesteps, callback
 
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
-        """SB3's, called at every explorer step; the lengths of the explorers' episodes that ``dones`` ends join the
-        budget's ``explorer_episode_lengths``, whatever wrappers the env has."""
-        super()._update_info_buffer(infos, dones)
+        super()._update_info_buffer(infos, dones)  # and the explorers' episodes that end join the budget's lengths
         if dones is not None:
             self.budget.count_explorer_episodes(dones)
 
     def generation_due(self) -> bool:
-        """
-        :return: Whether ``generation_interval`` explorer steps (``generation_freq``, or with
-            ``generation_freq_bounds`` what the last generation left) have passed since the last generation.
-        """
+        """:return: Whether ``generation_interval`` explorer steps have passed since the last generation"""
         return self.explorer_timesteps - self.explorer_timesteps_at_last_generation >= self.generation_interval
 
     def _follow_the_learner(self, result: GenerationResult) -> None:
-        """With ``generation_freq_bounds``: double ``generation_interval`` if the injected actor of ``result`` ranks
-        among the ``max(1, n_elites)`` fittest, else halve it, within the bounds; a generation cut by the budget
-        changes nothing."""
+        """With ``generation_freq_bounds``: the next ``generation_interval``, after ``result``."""
         if self.generation_freq_bounds is not None and result.injected_rank is not None and not result.cut_by_budget:
             won = result.injected_rank <= max(1, self.n_elites)
             self.generation_interval = next_generation_interval(self.generation_interval, self.generation_freq_bounds, won)
 
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
-        Run one generation with the learner's current actor injected, store its transitions in the genetic memory and
-        take its gradient steps; called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`. Skipped
-        (returns None) when its expected cost does not fit :meth:`generation_budget`.
+        Run one generation with the learner's actor injected (with ``async_generations``: fold in the one running and
+        submit the next); called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`.
 
-        With ``async_generations``: first fold in the generation still running, if any (waiting for it), then
-        submit the next one and return without waiting for it.
-
-        :return: The generation run (synchronous) or folded in (asynchronous) by this call, or None
+        :return: The generation run or folded in by this call; None: none, or skipped for the budget
         """
         self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
@@ -363,24 +291,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         if not self.budget.generation_fits_budget(budget):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
-        collect = self.replay_buffer.genetic is not None
+        collect = self.bridge.collects
         max_steps = self.budget.steps_left(budget)
-        bridged = self._learner_may_cross()
-        injected = actor_to_vector(self.actor) if bridged else None
-        if bridged and self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
-            guided, non_finite = self.search.guide_offspring(
-                self._train_on_critic, self.guided_fraction, patience=self.guided_patience
-            )
-            self.logger.record("ga/guided", len(guided))
-            self.logger.record("ga/guided_non_finite", len(non_finite))
-            if non_finite:
-                warn(
-                    "Guided offspring came out of their actor-gradient steps on the learner's critic with non-finite "
-                    "parameters: they are evaluated as crossover and mutation made them, not marked guided, and "
-                    f"counted as ga/guided_non_finite. Lower guided_learning_rate ({self.guided_learning_rate}) or "
-                    f"guided_steps ({self.guided_steps}), or look for non-finite values in the learner's critic",
-                    RuntimeWarning,
-                )
+        bridged = self.bridge.may_cross()
+        injected = self.bridge.injected(bridged)
+        self.bridge.guide(bridged)
         if self.async_generations:
             injected_index, seeds = self.search.start_generation(injected)
             self._pending_generation = PendingGeneration.submit(
@@ -388,90 +303,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
             )  # fmt: skip
             return folded
-        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **self._offspring_screen())
+        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **self.bridge.screen(bridged))
         self._learn_from_generation(result)
         return result
 
-    def _learner_may_cross(self) -> bool:
-        """
-        Whether the learner may cross the bridges to the population now: whether its actor and critic hold only finite
-        parameters. One that does not (its training diverged) is not injected, guides and screens no offspring, is
-        never pulled and does not play the final challenge: the population goes on as a GA's. Logged as
-        ``ga/learner_non_finite`` (1: it may not), and warned about.
-
-        :return: Whether it may
-        """
-        diverged = self._diverged_networks()
-        self.logger.record("ga/learner_non_finite", int(bool(diverged)))
-        if diverged:
-            warn(
-                f"The learner's {' and '.join(diverged)} hold NaN or infinite parameters: its training diverged. It is "
-                "no longer injected into the population, guides and screens no offspring and plays no final challenge; "
-                "the population goes on as a GA's (ga/learner_non_finite is 1). Lower learning_rate "
-                f"({self.learning_rate}) or scale the rewards (VecNormalize(norm_reward=True))",
-                RuntimeWarning,
-            )
-        return not diverged
-
-    def _diverged_networks(self) -> list[str]:
-        """:return: Which of the learner's actor and critic hold a NaN or infinite parameter (none: it may cross)"""
-        return non_finite_networks(actor=self.actor, critic=self.critic)
-
-    def _replay_observations(self) -> th.Tensor:
-        """:return: A batch of ``batch_size`` replay states, normalized as the learner sees them"""
-        return self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env).observations
-
-    def _train_on_critic(self, rows: th.Tensor) -> th.Tensor:
-        """
-        :return: ``rows`` after ``guided_steps`` actor-gradient steps each on the learner's first critic, on replay
-            batches of ``batch_size`` (:func:`~sb3_xddpg.xtd3.bridges.train_on_critic`)
-        """
-        return train_on_critic(
-            rows, self.actor, self.critic, self._replay_observations, self.guided_steps, self.guided_learning_rate
-        )
-
-    def _offspring_screen(self) -> dict[str, Any]:
-        """
-        :return: The arguments of a generation's pre-screening (``prescreen_candidates`` children per offspring
-            row, scored on the learner's first critic by :func:`~sb3_xddpg.xtd3.bridges.score_on_critic`), none
-            before ``learning_starts`` or from a learner with non-finite parameters; logged as ``ga/prescreened``
-            (1 when screened)
-        """
-        screened = (
-            self.prescreen_candidates > 1 and self.num_timesteps >= self.learning_starts and not self._diverged_networks()
-        )
-        self.logger.record("ga/prescreened", int(screened))
-        if not screened:
-            return {}
-        observations = self._replay_observations()
-
-        def score(children: th.Tensor) -> th.Tensor:
-            return score_on_critic(children, self.actor, self.critic, observations)
-
-        return dict(n_candidates=self.prescreen_candidates, score=score)
-
-    def _pull_toward_elite(self, result: GenerationResult) -> None:
-        """With ``elite_pull``: after a generation in which ``pull_target`` beat the injected actor (the champion:
-        ``injected_beaten``, or in the duel ``injected_beaten_in_duel``; the last generation's fittest:
-        ``injected_beaten_by_elite``), move the learner's actor ``elite_pull`` of the way toward it."""
-        if self.pull_target == "champion":
-            beaten, target = result.injected_beaten, self.search.champion.params
-        elif self.pull_target == "duel":
-            beaten, target = result.injected_beaten_in_duel, self.search.champion.params
-        elif self.pull_target == "elite":
-            beaten, target = result.injected_beaten_by_elite, result.population[0]
-        else:  # learn checks it first (check_xtd3_args): no unknown value is taken for a known one
-            raise ValueError(f"pull_target must be one of {PULL_TARGETS}, got {self.pull_target!r}")
-        pulled = self.elite_pull > 0 and beaten
-        if pulled:
-            pull_toward(self.actor, target, self.elite_pull)
-        self.logger.record("ga/pulled", int(pulled))
-
     def final_challenge_due(self) -> bool:
-        """
-        :return: Whether the final challenge is to be played now: before the next rollout's explorer steps would
-            cut into its reserve (see :meth:`~sb3_xddpg.common.budget.StepBudget.final_challenge_due`)
-        """
+        """:return: Whether the final challenge is due, before the next rollout would cut into its reserve"""
         train_freq = cast(TrainFreq, self.train_freq)  # SB3 converts it in _setup_model
         rollout = self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
         return self.budget.final_challenge_due(self._total_timesteps, margin=rollout)
@@ -479,15 +316,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     @property
     def champion(self) -> Actor:
         """
-        The individual a user deploys (see :meth:`~sb3_xddpg.common.evolution.EvolutionaryAlgorithm.champion`); after a
-        ``learn`` that crowned none (a budget too small for a generation, or no finite return), a copy of the
-        learner's actor, which ``learn`` then warns about.
+        The individual a user deploys; after a ``learn`` that crowned none, a copy of the learner's actor.
 
-        :raises ValueError: before any ``learn``, and after one that crowned none when the learner's actor holds a NaN
-            or infinite parameter (its training diverged), saying why none was crowned
+        :raises ValueError: before any ``learn``, and when none was crowned and the learner's actor is not finite
         """
         if not self.champion_state.crowned and self.learn_called:
-            if "actor" in self._diverged_networks():
+            if "actor" in self.bridge.diverged():
                 raise ValueError(
                     f"{type(self).__name__} has no champion: {self.no_champion_reason()}; and the learner's actor, "
                     "deployed until one is crowned, holds NaN or infinite parameters (its training diverged)"
@@ -507,17 +341,15 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
-        The final challenge (:meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`) with the learner's
-        actor first; its transitions go to the genetic memory and earn their gradient steps as a generation's do.
+        The final challenge (:meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`), the learner first.
 
         :param total_timesteps: The budget ``learn`` works to
         :return: What happened
         """
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
-        collect = self.replay_buffer.genetic is not None
-        agent = actor_to_vector(self.actor) if self._learner_may_cross() else None
-        result = self.search.play_final_challenge(total_timesteps, collect, agent=agent)
+        agent = self.bridge.injected(self.bridge.may_cross())
+        result = self.search.play_final_challenge(total_timesteps, self.bridge.collects, agent=agent)
         self._log_final_challenge(result)
         parts = [r.transitions for r in result.held_out if r.transitions is not None]
         transitions = Transitions.concatenate(parts) if parts else None
@@ -536,17 +368,16 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self._n_updates - pending.n_updates_at_submission,
             # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
             max_steps=min(pending.max_steps, self.budget.steps_left(self.budget.generation_budget(self._total_timesteps))),
-            collect_transitions=self.replay_buffer.genetic is not None,
-            **self._offspring_screen(),
+            collect_transitions=self.bridge.collects,
+            **self.bridge.screen(not self.bridge.diverged()),
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
         self._learn_from_generation(result)
         return result
 
     def _learn_from_generation(self, result: GenerationResult) -> None:
-        """What follows a generation that has been run or folded in: its transitions in the genetic memory, its
-        gradient steps (:meth:`_learn_from_evaluation`), the next generation's interval, and the log dumped."""
-        self._pull_toward_elite(result)
+        """What follows a generation run or folded in: the bridges, its gradient steps, the next interval, the log."""
+        self.bridge.after_generation(result)
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)
@@ -556,14 +387,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def _learn_from_evaluation(self, transitions: Transitions | None, n_steps: int) -> None:
         """
-        What the learner takes from evaluation steps, a generation's or the final challenge's: their transitions in
-        the genetic memory, and ``round(genetic_updates_per_step * n)`` gradient steps, where ``n`` counts the steps
-        taken after ``learning_starts`` (SB3's rule for explorer steps: none earns an update before learning starts).
+        The transitions of evaluation steps in the genetic memory, and their gradient steps.
 
         :param transitions: The evaluation's transitions (None: none collected)
         :param n_steps: Its environment steps
         """
-        if self.replay_buffer.genetic is not None and transitions is not None:
+        if self.bridge.collects and transitions is not None:
             self.replay_buffer.add_genetic(transitions)
         counted = min(n_steps, self.num_timesteps - self.learning_starts)
         n_updates = round(self.genetic_updates_per_step * max(0, counted))
@@ -577,12 +406,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def _on_step(self) -> None:
         super()._on_step()
-        # Asynchronous generations: fold a finished evaluation in as soon as it is there (a poll, no waiting), or
-        # wait for it once the explorers have taken the steps it left them.
-        pending = self._pending_generation
-        if pending is not None and (
-            pending.evaluation.ready() or pending.allowance_spent(self.explorer_timesteps, self.n_envs)
-        ):
+        # Fold a finished evaluation in as soon as it is there, or wait for it once the steps it left are taken.
+        pending, steps = self._pending_generation, self.explorer_timesteps
+        if pending is not None and (pending.evaluation.ready() or pending.allowance_spent(steps, self.n_envs)):
             self._fold_in_generation()
 
     def learn(
@@ -595,8 +421,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         progress_bar: bool = False,
     ) -> SelfXTD3:
         """
-        SB3's ``learn``, with the generations; first ``total_timesteps`` is checked and the settings as the model holds
-        them now are checked and applied (see the user guide's Reliability, "Settings between learn calls").
+        SB3's ``learn``, with the generations; ``total_timesteps`` and the settings are checked first.
 
         :param total_timesteps: Environment steps, explorers' and evaluations': an int, or a whole float such as 1e5
         :param callback: Callback(s) called at every explorer step (SB3's)
@@ -618,7 +443,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         )
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
-        if "actor" in self._diverged_networks():
+        if "actor" in self.bridge.diverged():
             self._finish_learn("model.champion raises until one is: the learner's actor holds NaN or infinite parameters")
         else:
             self._finish_learn("model.champion is the learner's actor until one is crowned")

@@ -116,6 +116,8 @@ GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
 # Actor steps per guided row: the default, and ten times it (about 0.4 of a generation's learner updates).
 GUIDED_STEPS = [100, 1_000]
 ELITE_PULLS = [0.0, 0.1, 0.3]
+# The hard copy's margin, in units of return (None: off, the default; 0.0: any lead in the duel copies the champion).
+COPY_MARGINS = [None, 0.0, 10.0, 50.0]
 # Generations without a guided elite before the guided share falls to one probe row (0: a fixed share).
 GUIDED_PATIENCES = [0, 3, 10]
 PRESCREEN_CANDIDATES = [1, 5, 20]
@@ -224,7 +226,7 @@ def _sample_x_params(
     )
     params.update(_sample_memory_params(trial, defaults, genetic=True))
     # The bridges back from the population: critic-guided offspring (CEM-RL's half), critic-screened offspring
-    # (PGPS) and the pull toward the elite.
+    # (PGPS), the pull toward the elite and the hard copy of the champion.
     categorical: dict[str, Sequence[Any]] = {
         "guided_fraction": GUIDED_FRACTIONS,
         "guided_steps": GUIDED_STEPS,
@@ -232,6 +234,7 @@ def _sample_x_params(
         "prescreen_candidates": PRESCREEN_CANDIDATES,
         "elite_pull": ELITE_PULLS,
         "pull_target": list(PULL_TARGETS),
+        "copy_margin": COPY_MARGINS,
     }
     for name, choices in categorical.items():
         params[name] = trial.suggest_categorical(name, around(choices, defaults[name]))

@@ -40,6 +40,7 @@ default: &default
   guided_patience: 3
   elite_pull: 0.1
   pull_target: duel
+  copy_margin: null
   prescreen_candidates: 1
   episodic_buffer_size: 100000
   episodic_fraction: 0.1

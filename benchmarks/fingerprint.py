@@ -57,6 +57,8 @@ CASES: dict[str, tuple[type, dict[str, Any], int, int]] = {
     "XTD3": (XTD3, dict(SMALL, **LEARNER, **NO_BRIDGES, generation_freq=400, champion_budget=0.5), 8_000, 4_000),
     "XTD3_adaptive": (XTD3, dict(SMALL, **DUELS, **ADAPTIVE_BRIDGES), 20_000, 4_000),
     "XTD3_bridges_duels": (XTD3, dict(SMALL, **DUELS, **BOTH_BRIDGES), 20_000, 4_000),
+    # The hard copy on (copy_margin=0.0: any lead in the duel), with today's bridges.
+    "XDDPG_copy": (XDDPG, dict(SMALL, **DUELS, **ADAPTIVE_BRIDGES, copy_margin=0.0), 20_000, 4_000),
 }
 
 

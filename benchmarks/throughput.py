@@ -444,8 +444,8 @@ def bridges_cost_section(args: argparse.Namespace) -> None:
     updates = f"{n_updates} learner updates"
     parts = {
         updates: lambda: model.train(n_updates, batch_size),
-        "guided offspring (guided_fraction 0.5)": lambda: model.search.guide_offspring(model._train_on_critic, 0.5),
-        f"critic screen of {len(children)} children (prescreen_candidates 10)": lambda: model._offspring_screen()["score"](
+        "guided offspring (guided_fraction 0.5)": lambda: model.search.guide_offspring(model.bridge.train_on_critic, 0.5),
+        f"critic screen of {len(children)} children (prescreen_candidates 10)": lambda: model.bridge.screen(True)["score"](
             children
         ),
         "pull toward the champion (elite_pull)": lambda: pull_toward(model.actor, target, 0.1),

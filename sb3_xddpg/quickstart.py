@@ -77,7 +77,7 @@ def minimum_timesteps(model: XDDPG) -> int | None:
         return None
     needed = model.generation_interval + cost
     priced = StepBudget()
-    priced.setup(model.budget.settings, model.champion_state, model, model.budget.n_final_challengers)
+    priced.setup(model.budget.settings, model.champion_state, model.budget.n_final_challengers, length)
     priced.longest_episode = length
     total = needed
     while total - priced.final_challenge_reserve(total) < needed:  # the reserve grows with the budget: a fixed point

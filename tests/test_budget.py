@@ -169,11 +169,11 @@ def test_the_progress_bar_shows_every_environment_step(model_class):
 
         def _on_step(self):
             if isinstance(self.model, GA):
-                self.lags.add(self.model.num_timesteps - self.model.budget._progress_bar.pbar.n)
+                self.lags.add(self.model.num_timesteps - self.model._progress_bar.pbar.n)
             return True
 
         def _on_rollout_end(self):
-            self.lags.add(self.model.num_timesteps - self.model.budget._progress_bar.pbar.n)
+            self.lags.add(self.model.num_timesteps - self.model._progress_bar.pbar.n)
 
     model = model_class("MlpPolicy", "Pendulum-v1", **tiny_kwargs(model_class))
     model.learn(1_500)
@@ -182,7 +182,7 @@ def test_the_progress_bar_shows_every_environment_step(model_class):
     model.learn(3_000, callback=watch, reset_num_timesteps=False, progress_bar=True)
     # The bar shows the steps of this learn, explorers' and evaluations' (held-out episodes included), all along.
     assert watch.lags == {start}
-    assert model.budget._progress_bar.pbar.n == model.num_timesteps - start > 0.95 * 3_000
+    assert model._progress_bar.pbar.n == model.num_timesteps - start > 0.95 * 3_000
     assert model.eval_timesteps > 0 and model.held_out_timesteps > 0
 
 

@@ -168,10 +168,13 @@ def test_the_champion_budget_is_a_fraction_of_every_env_step_the_explorers_inclu
     # XDDPG at 10,000 steps of which 1,000 were the population's: a challenge of 4 rows of 200-step episodes (800
     # steps) fits 10% of the env steps, though not 10% of the evaluation steps.
     model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG, champion_budget=0.1))
-    model.num_timesteps, model.budget.eval_timesteps, model._total_timesteps = 10_000, 1_000, 0
-    assert model.budget.challenge_shape(1, 200.0, 800, overdue=False) == (1, 1)  # one challenger, one episode
+    model.budget.eval_timesteps = 1_000
+    assert model.budget.challenge_shape(1, 200.0, 800, overdue=False, num_timesteps=10_000, total_timesteps=0) == (
+        1,
+        1,
+    )  # one challenger, one episode
     model.budget.held_out_timesteps = 400  # 400 + 800 > 10% of 11,600
-    assert model.budget.challenge_shape(1, 200.0, 800, overdue=False) is None
+    assert model.budget.challenge_shape(1, 200.0, 800, overdue=False, num_timesteps=10_000, total_timesteps=0) is None
 
 
 # Episodes that grow with the policy: the champion rule must price and contest them (the deployed-policy issue).
@@ -194,18 +197,18 @@ def test_a_challenge_the_share_cannot_hold_whole_plays_the_strongest_challenger_
         "Pendulum-v1",
         **tiny_kwargs(XDDPG, champion_eval_episodes=3, n_champion_candidates=2, champion_budget=0.1),
     )
-    model.num_timesteps, model._total_timesteps = 10_000, 0
+    total = 0
     # 10% of 10,800 steps holds 4 rows of one 200-step episode (the challenger, the champion's trial and estimate, a
     # new champion's), not 3 episodes of them (2,400 steps): the injected actor alone, one episode each.
-    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False) == (1, 1)
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False, num_timesteps=10_000, total_timesteps=total) == (1, 1)
     model.budget.held_out_timesteps = 2_000
-    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False) is None
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False, num_timesteps=10_000, total_timesteps=total) is None
     # Unchallenged for too long, a challenge may take what is left of the whole learn's share (10% of 100,000).
-    model._total_timesteps = 100_000
-    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False) is None
-    assert model.budget.challenge_shape(2, 200.0, 800, overdue=True) == (2, 3)
+    total = 100_000
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=False, num_timesteps=10_000, total_timesteps=total) is None
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=True, num_timesteps=10_000, total_timesteps=total) == (2, 3)
     model.budget.held_out_timesteps = 9_000  # the share of the whole learn is spent but for 1,000 steps
-    assert model.budget.challenge_shape(2, 200.0, 800, overdue=True) is None
+    assert model.budget.challenge_shape(2, 200.0, 800, overdue=True, num_timesteps=10_000, total_timesteps=total) is None
 
 
 def test_a_trial_winner_whose_fresh_episodes_the_budget_cuts_is_crowned_on_its_trial():

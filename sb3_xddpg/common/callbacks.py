@@ -1,4 +1,4 @@
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol, cast
 
 from stable_baselines3.common.callbacks import (
@@ -8,6 +8,7 @@ from stable_baselines3.common.callbacks import (
     ConvertCallback,
     EvalCallback,
     EventCallback,
+    ProgressBarCallback,
 )
 from stable_baselines3.common.type_aliases import MaybeCallback
 
@@ -111,20 +112,46 @@ class EnvStepCallback(EventCallback):
             self.callback.on_training_end()
 
 
-def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
+def all_callbacks(
+    callback: BaseCallback | None, inside: Callable[[BaseCallback], bool] = lambda _: True
+) -> Iterator[BaseCallback]:
     """
-    :return: SB3's step-counted callbacks in ``callback`` that are not under an :class:`EnvStepCallback`, each
-        with the name and value of its frequency
+    :param callback: A callback tree
+    :param inside: Whether to walk into a callback's children
+    :return: ``callback`` and every callback inside it: a ``CallbackList``'s, an ``EventCallback``'s (``callback``,
+        ``callback_after_eval``) and an ``EvalCallback``'s ``callback_on_new_best``
     """
+    if callback is None:
+        return
+    yield callback
+    if not inside(callback):
+        return
     if isinstance(callback, CallbackList):
         for child in callback.callbacks:
-            yield from _step_counted(child)
-    elif isinstance(callback, CheckpointCallback):
-        yield callback, "save_freq", callback.save_freq
-    elif isinstance(callback, EvalCallback):
-        yield callback, "eval_freq", callback.eval_freq
-    elif isinstance(callback, EventCallback) and not isinstance(callback, EnvStepCallback):
-        yield from _step_counted(callback.callback)
+            yield from all_callbacks(child, inside)
+    if isinstance(callback, EventCallback):
+        yield from all_callbacks(callback.callback, inside)
+    if isinstance(callback, EvalCallback):
+        yield from all_callbacks(callback.callback_on_new_best, inside)
+
+
+def find_progress_bar(callback: BaseCallback | None) -> ProgressBarCallback | None:
+    """:param callback: A callback tree
+    :return: The ProgressBarCallback inside ``callback``, if any"""
+    return next((c for c in all_callbacks(callback) if isinstance(c, ProgressBarCallback)), None)
+
+
+def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
+    """
+    :param callback: A callback tree
+    :return: SB3's step-counted callbacks in ``callback`` called at each step (not under an :class:`EnvStepCallback`
+        or an ``EvalCallback``), each with the name and value of its frequency
+    """
+    for found in all_callbacks(callback, lambda c: not isinstance(c, EnvStepCallback | EvalCallback)):
+        if isinstance(found, CheckpointCallback):
+            yield found, "save_freq", found.save_freq
+        elif isinstance(found, EvalCallback):
+            yield found, "eval_freq", found.eval_freq
 
 
 def warn_generation_counted_frequencies(callback: BaseCallback, n_generations: int | None, budget: int) -> None:

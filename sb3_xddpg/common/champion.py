@@ -45,6 +45,10 @@ class Champion:
         """The generation it was crowned in, -1 before any."""
         return int(self._generation)
 
+    def restore_generation(self, generation: int) -> None:
+        """:param generation: The generation it was crowned in, as a file saved before it was a tensor holds it"""
+        self._generation = th.tensor(generation, dtype=th.int64)
+
     @property
     def held_out(self) -> bool:
         """Whether ``returns``, and so ``fitness``, are of held-out episodes (unbiased by selection)."""

@@ -12,10 +12,11 @@ import cloudpickle
 import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 from stable_baselines3.td3.policies import Actor
 
-from sb3_xddpg.common.budget import StepBudget
+from sb3_xddpg.common.budget import StepBudget, episode_step_limit
+from sb3_xddpg.common.callbacks import all_callbacks, find_progress_bar
 from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings, check_total_timesteps
@@ -64,6 +65,9 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
     _learn_called: bool = False
     # The GA's arguments (GASettings) are attributes under their own names; this one is read as the model holds it.
     population_env: Any
+    # What follows num_timesteps in one learn (_count_steps): its progress bar and callbacks; not saved.
+    _progress_bar: ProgressBarCallback | None = None
+    _followers: tuple[BaseCallback, ...] = ()
 
     def _store_ga_args(self, args: dict[str, Any]) -> None:
         """
@@ -104,9 +108,9 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
             )
 
         search.setup(settings, template, budget, evaluator, lambda: ObservationNormalizer.from_model(self), self.new_actor)
-        budget.setup(settings, search.champion, self, n_final_challengers)
+        budget.setup(settings, search.champion, n_final_challengers, episode_step_limit(self.env))
         if champion_generation is not None:
-            search.champion._generation = th.tensor(champion_generation, dtype=th.int64)
+            search.champion.restore_generation(champion_generation)
         self.search, self.budget = search, budget
 
     def _evaluator_is_async(self) -> bool:
@@ -159,7 +163,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
             search.close_evaluator()
             learner = budget.n_final_challengers - search.settings.n_champion_candidates  # XDDPG's learner's actor
             search.settings = settings
-            budget.setup(settings, search.champion, self, settings.n_champion_candidates + learner)
+            budget.setup(settings, search.champion, settings.n_champion_candidates + learner, episode_step_limit(self.env))
 
     def _start_learn(self, total_timesteps: Any) -> int:
         """
@@ -204,8 +208,35 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         return checked_population_env_factory(self.population_env, self.env, self.observation_space, self.action_space)
 
     def _start_budget(self, callback: BaseCallback, reset_num_timesteps: bool, envs_reset: bool) -> None:
-        """:meth:`StepBudget.start_learn` in ``_setup_learn`` (this ``learn``'s final challenge is not played yet)."""
-        self.budget.start_learn(callback, reset_num_timesteps, self.n_envs, envs_reset)
+        """
+        :meth:`StepBudget.start_learn` in ``_setup_learn``; this ``learn``'s progress bar and callbacks follow
+        ``num_timesteps`` (:meth:`_count_steps`).
+
+        :param callback: The callbacks of this ``learn``
+        :param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps``
+        :param envs_reset: Whether SB3 resets the envs
+        """
+        self.budget.start_learn(reset_num_timesteps, self.n_envs, envs_reset)
+        self._progress_bar = find_progress_bar(callback)
+        self._followers = tuple(all_callbacks(callback))
+
+    def _count_steps(self, steps: int) -> None:
+        """
+        Count evaluation steps in ``num_timesteps``, the one place that does beside SB3's explorer steps; the
+        progress bar and every callback's ``num_timesteps`` follow at once.
+
+        :param steps: What the budget returned (:meth:`StepBudget.count`)
+        """
+        self.num_timesteps += steps
+        self._show_progress()
+        for callback in self._followers:
+            callback.num_timesteps = self.num_timesteps
+
+    def _show_progress(self) -> None:
+        """Set the progress bar to the steps of this ``learn``, whatever SB3's ``ProgressBarCallback`` added."""
+        bar = self._progress_bar
+        if bar is not None:
+            bar.pbar.update(self.num_timesteps - self._num_timesteps_at_start - bar.pbar.n)
 
     # A generation, counted and logged.
 
@@ -262,8 +293,9 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         """
         result = self.search.finish_generation(
             rollout, injected_index, gradient_steps_during_evaluation, max_steps, collect_transitions,
-            n_candidates, score,
+            n_candidates, score, num_timesteps=self.num_timesteps, total_timesteps=self._total_timesteps,
         )  # fmt: skip
+        self._count_steps(self.budget.count_generation(result))
         record_generation(self.logger, result, self.search.champion, self.search.champion_origin, self.budget.eval_timesteps)
         return result
 
@@ -274,9 +306,19 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         :param total_timesteps: The budget ``learn`` works to
         :return: What happened
         """
-        return self._log_final_challenge(self.search.play_final_challenge(total_timesteps, collect_transitions=False))
+        return self._final_challenge(total_timesteps, collect_transitions=False)
 
-    def _log_final_challenge(self, result: FinalChallenge) -> FinalChallenge:
+    def _final_challenge(
+        self, total_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
+    ) -> FinalChallenge:
+        """
+        :param total_timesteps: The budget ``learn`` works to
+        :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :param agent: The learner's actor's flat parameters (None: a GA's, none)
+        :return: The final challenge played, counted and logged
+        """
+        result = self.search.play_final_challenge(total_timesteps, self.num_timesteps, collect_transitions, agent)
+        self._count_steps(self.budget.count_final_challenge(result))
         record_final_challenge(self.logger, result, self.search.champion)
         return result
 
@@ -392,6 +434,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         check_no_running_statistics(env, "The training env")
         super().set_env(env, force_reset)
         self.close_population_evaluator()
+        budget = self.budget
+        budget.setup(budget.settings, budget.champion, budget.n_final_challengers, episode_step_limit(self.env))
 
     @classmethod
     def load(
@@ -436,7 +480,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
                     f"pass it again: {type(self).__name__}.load(path, population_env=...)"
                 )
                 unpicklable.append("population_env")
-        return [*unpicklable, *super()._excluded_save_params()]
+        return [*unpicklable, "_progress_bar", "_followers", *super()._excluded_save_params()]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
@@ -539,4 +583,4 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
     @property
     def explorer_timesteps(self) -> int:
         """Environment steps of the explorers: ``num_timesteps`` but ``eval_timesteps`` (0 for a GA)."""
-        return self.budget.explorer_timesteps
+        return self.num_timesteps - self.budget.eval_timesteps

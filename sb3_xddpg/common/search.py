@@ -17,7 +17,7 @@ from sb3_xddpg.common.budget import MAX_UNCHALLENGED_GENERATIONS, StepBudget, ep
 from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.duel import play_duel
-from sb3_xddpg.common.evaluation import ObservationNormalizer, PopulationEvaluator, PopulationRollout
+from sb3_xddpg.common.evaluation import ObservationNormalizer, PendingEvaluation, PopulationEvaluator, PopulationRollout
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
 from sb3_xddpg.common.population import StackedActor, initial_population, vector_to_actor
 from sb3_xddpg.common.notices import warn
@@ -246,17 +246,24 @@ class GeneticSearch:
         self.origins[guided] = GUIDED
         return guided, sorted(set(rows) - set(guided))
 
-    def evaluate(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PopulationRollout:
+    def submit(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PendingEvaluation:
         """
         :param seeds: What :meth:`start_generation` drew
         :param collect_transitions: Whether to keep the transitions
         :param max_steps: Steps the evaluation may take (None: no limit); its episodes are truncated to fit
-        :return: ``n_eval_episodes`` episodes of every individual, without noise
+        :return: The handle of the evaluation of every individual's ``n_eval_episodes`` episodes, without noise
         """
-        evaluator = self.evaluator
-        return evaluator.evaluate(
-            self.population, seeds, self._observations(), collect_transitions, episode_limit(max_steps, seeds.size)
-        )
+        return self.evaluator.submit(*self._request(seeds, collect_transitions, max_steps))
+
+    def evaluate(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PopulationRollout:
+        """:meth:`submit`, waiting for it; the parameters are :meth:`submit`'s."""
+        return self.evaluator.evaluate(*self._request(seeds, collect_transitions, max_steps))
+
+    def _request(
+        self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None
+    ) -> tuple[th.Tensor, np.ndarray, ObservationNormalizer | None, bool, int | None]:
+        """:return: The evaluator's arguments for the population's evaluation (the parameters are :meth:`submit`'s)"""
+        return self.population, seeds, self._observations(), collect_transitions, episode_limit(max_steps, seeds.size)
 
     def finish_generation(
         self,
@@ -267,6 +274,9 @@ class GeneticSearch:
         collect_transitions: bool = False,
         n_candidates: int = 1,
         score: Callable[[th.Tensor], th.Tensor] | None = None,
+        *,
+        num_timesteps: int,
+        total_timesteps: int,
     ) -> GenerationResult:
         """
         The rest of a generation, given the evaluation of the population :meth:`start_generation` left: the mean
@@ -282,6 +292,8 @@ class GeneticSearch:
         :param collect_transitions: Whether the held-out episodes' transitions are kept too
         :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
         :param score: The surrogate fitness of children (X-DDPG: the learner's critic), with ``n_candidates`` above 1
+        :param num_timesteps: The steps so far (the evaluation's not counted yet)
+        :param total_timesteps: The budget of ``learn`` (0: unknown)
         :return: What happened; also kept as ``last_generation``
         """
         ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
@@ -292,7 +304,8 @@ class GeneticSearch:
         elites, parents = th.arange(self.settings.population_size), th.zeros((0, 2), dtype=th.long)
         if not cut:
             left = None if max_steps is None else max_steps - rollout.n_steps
-            duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions)
+            steps = (num_timesteps, total_timesteps)
+            duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions, steps)
             elites, parents = self._reproduce(evaluated, ranking, rollout.fitness, n_candidates, score)
         origins = self.origins.copy() if cut else self._next_origins(elites)
         compared = injected_index is not None and not cut
@@ -324,8 +337,6 @@ class GeneticSearch:
             self._count_guided_elites(evaluated_origins, elites)
         self.origins = origins
         self.generation += 1
-        longest = None if cut else int(np.max(rollout.lengths))
-        self.budget.count_generation(rollout.n_steps, result.n_steps - rollout.n_steps, longest)
         self.last_generation = result
         return result
 
@@ -402,6 +413,7 @@ class GeneticSearch:
         injected_index: int | None,
         max_steps: int | None,
         collect_transitions: bool,
+        steps: tuple[int, int],
     ) -> Duel | None:
         """
         Choose the champion on held-out episodes (``champion_eval_episodes > 0``), or by the highest scalar
@@ -421,6 +433,7 @@ class GeneticSearch:
         :param injected_index: Row of the injected actor, or None
         :param max_steps: Steps the held-out episodes may take (None: no limit)
         :param collect_transitions: Whether the held-out rollouts keep their transitions
+        :param steps: The steps so far and the budget of ``learn`` (:meth:`StepBudget.challenge_shape`)
         :return: The duel played, None if none was
         """
         champion = self.champion
@@ -441,7 +454,7 @@ class GeneticSearch:
             # play the longest.
             price = float(np.max(rollout.lengths[candidates].mean(axis=1)))
             overdue = self.generations_since_challenge >= MAX_UNCHALLENGED_GENERATIONS
-            shape = self.budget.challenge_shape(len(candidates), price, rollout.n_steps, overdue)
+            shape = self.budget.challenge_shape(len(candidates), price, rollout.n_steps, overdue, *steps)
             if not champion.crowned:  # the first challenge is always played, at least one episode of one challenger
                 shape = shape or (1, 1)
         if shape is None:
@@ -545,7 +558,7 @@ class GeneticSearch:
         )
 
     def play_final_challenge(
-        self, total_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
+        self, total_timesteps: int, num_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
     ) -> FinalChallenge:
         """
         The deployed-policy rule: the challengers and episodes of :meth:`StepBudget.final_challenge_shape` (the
@@ -556,26 +569,23 @@ class GeneticSearch:
         stops, or whose budget never had room for it, plays none).
 
         :param total_timesteps: The budget ``learn`` works to
+        :param num_timesteps: The steps so far
         :param collect_transitions: Whether the held-out rollouts keep their transitions
         :param agent: The learner's actor's flat parameters (None: a GA's, none)
-        :return: What happened; also kept as the budget's ``final_challenge`` until the next ``learn``
+        :return: What happened (the algorithm counts it, :meth:`StepBudget.count_final_challenge`)
         """
         budget = self.budget
         before = self.champion.params
         previous = before.clone() if self.champion.crowned else None
-        steps_left = budget.steps_left(total_timesteps)
+        steps_left = budget.steps_left(total_timesteps, num_timesteps)
         size, n_episodes = budget.final_challenge_shape(total_timesteps, steps_left) or (0, 0)
         challengers, origins = self.final_challengers(agent)
         duel = Duel([])
         if len(challengers[:size]):
             allowance = int(self.settings.champion_budget * total_timesteps) - budget.held_out_timesteps
             duel = self.duel(challengers[:size], origins[:size], steps_left, collect_transitions, n_episodes, allowance)
-        played, trial_episodes = duel.played, duel.trial_episodes
-        start = budget.model.num_timesteps
-        budget.count(0, sum(r.n_steps for r in played))
         crowned = self.champion.params is not before
-        budget.final_challenge = FinalChallenge(start, played, crowned, previous, trial_episodes)
-        return budget.final_challenge
+        return FinalChallenge(num_timesteps, duel.played, crowned, previous, duel.trial_episodes)
 
 
 def _selection_returns(rollout: PopulationRollout, row: int) -> th.Tensor:

@@ -128,7 +128,7 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._start_budget(callback, reset_num_timesteps, envs_reset=True)  # no explorer: no episode goes on
-        budget = self.budget.steps_left(total_timesteps)
+        budget = self.budget.steps_left(total_timesteps, self.num_timesteps)
         warn_generation_counted_frequencies(callback, self._expected_generations(budget), budget)
         return total_timesteps, callback
 
@@ -171,18 +171,18 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         steps = self.budget
         while True:
             # The final challenge comes before a generation would cut into its reserve.
-            if steps.final_challenge_due(total_timesteps, margin=steps.expected_generation_cost() or 0):
+            if steps.final_challenge_due(total_timesteps, self.num_timesteps, margin=steps.expected_generation_cost() or 0):
                 self.play_final_challenge(total_timesteps)
                 vector_to_actor(self.champion_params, self.policy.actor)
             budget = steps.generation_budget(total_timesteps)
-            if not steps.generation_can_start(budget):
+            if not steps.generation_can_start(budget, self.num_timesteps):
                 break
-            result = self.run_generation(max_steps=steps.steps_left(budget))
+            result = self.run_generation(max_steps=steps.steps_left(budget, self.num_timesteps))
             vector_to_actor(self.champion_params, self.policy.actor)
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             callback.update_locals(locals())
             continue_training = callback.on_step()
-            steps.show_progress()  # SB3's progress bar took the call for n_envs steps
+            self._show_progress()  # SB3's progress bar took the call for n_envs steps
             if not continue_training:
                 break
             if log_interval is not None and self.generation % log_interval == 0:

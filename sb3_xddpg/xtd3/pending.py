@@ -4,8 +4,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sb3_xddpg.common.budget import async_evaluation_steps, episode_limit
-from sb3_xddpg.common.evaluation import ObservationNormalizer, PendingEvaluation
+from sb3_xddpg.common.budget import async_evaluation_steps
+from sb3_xddpg.common.evaluation import PendingEvaluation
 from sb3_xddpg.common.search import GeneticSearch
 
 
@@ -56,7 +56,6 @@ class PendingGeneration:
         search: GeneticSearch,
         seeds: np.ndarray,
         injected_index: int | None,
-        normalizer: ObservationNormalizer | None,
         collect_transitions: bool,
         max_steps: int,
         expected_cost: int | None,
@@ -70,7 +69,6 @@ class PendingGeneration:
         :param search: The search
         :param seeds: What ``start_generation`` drew
         :param injected_index: What it returned
-        :param normalizer: The learner's observation normalization
         :param collect_transitions: Whether the evaluation keeps its transitions
         :param max_steps: The steps the generation and the explorers meanwhile may take
         :param expected_cost: The generation's expected cost (None: unknown)
@@ -79,6 +77,5 @@ class PendingGeneration:
         :return: The generation in flight
         """
         evaluation_steps = async_evaluation_steps(max_steps, expected_cost)
-        limit = episode_limit(evaluation_steps, seeds.size)
-        evaluation = search.evaluator.submit(search.population, seeds, normalizer, collect_transitions, limit)
+        evaluation = search.submit(seeds, collect_transitions, evaluation_steps)
         return cls(evaluation, injected_index, n_updates, evaluation_steps, max_steps - evaluation_steps, explorer_timesteps)

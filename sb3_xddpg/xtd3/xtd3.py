@@ -13,7 +13,7 @@ from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
 from sb3_xddpg.common.checks import PULL_TARGETS, GASettings, check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
-from sb3_xddpg.common.evaluation import EnvFactory, ObservationNormalizer, Transitions
+from sb3_xddpg.common.evaluation import EnvFactory, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector
@@ -360,11 +360,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
         budget = self.budget.generation_budget(self._total_timesteps)
-        if not self.budget.generation_fits_budget(budget):
+        if not self.budget.generation_fits_budget(budget, self.num_timesteps):
             self.logger.record("ga/skipped_for_budget", 1)
             return folded
         collect = self.replay_buffer.genetic is not None
-        max_steps = self.budget.steps_left(budget)
+        max_steps = self.budget.steps_left(budget, self.num_timesteps)
         bridged = self._learner_may_cross()
         injected = actor_to_vector(self.actor) if bridged else None
         if bridged and self.guided_fraction > 0 and self.num_timesteps >= self.learning_starts:
@@ -384,7 +384,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         if self.async_generations:
             injected_index, seeds = self.search.start_generation(injected)
             self._pending_generation = PendingGeneration.submit(
-                self.search, seeds, injected_index, ObservationNormalizer.from_model(self), collect, max_steps,
+                self.search, seeds, injected_index, collect, max_steps,
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
             )  # fmt: skip
             return folded
@@ -474,7 +474,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         """
         train_freq = cast(TrainFreq, self.train_freq)  # SB3 converts it in _setup_model
         rollout = self.n_envs * (train_freq.frequency if train_freq.unit == TrainFrequencyUnit.STEP else 1)
-        return self.budget.final_challenge_due(self._total_timesteps, margin=rollout)
+        return self.budget.final_challenge_due(self._total_timesteps, self.num_timesteps, margin=rollout)
 
     @property
     def champion(self) -> Actor:
@@ -517,8 +517,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self._fold_in_generation()  # it may change the champion
         collect = self.replay_buffer.genetic is not None
         agent = actor_to_vector(self.actor) if self._learner_may_cross() else None
-        result = self.search.play_final_challenge(total_timesteps, collect, agent=agent)
-        self._log_final_challenge(result)
+        result = self._final_challenge(total_timesteps, collect, agent=agent)
         parts = [r.transitions for r in result.held_out if r.transitions is not None]
         transitions = Transitions.concatenate(parts) if parts else None
         self._learn_from_evaluation(transitions, sum(r.n_steps for r in result.held_out))
@@ -535,7 +534,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             pending.injected_index,
             self._n_updates - pending.n_updates_at_submission,
             # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
-            max_steps=min(pending.max_steps, self.budget.steps_left(self.budget.generation_budget(self._total_timesteps))),
+            max_steps=min(
+                pending.max_steps,
+                self.budget.steps_left(self.budget.generation_budget(self._total_timesteps), self.num_timesteps),
+            ),
             collect_transitions=self.replay_buffer.genetic is not None,
             **self._offspring_screen(),
         )

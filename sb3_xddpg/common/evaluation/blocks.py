@@ -180,10 +180,10 @@ class BlockParallelEvaluator(PopulationEvaluator):
         self._deadline = None if self.timeout is None else time.perf_counter() + self.timeout
         return PendingEvaluation(self, context=_Submission(start, blocks, population_size, n_episodes, collect_transitions))
 
-    def _ready(self, pending: PendingEvaluation) -> bool:
+    def pending_ready(self, pending: PendingEvaluation) -> bool:
         return self._blocks_ready()
 
-    def _result(self, pending: PendingEvaluation) -> PopulationRollout:
+    def pending_result(self, pending: PendingEvaluation) -> PopulationRollout:
         submission: _Submission = pending.context
         try:
             outcomes = self._receive()

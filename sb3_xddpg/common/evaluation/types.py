@@ -194,7 +194,7 @@ class PendingEvaluation:
 
     def ready(self) -> bool:
         """:return: Whether :meth:`result` would return without waiting."""
-        return self._rollout is not None or self.dropped or self._taken or self.evaluator._ready(self)
+        return self._rollout is not None or self.dropped or self._taken or self.evaluator.pending_ready(self)
 
     def result(self) -> PopulationRollout:
         """
@@ -208,10 +208,10 @@ class PendingEvaluation:
         self._taken = True
         try:
             if self._rollout is None:
-                self._rollout = self.evaluator._result(self)
+                self._rollout = self.evaluator.pending_result(self)
             return self._rollout
         finally:
-            self.evaluator._release(self)
+            self.evaluator.release(self)
 
 
 class PopulationEvaluator(ABC):
@@ -219,8 +219,8 @@ class PopulationEvaluator(ABC):
     Evaluates a population: returns and, optionally, transitions of ``n_episodes`` episodes per individual.
 
     Implementations differ in where the episodes run; for the same population and seeds they return the same
-    results. They implement :meth:`_submit` (and, if the evaluation runs elsewhere, :meth:`_ready` and
-    :meth:`_result`); the one-evaluation-at-a-time rule lives here.
+    results. They implement :meth:`_submit` (and, if the evaluation runs elsewhere, :meth:`pending_ready` and
+    :meth:`pending_result`); the one-evaluation-at-a-time rule lives here.
     """
 
     _running: PendingEvaluation | None = None
@@ -266,15 +266,22 @@ class PopulationEvaluator(ABC):
     def _submit(self, request: EvaluationRequest) -> PendingEvaluation:
         """Start the evaluation of ``request`` and return its handle."""
 
-    def _ready(self, pending: PendingEvaluation) -> bool:
-        """:return: Whether the evaluation ``pending`` runs has finished (evaluators with workers)."""
+    def pending_ready(self, pending: PendingEvaluation) -> bool:
+        """
+        :param pending: A handle this evaluator returned
+        :return: Whether its evaluation has finished (evaluators with workers)
+        """
         return True
 
-    def _result(self, pending: PendingEvaluation) -> PopulationRollout:
-        """:return: The result of ``pending`` (waits for it; evaluators with workers)."""
+    def pending_result(self, pending: PendingEvaluation) -> PopulationRollout:
+        """
+        :param pending: A handle this evaluator returned
+        :return: Its result (waits for it; evaluators with workers)
+        """
         raise RuntimeError(f"{type(self).__name__} returns its evaluations at submission")
 
-    def _release(self, pending: PendingEvaluation) -> None:
+    def release(self, pending: PendingEvaluation) -> None:
+        """:param pending: A handle whose result was taken: the evaluator may take the next evaluation"""
         if self._running is pending:
             self._running = None
 

@@ -27,7 +27,8 @@ import numpy as np
 import torch as th
 import zoo_budget
 
-from sb3_xddpg.common.search import HELD_OUT_SEEDS, GeneticSearch
+from sb3_xddpg.common.challenges import HELD_OUT_SEEDS
+from sb3_xddpg.common.search import GeneticSearch
 from sb3_xddpg.study.distribution import estimate_fitness_distribution, rollout_policy
 from sb3_xddpg.study.runner import run_one
 

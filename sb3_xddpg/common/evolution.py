@@ -1,15 +1,9 @@
-"""
-:class:`EvolutionaryAlgorithm`: what GA and XTD3 (so XDDPG) share as SB3 algorithms that hold a genetic search
-(``model.search``, :class:`~sb3_xddpg.common.search.GeneticSearch`) and a step budget (``model.budget``,
-:class:`~sb3_xddpg.common.budget.StepBudget`): building them in ``_setup_model``, the model's read-only views of
-their state, a generation's log, the save hooks, ``load``'s check of the population and ``set_env``.
-"""
+""":class:`EvolutionaryAlgorithm`, what GA and XTD3 share: an SB3 algorithm holding a genetic search and a step budget."""
 
 from collections.abc import Callable
 from typing import Any, Protocol, cast
 
 import cloudpickle
-import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
@@ -18,7 +12,6 @@ from stable_baselines3.td3.policies import Actor
 from sb3_xddpg.common.budget import StepBudget, episode_step_limit
 from sb3_xddpg.common.callbacks import all_callbacks, find_progress_bar
 from sb3_xddpg.common.champion import SAVED_TENSORS as CHAMPION_TENSORS
-from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings, check_total_timesteps
 from sb3_xddpg.common.evaluation import (
     ObservationNormalizer,
@@ -32,10 +25,21 @@ from sb3_xddpg.common.loading import check_loaded_population, upgrade_saved_attr
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_final_challenge, record_generation
 from sb3_xddpg.common.search import GeneticSearch
+from sb3_xddpg.common.views import SearchViews
 
-# The search's tensors as SB3 saves them (``_get_torch_save_params``; loadable with weights_only=True), through the
-# model's views of them.
+# The search's tensors as SB3 saves them (``_get_torch_save_params``), through the model's views of them.
 POPULATION_VARIABLES = ["population", "population_fitness", *CHAMPION_TENSORS]
+
+
+def checked_ga_settings(args: dict[str, Any]) -> GASettings:
+    """
+    :param args: The GA's arguments by name (a constructor's ``locals()``, or ``vars(model)``)
+    :return: Them, checked as construction checks them, the evaluator's included
+    :raises ValueError: naming the offending parameter and the allowed range
+    """
+    settings = GASettings.from_args(args)
+    check_evaluator_args(settings.evaluator, settings.n_eval_workers, settings.eval_timeout)
+    return settings
 
 
 class ActorMaker(Protocol):
@@ -44,27 +48,16 @@ class ActorMaker(Protocol):
     def make_actor(self) -> Actor: ...
 
 
-class EvolutionaryAlgorithm(BaseAlgorithm):
+class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
     """
-    An SB3 algorithm that holds a genetic search and a step budget: the base of ``GA(EvolutionaryAlgorithm)`` and
-    ``XTD3(EvolutionaryAlgorithm, AETD3)``. Its constructor stores the GA's arguments under their own names (SB3's
-    ``load`` and rl-zoo3 read them there); ``_setup_model`` calls :meth:`_setup_search`, which builds the search and
-    the budget from them, or restores those ``load`` found in the file.
-
-    The model's views of the search's state (read-only but ``population``, which may be set to a tensor of its shape:
-    they change through the search): ``population``,
-    ``population_fitness``, ``champion_state`` (and its ``champion_params``, ``champion_returns``,
-    ``champion_trial_returns``, ``champion_fitness``, ``champion_generation``), ``generation``, ``ga_rng``,
-    ``last_generation``, ``final_challenge``, ``population_evaluator``; of the budget's: ``eval_timesteps``,
-    ``held_out_timesteps``, ``explorer_timesteps``.
+    An SB3 algorithm that holds a genetic search (``model.search``) and a step budget (``model.budget``): the base of
+    GA and XTD3. Its constructor stores the GA's arguments under their own names (SB3's ``load`` and rl-zoo3 read them
+    there); ``_setup_model`` calls :meth:`_setup_search`. Its views of their state:
+    :class:`~sb3_xddpg.common.views.SearchViews`.
     """
 
     search: GeneticSearch
     budget: StepBudget
-    # Whether learn() has been called on the model (a file saved before it was kept: whether its budget was set).
-    _learn_called: bool = False
-    # The GA's arguments (GASettings) are attributes under their own names; this one is read as the model holds it.
-    population_env: Any
     # What follows num_timesteps in one learn (_count_steps): its progress bar and callbacks; not saved.
     _progress_bar: ProgressBarCallback | None = None
     _followers: tuple[BaseCallback, ...] = ()
@@ -74,17 +67,28 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         :param args: The constructor's arguments by name (its ``locals()``); the GA's are checked and stored
         :raises ValueError: naming the offending parameter and the allowed range
         """
-        settings = GASettings.from_args(args)
-        check_evaluator_args(settings.evaluator, settings.n_eval_workers, settings.eval_timeout)
-        vars(self).update(vars(settings))
+        settings = checked_ga_settings(args)
+        self.population_size = settings.population_size
+        self.n_eval_episodes = settings.n_eval_episodes
+        self.elite_fraction = settings.elite_fraction
+        self.tournament_size = settings.tournament_size
+        self.crossover_prob = settings.crossover_prob
+        self.mutation_sigma = settings.mutation_sigma
+        self.mutation_rate = settings.mutation_rate
+        self.n_champion_candidates = settings.n_champion_candidates
+        self.champion_eval_episodes = settings.champion_eval_episodes
+        self.champion_budget = settings.champion_budget
+        self.common_random_numbers = settings.common_random_numbers
+        self.population_env = settings.population_env
+        self.evaluator = settings.evaluator
+        self.n_eval_workers = settings.n_eval_workers
+        self.eval_timeout = settings.eval_timeout
 
     def _setup_search(self, learner_challenges: bool) -> None:
         """
-        Build the search and the budget (``load`` then puts the saved tensors in place), or restore those ``load``
-        found in the file, from the GA's arguments as the model holds them (checked again: ``load`` may change them).
+        Build the search and the budget from the GA's arguments as the model holds them, or restore those ``load`` found.
 
-        :param learner_challenges: Whether the learner's actor challenges the champion in the final challenge, beside
-            the ``n_champion_candidates`` fittest elites
+        :param learner_challenges: Whether the learner's actor plays the final challenge beside the fittest elites
         """
         settings = self._checked_ga_settings()
         n_final_challengers = settings.n_champion_candidates + int(learner_challenges)
@@ -119,23 +123,18 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def _checked_ga_settings(self) -> GASettings:
         """
-        :return: The GA's arguments as the model holds them, checked as the constructor checks them
+        :return: The GA's arguments as the model holds them, checked (:func:`checked_ga_settings`)
         :raises ValueError: naming the offending parameter and what is allowed
         """
-        settings = GASettings.from_args(vars(self))
-        check_evaluator_args(settings.evaluator, settings.n_eval_workers, settings.eval_timeout)
-        return settings
+        return checked_ga_settings(vars(self))
 
     def _check_settings(self) -> GASettings:
         """
-        Check the settings as the model holds them now, as construction and ``load`` check them: at the start of every
-        ``learn`` and at ``save`` (a file that ``save`` writes loads), so that a setting changed after construction is
-        refused by name where it would be used. Subclasses add their own settings.
+        Check the settings as the model holds them now, at every ``learn`` and ``save``; subclasses add their own.
 
         :return: The GA's settings
-        :raises ValueError: naming the offending parameter and what is allowed; ``population_size`` cannot change once
-            the population is made (its rows are the individuals); a changed ``population_env`` is checked as
-            construction checks it
+        :raises ValueError: naming the offending parameter and what is allowed (``population_size`` is fixed once the
+            population is made)
         """
         settings = self._checked_ga_settings()
         rows = len(self.search.population)
@@ -151,9 +150,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def _apply_settings(self) -> None:
         """
-        The start of every ``learn``: :meth:`_check_settings`, then the search and the budget use the GA's settings as
-        the model holds them, as after ``load`` (which builds them from the same attributes); an evaluator left open
-        whose settings changed is closed, to be built again with them at the next generation.
+        At every ``learn``: the search and the budget take the settings as the model holds them (an evaluator whose
+        settings changed is closed, to be built again).
 
         :raises ValueError: see :meth:`_check_settings`
         """
@@ -167,10 +165,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def _start_learn(self, total_timesteps: Any) -> int:
         """
-        What every ``learn`` does first, before it trains: ``total_timesteps`` checked (:func:`check_total_timesteps`)
-        and the settings applied (:meth:`_apply_settings`).
-
-        :param total_timesteps: What ``learn`` was given
+        :param total_timesteps: What ``learn`` was given, checked (:func:`check_total_timesteps`); the settings are applied
         :return: It as an int
         :raises ValueError: naming ``total_timesteps``, or the setting that is refused
         """
@@ -181,8 +176,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
         """
-        SB3's ``save``, after :meth:`_check_settings`, so that a setting changed after construction to a value ``load``
-        would refuse is refused here, by name, and the file written loads.
+        SB3's ``save``, after :meth:`_check_settings` (a file ``save`` writes loads).
 
         :param path: Where to save (a path, or a file object)
         :param exclude: Names of parameters to leave out, on top of the default ones (see SB3)
@@ -199,18 +193,14 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def _population_env_factory(self) -> EnvFactory:
         """
-        :return: How to make the population's envs: ``population_env`` (None: copies of the training env) seen
-            through the training env's observation wrappers (see :mod:`sb3_xddpg.common.evaluation.envs`)
-        :raises ValueError: if they cannot be made, their spaces differ from the model's, or they or the training
-            env keep running statistics across episodes (see
-            :func:`~sb3_xddpg.common.evaluation.envs.checked_population_env_factory`)
+        :return: How to make the population's envs (:func:`~sb3_xddpg.common.evaluation.envs.checked_population_env_factory`)
+        :raises ValueError: if they cannot be made, their spaces differ from the model's, or they keep running statistics
         """
         return checked_population_env_factory(self.population_env, self.env, self.observation_space, self.action_space)
 
     def _start_budget(self, callback: BaseCallback, reset_num_timesteps: bool, envs_reset: bool) -> None:
         """
-        :meth:`StepBudget.start_learn` in ``_setup_learn``; this ``learn``'s progress bar and callbacks follow
-        ``num_timesteps`` (:meth:`_count_steps`).
+        :meth:`StepBudget.start_learn`; this ``learn``'s progress bar and callbacks follow ``num_timesteps``.
 
         :param callback: The callbacks of this ``learn``
         :param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps``
@@ -222,8 +212,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def _count_steps(self, steps: int) -> None:
         """
-        Count evaluation steps in ``num_timesteps``, the one place that does beside SB3's explorer steps; the
-        progress bar and every callback's ``num_timesteps`` follow at once.
+        Count evaluation steps in ``num_timesteps``; the progress bar and every callback's ``num_timesteps`` follow.
 
         :param steps: What the budget returned (:meth:`StepBudget.count`)
         """
@@ -249,15 +238,11 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         score: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> GenerationResult:
         """
-        One generation (:class:`~sb3_xddpg.common.search.GeneticSearch`): ``injected`` (if given) replaces the last
-        row of the population; every individual plays ``n_eval_episodes`` episodes without noise and its scalar
-        fitness is the mean return; the champion is challenged, then elites survive unchanged and the rest is
-        replaced by offspring. Every evaluation step, held-out episodes included, counts in ``num_timesteps``.
+        One generation (:class:`~sb3_xddpg.common.search.GeneticSearch`): evaluated, the champion challenged, reproduced.
 
-        :param injected: Flat parameters of an actor to inject (the learner's in X-DDPG), or None
+        :param injected: Flat parameters of an actor to inject in the last row (the learner's in X-DDPG), or None
         :param collect_transitions: Whether the result should hold the evaluation transitions
-        :param max_steps: Environment steps the generation may take at most (None: no limit); episodes are
-            truncated to fit it (see :meth:`~sb3_xddpg.common.budget.StepBudget.generation_can_start`)
+        :param max_steps: Environment steps the generation may take at most (None: no limit); episodes are truncated to it
         :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
         :param score: The surrogate fitness of children, with ``n_candidates`` above 1
         :return: What happened; also kept as ``last_generation``
@@ -280,7 +265,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         score: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> GenerationResult:
         """
-        :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation`, then the generation's log (the ``ga/`` keys).
+        :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation`, its steps counted, and its log (the ``ga/`` keys).
 
         :param rollout: The evaluation of ``population``
         :param injected_index: What ``search.start_generation`` returned
@@ -301,10 +286,8 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
-        :meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge` with the population's elites, and its log.
-
         :param total_timesteps: The budget ``learn`` works to
-        :return: What happened
+        :return: The final challenge with the population's elites (:meth:`_final_challenge`)
         """
         return self._final_challenge(total_timesteps, collect_transitions=False)
 
@@ -327,11 +310,7 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
     @property
     def champion(self) -> Actor:
         """
-        The individual a user deploys, as a new SB3 actor (``predict``, ``save``, usable with
-        ``evaluate_policy``): chosen on held-out episodes, with ``champion_fitness`` the mean of
-        ``champion_returns``, held-out episodes played after it was chosen (see
-        :meth:`~sb3_xddpg.common.search.GeneticSearch.challenge_champion`; with ``champion_eval_episodes=0``: the
-        highest scalar fitness ever seen).
+        The individual a user deploys, as a new SB3 actor, chosen on held-out episodes (the user guide's "The champion").
 
         :raises ValueError: before a champion is crowned, saying why none is (:meth:`no_champion_reason`)
         """
@@ -346,61 +325,10 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         """
         return self.search.individual(params, self.device)
 
-    def no_champion_reason(self) -> str:
-        """
-        :return: Why no champion has been crowned yet, read from the model's state (the last generation this
-            process ran or folded in), and the budget that would have held one
-        """
-        last = self.search.last_generation
-        if not self.learn_called:
-            return "learn() has not been called yet"
-        if last is None and self.generation > 0:
-            return f"none of its {self.generation} generations, all run before it was saved, crowned one"
-        if last is None:
-            return f"learn() ran no generation{self._first_generation_budget()}"
-        if last.cut_by_budget:
-            return (
-                f"the budget cut generation {last.generation} ({last.rollout.n_cut} of its {last.rollout.returns.size} "
-                f"episodes truncated), and a cut generation crowns no one{self._next_generation_budget()}; if the env's "
-                "episodes never end, wrap it in gymnasium.wrappers.TimeLimit"
-            )
-        if not np.isfinite(last.fitness).any():
-            return f"no individual of generation {last.generation} had a finite fitness (the env's returns were not finite)"
-        if last.held_out_cut:
-            return (
-                f"the budget cut the held-out episodes that crown a champion in generation {last.generation}"
-                f"{self._next_generation_budget()}"
-            )
-        if last.held_out:
-            return f"no challenger of generation {last.generation} had a finite held-out mean return"
-        return (
-            f"the held-out episodes that crown a champion did not fit the budget left after generation {last.generation}"
-            f"{self._next_generation_budget()}"
-        )
-
-    @property
-    def learn_called(self) -> bool:
-        """Whether ``learn`` has been called on the model (``learn(0)`` included), here or before it was saved."""
-        return self._learn_called or self._total_timesteps > 0
-
-    def _first_generation_budget(self) -> str:
-        """:return: What budget a first generation needs, as the end of :meth:`no_champion_reason`'s sentence"""
-        cost = self.budget.expected_generation_cost()
-        if cost is None:
-            return ": the cost of a generation is unknown (the env's episodes have no TimeLimit)"
-        return f": a generation with its held-out episodes costs about {cost} env steps"
-
-    def _next_generation_budget(self) -> str:
-        """:return: The budget one more whole generation needs, as the end of :meth:`no_champion_reason`'s sentence"""
-        cost = self.budget.expected_generation_cost()
-        return "" if cost is None else f" (a budget of about {self.num_timesteps + cost} env steps would hold one more)"
-
     def _finish_learn(self, deployed: str) -> None:
         """
-        The end of a ``learn`` that returns: release the population's workers and environments (the next generation
-        starts them again, so that an idle model holds no Ray CPU another model's workers wait for), and warn when no
-        champion has been crowned, saying why and what ``model.champion`` is then, or when the final challenge did
-        not decide between the champion and its challengers.
+        The end of a ``learn`` that returns: the evaluator released, and a warning when no champion is crowned or the
+        final challenge decided nothing.
 
         :param deployed: What ``model.champion`` gives meanwhile, for the warning
         """
@@ -424,12 +352,11 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
 
     def set_env(self, env: Any, force_reset: bool = True) -> None:
         """
-        SB3's ``set_env``; the population's envs follow the new env (they are made again at the next generation).
+        SB3's ``set_env``; the population's envs and the budget's ``TimeLimit`` follow the new env.
 
         :param env: The new environment, with the model's spaces
         :param force_reset: Whether to reset the env before the next ``learn`` (see SB3)
-        :raises ValueError: if it keeps running statistics across episodes (see :func:`check_no_running_statistics`);
-            the model keeps its env
+        :raises ValueError: if it keeps running statistics across episodes; the model keeps its env
         """
         check_no_running_statistics(env, "The training env")
         super().set_env(env, force_reset)
@@ -449,23 +376,16 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
         **kwargs: Any,
     ) -> Any:
         """
-        SB3's ``load`` (refusing a file of another kind of model, see
-        :class:`~sb3_xddpg.common.loading.CheckedLoadMixin`), then a check that the saved population fits the model's
-        hyperparameters and architecture.
+        SB3's ``load`` (refusing a file of another kind of model), then a check of the saved population's shapes.
 
-        :raises ValueError: if the file holds another kind of model (naming it), or if the saved population, fitness
-            or champion has the wrong shape
+        :raises ValueError: if the file holds another kind of model, or the saved population or champion has the wrong shape
         """
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         check_loaded_population(model.search, path)
         return model
 
     def close_population_evaluator(self) -> None:
-        """
-        Release the evaluation environments and workers (a later generation builds them again). ``learn`` does it
-        when it returns; a ``learn`` that raised (Ctrl-C) keeps them, with X-TD3's evaluation in flight, which this
-        drops.
-        """
+        """Release the evaluation environments and workers (a later generation builds them again)."""
         self.search.close_evaluator()
 
     def _excluded_save_params(self) -> list[str]:
@@ -485,102 +405,3 @@ class EvolutionaryAlgorithm(BaseAlgorithm):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
         return state_dicts, [*variables, *POPULATION_VARIABLES]
-
-    # Read-only views of the search's and the budget's state.
-
-    @property
-    def population(self) -> th.Tensor:
-        """The population, ``(population_size, n_params)``, a row per individual in ``actor.parameters()`` order."""
-        return self.search.population
-
-    @population.setter
-    def population(self, population: th.Tensor) -> None:
-        """
-        Set the population (to seed it, say) to a copy of ``population`` (:meth:`~sb3_xddpg.common.search.GeneticSearch.
-        set_population`): its fitness is unknown (NaN) until a generation evaluates it, and its origins ``unknown``.
-
-        :param population: A float32 tensor of the shape the population has, of finite values (see
-            :func:`~sb3_xddpg.common.search.check_population`)
-        :raises ValueError: naming ``population`` and what is allowed; the population is then unchanged
-        """
-        self.search.set_population(population)
-
-    @property
-    def population_fitness(self) -> th.Tensor:
-        """The last scalar fitness of each row (NaN for an offspring not evaluated yet, and for a row that was set)."""
-        return self.search.fitness
-
-    @property
-    def champion_state(self) -> Champion:
-        """The champion and its record (:class:`~sb3_xddpg.common.champion.Champion`)."""
-        return self.search.champion
-
-    @property
-    def champion_params(self) -> th.Tensor:
-        """The champion's flat parameters (``champion_state.params``)."""
-        return self.search.champion.params
-
-    @property
-    def champion_fitness(self) -> th.Tensor:
-        """The mean of ``champion_returns`` (``champion_state.fitness``), ``-inf`` before a champion is crowned."""
-        return self.search.champion.fitness
-
-    @property
-    def champion_returns(self) -> th.Tensor:
-        """The held-out returns ``champion_fitness`` is the mean of (``champion_state.returns``)."""
-        return self.search.champion.returns
-
-    @property
-    def champion_trial_returns(self) -> th.Tensor:
-        """The champion's pooled held-out trial returns (``champion_state.trial_returns``)."""
-        return self.search.champion.trial_returns
-
-    @property
-    def champion_generation(self) -> int:
-        """The generation the champion was crowned in, -1 before any (``champion_state.generation``)."""
-        return self.search.champion.generation
-
-    @property
-    def generation(self) -> int:
-        """The generations run so far."""
-        return self.search.generation
-
-    @property
-    def ga_rng(self) -> np.random.Generator:
-        """The generator all genetic randomness comes from (``search.rng``)."""
-        return self.search.rng
-
-    @property
-    def n_elites(self) -> int:
-        """The individuals that survive a generation unchanged: ``round(elite_fraction * population_size)``."""
-        return self.search.settings.n_elites
-
-    @property
-    def last_generation(self) -> GenerationResult | None:
-        """The last generation this process ran (or folded in), None before one."""
-        return self.search.last_generation
-
-    @property
-    def final_challenge(self) -> FinalChallenge | None:
-        """The final challenge of the last ``learn``, None if it played none."""
-        return self.budget.final_challenge
-
-    @property
-    def population_evaluator(self) -> PopulationEvaluator:
-        """The evaluator of the population (the object; ``evaluator`` names its kind), built on first use."""
-        return self.search.evaluator
-
-    @property
-    def eval_timesteps(self) -> int:
-        """Environment steps of the evaluations, the population's and the held-out episodes'."""
-        return self.budget.eval_timesteps
-
-    @property
-    def held_out_timesteps(self) -> int:
-        """Environment steps of the held-out episodes (the champion rule)."""
-        return self.budget.held_out_timesteps
-
-    @property
-    def explorer_timesteps(self) -> int:
-        """Environment steps of the explorers: ``num_timesteps`` but ``eval_timesteps`` (0 for a GA)."""
-        return self.num_timesteps - self.budget.eval_timesteps

@@ -7,6 +7,7 @@ the population is the actor's parameters flattened in ``actor.parameters()`` ord
 """
 
 import copy
+from typing import Any
 import logging
 
 import numpy as np
@@ -244,3 +245,41 @@ class StackedActor:
             else:
                 x = entry.forward(x)  # a private copy without hooks: skip nn.Module.__call__'s overhead
         return x.numpy()
+
+
+#: The largest magnitude a parameter set through ``model.population`` may have: the square root of float32's largest
+#: value, above which the product of two parameters (a layer's weight times the previous layer's) overflows to inf.
+MAX_PARAMETER = float(np.sqrt(np.finfo(np.float32).max))
+
+
+def check_population(population: Any, shape: tuple[int, ...]) -> None:
+    """
+    :param population: What ``model.population`` is set to
+    :param shape: The population's shape, ``(population_size, n_params)``
+    :raises ValueError: naming ``population``, unless it is a dense float32 tensor of ``shape`` with values (not a
+        ``meta`` tensor) that are all finite and of magnitude below :data:`MAX_PARAMETER`: a row that is not acts NaN
+        or infinite, which no generation can rank or train on
+    """
+    if (
+        not isinstance(population, th.Tensor)
+        or tuple(population.shape) != shape
+        or population.dtype != th.float32
+        or population.is_meta
+        or population.layout != th.strided
+    ):
+        kind = type(population).__name__
+        if isinstance(population, th.Tensor):
+            layout = "" if population.layout == th.strided else f"{str(population.layout).split('.')[-1]} "
+            kind = f"{'meta ' if population.is_meta else ''}{layout}tensor of dtype {population.dtype}"
+        raise ValueError(
+            f"population must be a float32 tensor of shape {shape} (population_size, n_params), dense and holding "
+            f"values (not a meta tensor), got a {kind} of shape {tuple(getattr(population, 'shape', ()))}"
+        )
+    values = population.detach()
+    bad = (~th.isfinite(values) | (values.abs() >= MAX_PARAMETER)).any(dim=1)
+    if bad.any():
+        rows = th.nonzero(bad).flatten().tolist()
+        raise ValueError(
+            f"population must hold finite parameters of magnitude below {MAX_PARAMETER:.3g} (above it a layer's "
+            f"product overflows float32), got NaN, infinite or larger values in rows {rows}: such a row would act NaN"
+        )

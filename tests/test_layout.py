@@ -146,3 +146,42 @@ def test_the_architecture_doc_gives_each_algorithm_its_bases_and_its_mro():
     for name in algorithms:
         mro = [cls.__name__ for cls in classes[name].__mro__[1:] if cls not in (ABC, object)]
         assert mros[name] == mro, f"docs/architecture.md gives {name} the MRO {mros[name]}, the code {mro}"
+
+
+def code_names() -> set[str]:
+    """:return: Every identifier of sb3_xddpg's, SB3's and Gymnasium's code (not comments or strings)"""
+    import io
+    import tokenize
+
+    import gymnasium
+    import stable_baselines3
+
+    names = set()
+    for root in (PACKAGE, Path(stable_baselines3.__file__).parent, Path(gymnasium.__file__).parent):
+        for path in root.rglob("*.py"):
+            tokens = tokenize.generate_tokens(io.StringIO(path.read_text()).readline)
+            names.update(token.string for token in tokens if token.type == tokenize.NAME)
+    return names
+
+
+def test_every_code_name_the_architecture_doc_cites_exists():
+    # docs/architecture.md is read as the code: a name in backticks that looks like code (an identifier, a dotted
+    # name, a call) must be a name of the code, and a path a file or folder of the repository.
+    doc = (PACKAGE.parent / "docs" / "architecture.md").read_text()
+    names = code_names()
+    missing = []
+    for span in re.findall(r"`([^`\n]+)`", doc):
+        if (PACKAGE / span).exists() or (PACKAGE.parent / span).exists() or span.endswith(".pth"):
+            continue  # a file or folder of the package or the repository (or of SB3's zip)
+        if re.fullmatch(r"[\w./]+", span) and ("/" in span or span.endswith(".py")):
+            missing.append(span)
+            continue
+        call = re.fullmatch(r"([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?:\(.*\))?", span)
+        if call:
+            missing += [f"{part} (in `{span}`)" for part in call.group(1).split(".") if part not in names]
+    assert not missing, f"docs/architecture.md cites names the code does not have: {missing}"
+
+
+def test_the_name_check_fails_on_a_made_up_name():
+    names = code_names()
+    assert "finish_generation" in names and "_count_steps" in names and "_train_on_generation_made_up" not in names

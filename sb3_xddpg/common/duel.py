@@ -28,16 +28,10 @@ def play_duel(
     episode_length: float | None = None,
 ) -> Duel:
     """
-    The challengers and the champion (if there is one) play ``n_episodes`` held-out trial episodes each, and the
-    champion plays as many estimate episodes; the champion's trial and estimate returns are pooled with its earlier
-    ones. The challenger with the best trial mean is crowned if that mean beats the champion's pooled trial mean (any
-    finite mean when there is no champion), after ``n_episodes`` fresh episodes that start its ``returns``: not if
-    one of them returns a non-finite value, and on its trial returns (``held_out=False``) if the budget cuts them.
-
-    With an ``allowance`` (the final challenge), the trial goes on in rounds of one more held-out episode per row
-    while a round, priced at the longest episode of the trial so far, fits the allowance left after the new
-    champion's ``n_episodes`` (priced at ``episode_length`` if longer); a round that the budget cuts decides nothing
-    and ends the trial.
+    The challengers and the champion play ``n_episodes`` held-out trial episodes each (the champion's pooled with its
+    earlier ones); the best trial mean that beats the champion's is crowned on ``n_episodes`` fresh episodes (on its
+    trial if the budget cuts them, not at all if one is non-finite). With an ``allowance`` (the final challenge) the
+    trial goes on in rounds of one more episode per row while they fit. The user guide's "The champion" says why.
 
     :param champion: The champion, settled and crowned in place
     :param challengers: Flat parameters of the challengers, ``(n, n_params)``
@@ -46,8 +40,7 @@ def play_duel(
     :param generation: The generation count a new champion is crowned in
     :param max_steps: Steps the held-out episodes may take (None: no limit)
     :param collect_transitions: Whether the held-out rollouts keep their transitions
-    :param allowance: Held-out steps the whole duel may take for its longer trial (None: no round beyond
-        ``n_episodes``)
+    :param allowance: Held-out steps the whole duel may take for its longer trial (None: no longer trial)
     :param episode_length: The price of a held-out episode the budget knows (None: unknown)
     :return: What was played and decided
     """
@@ -69,23 +62,35 @@ def play_duel(
     champion_trial_mean = float(rank_fitness(champion.trial_returns.mean())) if champion.crowned else -np.inf
     crowned, unconfirmed, unconfirmed_returns = None, None, []
     if winner is not None:
-        params = challengers[winner]
         left = None if max_steps is None else max_steps - sum(r.n_steps for r in played)
-        fresh = play(params[None], left, collect_transitions, n_episodes)
+        fresh = play(challengers[winner][None], left, collect_transitions, n_episodes)
         if fresh is not None:
             played.append(fresh)
-        if fresh is None or fresh.n_cut:
-            # No room for its fresh episodes: crowned on the trial it won, a fitness selection biases (held_out False).
-            champion.crown(params, th.as_tensor(returns[winner], dtype=th.float64), generation, held_out=False)
-            crowned = winner
-        elif np.isfinite(fresh.returns[0]).all():
-            champion.crown(params, th.as_tensor(fresh.returns[0], dtype=th.float64), generation, held_out=True)
-            crowned = winner
-        else:
+        if _confirm(champion, challengers[winner], returns[winner], fresh, generation):
+            crowned, champion_trial_mean = winner, float(trial_means[winner])
+        elif fresh is not None:  # a fresh episode returned a non-finite value
             unconfirmed, unconfirmed_returns = winner, np.asarray(fresh.returns[0]).tolist()
-        if crowned is not None:
-            champion_trial_mean = float(trial_means[winner])
     return Duel(played, returns.shape[1], crowned, trial_means, champion_trial_mean, [], unconfirmed, unconfirmed_returns)
+
+
+def _confirm(
+    champion: Champion, params: th.Tensor, trial_returns: np.ndarray, fresh: PopulationRollout | None, generation: int
+) -> bool:
+    """
+    :param champion: The champion, crowned in place
+    :param params: The trial's winner
+    :param trial_returns: Its trial returns
+    :param fresh: Its fresh episodes (None or cut: no room for them; it is crowned on its trial, ``held_out=False``)
+    :param generation: The generation count it is crowned in
+    :return: Whether it was crowned (not when a fresh episode returned a non-finite value)
+    """
+    if fresh is None or fresh.n_cut:
+        champion.crown(params, th.as_tensor(trial_returns, dtype=th.float64), generation, held_out=False)
+        return True
+    if np.isfinite(fresh.returns[0]).all():
+        champion.crown(params, th.as_tensor(fresh.returns[0], dtype=th.float64), generation, held_out=True)
+        return True
+    return False
 
 
 def _extra_trial_rounds(

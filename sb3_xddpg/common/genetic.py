@@ -152,15 +152,10 @@ def reproduce(
     score: Callable[[th.Tensor], th.Tensor] | None = None,
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
-    One generation of a classical elitist GA.
-
-    The next population is laid out as: the ``n_elites`` fittest individuals unchanged (fittest first), then
-    the offspring, ordered by the fitness of their first parent (best first). Each offspring is made from two
-    tournament winners: with probability ``crossover_prob`` their uniform crossover, otherwise a copy of the
-    first; then it is mutated. The last row is therefore the offspring of the weakest selected parent. With
-    ``n_candidates`` above 1, ``n_candidates`` times as many children are made, each from its own two tournament
-    winners, and the offspring are the ones of them all that ``score`` ranks highest (:func:`screen_offspring`),
-    in the same order.
+    One generation of an elitist GA: the ``n_elites`` fittest unchanged (fittest first), then the offspring of two
+    tournament winners each (crossed with ``crossover_prob``, else a copy of the first; then mutated), ordered by
+    their first parent's fitness, so the last row is the weakest selected parent's. With ``n_candidates`` above 1,
+    ``score`` keeps the best of that many times the children (:func:`screen_offspring`).
 
     :param population: Evaluated population, shape ``(population_size, n_params)``
     :param fitness: Ranking fitness (see :func:`rank_fitness`)
@@ -172,11 +167,9 @@ def reproduce(
     :param rng: Source of randomness
     :param block_ids: See :func:`uniform_crossover`
     :param n_candidates: Children made per offspring row (>= 1; 1: every child is kept)
-    :param score: Maps children ``(n, n_params)`` to their surrogate fitness ``(n,)``; required with
-        ``n_candidates`` above 1
-    :return: ``(next_population, elites, parents)``: the elites' indices into ``population`` (shape
-        ``(n_elites,)``) and the offspring's two parents' indices (shape ``(n_offspring, 2)``), both in the order
-        of the rows of ``next_population``
+    :param score: Maps children ``(n, n_params)`` to their surrogate fitness ``(n,)``; required with ``n_candidates`` above 1
+    :return: ``(next_population, elites, parents)``: the elites' indices ``(n_elites,)`` and the offspring's two
+        parents' ``(n_offspring, 2)``, in the order of the rows of ``next_population``
     """
     if n_candidates < 1 or (n_candidates > 1 and score is None):
         raise ValueError(f"n_candidates must be >= 1, and 1 without a score; got {n_candidates}")

@@ -205,9 +205,7 @@ class GeneticSearch(ChampionChallenges):
         total_timesteps: int,
     ) -> GenerationResult:
         """
-        The rest of a generation, given the evaluation :meth:`start_generation` left: fitness ranked once, the champion
-        challenged (:meth:`challenge_champion`), elites kept and the others replaced by offspring. A generation the budget
-        cut changes neither the population nor the champion.
+        The rest of a generation: fitness ranked, the champion challenged, the next population bred (none if cut).
 
         :param rollout: The evaluation of ``population``
         :param injected_index: What :meth:`start_generation` returned
@@ -222,8 +220,7 @@ class GeneticSearch(ChampionChallenges):
         """
         ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
         evaluated, evaluated_origins = self.population, self.origins.copy()
-        cut = rollout.n_cut > 0
-        duel: Duel | None = None
+        cut, duel = rollout.n_cut > 0, None
         # Truncated episodes say little about an individual: a cut generation keeps the population and the champion.
         elites, parents = th.arange(self.settings.population_size), th.zeros((0, 2), dtype=th.long)
         if not cut:

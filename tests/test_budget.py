@@ -229,7 +229,8 @@ def settings(**changes):
 
 
 def test_the_champion_plays_twice_and_a_new_champion_once():
-    from sb3_xddpg.common.budget import champion_plays, episodes_per_generation
+    from sb3_xddpg.common.budget import episodes_per_generation
+    from sb3_xddpg.common.champion import champion_plays
 
     assert champion_plays(crowned=True) == 3 and champion_plays(crowned=False) == 1
     # 10 individuals x 1 episode, then 3 episodes for each of 2 candidates and the champion's 3 rows (or 1).

@@ -185,3 +185,19 @@ def test_every_code_name_the_architecture_doc_cites_exists():
 def test_the_name_check_fails_on_a_made_up_name():
     names = code_names()
     assert "finish_generation" in names and "_count_steps" in names and "_train_on_generation_made_up" not in names
+
+
+def test_mutation_sigma_has_one_default_that_the_zoo_configs_repeat():
+    import inspect
+
+    import yaml
+
+    from sb3_xddpg import GA, XDDPG, XTD3
+    from sb3_xddpg.common.checks import MUTATION_SIGMA
+
+    for cls in (GA, XTD3, XDDPG):
+        assert inspect.signature(cls.__init__).parameters["mutation_sigma"].default == MUTATION_SIGMA, cls.__name__
+    for name in ("ga", "xtd3", "xddpg"):
+        config = yaml.safe_load((PACKAGE.parent / "zoo_configs" / f"{name}.yml").read_text())
+        values = {env_id: entry["mutation_sigma"] for env_id, entry in config.items() if "mutation_sigma" in entry}
+        assert values and set(values.values()) == {MUTATION_SIGMA}, f"zoo_configs/{name}.yml: {values}"

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_xddpg.common.champion import Champion
+from sb3_xddpg.common.champion import Champion, champion_plays
 from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
 
@@ -319,15 +319,6 @@ def challenge_fits(
     if total > 0:
         allowance -= final_reserve * min(1.0, steps / total)
     return held_out + cost <= allowance
-
-
-def champion_plays(crowned: bool) -> int:
-    """
-    :return: The rows of ``champion_eval_episodes`` held-out episodes a challenge plays beside its challengers:
-        the champion's trial and estimate and a new champion's estimate, or only the latter without a champion (the one
-        place this rule is written)
-    """
-    return 3 if crowned else 1
 
 
 def final_challenge_shape(

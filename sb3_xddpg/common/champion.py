@@ -10,6 +10,20 @@ import torch as th
 from sb3_xddpg.common.genetic import rank_fitness
 
 
+#: The rows the champion plays in a trial after its challengers, in this order (:meth:`Champion.trial_rows`): its trial,
+#: which decides whether it stays, and its estimate, which decides nothing (the one place this layout is written).
+CHAMPION_TRIAL_ROWS = ("trial", "estimate")
+
+
+def champion_plays(crowned: bool) -> int:
+    """
+    :param crowned: Whether a champion is crowned
+    :return: The rows of held-out episodes a challenge plays beside its challengers: the champion's
+        :data:`CHAMPION_TRIAL_ROWS`, and a new champion's confirmation
+    """
+    return (len(CHAMPION_TRIAL_ROWS) if crowned else 0) + 1
+
+
 class Champion:
     """
     The champion and its record, ``model.champion_state``. SB3's ``save`` / ``load`` keep its tensors through the
@@ -105,12 +119,11 @@ class Champion:
         """
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
         :return: The rows a trial plays its held-out episodes with: the challengers, then, if there is a champion,
-            the champion twice: its trial (which decides whether it stays) and its estimate (which decides nothing),
-            read back by :meth:`challenge`
+            its :data:`CHAMPION_TRIAL_ROWS`, read back by :meth:`challenge`
         """
         rows = list(challengers)
         if self.crowned:
-            rows += [self.params, self.params]
+            rows += [self.params] * len(CHAMPION_TRIAL_ROWS)
         return th.stack(rows)
 
     def challenge(self, n_challengers: int, returns: np.ndarray, fitness: np.ndarray) -> int | None:
@@ -126,7 +139,7 @@ class Champion:
         """
         bar = th.tensor(-th.inf, dtype=th.float64)
         if self.crowned:
-            trial, estimate = returns[n_challengers], returns[n_challengers + 1]
+            trial, estimate = returns[n_challengers : n_challengers + len(CHAMPION_TRIAL_ROWS)]
             self.trial_returns = th.cat([self.trial_returns, th.as_tensor(trial, dtype=th.float64)])
             bar = rank_fitness(self.trial_returns.mean())
             # The estimate episodes decide nothing: pooled, they keep fitness unbiased and make it less noisy.

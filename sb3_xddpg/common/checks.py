@@ -149,6 +149,15 @@ def check_total_timesteps(total_timesteps: Any) -> int:
     return int(total_timesteps)
 
 
+def elite_count(elite_fraction: float, population_size: int) -> int:
+    """
+    :param elite_fraction: The share of the population kept unchanged
+    :param population_size: The individuals
+    :return: The elites, ``round(elite_fraction * population_size)`` (the one place it is written)
+    """
+    return round(elite_fraction * population_size)
+
+
 def check_ga_args(args: Mapping[str, Any]) -> None:
     """
     Validate the genetic ones of :data:`GA_ARGUMENTS` (their ranges: see GA's or XDDPG's docstring).
@@ -160,7 +169,7 @@ def check_ga_args(args: Mapping[str, Any]) -> None:
     check_int("population_size", population_size, low=2)
     check_int("n_eval_episodes", args["n_eval_episodes"], low=1)
     check_float("elite_fraction", elite_fraction, 0.0, 1.0, high_open=True)
-    n_elites = round(elite_fraction * population_size)
+    n_elites = elite_count(elite_fraction, population_size)
     if n_elites >= population_size:
         raise ValueError(
             f"elite_fraction={elite_fraction} keeps round({elite_fraction} * {population_size}) = {n_elites} elites "
@@ -219,13 +228,16 @@ class GASettings:
     @property
     def n_elites(self) -> int:
         """The individuals that survive a generation unchanged: ``round(elite_fraction * population_size)``."""
-        return round(self.elite_fraction * self.population_size)
+        return elite_count(self.elite_fraction, self.population_size)
 
 
 #: The GA's arguments, shared by GA and XDDPG (both constructors take them), in the constructors' order. The model
 #: stores each under its own name (SB3's ``load`` and rl_zoo3 read them there); :func:`check_ga_args` checks the
 #: genetic ones, and :func:`~sb3_xddpg.common.evaluation.check_evaluator_args` the last three.
 GA_ARGUMENTS = tuple(field.name for field in fields(GASettings))
+#: The default ``mutation_sigma`` of GA, XTD3 and XDDPG, the one source of their constructors' default (the zoo
+#: configs repeat it; tests/test_layout.py checks that they agree).
+MUTATION_SIGMA = 0.3
 PULL_TARGETS = ("champion", "duel", "elite")
 """What X-DDPG's ``elite_pull`` may pull the learner toward (its ``pull_target``)."""
 

@@ -9,7 +9,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_xddpg.common.callbacks import warn_generation_counted_frequencies
-from sb3_xddpg.common.checks import check_box_action_space
+from sb3_xddpg.common.checks import MUTATION_SIGMA, check_box_action_space
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation.envs import EnvFactory
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
@@ -70,7 +70,7 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         elite_fraction: float = 0.2,
         tournament_size: int = 3,
         crossover_prob: float = 0.5,
-        mutation_sigma: float = 0.3,
+        mutation_sigma: float = MUTATION_SIGMA,
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,

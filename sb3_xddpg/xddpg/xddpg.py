@@ -8,6 +8,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_xddpg.aeddpg import AEDDPG
+from sb3_xddpg.common.checks import MUTATION_SIGMA
 from sb3_xddpg.common.docstrings import as_special_case_of
 from sb3_xddpg.common.evaluation import EnvFactory
 from sb3_xddpg.common.learner import DDPG_SETTINGS, with_one_critic
@@ -48,7 +49,7 @@ class XDDPG(XTD3, AEDDPG):
         elite_fraction: float = 0.2,
         tournament_size: int = 3,
         crossover_prob: float = 0.5,
-        mutation_sigma: float = 0.3,
+        mutation_sigma: float = MUTATION_SIGMA,
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,

@@ -11,7 +11,7 @@ from stable_baselines3.td3.policies import Actor, TD3Policy
 
 from sb3_xddpg.aetd3 import AETD3
 from sb3_xddpg.common.callbacks import GenerationCallback, as_callback
-from sb3_xddpg.common.checks import PULL_TARGETS, GASettings, check_xtd3_args
+from sb3_xddpg.common.checks import MUTATION_SIGMA, PULL_TARGETS, GASettings, check_xtd3_args
 from sb3_xddpg.common.docstrings import with_ga_parameters
 from sb3_xddpg.common.evaluation import EnvFactory, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
@@ -160,7 +160,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         elite_fraction: float = 0.2,
         tournament_size: int = 3,
         crossover_prob: float = 0.5,
-        mutation_sigma: float = 0.3,
+        mutation_sigma: float = MUTATION_SIGMA,
         mutation_rate: float = 0.1,
         n_champion_candidates: int = 2,
         champion_eval_episodes: int = 3,

@@ -21,7 +21,7 @@ from sb3_xddpg.common.evaluation import (
     make_evaluator,
 )
 from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statistics, checked_population_env_factory
-from sb3_xddpg.common.loading import check_loaded_population, upgrade_saved_attributes
+from sb3_xddpg.common.loading import check_loaded_population, restore_champion_generation, upgrade_saved_attributes
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_final_challenge, record_generation
 from sb3_xddpg.common.search import GeneticSearch
@@ -113,8 +113,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
 
         search.setup(settings, template, budget, evaluator, lambda: ObservationNormalizer.from_model(self), self.new_actor)
         budget.setup(settings, search.champion, n_final_challengers, episode_step_limit(self.env))
-        if champion_generation is not None:
-            search.champion.restore_generation(champion_generation)
+        restore_champion_generation(search, champion_generation)
         self.search, self.budget = search, budget
 
     def _evaluator_is_async(self) -> bool:

@@ -18,11 +18,13 @@ import zipfile
 from collections import deque
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import json_to_data, open_path
 
 from sb3_xddpg.common.budget import StepBudget
 from sb3_xddpg.common.learner import has_ddpg_learner
+from sb3_xddpg.common.results import UNKNOWN
 from sb3_xddpg.common.search import GeneticSearch
 
 # The hybrids' settings added after 0.5.0, each with the behaviour of the versions before it: no critic-guided
@@ -183,7 +185,31 @@ def upgrade_saved_attributes(attributes: dict[str, Any]) -> int | None:
     champion_generation = attributes.pop("champion_generation", None)
     if "search" not in attributes and "ga_rng" in attributes:
         from_0_6_dev(attributes)
+    if "search" in attributes:
+        upgrade_search(attributes["search"])
     return champion_generation
+
+
+def upgrade_search(search: GeneticSearch) -> None:
+    """
+    :param search: A search ``load`` unpickled; what a zip saved before 0.6.0 lacks is given the earlier behaviour:
+        no generation without a guided elite or a challenge, the origins unknown (``setup`` sizes them)
+    """
+    state = vars(search)
+    state.setdefault("generations_without_guided_elite", 0)
+    state.setdefault("generations_since_challenge", 0)
+    state.setdefault("origins", np.zeros(0, dtype=np.int8))
+    state.setdefault("champion_origin", UNKNOWN)
+
+
+def restore_champion_generation(search: GeneticSearch, champion_generation: int | None) -> None:
+    """
+    :param search: The search, set up
+    :param champion_generation: What :func:`upgrade_saved_attributes` returned: the champion's generation a
+        0.6.0.dev0 zip held as an int (None: none)
+    """
+    if champion_generation is not None:
+        search.champion.restore_generation(champion_generation)
 
 
 def from_0_6_dev(attributes: dict[str, Any]) -> None:
@@ -192,7 +218,7 @@ def from_0_6_dev(attributes: dict[str, Any]) -> None:
         gave them; they become its ``search`` and ``budget`` as this version saves them
     """
     search = GeneticSearch.__new__(GeneticSearch)
-    search.__setstate__({"generation": attributes.pop("generation"), "rng": attributes.pop("ga_rng")})
+    vars(search).update(generation=attributes.pop("generation"), rng=attributes.pop("ga_rng"))
     budget = StepBudget()
     for name in StepBudget.SAVED:
         if name in attributes:

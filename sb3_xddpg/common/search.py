@@ -51,14 +51,6 @@ class GeneticSearch(ChampionChallenges):
             "generations_since_challenge": self.generations_since_challenge,
         }
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        # A state saved before they were kept: no generation without a guided elite or a challenge, the origins
-        # unknown (see setup).
-        self.generations_without_guided_elite = 0
-        self.generations_since_challenge = 0
-        self.origins, self.champion_origin = np.zeros(0, dtype=np.int8), UNKNOWN
-        self.__dict__.update(state)
-
     def setup(
         self,
         settings: GASettings,

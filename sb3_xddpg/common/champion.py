@@ -1,8 +1,4 @@
-"""
-The champion of a GA or X-DDPG: the individual the model deploys (``model.champion``), with what is known of it.
-Its episodes are played by the model (:meth:`~sb3_xddpg.common.search.GeneticSearch.duel`); this module keeps
-the record and settles the trials.
-"""
+"""The champion of a GA or X-DDPG (``model.champion_state``): the record of the individual the model deploys."""
 
 import numpy as np
 import torch as th
@@ -26,21 +22,10 @@ def champion_plays(crowned: bool) -> int:
 
 class Champion:
     """
-    The champion and its record, ``model.champion_state``. SB3's ``save`` / ``load`` keep its tensors through the
-    dotted names of :data:`SAVED_TENSORS` (``"champion_state.params"``, ...), readable with ``weights_only=True``.
-
-    - ``params``: its flat parameters (a row of the population it was chosen from);
-    - ``returns``: the held-out returns its ``fitness`` is the mean of: episodes played after it was crowned, which
-      decide nothing, so that ``fitness`` is an unbiased estimate of its mean return (with the best-in-history
-      rule, ``champion_eval_episodes=0``: the selection episodes it was crowned on);
-    - ``trial_returns``: its held-out trial returns, pooled over the trials it played as the champion, the bar a
-      challenger's trial mean must beat;
-    - ``fitness``: the mean of ``returns`` (``-inf`` before it is crowned, see
-      :func:`~sb3_xddpg.common.genetic.rank_fitness` for a non-finite mean);
-    - :attr:`generation`: the generation it was crowned in, -1 before any (:attr:`crowned` says whether it was);
-    - :attr:`held_out`: whether ``returns`` are held-out episodes (False for a champion crowned on its selection
-      returns, which selection biases upward: the best-in-history rule, or the stand-in before any held-out episode
-      fits the budget).
+    The champion and its record, ``model.champion_state``, saved through :data:`SAVED_TENSORS`: ``params``,
+    ``returns`` (the held-out episodes played after it was crowned, which ``fitness`` is the mean of),
+    ``trial_returns`` (its pooled trials, the bar a challenger must beat), ``fitness`` (``-inf`` before it is
+    crowned), :attr:`generation` and :attr:`held_out`. The user guide's "The champion" says why.
 
     :param params: The flat parameters it holds until it is crowned (a row of the initial population)
     """

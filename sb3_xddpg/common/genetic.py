@@ -1,11 +1,4 @@
-"""
-Genetic operators as small pure functions.
-
-Every operator works on a population stored as a ``(population_size, n_params)`` float tensor and a fitness
-vector of shape ``(population_size,)``, in the manner of DEAP and EvoTorch. Randomness always comes from an
-explicit :class:`numpy.random.Generator`, so that a run is reproducible and the generator can be saved with
-the model.
-"""
+"""The GA's operators, pure functions over a ``(population_size, n_params)`` tensor; randomness from a generator passed in."""
 
 from collections.abc import Callable
 
@@ -15,14 +8,8 @@ import torch as th
 
 def rank_fitness(fitness: th.Tensor) -> th.Tensor:
     """
-    Fitness used for ranking: NaN and infinite values become ``-inf``.
-
-    A non-finite mean return means the evaluation went wrong (a diverging policy or environment), so such an
-    individual ranks below every individual with a finite fitness: it is never preferred by selection, never an
-    elite unless the population has fewer finite individuals than elites, and never the champion.
-
     :param fitness: Scalar fitness of each individual, shape ``(population_size,)``
-    :return: A copy of ``fitness`` with every non-finite value replaced by ``-inf``
+    :return: A copy with every non-finite value ``-inf``, so that such an individual ranks below every finite one
     """
     return th.where(th.isfinite(fitness), fitness, th.full_like(fitness, -th.inf))
 
@@ -30,8 +17,7 @@ def rank_fitness(fitness: th.Tensor) -> th.Tensor:
 def fittest(fitness: np.ndarray | th.Tensor) -> tuple[int, float] | None:
     """
     :param fitness: Scalar fitness of each individual, shape ``(population_size,)``
-    :return: The row and fitness of the fittest individual by :func:`rank_fitness` (the first of equals), None if
-        no fitness is finite
+    :return: The row and fitness of the fittest by :func:`rank_fitness` (the first of equals), None if none is finite
     """
     ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float64))
     row = int(th.argmax(ranking))
@@ -41,11 +27,9 @@ def fittest(fitness: np.ndarray | th.Tensor) -> tuple[int, float] | None:
 
 def elite_indices(fitness: th.Tensor, n_elites: int) -> th.Tensor:
     """
-    Indices of the ``n_elites`` fittest individuals, fittest first (ties keep population order).
-
     :param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
     :param n_elites: How many indices to return
-    :return: Long tensor of shape ``(n_elites,)``
+    :return: The ``n_elites`` fittest, fittest first (ties keep population order), shape ``(n_elites,)``
     """
     order = th.sort(fitness, descending=True, stable=True).indices
     return order[:n_elites]
@@ -53,16 +37,11 @@ def elite_indices(fitness: th.Tensor, n_elites: int) -> th.Tensor:
 
 def tournament_selection(fitness: th.Tensor, n_selected: int, tournament_size: int, rng: np.random.Generator) -> th.Tensor:
     """
-    Tournament selection: each winner is the fittest of ``tournament_size`` individuals drawn without replacement.
-
-    The probability of being selected increases with fitness; the weakest individual can only win a tournament
-    against itself, which never happens when ``tournament_size >= 2``.
-
     :param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
     :param n_selected: Number of winners to return
     :param tournament_size: Contestants per tournament, between 1 and ``population_size``
     :param rng: Source of randomness
-    :return: Long tensor of shape ``(n_selected,)`` with the winners' indices
+    :return: Each winner's index, the fittest of ``tournament_size`` drawn without replacement, shape ``(n_selected,)``
     """
     population_size = len(fitness)
     # One permutation prefix per tournament: contestants are distinct within a tournament.
@@ -80,11 +59,8 @@ def uniform_crossover(
     block_ids: th.Tensor | None = None,
 ) -> th.Tensor:
     """
-    Uniform crossover: every block of genes of the child comes from either parent with probability 1/2.
-
-    With ``block_ids`` mapping each gene to a block (for a neural network: the incoming weights and the bias of
-    one neuron, as in ERL's row swap), whole neurons are exchanged, which keeps the features a neuron computes
-    intact. Without it, every gene is its own block.
+    Uniform crossover: every block of genes comes from either parent with probability 1/2 (a block: one neuron's
+    incoming weights and bias, as in ERL's row swap; without ``block_ids``, every gene).
 
     :param parents_a: First parents, shape ``(n_children, n_params)``
     :param parents_b: Second parents, same shape
@@ -103,13 +79,11 @@ def uniform_crossover(
 
 def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.random.Generator) -> th.Tensor:
     """
-    Gaussian mutation: each gene, with probability ``rate``, gets zero-mean Gaussian noise of std ``sigma``.
-
     :param params: Individuals to mutate, shape ``(n, n_params)``
     :param sigma: Standard deviation of the noise (>= 0)
     :param rate: Probability that a gene is mutated, in [0, 1]
     :param rng: Source of randomness
-    :return: Mutated copy of ``params``
+    :return: A copy, each gene given zero-mean Gaussian noise of std ``sigma`` with probability ``rate``
     """
     if sigma == 0.0 or rate == 0.0:
         return params.clone()
@@ -121,13 +95,10 @@ def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.rand
 
 def screen_offspring(children: th.Tensor, scores: th.Tensor, n_keep: int) -> th.Tensor:
     """
-    Keep the children a surrogate scores highest (PGPS's critic pre-screening), in their order.
-
     :param children: Candidate children, shape ``(n_children, n_params)``
-    :param scores: Their surrogate fitness (higher is better; a non-finite score below every finite one), shape
-        ``(n_children,)``
+    :param scores: Their surrogate fitness (PGPS's critic; a non-finite score ranks last), shape ``(n_children,)``
     :param n_keep: How many to keep, in ``[0, n_children]``
-    :return: The rows of ``children`` kept, ascending: long tensor of shape ``(n_keep,)``
+    :return: The rows kept, the highest scores, ascending: long tensor of shape ``(n_keep,)``
     """
     if scores.shape != (len(children),):
         raise ValueError(f"scores must have shape ({len(children)},), got {tuple(scores.shape)}")
@@ -152,10 +123,8 @@ def reproduce(
     score: Callable[[th.Tensor], th.Tensor] | None = None,
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
-    One generation of an elitist GA: the ``n_elites`` fittest unchanged (fittest first), then the offspring of two
-    tournament winners each (crossed with ``crossover_prob``, else a copy of the first; then mutated), ordered by
-    their first parent's fitness, so the last row is the weakest selected parent's. With ``n_candidates`` above 1,
-    ``score`` keeps the best of that many times the children (:func:`screen_offspring`).
+    One generation of an elitist GA: the ``n_elites`` fittest unchanged, then offspring of two tournament winners
+    (crossed, mutated), ordered by their first parent's fitness; with ``n_candidates`` above 1, ``score`` screens them.
 
     :param population: Evaluated population, shape ``(population_size, n_params)``
     :param fitness: Ranking fitness (see :func:`rank_fitness`)
@@ -168,8 +137,7 @@ def reproduce(
     :param block_ids: See :func:`uniform_crossover`
     :param n_candidates: Children made per offspring row (>= 1; 1: every child is kept)
     :param score: Maps children ``(n, n_params)`` to their surrogate fitness ``(n,)``; required with ``n_candidates`` above 1
-    :return: ``(next_population, elites, parents)``: the elites' indices ``(n_elites,)`` and the offspring's two
-        parents' ``(n_offspring, 2)``, in the order of the rows of ``next_population``
+    :return: ``(next_population, elites, parents)``: the elites' indices and each offspring's two parents', in row order
     """
     if n_candidates < 1 or (n_candidates > 1 and score is None):
         raise ValueError(f"n_candidates must be >= 1, and 1 without a score; got {n_candidates}")

@@ -280,8 +280,7 @@ def first_generation_cost(episode_length: float | None, n_episodes: int) -> int 
     """
     :param episode_length: The expected length of an episode (None: unknown)
     :param n_episodes: The episodes a generation plays at most
-    :return: The steps a model's first generation is expected to take, ``n_episodes`` episodes of
-        ``episode_length`` rounded up; None when the length is unknown
+    :return: The steps of ``n_episodes`` such episodes, rounded up; None when the length is unknown
     """
     if episode_length is None:
         return None
@@ -292,8 +291,7 @@ def episodes_per_generation(settings: GASettings, crowned: bool) -> int:
     """
     :param settings: The GA's settings
     :param crowned: Whether a champion is crowned
-    :return: The most episodes a generation plays: ``n_eval_episodes`` per individual, then ``champion_eval_episodes``
-        for each challenger and :func:`champion_plays` more
+    :return: The most episodes a generation plays, its challenge's (:func:`champion_plays`) included
     """
     contestants = settings.n_champion_candidates + champion_plays(crowned)
     return settings.population_size * settings.n_eval_episodes + settings.champion_eval_episodes * contestants
@@ -309,10 +307,8 @@ def challenge_fits(
     :param champion_budget: The share of environment steps held-out episodes may take
     :param total: The budget of ``learn`` (0: unknown)
     :param final_reserve: The final challenge's expected cost (0: played, or none)
-    :return: Whether the held-out steps so far plus ``cost`` stay within ``champion_budget`` of the environment steps
-        so far plus ``cost`` (all of them: a GA's are all evaluation steps, XDDPG's explorers' count too), less the
-        final challenge's reserve set aside in proportion to the budget spent, so that the held-out steps of a whole
-        ``learn`` stay within ``champion_budget`` of its environment steps
+    :return: Whether the held-out steps plus ``cost`` stay within ``champion_budget`` of all the steps plus ``cost``,
+        less the final challenge's reserve in proportion to the budget spent
     """
     steps = steps + cost
     allowance = champion_budget * steps
@@ -338,10 +334,8 @@ def final_challenge_shape(
     :param crowned: Whether a champion is crowned
     :param n_final_challengers: The most challengers
     :param steps_left: The steps the final challenge may take at most (None: no bound but the share)
-    :return: The first of :func:`challenge_shapes` (challengers, held-out episodes per row) whose rows, the
-        champion's included (:func:`champion_plays`), fit ``champion_budget * total_timesteps`` less
-        ``held_out_timesteps`` and ``steps_left``; ``(0, 0)`` when none fits or without held-out episodes; None when
-        ``episode_length`` is unknown
+    :return: The first of :func:`challenge_shapes` whose rows fit what is left of the share and ``steps_left``;
+        ``(0, 0)`` when none fits or without held-out episodes; None when ``episode_length`` is unknown
     """
     if settings.champion_eval_episodes == 0:
         return 0, 0
@@ -357,13 +351,10 @@ def final_challenge_shape(
 
 def challenge_shapes(n_challengers: int, n_episodes: int) -> Iterator[tuple[int, int]]:
     """
-    The shapes a challenge of the champion may take, largest first: every challenger at ``n_episodes`` held-out
-    episodes each, then fewer challengers (the strongest kept), then the strongest alone at fewer episodes, down to
-    one (the one place this order is written).
-
     :param n_challengers: The challengers, strongest first
     :param n_episodes: ``champion_eval_episodes``
-    :return: (challengers, episodes per row) pairs
+    :return: The (challengers, episodes per row) a challenge may take, largest first: all, then fewer challengers, then
+        the strongest alone at fewer episodes (the one place this order is written)
     """
     for challengers in range(n_challengers, 0, -1):
         yield challengers, n_episodes
@@ -383,13 +374,9 @@ def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
 
 def async_evaluation_steps(steps_left: int, expected_cost: int | None) -> int:
     """
-    X-DDPG's asynchronous generations split the budget left at submission between the evaluation and the
-    explorers stepping while it runs: the evaluation may take twice its expected cost (or half the budget left, if
-    that is more), the explorers the rest, and once they have taken it they wait for the evaluation.
-
-    :param steps_left: The steps the generation may take (:meth:`StepBudget.steps_left` of the generation budget)
+    :param steps_left: The steps an asynchronous generation may take (:meth:`StepBudget.steps_left`)
     :param expected_cost: Its :meth:`StepBudget.expected_generation_cost` (None: unknown)
-    :return: The steps its evaluation and held-out episodes may take
+    :return: The steps its evaluation may take: twice its cost, or half the steps left if more (the explorers the rest)
     """
     if expected_cost is None:
         return steps_left
@@ -399,8 +386,7 @@ def async_evaluation_steps(steps_left: int, expected_cost: int | None) -> int:
 def episode_step_limit(env: VecEnv | None) -> int | None:
     """
     :param env: A model's training env
-    :return: The ``TimeLimit`` of its first env's episodes (its spec's ``max_episode_steps``, or the
-        ``_max_episode_steps`` of a ``TimeLimit`` wrapper made without a spec), None if it has none
+    :return: Its first env's ``TimeLimit`` (the spec's ``max_episode_steps``, or a wrapper's), None if it has none
     """
     if env is None:
         return None

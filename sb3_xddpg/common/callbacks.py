@@ -17,13 +17,8 @@ from sb3_xddpg.common.notices import warn
 
 def as_callback(callback: MaybeCallback) -> BaseCallback | None:
     """
-    One callback object for what ``learn`` accepts (None, a callback, a list of them, or a function), as SB3's
-    ``_init_callback`` builds it, so that XDDPG can hand SB3 the list ``[user's callback, GenerationCallback()]``.
-    SB3 has no such conversion apart from ``_init_callback``, which also initialises the callback: wrapping what
-    it returns in a ``CallbackList`` would initialise the user's callbacks twice.
-
-    :param callback: What the user passed to ``learn``
-    :return: The equivalent single callback, or None
+    :param callback: What the user passed to ``learn`` (None, a callback, a list of them, or a function)
+    :return: One callback for it, as SB3's ``_init_callback`` builds it but not initialised, or None
     """
     if isinstance(callback, list):
         return CallbackList(callback)
@@ -52,15 +47,8 @@ class GenerationHost(Protocol):
 
 class GenerationCallback(BaseCallback):
     """
-    Drives X-DDPG's genetic search from inside SB3's training loop. :class:`~sb3_xddpg.XDDPG` puts it in the
-    ``CallbackList`` SB3 builds, after the user's callbacks, and it acts at the end of each rollout: once
-    ``generation_freq`` explorer steps have passed since the last generation, it runs one
-    (``model.run_scheduled_generation()``).
-
-    The end of a rollout is the point where both guarantees hold: SB3 calls ``on_rollout_end`` after it stored the
-    rollout's transitions (so a generation sees them, and one that fails loses none), and not at all when a callback
-    stopped training (so no generation runs then). Near the end of the budget it also plays the final challenge of
-    the champion (``model.play_final_challenge``, once ``model.final_challenge_due``).
+    Runs X-DDPG's generations, and near the end of the budget its final challenge, from SB3's loop: after the user's
+    callbacks, at the end of each rollout (its transitions stored; never after a callback stopped training).
     """
 
     def _on_step(self) -> bool:
@@ -76,16 +64,10 @@ class GenerationCallback(BaseCallback):
 
 class EnvStepCallback(EventCallback):
     """
-    Calls ``callback.on_step()`` once per ``n_envs`` environment steps the model took since the last call,
-    for algorithms that call their callbacks less often than once per step (the GA calls them once per
-    generation), so that SB3's step-counted callbacks (``CheckpointCallback``'s ``save_freq``, ``EvalCallback``'s
-    ``eval_freq``) count environment steps:
-    ``GA.learn(T, callback=EnvStepCallback(CheckpointCallback(10_000, path)))`` saves every 10,000 environment
-    steps. rl_zoo3's ``EvalCallback``, ``CheckpointCallback``, ``TrialEvalCallback`` and progress bar count calls
-    and convert ``--eval-freq`` / ``--save-freq`` into calls as ``freq // n_envs``, so with this wrapper those
-    flags mean environment steps, as for every other zoo algorithm. When one generation spans several periods,
-    the callback acts once per period (on the same champion). SB3's ``EventCallback`` forwards the
-    initialisation, the training start and the locals; this adds the training end.
+    Calls ``callback.on_step()`` once per ``n_envs`` environment steps since the last call, for an algorithm that
+    calls callbacks once per generation (GA), so that SB3's and rl_zoo3's step-counted callbacks count environment
+    steps: ``GA.learn(T, callback=EnvStepCallback(CheckpointCallback(10_000, path)))`` saves every 10,000 of them.
+    It also forwards the training end.
 
     :param callback: The callback(s) to forward to
     """

@@ -1,8 +1,4 @@
-"""
-DDPG as the special case of TD3 that SB3 makes of it, in one place: what :class:`~sb3_xddpg.AEDDPG` and
-:class:`~sb3_xddpg.XDDPG` fix of their TD3 versions (:class:`~sb3_xddpg.AETD3`, :class:`~sb3_xddpg.XTD3`), as SB3's
-``DDPG`` does of ``TD3``, and how a saved model's data tells which of the two learners it had.
-"""
+"""DDPG as TD3's special case, as SB3 makes it: what AEDDPG and XDDPG fix, and whether a saved model's learner was DDPG's."""
 
 from collections.abc import Mapping
 from typing import Any, TypedDict
@@ -22,12 +18,7 @@ smoothing noise clipped to nothing (its scale must still be positive for TD3).""
 
 
 def with_one_critic(policy_kwargs: dict[str, Any]) -> None:
-    """
-    SB3's ``DDPG``'s one critic: ``n_critics=1`` unless the user gave one, written into the model's
-    ``policy_kwargs`` (the dict the user passed, as SB3's ``DDPG`` writes it).
-
-    :param policy_kwargs: The model's ``policy_kwargs``, after ``TD3.__init__``
-    """
+    """:param policy_kwargs: The model's ``policy_kwargs``, given ``n_critics=1`` (SB3's DDPG) unless the user gave one"""
     if "n_critics" not in policy_kwargs:
         policy_kwargs["n_critics"] = 1
 
@@ -35,8 +26,7 @@ def with_one_critic(policy_kwargs: dict[str, Any]) -> None:
 def has_ddpg_learner(data: Mapping[str, Any]) -> bool:
     """
     :param data: The data of a zip saved by SB3's ``save`` (a TD3 or DDPG, or a subclass)
-    :return: Whether its learner is DDPG's: no policy delay, no target policy smoothing and one critic (a TD3 with
-        these settings learns as a DDPG does)
+    :return: Whether its learner is DDPG's: no policy delay, no target smoothing and one critic
     """
     policy_kwargs = data.get("policy_kwargs") or {}
     return (

@@ -1,14 +1,7 @@
 """
-What the ``load`` of this package's algorithms says when a file holds another kind of model: which kind it holds,
-told from its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
-``ZooGA``, a user's) and for files of other SB3 algorithms, before SB3's ``load`` would fail on the file or fill
-what the file lacks with defaults (an XDDPG from an AEDDPG's file: a random population, no champion); and
-the check that a loaded population fits the model.
-
-A file's kind is what its data holds (a population, an episodic memory, or both) and its learner's settings
-(:func:`~sb3_xddpg.common.learner.has_ddpg_learner`: DDPG's, or TD3's). A class loads the files of its own kind and
-those of its DDPG or TD3 counterpart, whose learner settings then come from the file, as SB3's ``DDPG.load`` takes a
-TD3's file and ``TD3.load`` a DDPG's.
+What ``load`` says when a file holds another kind of model, told from its data (a population, an episodic
+memory, DDPG's or TD3's learner settings); the check that a loaded population fits the model; and the upgrade of
+an earlier version's zip and replay buffer, the one place history is written.
 """
 
 import inspect
@@ -103,8 +96,6 @@ def saved_data(path: Any, custom_objects: dict[str, Any] | None = None) -> dict[
 
 def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> str | None:
     """
-    Why ``cls.load(path)`` refuses the file, when it holds another kind of model.
-
     :param data: The file's data (:func:`saved_data`)
     :param path: The file ``load`` was given
     :param cls: The class whose ``load`` was called
@@ -132,12 +123,9 @@ def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> s
 
 def settings_trained_with(data: dict[str, Any] | None) -> dict[str, Any]:
     """
-    The hybrids' settings that a file of an earlier version lacks, with the values it was trained with
-    (:data:`HYBRID_SETTINGS_BEFORE`). SB3's ``load`` gives a setting the file lacks the class's default, which would
-    change how the loaded model trains on where that default is another.
-
     :param data: The file's data (:func:`saved_data`)
-    :return: Those settings, by name; none for a file of this version, or of a GA, an AEDDPG or an AETD3
+    :return: The hybrids' settings an earlier version's file lacks, with the values it was trained with
+        (:data:`HYBRID_SETTINGS_BEFORE`, not the class's default); none for a file of this version or another family
     """
     if data is None or saved_family(data) not in ("XDDPG", "XTD3"):
         return {}
@@ -264,21 +252,18 @@ class CheckedLoadMixin(BaseAlgorithm):
         **kwargs: Any,
     ) -> Any:
         """
-        SB3's ``load``.
+        SB3's ``load``, after refusing a file of another kind of model.
 
         :param path: The file to load (a path, or a file object)
         :param env: The env to run the loaded model in (None: none, as SB3)
         :param device: Device to load onto
-        :param custom_objects: Saved values to replace, by name (see SB3); one the file lacks (a setting added after
-            the version that saved it) is set as the keyword of that name would be, where SB3 would drop it
+        :param custom_objects: Saved values to replace, by name (see SB3); also a setting the file lacks
+            (:func:`settings_the_file_lacks`)
         :param print_system_info: Whether to print the system info the file was saved with
         :param force_reset: Whether the env is reset before the next ``learn`` (see SB3)
-        :param kwargs: Attributes to set on the loaded model (see SB3); a hybrid's file of an earlier version gets the
-            settings it lacks with the values it was trained with (:func:`settings_trained_with`), unless given here
-            or in ``custom_objects``
+        :param kwargs: Attributes to set on the loaded model (see SB3), over :func:`settings_trained_with`
         :return: The loaded model
-        :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
-            the class's own kind is raised as it is
+        :raises ValueError: if the file holds another kind of model, naming it
         """
         # Checked before SB3's load, which fails deep inside on another kind of model, or completes it with the
         # class's defaults for what the file lacks.
@@ -292,12 +277,8 @@ class CheckedLoadMixin(BaseAlgorithm):
 
 def settings_the_file_lacks(data: dict[str, Any] | None, custom_objects: dict[str, Any] | None, cls: type) -> dict[str, Any]:
     """
-    SB3's ``load`` replaces only the values a file holds by ``custom_objects``: one the file lacks is dropped, so that a
-    setting added after the file's version would silently get :func:`settings_trained_with`'s value or the class's
-    default. Given in ``custom_objects``, such a setting wins, as given as a keyword.
-
     :param data: The file's data (:func:`saved_data`)
-    :param custom_objects: What ``load`` was given
+    :param custom_objects: What ``load`` was given (SB3 drops a value the file lacks; given here, it wins as a keyword)
     :param cls: The class whose ``load`` was called
     :return: The constructor arguments of ``cls`` in ``custom_objects`` that the file lacks, by name
     """

@@ -1,8 +1,4 @@
-"""
-The package's warnings, attributed to the user's line: :func:`warn` names the first caller outside sb3-xddpg and
-Stable-Baselines3, so that a warning raised deep in ``learn`` or ``save`` points at the script's ``model.learn(...)``
-and Python's warning filters (``-W``, ``filterwarnings`` by module) see the user's module.
-"""
+"""The package's warnings, attributed to the user's line (the first caller outside sb3-xddpg and SB3)."""
 
 import os
 import sys
@@ -15,9 +11,8 @@ _LIBRARIES = tuple(os.path.dirname(path) + os.sep for path in (os.path.dirname(_
 
 def warn(message: str, category: type[Warning] = UserWarning) -> None:
     """
-    Issue ``warnings.warn(message, category)`` at the first frame outside sb3-xddpg and Stable-Baselines3. When the
-    program is the package's own (``python -m sb3_xddpg.quickstart``, ``python -m sb3_xddpg.study``: the frame
-    outside is ``runpy``'s), at the package's outermost frame instead.
+    ``warnings.warn`` at the first frame outside sb3-xddpg and SB3 (under ``python -m sb3_xddpg...``: the package's
+    outermost frame).
 
     :param message: The warning's text
     :param category: The warning's class

@@ -1,16 +1,7 @@
 """
-The Generalization Limit study (see ``docs/results.md``).
-
-- :func:`estimate_fitness_distribution` / :func:`estimate_population_distributions`: the returns of many
-  noise-free episodes of an individual (a population row, the champion, any SB3 policy), with mean, std and
-  quantiles (:class:`FitnessDistribution`);
-- :class:`FitnessDistributionCallback`: tracks a GA / X-DDPG run like the paper (best-in-history individuals,
-  last population), logs the overestimation gap and writes every record to CSV;
-- :class:`LearningCurveCallback`: periodic noise-free evaluation of any SB3 algorithm (env steps and
-  wall-clock), measurement kept out of the budget;
-- :func:`run_study` / ``python -m sb3_xddpg.study``: GA, X-DDPG, AE-DDPG, DDPG and ARS at one env-step budget
-  (X-TD3, AE-TD3 and TD3 too when asked for);
-  :func:`write_report` (in ``sb3_xddpg.study.plots``, needs matplotlib and pandas): the four figures and the table.
+The Generalization Limit study (``docs/results.md``): fitness distributions (:func:`estimate_fitness_distribution`),
+the study's callbacks (:class:`FitnessDistributionCallback`, :class:`LearningCurveCallback`), and :func:`run_study`
+(``python -m sb3_xddpg.study``); the figures are ``sb3_xddpg.study.plots``' :func:`write_report`.
 """
 
 from sb3_xddpg.study.callbacks import FitnessDistributionCallback, LearningCurveCallback, best_in_history

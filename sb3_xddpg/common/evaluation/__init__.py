@@ -1,22 +1,7 @@
 """
-Evaluation of a whole population, one job per module (each imports only the ones above it):
-
-- :mod:`~sb3_xddpg.common.evaluation.types`: what an evaluation takes and gives (:class:`ObservationNormalizer`,
-  :class:`Transitions`, :class:`PopulationRollout`), the evaluator interface (:class:`PopulationEvaluator`) and the
-  handle of a submitted evaluation (:class:`PendingEvaluation`);
-- :mod:`~sb3_xddpg.common.evaluation.envs`: the environments the population plays (copies of the training env,
-  seen through its observation wrappers);
-- :mod:`~sb3_xddpg.common.evaluation.rollout`: the lockstep rollout with one batched forward pass per step;
-- :mod:`~sb3_xddpg.common.evaluation.in_process`: :class:`InProcessEvaluator`;
-- :mod:`~sb3_xddpg.common.evaluation.failures`: a worker's failure: the error it sends back when its own cannot
-  travel by name, and :class:`EvaluationWorkerError`, which names the worker, the individual(s) and the seed;
-- :mod:`~sb3_xddpg.common.evaluation.blocks`: what the worker evaluators share: the population split into
-  blocks, the worker that evaluates one, and the blocks' results merged into the in-process one;
-- :mod:`~sb3_xddpg.common.evaluation.workers`: :class:`ProcessEvaluator` and :class:`RayEvaluator`;
-- :mod:`~sb3_xddpg.common.evaluation.kinds`: the evaluator kinds, the ``"auto"`` rule and :func:`make_evaluator`.
-
-For the same population and seeds every evaluator returns the same returns, lengths and transitions (in the
-same order).
+Evaluation of a whole population, one job per module (docs/architecture.md's table): ``types``, ``envs``,
+``rollout``, ``in_process``, ``failures``, ``blocks``, ``workers``, ``kinds``. For the same population and seeds
+every evaluator returns the same returns, lengths and transitions, in the same order.
 """
 
 from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory

@@ -1,9 +1,4 @@
-"""
-What happens when a worker fails: the error a worker sends back when its own cannot travel back by name
-(:class:`RemoteError`, made by :func:`sendable_error`), the record of a block that produced no result
-(:class:`BlockFailure`), and the error the learner's process raises for them (:class:`EvaluationWorkerError`),
-whose message names the worker, the individual(s) and, where known, the episode's seed.
-"""
+"""What a worker's failure says: the error it sends back, a failed block's record, and the error the learner raises."""
 
 import pickle
 from dataclasses import dataclass
@@ -28,11 +23,8 @@ class EvaluationWorkerError(RuntimeError):
 
 class RemoteError(RuntimeError):
     """
-    What a worker raised, as its type's name and its message, when the error cannot travel back as it is.
-
-    An error travels back pickled by pickle, which finds classes by their names; a class the worker got by value
-    (one of ``__main__``, or of a function's body, sent with the env by cloudpickle) has no name there. Pickled
-    by value instead, it would overwrite the user's own class when unpickled in the learner's process.
+    What a worker raised, as its type's name and message, when the error cannot travel back by pickle as it is (a
+    class the worker got by value has no name there; pickled by value it would overwrite the user's own class).
 
     :param description: The error's type's name and its message (``"ValueError: boom"``)
     """
@@ -44,8 +36,6 @@ class RemoteError(RuntimeError):
 @dataclass
 class BlockFailure:
     """
-    A block that produced no result.
-
     :param index: The worker's index
     :param worker: The worker's name, as messages give it
     :param error: What it raised, or why it died
@@ -85,11 +75,8 @@ def _round_trips(error: BaseException) -> bool:
 def sendable_error(error: BaseException) -> BaseException:
     """
     :param error: What a worker raised
-    :return: ``error`` itself if it travels back by pickle as it is; else an
-        :class:`~sb3_xddpg.common.evaluation.IndividualEvaluationError` of the same individual and seed around
-        a :class:`RemoteError` of the env's error; else a :class:`RemoteError` of ``error``. Never something that
-        would have to be pickled by value (see :class:`RemoteError`): a worker must always be able to answer,
-        and the learner's process never unpickles a class by value
+    :return: ``error`` if it travels back by pickle as it is; else an ``IndividualEvaluationError`` around a
+        :class:`RemoteError` of the env's error; else a :class:`RemoteError` (never something pickled by value)
     """
     if _round_trips(error):
         return error

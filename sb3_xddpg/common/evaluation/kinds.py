@@ -21,8 +21,6 @@ AUTO_PROCESSES_MIN_CORES = 4
 
 def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeout: float | None = None) -> None:
     """
-    Validate the evaluator settings of an algorithm.
-
     :param evaluator: One of :data:`EVALUATOR_KINDS`
     :param n_eval_workers: Number of workers, or None
     :param eval_timeout: Seconds a worker evaluation may take (> 0), or None: no limit
@@ -41,12 +39,9 @@ def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeou
 
 def resolve_evaluator(evaluator: str, n_eval_workers: int | None, async_generations: bool = False) -> tuple[str, int | None]:
     """
-    The whole ``"auto"`` rule. Synchronous generations: ``"processes"`` when ``n_eval_workers`` asks for more than
-    one worker, or when it is None and this process may use at least :data:`AUTO_PROCESSES_MIN_CORES` cores;
-    ``"in_process"`` otherwise. Asynchronous generations (the learner keeps training during an evaluation):
-    ``"processes"``, with one worker per usable core but one (at least one) unless ``n_eval_workers`` says
-    otherwise, leaving a core to the learner. Never ``"ray"``: a cluster is something the user chooses. Other
-    kinds are returned unchanged, with ``n_eval_workers``.
+    The whole ``"auto"`` rule (docs/performance.md says why): worker processes for asynchronous generations (a core
+    left to the learner), or for more than one worker asked, or from :data:`AUTO_PROCESSES_MIN_CORES` usable cores;
+    else in process; never Ray. Other kinds are returned unchanged.
 
     :param evaluator: One of :data:`EVALUATOR_KINDS`
     :param n_eval_workers: Number of workers, or None
@@ -71,15 +66,13 @@ def make_evaluator(
     async_generations: bool = False,
 ) -> PopulationEvaluator:
     """
-    Build the population evaluator an algorithm asked for.
-
     :param evaluator: One of :data:`EVALUATOR_KINDS` (``"auto"``: see :func:`resolve_evaluator`)
     :param env_fn: Returns a new environment (picklable by cloudpickle for ``"processes"`` and ``"ray"``)
     :param actor: Actor with the population's architecture
     :param n_eval_workers: Number of worker processes / Ray actors (None: one per usable core / cluster CPU)
     :param eval_timeout: Seconds a worker evaluation may take (None: no limit; the in-process evaluator has none)
     :param async_generations: Whether the evaluations run while the learner trains (see :func:`resolve_evaluator`)
-    :return: The evaluator
+    :return: The population evaluator
     """
     check_evaluator_args(evaluator, n_eval_workers, eval_timeout)
     kind, n_workers = resolve_evaluator(evaluator, n_eval_workers, async_generations)

@@ -1,7 +1,4 @@
-"""
-Observations of a Box space (one array) or a Dict space (a dict of arrays, one per key), and the few operations
-the evaluation and the memories apply to either, key by key.
-"""
+"""Observations of a Box space (an array) or a Dict space (a dict of arrays), and the operations on either, key by key."""
 
 from collections.abc import Callable
 from typing import Any

@@ -1,11 +1,7 @@
 """
-The explorers' open episodes, kept in a checkpoint so that a resumed run goes on with them.
-
-A checkpoint is written in the middle of the explorers' episodes, and an env's state (a Box2D world, a MuJoCo
-simulation) cannot in general be saved. :class:`EpisodeRecorder` keeps what rebuilds it instead: the state of the
-env's random generator when its episode began, the ``reset`` arguments and every action since. A deterministic env
-replayed from them (:func:`continue_episodes`) is where it was, its random generator included, so a resumed run
-takes the steps the uninterrupted one takes.
+The explorers' open episodes, kept in a checkpoint as what replays them (the env's random state at the reset, the
+reset's arguments, every action since), since an env's state cannot in general be saved: a resumed run goes on
+with them (:func:`continue_episodes`).
 """
 
 import copy

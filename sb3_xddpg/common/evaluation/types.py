@@ -1,8 +1,4 @@
-"""
-What a population evaluation takes and gives, and the interface every evaluator implements: the observation
-normalizer, the transitions and the rollout (returns, lengths, transitions), the error that names an individual,
-and :class:`PopulationEvaluator` with the handle of a submitted evaluation (:class:`PendingEvaluation`).
-"""
+"""What a population evaluation takes and gives, and :class:`PopulationEvaluator`, the interface of every evaluator."""
 
 import dataclasses
 from abc import ABC, abstractmethod
@@ -20,8 +16,7 @@ from sb3_xddpg.common.observations import Observations, concatenate_observations
 @dataclass
 class ObservationNormalizer:
     """
-    A frozen copy of a :class:`~stable_baselines3.common.vec_env.VecNormalize`'s observation statistics, so
-    that the population sees observations normalized exactly as the learner does (picklable, for workers).
+    A frozen, picklable copy of a ``VecNormalize``'s observation statistics, to normalize as the learner does.
 
     :param mean: Running mean of the observations (for a Dict space: of each normalized key)
     :param var: Running variance of the observations (same)
@@ -38,8 +33,7 @@ class ObservationNormalizer:
     def from_vec_normalize(cls, venv: VecNormalize | None) -> "ObservationNormalizer | None":
         """
         :param venv: The learner's VecNormalize wrapper, or None
-        :return: A snapshot of its observation statistics; None when there is none or it does not normalize
-            observations
+        :return: A snapshot of its observation statistics; None when it does not normalize observations
         """
         if venv is None or not venv.norm_obs:
             return None
@@ -76,12 +70,9 @@ class ObservationNormalizer:
 @dataclass
 class Transitions:
     """
-    Transitions of many episodes as flat arrays (one row per environment step).
-
-    ``actions`` are the actor's outputs in [-1, 1] (what SB3 stores in a replay buffer), observations are the
-    unnormalized ones, in their space's type (a dict of arrays for a Dict space), ``dones`` is termination or
-    truncation and ``timeouts`` is truncation without termination (SB3's ``TimeLimit.truncated``).
-    ``individuals`` says which individual produced each row.
+    Transitions of many episodes, one row per environment step: unnormalized observations, the actor's actions in
+    [-1, 1] (as SB3 stores them), ``dones`` (termination or truncation), ``timeouts`` (truncation alone) and the
+    ``individuals`` that produced them.
     """
 
     observations: Observations
@@ -127,8 +118,6 @@ class IndividualEvaluationError(RuntimeError):
 @dataclass
 class PopulationRollout:
     """
-    Result of evaluating a population.
-
     :param returns: Undiscounted episode returns, shape ``(population_size, n_episodes)``
     :param lengths: Episode lengths, same shape
     :param transitions: Every transition, or None if they were not collected

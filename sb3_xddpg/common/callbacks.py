@@ -1,4 +1,4 @@
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any, Protocol, cast
 
 from stable_baselines3.common.callbacks import (
@@ -8,6 +8,7 @@ from stable_baselines3.common.callbacks import (
     ConvertCallback,
     EvalCallback,
     EventCallback,
+    ProgressBarCallback,
 )
 from stable_baselines3.common.type_aliases import MaybeCallback
 
@@ -16,13 +17,8 @@ from sb3_xddpg.common.notices import warn
 
 def as_callback(callback: MaybeCallback) -> BaseCallback | None:
     """
-    One callback object for what ``learn`` accepts (None, a callback, a list of them, or a function), as SB3's
-    ``_init_callback`` builds it, so that XDDPG can hand SB3 the list ``[user's callback, GenerationCallback()]``.
-    SB3 has no such conversion apart from ``_init_callback``, which also initialises the callback: wrapping what
-    it returns in a ``CallbackList`` would initialise the user's callbacks twice.
-
-    :param callback: What the user passed to ``learn``
-    :return: The equivalent single callback, or None
+    :param callback: What the user passed to ``learn`` (None, a callback, a list of them, or a function)
+    :return: One callback for it, as SB3's ``_init_callback`` builds it but not initialised, or None
     """
     if isinstance(callback, list):
         return CallbackList(callback)
@@ -51,15 +47,8 @@ class GenerationHost(Protocol):
 
 class GenerationCallback(BaseCallback):
     """
-    Drives X-DDPG's genetic search from inside SB3's training loop. :class:`~sb3_xddpg.XDDPG` puts it in the
-    ``CallbackList`` SB3 builds, after the user's callbacks, and it acts at the end of each rollout: once
-    ``generation_freq`` explorer steps have passed since the last generation, it runs one
-    (``model.run_scheduled_generation()``).
-
-    The end of a rollout is the point where both guarantees hold: SB3 calls ``on_rollout_end`` after it stored the
-    rollout's transitions (so a generation sees them, and one that fails loses none), and not at all when a callback
-    stopped training (so no generation runs then). Near the end of the budget it also plays the final challenge of
-    the champion (``model.play_final_challenge``, once ``model.final_challenge_due``).
+    Runs X-DDPG's generations, and near the end of the budget its final challenge, from SB3's loop: after the user's
+    callbacks, at the end of each rollout (its transitions stored; never after a callback stopped training).
     """
 
     def _on_step(self) -> bool:
@@ -75,16 +64,10 @@ class GenerationCallback(BaseCallback):
 
 class EnvStepCallback(EventCallback):
     """
-    Calls ``callback.on_step()`` once per ``n_envs`` environment steps the model took since the last call,
-    for algorithms that call their callbacks less often than once per step (the GA calls them once per
-    generation), so that SB3's step-counted callbacks (``CheckpointCallback``'s ``save_freq``, ``EvalCallback``'s
-    ``eval_freq``) count environment steps:
-    ``GA.learn(T, callback=EnvStepCallback(CheckpointCallback(10_000, path)))`` saves every 10,000 environment
-    steps. rl_zoo3's ``EvalCallback``, ``CheckpointCallback``, ``TrialEvalCallback`` and progress bar count calls
-    and convert ``--eval-freq`` / ``--save-freq`` into calls as ``freq // n_envs``, so with this wrapper those
-    flags mean environment steps, as for every other zoo algorithm. When one generation spans several periods,
-    the callback acts once per period (on the same champion). SB3's ``EventCallback`` forwards the
-    initialisation, the training start and the locals; this adds the training end.
+    Calls ``callback.on_step()`` once per ``n_envs`` environment steps since the last call, for an algorithm that
+    calls callbacks once per generation (GA), so that SB3's and rl_zoo3's step-counted callbacks count environment
+    steps: ``GA.learn(T, callback=EnvStepCallback(CheckpointCallback(10_000, path)))`` saves every 10,000 of them.
+    It also forwards the training end.
 
     :param callback: The callback(s) to forward to
     """
@@ -111,20 +94,46 @@ class EnvStepCallback(EventCallback):
             self.callback.on_training_end()
 
 
-def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
+def all_callbacks(
+    callback: BaseCallback | None, inside: Callable[[BaseCallback], bool] = lambda _: True
+) -> Iterator[BaseCallback]:
     """
-    :return: SB3's step-counted callbacks in ``callback`` that are not under an :class:`EnvStepCallback`, each
-        with the name and value of its frequency
+    :param callback: A callback tree
+    :param inside: Whether to walk into a callback's children
+    :return: ``callback`` and every callback inside it: a ``CallbackList``'s, an ``EventCallback``'s (``callback``,
+        ``callback_after_eval``) and an ``EvalCallback``'s ``callback_on_new_best``
     """
+    if callback is None:
+        return
+    yield callback
+    if not inside(callback):
+        return
     if isinstance(callback, CallbackList):
         for child in callback.callbacks:
-            yield from _step_counted(child)
-    elif isinstance(callback, CheckpointCallback):
-        yield callback, "save_freq", callback.save_freq
-    elif isinstance(callback, EvalCallback):
-        yield callback, "eval_freq", callback.eval_freq
-    elif isinstance(callback, EventCallback) and not isinstance(callback, EnvStepCallback):
-        yield from _step_counted(callback.callback)
+            yield from all_callbacks(child, inside)
+    if isinstance(callback, EventCallback):
+        yield from all_callbacks(callback.callback, inside)
+    if isinstance(callback, EvalCallback):
+        yield from all_callbacks(callback.callback_on_new_best, inside)
+
+
+def find_progress_bar(callback: BaseCallback | None) -> ProgressBarCallback | None:
+    """:param callback: A callback tree
+    :return: The ProgressBarCallback inside ``callback``, if any"""
+    return next((c for c in all_callbacks(callback) if isinstance(c, ProgressBarCallback)), None)
+
+
+def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
+    """
+    :param callback: A callback tree
+    :return: SB3's step-counted callbacks in ``callback`` called at each step (not under an :class:`EnvStepCallback`
+        or an ``EvalCallback``), each with the name and value of its frequency
+    """
+    for found in all_callbacks(callback, lambda c: not isinstance(c, EnvStepCallback | EvalCallback)):
+        if isinstance(found, CheckpointCallback):
+            yield found, "save_freq", found.save_freq
+        elif isinstance(found, EvalCallback):
+            yield found, "eval_freq", found.eval_freq
 
 
 def warn_generation_counted_frequencies(callback: BaseCallback, n_generations: int | None, budget: int) -> None:

@@ -1,8 +1,4 @@
-"""
-The champion of a GA or X-DDPG: the individual the model deploys (``model.champion``), with what is known of it.
-Its episodes are played by the model (:meth:`~sb3_xddpg.common.search.GeneticSearch.duel`); this module keeps
-the record and settles the trials.
-"""
+"""The champion of a GA or X-DDPG (``model.champion_state``): the record of the individual the model deploys."""
 
 import numpy as np
 import torch as th
@@ -10,23 +6,26 @@ import torch as th
 from sb3_xddpg.common.genetic import rank_fitness
 
 
+#: The rows the champion plays in a trial after its challengers, in this order (:meth:`Champion.trial_rows`): its trial,
+#: which decides whether it stays, and its estimate, which decides nothing (the one place this layout is written).
+CHAMPION_TRIAL_ROWS = ("trial", "estimate")
+
+
+def champion_plays(crowned: bool) -> int:
+    """
+    :param crowned: Whether a champion is crowned
+    :return: The rows of held-out episodes a challenge plays beside its challengers: the champion's
+        :data:`CHAMPION_TRIAL_ROWS`, and a new champion's confirmation
+    """
+    return (len(CHAMPION_TRIAL_ROWS) if crowned else 0) + 1
+
+
 class Champion:
     """
-    The champion and its record, ``model.champion_state``. SB3's ``save`` / ``load`` keep its tensors through the
-    dotted names of :data:`SAVED_TENSORS` (``"champion_state.params"``, ...), readable with ``weights_only=True``.
-
-    - ``params``: its flat parameters (a row of the population it was chosen from);
-    - ``returns``: the held-out returns its ``fitness`` is the mean of: episodes played after it was crowned, which
-      decide nothing, so that ``fitness`` is an unbiased estimate of its mean return (with the best-in-history
-      rule, ``champion_eval_episodes=0``: the selection episodes it was crowned on);
-    - ``trial_returns``: its held-out trial returns, pooled over the trials it played as the champion, the bar a
-      challenger's trial mean must beat;
-    - ``fitness``: the mean of ``returns`` (``-inf`` before it is crowned, see
-      :func:`~sb3_xddpg.common.genetic.rank_fitness` for a non-finite mean);
-    - :attr:`generation`: the generation it was crowned in, -1 before any (:attr:`crowned` says whether it was);
-    - :attr:`held_out`: whether ``returns`` are held-out episodes (False for a champion crowned on its selection
-      returns, which selection biases upward: the best-in-history rule, or the stand-in before any held-out episode
-      fits the budget).
+    The champion and its record, ``model.champion_state``, saved through :data:`SAVED_TENSORS`: ``params``,
+    ``returns`` (the held-out episodes played after it was crowned, which ``fitness`` is the mean of),
+    ``trial_returns`` (its pooled trials, the bar a challenger must beat), ``fitness`` (``-inf`` before it is
+    crowned), :attr:`generation` and :attr:`held_out`. The user guide's "The champion" says why.
 
     :param params: The flat parameters it holds until it is crowned (a row of the initial population)
     """
@@ -44,6 +43,10 @@ class Champion:
     def generation(self) -> int:
         """The generation it was crowned in, -1 before any."""
         return int(self._generation)
+
+    def restore_generation(self, generation: int) -> None:
+        """:param generation: The generation it was crowned in, as a file saved before it was a tensor holds it"""
+        self._generation = th.tensor(generation, dtype=th.int64)
 
     @property
     def held_out(self) -> bool:
@@ -101,12 +104,11 @@ class Champion:
         """
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
         :return: The rows a trial plays its held-out episodes with: the challengers, then, if there is a champion,
-            the champion twice: its trial (which decides whether it stays) and its estimate (which decides nothing),
-            read back by :meth:`challenge`
+            its :data:`CHAMPION_TRIAL_ROWS`, read back by :meth:`challenge`
         """
         rows = list(challengers)
         if self.crowned:
-            rows += [self.params, self.params]
+            rows += [self.params] * len(CHAMPION_TRIAL_ROWS)
         return th.stack(rows)
 
     def challenge(self, n_challengers: int, returns: np.ndarray, fitness: np.ndarray) -> int | None:
@@ -122,7 +124,7 @@ class Champion:
         """
         bar = th.tensor(-th.inf, dtype=th.float64)
         if self.crowned:
-            trial, estimate = returns[n_challengers], returns[n_challengers + 1]
+            trial, estimate = returns[n_challengers : n_challengers + len(CHAMPION_TRIAL_ROWS)]
             self.trial_returns = th.cat([self.trial_returns, th.as_tensor(trial, dtype=th.float64)])
             bar = rank_fitness(self.trial_returns.mean())
             # The estimate episodes decide nothing: pooled, they keep fitness unbiased and make it less noisy.

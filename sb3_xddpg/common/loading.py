@@ -1,14 +1,7 @@
 """
-What the ``load`` of this package's algorithms says when a file holds another kind of model: which kind it holds,
-told from its data (an SB3 zip does not name the class that saved it), in words that hold for subclasses (rl_zoo3's
-``ZooGA``, a user's) and for files of other SB3 algorithms, before SB3's ``load`` would fail on the file or fill
-what the file lacks with defaults (an XDDPG from an AEDDPG's file: a random population, no champion); and
-the check that a loaded population fits the model.
-
-A file's kind is what its data holds (a population, an episodic memory, or both) and its learner's settings
-(:func:`~sb3_xddpg.common.learner.has_ddpg_learner`: DDPG's, or TD3's). A class loads the files of its own kind and
-those of its DDPG or TD3 counterpart, whose learner settings then come from the file, as SB3's ``DDPG.load`` takes a
-TD3's file and ``TD3.load`` a DDPG's.
+What ``load`` says when a file holds another kind of model, told from its data (a population, an episodic
+memory, DDPG's or TD3's learner settings); the check that a loaded population fits the model; and the upgrade of
+an earlier version's zip and replay buffer, the one place history is written.
 """
 
 import inspect
@@ -18,11 +11,13 @@ import zipfile
 from collections import deque
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import json_to_data, open_path
 
 from sb3_xddpg.common.budget import StepBudget
 from sb3_xddpg.common.learner import has_ddpg_learner
+from sb3_xddpg.common.results import UNKNOWN
 from sb3_xddpg.common.search import GeneticSearch
 
 # The hybrids' settings added after 0.5.0, each with the behaviour of the versions before it: no critic-guided
@@ -101,8 +96,6 @@ def saved_data(path: Any, custom_objects: dict[str, Any] | None = None) -> dict[
 
 def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> str | None:
     """
-    Why ``cls.load(path)`` refuses the file, when it holds another kind of model.
-
     :param data: The file's data (:func:`saved_data`)
     :param path: The file ``load`` was given
     :param cls: The class whose ``load`` was called
@@ -130,12 +123,9 @@ def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> s
 
 def settings_trained_with(data: dict[str, Any] | None) -> dict[str, Any]:
     """
-    The hybrids' settings that a file of an earlier version lacks, with the values it was trained with
-    (:data:`HYBRID_SETTINGS_BEFORE`). SB3's ``load`` gives a setting the file lacks the class's default, which would
-    change how the loaded model trains on where that default is another.
-
     :param data: The file's data (:func:`saved_data`)
-    :return: Those settings, by name; none for a file of this version, or of a GA, an AEDDPG or an AETD3
+    :return: The hybrids' settings an earlier version's file lacks, with the values it was trained with
+        (:data:`HYBRID_SETTINGS_BEFORE`, not the class's default); none for a file of this version or another family
     """
     if data is None or saved_family(data) not in ("XDDPG", "XTD3"):
         return {}
@@ -183,7 +173,31 @@ def upgrade_saved_attributes(attributes: dict[str, Any]) -> int | None:
     champion_generation = attributes.pop("champion_generation", None)
     if "search" not in attributes and "ga_rng" in attributes:
         from_0_6_dev(attributes)
+    if "search" in attributes:
+        upgrade_search(attributes["search"])
     return champion_generation
+
+
+def upgrade_search(search: GeneticSearch) -> None:
+    """
+    :param search: A search ``load`` unpickled; what a zip saved before 0.6.0 lacks is given the earlier behaviour:
+        no generation without a guided elite or a challenge, the origins unknown (``setup`` sizes them)
+    """
+    state = vars(search)
+    state.setdefault("generations_without_guided_elite", 0)
+    state.setdefault("generations_since_challenge", 0)
+    state.setdefault("origins", np.zeros(0, dtype=np.int8))
+    state.setdefault("champion_origin", UNKNOWN)
+
+
+def restore_champion_generation(search: GeneticSearch, champion_generation: int | None) -> None:
+    """
+    :param search: The search, set up
+    :param champion_generation: What :func:`upgrade_saved_attributes` returned: the champion's generation a
+        0.6.0.dev0 zip held as an int (None: none)
+    """
+    if champion_generation is not None:
+        search.champion.restore_generation(champion_generation)
 
 
 def from_0_6_dev(attributes: dict[str, Any]) -> None:
@@ -192,7 +206,7 @@ def from_0_6_dev(attributes: dict[str, Any]) -> None:
         gave them; they become its ``search`` and ``budget`` as this version saves them
     """
     search = GeneticSearch.__new__(GeneticSearch)
-    search.__setstate__({"generation": attributes.pop("generation"), "rng": attributes.pop("ga_rng")})
+    vars(search).update(generation=attributes.pop("generation"), rng=attributes.pop("ga_rng"))
     budget = StepBudget()
     for name in StepBudget.SAVED:
         if name in attributes:
@@ -238,21 +252,18 @@ class CheckedLoadMixin(BaseAlgorithm):
         **kwargs: Any,
     ) -> Any:
         """
-        SB3's ``load``.
+        SB3's ``load``, after refusing a file of another kind of model.
 
         :param path: The file to load (a path, or a file object)
         :param env: The env to run the loaded model in (None: none, as SB3)
         :param device: Device to load onto
-        :param custom_objects: Saved values to replace, by name (see SB3); one the file lacks (a setting added after
-            the version that saved it) is set as the keyword of that name would be, where SB3 would drop it
+        :param custom_objects: Saved values to replace, by name (see SB3); also a setting the file lacks
+            (:func:`settings_the_file_lacks`)
         :param print_system_info: Whether to print the system info the file was saved with
         :param force_reset: Whether the env is reset before the next ``learn`` (see SB3)
-        :param kwargs: Attributes to set on the loaded model (see SB3); a hybrid's file of an earlier version gets the
-            settings it lacks with the values it was trained with (:func:`settings_trained_with`), unless given here
-            or in ``custom_objects``
+        :param kwargs: Attributes to set on the loaded model (see SB3), over :func:`settings_trained_with`
         :return: The loaded model
-        :raises ValueError: if the file holds another kind of model, naming it; an error SB3 raises for a file of
-            the class's own kind is raised as it is
+        :raises ValueError: if the file holds another kind of model, naming it
         """
         # Checked before SB3's load, which fails deep inside on another kind of model, or completes it with the
         # class's defaults for what the file lacks.
@@ -266,12 +277,8 @@ class CheckedLoadMixin(BaseAlgorithm):
 
 def settings_the_file_lacks(data: dict[str, Any] | None, custom_objects: dict[str, Any] | None, cls: type) -> dict[str, Any]:
     """
-    SB3's ``load`` replaces only the values a file holds by ``custom_objects``: one the file lacks is dropped, so that a
-    setting added after the file's version would silently get :func:`settings_trained_with`'s value or the class's
-    default. Given in ``custom_objects``, such a setting wins, as given as a keyword.
-
     :param data: The file's data (:func:`saved_data`)
-    :param custom_objects: What ``load`` was given
+    :param custom_objects: What ``load`` was given (SB3 drops a value the file lacks; given here, it wins as a keyword)
     :param cls: The class whose ``load`` was called
     :return: The constructor arguments of ``cls`` in ``custom_objects`` that the file lacks, by name
     """

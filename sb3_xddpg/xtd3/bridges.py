@@ -5,7 +5,7 @@ operations on networks it uses (see the user guide's "What happens in a generati
 
 import copy
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch as th
 from stable_baselines3.common.policies import ContinuousCritic
@@ -15,9 +15,6 @@ from sb3_xddpg.common.checks import PULL_TARGETS
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import GenerationResult
-
-if TYPE_CHECKING:
-    from sb3_xddpg.xtd3.xtd3 import XTD3
 
 
 def non_finite_networks(**networks: th.nn.Module) -> list[str]:
@@ -139,7 +136,7 @@ class LearnerBridge:
     :param model: The X-DDPG model whose learner crosses
     """
 
-    def __init__(self, model: "XTD3") -> None:
+    def __init__(self, model: Any) -> None:  # an XTD3: imported here, xtd3.py would import itself back
         self.model = model
 
     @property

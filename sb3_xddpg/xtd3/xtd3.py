@@ -361,15 +361,13 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         assert pending is not None
         self._pending_generation = None
         rollout = pending.evaluation.result()
+        # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
+        left = self.budget.steps_left(self.budget.generation_budget(self._total_timesteps), self.num_timesteps)
         result = self.finish_generation(
             rollout,
             pending.injected_index,
             self._n_updates - pending.n_updates_at_submission,
-            # The explorers stepped during the evaluation: what is left now bounds its held-out episodes.
-            max_steps=min(
-                pending.max_steps,
-                self.budget.steps_left(self.budget.generation_budget(self._total_timesteps), self.num_timesteps),
-            ),
+            max_steps=min(pending.max_steps, left),
             collect_transitions=self.bridge.collects,
             **self.bridge.screen(not self.bridge.diverged()),
         )

@@ -246,14 +246,16 @@ def test_samplers_give_valid_models_and_convert_back():
 
 def test_tune_two_trials_complete_and_report(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
+    # No pruner: whether a median pruner stops the second trial depends on what the sampler draws, which every new
+    # setting in the search space changes (test_tune_ga_reports_to_the_pruner covers the pruner).
     run_cli(
         "tune", "--env", "Pendulum-v1", "-n", 400, "--seed", 0, "--n-trials", 2, "--n-startup-trials", 1,
-        "--n-evaluations", 1, "--eval-episodes", 1, "--sampler", "random", "--pruner", "median", "--no-optim-plots",
+        "--n-evaluations", 1, "--eval-episodes", 1, "--sampler", "random", "--pruner", "none", "--no-optim-plots",
         "-f", tmp_path / "logs", "--num-threads", 1, "-params", "n_envs:1", *TINY_XDDPG, "learning_starts:350",
     )  # fmt: skip
     output = capsys.readouterr().out
     assert "Number of finished trials:  2" in output
-    reports = list((tmp_path / "logs" / "xddpg").glob("report_Pendulum-v1_2-trials-400-random-median_*.csv"))
+    reports = list((tmp_path / "logs" / "xddpg").glob("report_Pendulum-v1_2-trials-400-random-none_*.csv"))
     assert len(reports) == 1
     report = pd.read_csv(reports[0])
     assert list(report["state"]) == ["COMPLETE", "COMPLETE"]

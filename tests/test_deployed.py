@@ -249,11 +249,10 @@ def test_a_nan_in_a_new_champions_fresh_episodes_does_not_crown_it():
 def test_on_growing_episodes_the_deployed_policy_ends_at_the_agents_level(model_class):
     # The champion rule's defaults (champion_budget 0.1, 3 held-out episodes, 2 candidates) on an env whose episodes
     # last 1-2 steps for a poor policy and 100 for a good one; small networks and generations, so that it takes seconds.
+    from conftest import capture_logs
     from growing_episodes import ENV_ID
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
-
-    from conftest import capture_logs
 
     kwargs = dict(policy_kwargs=dict(net_arch=[32, 32]), evaluator="in_process", buffer_size=20_000, seed=0)
     model = model_class("MlpPolicy", make_vec_env(ENV_ID, seed=0), generation_freq=1_000, **kwargs)

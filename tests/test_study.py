@@ -493,9 +493,9 @@ def test_rerun_refuses_a_config_without_a_stage_and_a_setting_it_does_not_know(t
 
 def test_a_run_records_its_stage_and_its_rerun_has_its_settings(tmp_path, capsys):
     from sb3_xddpg.study.__main__ import main
+    from sb3_xddpg.study.checkpoint import RunCheckpoint
     from sb3_xddpg.study.rerun import CURRENT_STAGE, rerun_config
     from sb3_xddpg.study.runner import _start_run
-    from sb3_xddpg.study.checkpoint import RunCheckpoint
 
     config = StudyConfig(
         env_id="Pendulum-v1",

@@ -5,7 +5,6 @@ import torch as th
 
 from sb3_xddpg.common.genetic import rank_fitness
 
-
 #: The rows the champion plays in a trial after its challengers, in this order (:meth:`Champion.trial_rows`): its trial,
 #: which decides whether it stays, and its estimate, which decides nothing (the one place this layout is written).
 CHAMPION_TRIAL_ROWS = ("trial", "estimate")

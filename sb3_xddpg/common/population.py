@@ -7,8 +7,8 @@ the population is the actor's parameters flattened in ``actor.parameters()`` ord
 """
 
 import copy
-from typing import Any
 import logging
+from typing import Any
 
 import numpy as np
 import torch as th

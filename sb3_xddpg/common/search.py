@@ -212,8 +212,7 @@ class GeneticSearch(ChampionChallenges):
         """
         ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
         evaluated, evaluated_origins = self.population, self.origins.copy()
-        cut, duel = rollout.n_cut > 0, None
-        # Truncated episodes say little about an individual: a cut generation keeps the population and the champion.
+        cut, duel = rollout.n_cut > 0, None  # a cut generation keeps the population and the champion
         elites, parents = th.arange(self.settings.population_size), th.zeros((0, 2), dtype=th.long)
         if not cut:
             left = None if max_steps is None else max_steps - rollout.n_steps

@@ -115,6 +115,9 @@ GENERATION_FREQS = [1_000, 2_000, 5_000, 10_000]
 GUIDED_FRACTIONS = [0.0, 0.25, 0.5]
 # Actor steps per guided row: the default, and ten times it (about 0.4 of a generation's learner updates).
 GUIDED_STEPS = [100, 1_000]
+GUIDED_STEPS_PER_STEP = [0.0, 0.1, 1.0]
+# The pull's and the hard copy's margin, in standard errors of the champion's lead in the duel (pull_target "duel").
+PULL_MARGINS = [0.0, 1.0, 2.0]
 ELITE_PULLS = [0.0, 0.1, 0.3]
 # The hard copy's margin, in units of return (None: off, the default; 0.0: any lead in the duel copies the champion).
 COPY_MARGINS = [None, 0.0, 10.0, 50.0]
@@ -230,6 +233,7 @@ def _sample_x_params(
     categorical: dict[str, Sequence[Any]] = {
         "guided_fraction": GUIDED_FRACTIONS,
         "guided_steps": GUIDED_STEPS,
+        "guided_steps_per_step": GUIDED_STEPS_PER_STEP,
         "guided_patience": GUIDED_PATIENCES,
         "prescreen_candidates": PRESCREEN_CANDIDATES,
         "elite_pull": ELITE_PULLS,
@@ -238,6 +242,8 @@ def _sample_x_params(
     }
     for name, choices in categorical.items():
         params[name] = trial.suggest_categorical(name, around(choices, defaults[name]))
+    if params["pull_target"] == "duel":  # the only target with a lead in the duel
+        params["pull_margin"] = trial.suggest_categorical("pull_margin", around(PULL_MARGINS, defaults["pull_margin"]))
     return params
 
 

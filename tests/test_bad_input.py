@@ -311,13 +311,11 @@ def test_a_setting_changed_after_construction_is_refused_by_name_at_learn_and_sa
 
 
 def test_a_pull_target_no_rule_knows_is_never_taken_for_one():
-    from types import SimpleNamespace
-
     model = tiny_model(XDDPG)
-    model.pull_target = "dual"  # learn refuses it first; the dispatch itself takes no unknown value for a known one
-    result = SimpleNamespace(elite_fitness=1.0, injected_fitness=0.0, population=model.population)
+    model.pull_target = "dual"  # learn refuses it before the bridge takes it: the bridge's targets are all known
     with pytest.raises(ValueError, match=r"pull_target must be one of \('champion', 'duel', 'elite'\), got 'dual'"):
-        model.bridge.pull(result)
+        model.learn(10)
+    assert model.bridge.settings.pull_target == "duel"
 
 
 @pytest.mark.parametrize("model_class", POPULATION_CLASSES)

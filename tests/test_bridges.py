@@ -193,6 +193,7 @@ def test_the_learner_is_pulled_toward_a_champion_that_beat_it_and_never_toward_o
     assert model.bridge.pull(SimpleNamespace(**won, injected_fitness=0.0, population=elite))
     assert th.allclose(actor_to_vector(model.actor), 0.75 * own + 0.25, rtol=1e-5, atol=1e-6)
     model.elite_pull = 0.0
+    model.learn(1, reset_num_timesteps=False)  # the bridge takes the settings of each learn
     pulled = actor_to_vector(model.actor)
     model.bridge.pull(SimpleNamespace(champion_fitness=1.0, elite_fitness=1.0, injected_fitness=0.0, population=elite))
     assert th.equal(actor_to_vector(model.actor), pulled)
@@ -359,11 +360,11 @@ def test_screen_offspring_keeps_the_best_scored_rows_in_order():
 def test_prescreening_keeps_the_children_the_critic_scores_highest(sign):
     model = bandit_model(XDDPG, prescreen_candidates=6, learning_starts=20)
     model.learn(10)
-    assert model.bridge.screen(True) == {}  # nothing before learning_starts
+    assert model.bridge.screen(True, model.num_timesteps) == {}  # nothing before learning_starts
     assert model.logger.name_to_value["ga/prescreened"] == 0
     model.learn(50, reset_num_timesteps=False)
     set_critic(model, sign)
-    screen = model.bridge.screen(True)
+    screen = model.bridge.screen(True, model.num_timesteps)
     assert screen["n_candidates"] == 6 and model.logger.name_to_value["ga/prescreened"] == 1
     scored = []
 
@@ -397,3 +398,19 @@ def test_generations_are_prescreened_once_the_critic_learns():
     model.learn(600)
     screened = [a for a, _, _ in results if a[5] == 4]  # n_candidates
     assert screened and len(screened) < len(results)  # screened once the critic learns, not before learning_starts
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_guided_offspring_take_more_steps_after_a_longer_generation(model_class):
+    model = bandit_model(model_class, guided_steps=5, guided_steps_per_step=0.5)
+    assert model.bridge.guided_steps(0) == 5 and model.bridge.guided_steps(41) == 5 + 20
+    rows = capture_logs(model)
+    model.learn(150)
+    logged = [row["ga/guided_steps"] for row in rows if "ga/guided_steps" in row]
+    assert logged and all(steps > 5 for steps in logged)  # every generation's steps are counted
+
+
+@pytest.mark.parametrize("value", [-0.5, 10.5, float("nan"), True])
+def test_guided_steps_per_step_is_checked(value):
+    with pytest.raises(ValueError, match=rf"guided_steps_per_step must be a finite number in \[0.0, 10.0\], got {value!r}"):
+        bandit_model(XDDPG, guided_steps_per_step=value)

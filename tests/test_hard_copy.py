@@ -112,7 +112,8 @@ def test_save_and_load_keep_copy_margin(model_class, tmp_path):
     model.learn(60)
     model.save(tmp_path / "model.zip")
     loaded = model_class.load(tmp_path / "model.zip")
-    assert loaded.copy_margin == 0.25 and loaded.bridge.model is loaded
+    assert loaded.copy_margin == 0.25 and loaded.bridge.settings.copy_margin == 0.25
+    assert loaded.bridge.actor is loaded.actor and loaded.bridge.search is loaded.search
     assert model_class.load(tmp_path / "model.zip", copy_margin=None).copy_margin is None
 
 

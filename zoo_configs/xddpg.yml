@@ -5,8 +5,8 @@
 # the zoo DDPG's update-to-data ratio (train_freq 1, gradient_steps 1, one env) with 4 explorers.
 # GA settings: the package defaults, chosen by benchmarks/ga_search.py (docs/results.md, "Tuning the GA");
 # generation and memory settings: the package defaults (not tuned yet), written out so that they can be edited, but
-# for n_champion_candidates, champion_eval_episodes, common_random_numbers, generation_freq_bounds and
-# genetic_updates_per_step, which are left to the package defaults (as are the evaluator's settings); add them here
+# for n_champion_candidates, champion_eval_episodes, common_random_numbers, generation_freq_bounds,
+# ga_share_bounds and genetic_updates_per_step, which are left to the package defaults (as are the evaluator's settings); add them here
 # to change them. n_timesteps counts every environment step, explorers' and GA evaluations' (docs/guide/budget.md,
 # "Counting environment steps"), so the zoo's DDPG budget leaves the explorers fewer steps than DDPG gets;
 # learning_starts counts both.
@@ -34,10 +34,12 @@ default: &default
   genetic_fraction: 0.3
   guided_fraction: 0.5
   guided_steps: 100
+  guided_steps_per_step: 0.0
   guided_learning_rate: !!float 1e-3
   guided_patience: 3
   elite_pull: 0.1
   pull_target: duel
+  pull_margin: 0.0
   copy_margin: null
   prescreen_candidates: 1
   episodic_buffer_size: 100000

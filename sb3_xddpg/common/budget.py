@@ -164,6 +164,21 @@ class StepBudget:
         length = float(np.mean(lengths)) if lengths else self.step_limit
         return first_generation_cost(length, self.episodes_per_generation)
 
+    def first_generation_hint(self, interval: int | None) -> str:
+        """
+        :param interval: The explorer steps between generations (None: a GA's, which has none)
+        :return: What budget a first generation needs, as the end of a sentence
+        """
+        cost = self.expected_generation_cost()
+        if interval is None:
+            if cost is None:
+                return ": the cost of a generation is unknown (the env's episodes have no TimeLimit)"
+            return f": a generation with its held-out episodes costs about {cost} env steps"
+        every = f"generations come every {interval} explorer steps"
+        if cost is None:
+            return f": {every}, and none starts while its cost is unknown (the env's episodes have no TimeLimit)"
+        return f": {every} and one costs about {cost} env steps, so a budget of about {interval + cost} would hold one"
+
     @property
     def episodes_per_generation(self) -> int:
         """The most episodes the next generation plays (:func:`episodes_per_generation`)."""

@@ -247,6 +247,8 @@ MAX_PRESCREEN_CANDIDATES = 100
 #: The largest ``guided_steps``: each guided row takes them one after the other before the generation is evaluated
 #: (CEM-RL's rows take about a generation's environment steps, some thousands).
 MAX_GUIDED_STEPS = 100_000
+#: The largest ``guided_steps_per_step``: CEM-RL's guided actors take one step per env step of the last generation.
+MAX_GUIDED_STEPS_PER_STEP = 10.0
 #: The largest ``guided_patience``, in generations: a patience longer than a run's generations is never reached, the
 #: same as 0 (which says so).
 MAX_GUIDED_PATIENCE = 1_000
@@ -299,12 +301,45 @@ def check_copy_margin(copy_margin: Any) -> None:
         raise ValueError(f"copy_margin must be None (no hard copy) or a finite number >= 0.0, got {copy_margin!r}")
 
 
+def check_ga_share_bounds(bounds: Any, generation_freq_bounds: Any) -> tuple[float, float] | None:
+    """
+    :param bounds: X-DDPG's ``ga_share_bounds``
+    :param generation_freq_bounds: Its ``generation_freq_bounds`` (the two adapt one interval: at most one is set)
+    :return: ``bounds`` as a tuple of floats, or None
+    :raises ValueError: unless it is None or ``(low, high)`` with ``0 < low <= high < 1``
+    """
+    if bounds is None:
+        return None
+    valid = isinstance(bounds, tuple | list) and len(bounds) == 2
+    valid = valid and all(isinstance(b, numbers.Real) and not isinstance(b, bool | np.bool_) for b in bounds)
+    if not (valid and 0.0 < float(bounds[0]) <= float(bounds[1]) < 1.0):
+        raise ValueError(f"ga_share_bounds must be None or (low, high) with 0 < low <= high < 1, got {bounds!r}")
+    if generation_freq_bounds is not None:
+        raise ValueError(
+            "ga_share_bounds and generation_freq_bounds both adapt the interval between generations: give one, "
+            f"got ga_share_bounds={bounds!r} and generation_freq_bounds={generation_freq_bounds!r}"
+        )
+    return float(bounds[0]), float(bounds[1])
+
+
+def check_pull_margin(pull_margin: Any, pull_target: Any) -> None:
+    """
+    :param pull_margin: X-DDPG's ``pull_margin``
+    :param pull_target: Its ``pull_target`` (the margin is a lead in the duel: only ``"duel"`` has one)
+    :raises ValueError: unless it is a finite number >= 0, and 0 for a ``pull_target`` other than ``"duel"``
+    """
+    check_float("pull_margin", pull_margin, low=0.0)
+    if pull_margin > 0 and pull_target != "duel":
+        raise ValueError(
+            f"pull_margin={pull_margin!r} is a lead in the held-out duel, which only pull_target='duel' follows: "
+            f"use pull_target='duel' or pull_margin=0, got pull_target={pull_target!r}"
+        )
+
+
 def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
-    Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
-    ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``guided_patience``,
-    ``elite_pull``, ``pull_target``, ``copy_margin``, ``prescreen_candidates`` and ``async_generations`` (with
-    ``evaluator``). The GA's arguments are :func:`check_ga_args`'s, the memory settings the buffer's.
+    Validate X-DDPG's own arguments, those of XTD3's constructor that are neither the GA's (:func:`check_ga_args`)
+    nor the memories' (the buffer checks them).
 
     :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
         them)
@@ -317,11 +352,14 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_float("genetic_updates_per_step", args["genetic_updates_per_step"], low=0.0)
     check_float("guided_fraction", args["guided_fraction"], 0.0, 1.0)
     check_int("guided_steps", args["guided_steps"], 1, MAX_GUIDED_STEPS)
+    check_float("guided_steps_per_step", args["guided_steps_per_step"], 0.0, MAX_GUIDED_STEPS_PER_STEP)
     check_float("guided_learning_rate", args["guided_learning_rate"], low=0.0, low_open=True)
     check_int("guided_patience", args["guided_patience"], 0, MAX_GUIDED_PATIENCE)
     check_float("elite_pull", args["elite_pull"], 0.0, 1.0)
     check_choice("pull_target", args["pull_target"], PULL_TARGETS)
+    check_pull_margin(args["pull_margin"], args["pull_target"])
     check_copy_margin(args["copy_margin"])
+    check_ga_share_bounds(args["ga_share_bounds"], args["generation_freq_bounds"])
     check_int("prescreen_candidates", args["prescreen_candidates"], 1, MAX_PRESCREEN_CANDIDATES)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

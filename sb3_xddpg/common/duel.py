@@ -70,7 +70,10 @@ def play_duel(
             crowned, champion_trial_mean = winner, float(trial_means[winner])
         elif fresh is not None:  # a fresh episode returned a non-finite value
             unconfirmed, unconfirmed_returns = winner, np.asarray(fresh.returns[0]).tolist()
-    return Duel(played, returns.shape[1], crowned, trial_means, champion_trial_mean, [], unconfirmed, unconfirmed_returns)
+    stds = returns[: len(challengers)].std(axis=1)
+    return Duel(
+        played, returns.shape[1], crowned, trial_means, champion_trial_mean, [], stds, unconfirmed, unconfirmed_returns
+    )
 
 
 def _confirm(

@@ -43,6 +43,7 @@ class Duel:
         champion's pooled trial mean (``-inf`` without a champion, or when the trial decided nothing)
     :param rows: The population rows of the challengers, in order (a generation's duel; empty for the final
         challenge)
+    :param trial_stds: Each challenger's trial standard deviation (``ddof=0``), beside ``trial_means``
     :param unconfirmed: The challenger that won the trial but was not crowned, since a confirmation episode returned
         a non-finite value (None: none)
     :param unconfirmed_returns: Its confirmation returns
@@ -54,6 +55,7 @@ class Duel:
     trial_means: np.ndarray = field(default_factory=lambda: np.zeros(0))
     champion_trial_mean: float = -np.inf
     rows: list[int] = field(default_factory=list)
+    trial_stds: np.ndarray = field(default_factory=lambda: np.zeros(0))
     unconfirmed: int | None = None
     unconfirmed_returns: list[float] = field(default_factory=list)
 
@@ -90,8 +92,10 @@ class GenerationResult:
     :param duel_injected_mean: The injected actor's trial mean in the generation's held-out duel (None: it did not
         challenge, the trial decided nothing, or it was crowned)
     :param duel_injected_episodes: Its trial episodes there (0: none)
+    :param duel_injected_std: Their standard deviation (``ddof=0``)
     :param duel_champion_mean: The trial mean there of the champion after the duel (``-inf``: none)
     :param duel_champion_episodes: The champion's trial episodes behind that mean (pooled over its trials)
+    :param duel_champion_std: Their standard deviation (``ddof=0``)
     :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
         (0 for a synchronous generation; see X-DDPG's ``async_generations``)
     :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
@@ -116,8 +120,10 @@ class GenerationResult:
     elite_fitness: float | None = None
     duel_injected_mean: float | None = None
     duel_injected_episodes: int = 0
+    duel_injected_std: float = 0.0
     duel_champion_mean: float = -np.inf
     duel_champion_episodes: int = 0
+    duel_champion_std: float = 0.0
     gradient_steps_during_evaluation: int = 0
     held_out: list[PopulationRollout] = field(default_factory=list)
     cut_by_budget: bool = False
@@ -191,11 +197,14 @@ def injected_comparison(
         numbers["elite_fitness"] = float(ranking[0])
     # The injected actor challenges first when it challenges.
     if duel is not None and duel.rows[:1] == [injected_index] and duel.trial_episodes and duel.crowned != 0:
+        crowned = duel.crowned is not None
         numbers.update(
             duel_injected_mean=float(duel.trial_means[0]),
             duel_injected_episodes=duel.trial_episodes,
+            duel_injected_std=float(duel.trial_stds[0]),
             duel_champion_mean=duel.champion_trial_mean,
-            duel_champion_episodes=duel.trial_episodes if duel.crowned is not None else len(champion.trial_returns),
+            duel_champion_episodes=duel.trial_episodes if crowned else len(champion.trial_returns),
+            duel_champion_std=float(duel.trial_stds[duel.crowned] if crowned else champion.trial_returns.std(correction=0)),
         )
     return numbers
 

@@ -158,10 +158,7 @@ class SearchViews:
 
     def _first_generation_budget(self) -> str:
         """:return: What budget a first generation needs, as the end of :meth:`no_champion_reason`'s sentence"""
-        cost = self.budget.expected_generation_cost()
-        if cost is None:
-            return ": the cost of a generation is unknown (the env's episodes have no TimeLimit)"
-        return f": a generation with its held-out episodes costs about {cost} env steps"
+        return self.budget.first_generation_hint(None)
 
     def _next_generation_budget(self) -> str:
         """:return: The budget one more whole generation needs, as the end of :meth:`no_champion_reason`'s sentence"""

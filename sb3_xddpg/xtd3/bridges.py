@@ -4,17 +4,23 @@ operations on networks it uses (see the user guide's "What happens in a generati
 """
 
 import copy
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
 from typing import Any
 
 import torch as th
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.td3.policies import Actor
 
+from sb3_xddpg.common.buffers import SplitReplayBuffer
 from sb3_xddpg.common.checks import PULL_TARGETS
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import GenerationResult
+from sb3_xddpg.common.search import GeneticSearch
 
 
 def non_finite_networks(**networks: th.nn.Module) -> list[str]:
@@ -128,41 +134,99 @@ def champion_lead(result: GenerationResult) -> float | None:
     return result.duel_champion_mean - result.duel_injected_mean
 
 
+def lead_noise(result: GenerationResult) -> float:
+    """
+    :param result: A generation whose duel compared the champion and the injected actor (:func:`champion_lead`)
+    :return: The standard error of the lead, from the two trials' pooled variance (``inf`` on two episodes or fewer)
+    """
+    n_champion, n_injected = result.duel_champion_episodes, result.duel_injected_episodes
+    if n_champion + n_injected <= 2:
+        return math.inf
+    squares = n_champion * result.duel_champion_std**2 + n_injected * result.duel_injected_std**2
+    return math.sqrt(squares / (n_champion + n_injected - 2) * (1 / n_champion + 1 / n_injected))
+
+
+@dataclass(frozen=True)
+class BridgeSettings:
+    """The settings the bridges read, as the model holds them when ``learn`` starts (XTD3's docstring: meaning, range)."""
+
+    learning_starts: int
+    batch_size: int
+    learning_rate: Any
+    guided_fraction: float
+    guided_steps: int
+    guided_steps_per_step: float
+    guided_learning_rate: float
+    guided_patience: int
+    prescreen_candidates: int
+    elite_pull: float
+    pull_target: str
+    pull_margin: float
+    copy_margin: float | None
+
+    @classmethod
+    def from_args(cls, args: Mapping[str, Any]) -> "BridgeSettings":
+        """:param args: The settings by name (``vars(model)``, once ``check_xtd3_args`` passed them)"""
+        return cls(**{field.name: args[field.name] for field in fields(cls)})
+
+
 class LearnerBridge:
     """
     The learner's side of the bridges (``model.bridge``): its injection, the offspring it guides and screens, the pull
-    toward ``pull_target`` and the hard copy of the champion; the settings are read from the model at each call.
+    toward ``pull_target`` and the hard copy of the champion. XTD3 builds one at setup and at every ``learn``.
 
-    :param model: The X-DDPG model whose learner crosses
+    :param actor: The learner's actor
+    :param actor_target: Its target network
+    :param critic: The learner's critic
+    :param search: The genetic search the learner crosses to
+    :param memory: The learner's replay buffer
+    :param vec_normalize_env: The learner's ``VecNormalize``, if any (replay states are normalized as it sees them)
+    :param settings: The bridges' settings
+    :param logger: Where the bridges' decisions are logged
     """
 
-    def __init__(self, model: Any) -> None:  # an XTD3: imported here, xtd3.py would import itself back
-        self.model = model
+    def __init__(
+        self,
+        *,
+        actor: Actor,
+        actor_target: Actor,
+        critic: ContinuousCritic,
+        search: GeneticSearch,
+        memory: SplitReplayBuffer,
+        vec_normalize_env: VecNormalize | None,
+        settings: BridgeSettings,
+        logger: Logger,
+    ) -> None:
+        self.actor, self.actor_target, self.critic = actor, actor_target, critic
+        self.search = search
+        self.memory = memory
+        self.vec_normalize_env = vec_normalize_env
+        self.settings = settings
+        self.logger = logger
 
     @property
     def collects(self) -> bool:
         """Whether evaluations keep their transitions: only for a genetic memory."""
-        return self.model.replay_buffer.genetic is not None
+        return self.memory.genetic is not None
 
-    @property
-    def learning_started(self) -> bool:
-        """Whether ``learning_starts`` steps have passed (the critic guides and screens only then)."""
-        return self.model.num_timesteps >= self.model.learning_starts
+    def learning_started(self, num_timesteps: int) -> bool:
+        """:return: Whether ``learning_starts`` steps have passed (the critic guides and screens only then)"""
+        return num_timesteps >= self.settings.learning_starts
 
     def diverged(self) -> list[str]:
         """:return: Which of the learner's actor and critic hold a NaN or infinite parameter (none: it may cross)"""
-        return non_finite_networks(actor=self.model.actor, critic=self.model.critic)
+        return non_finite_networks(actor=self.actor, critic=self.critic)
 
     def may_cross(self) -> bool:
         """:return: Whether the learner may cross to the population now (its networks are finite), logged and warned"""
         diverged = self.diverged()
-        self.model.logger.record("ga/learner_non_finite", int(bool(diverged)))
+        self.logger.record("ga/learner_non_finite", int(bool(diverged)))
         if diverged:
             warn(
                 f"The learner's {' and '.join(diverged)} hold NaN or infinite parameters: its training diverged. It is "
                 "no longer injected into the population, guides and screens no offspring and plays no final challenge; "
                 "the population goes on as a GA's (ga/learner_non_finite is 1). Lower learning_rate "
-                f"({self.model.learning_rate}) or scale the rewards (VecNormalize(norm_reward=True))",
+                f"({self.settings.learning_rate}) or scale the rewards (VecNormalize(norm_reward=True))",
                 RuntimeWarning,
             )
         return not diverged
@@ -172,63 +236,77 @@ class LearnerBridge:
         :param may_cross: What :meth:`may_cross` said
         :return: The learner's actor as a row of the population (None: it may not cross)
         """
-        return actor_to_vector(self.model.actor) if may_cross else None
+        return actor_to_vector(self.actor) if may_cross else None
 
-    def replay_observations(self) -> th.Tensor:
+    def sample_observations(self) -> th.Tensor:
         """:return: A batch of ``batch_size`` replay states, normalized as the learner sees them"""
-        model = self.model
-        return model.replay_buffer.sample(model.batch_size, env=model._vec_normalize_env).observations
+        return self.memory.sample(self.settings.batch_size, env=self.vec_normalize_env).observations
 
-    def train_on_critic(self, rows: th.Tensor) -> th.Tensor:
+    def guided_steps(self, generation_steps: int) -> int:
+        """
+        :param generation_steps: The env steps of the last generation
+        :return: Each guided offspring's gradient steps: ``guided_steps`` plus ``guided_steps_per_step`` per such step
+        """
+        settings = self.settings
+        return settings.guided_steps + round(settings.guided_steps_per_step * generation_steps)
+
+    def train_on_critic(self, rows: th.Tensor, n_steps: int | None = None) -> th.Tensor:
         """
         :param rows: Flat parameters of offspring
-        :return: ``rows`` after ``guided_steps`` actor-gradient steps each on the learner's first critic
+        :param n_steps: Actor-gradient steps each (None: ``guided_steps``)
+        :return: ``rows`` after their steps on the learner's first critic
         """
-        model = self.model
-        return train_on_critic(
-            rows, model.actor, model.critic, self.replay_observations, model.guided_steps, model.guided_learning_rate
-        )
+        settings = self.settings
+        n_steps = settings.guided_steps if n_steps is None else n_steps
+        return train_on_critic(rows, self.actor, self.critic, self.sample_observations, n_steps, settings.guided_learning_rate)
 
-    def guide(self, may_cross: bool) -> None:
+    def guide(self, may_cross: bool, num_timesteps: int, generation_steps: int) -> None:
         """
         Train ``guided_fraction`` of the search's offspring on the learner's critic, logged as ``ga/guided``.
 
         :param may_cross: What :meth:`may_cross` said
+        :param num_timesteps: The env steps so far
+        :param generation_steps: The env steps of the last generation
         """
-        model = self.model
-        if not (may_cross and model.guided_fraction > 0 and self.learning_started):
+        settings = self.settings
+        if not (may_cross and settings.guided_fraction > 0 and self.learning_started(num_timesteps)):
             return
-        guided, non_finite = model.search.guide_offspring(
-            self.train_on_critic, model.guided_fraction, patience=model.guided_patience
-        )
-        model.logger.record("ga/guided", len(guided))
-        model.logger.record("ga/guided_non_finite", len(non_finite))
+        n_steps = self.guided_steps(generation_steps)
+
+        def train(rows: th.Tensor) -> th.Tensor:
+            return self.train_on_critic(rows, n_steps)
+
+        guided, non_finite = self.search.guide_offspring(train, settings.guided_fraction, patience=settings.guided_patience)
+        self.logger.record("ga/guided", len(guided))
+        self.logger.record("ga/guided_steps", n_steps)
+        self.logger.record("ga/guided_non_finite", len(non_finite))
         if non_finite:
             warn(
                 "Guided offspring came out of their actor-gradient steps on the learner's critic with non-finite "
                 "parameters: they are evaluated as crossover and mutation made them, not marked guided, and "
-                f"counted as ga/guided_non_finite. Lower guided_learning_rate ({model.guided_learning_rate}) or "
-                f"guided_steps ({model.guided_steps}), or look for non-finite values in the learner's critic",
+                f"counted as ga/guided_non_finite. Lower guided_learning_rate ({settings.guided_learning_rate}) or "
+                f"guided_steps ({n_steps}), or look for non-finite values in the learner's critic",
                 RuntimeWarning,
             )
 
-    def screen(self, may_cross: bool) -> dict[str, Any]:
+    def screen(self, may_cross: bool, num_timesteps: int) -> dict[str, Any]:
         """
         :param may_cross: Whether the learner may cross now
+        :param num_timesteps: The env steps so far
         :return: The arguments of a generation's pre-screening by the learner's first critic (none: not screened),
             logged as ``ga/prescreened``
         """
-        model = self.model
-        screened = model.prescreen_candidates > 1 and self.learning_started and may_cross
-        model.logger.record("ga/prescreened", int(screened))
+        settings = self.settings
+        screened = settings.prescreen_candidates > 1 and self.learning_started(num_timesteps) and may_cross
+        self.logger.record("ga/prescreened", int(screened))
         if not screened:
             return {}
-        observations = self.replay_observations()
+        observations = self.sample_observations()
 
         def score(children: th.Tensor) -> th.Tensor:
-            return score_on_critic(children, model.actor, model.critic, observations)
+            return score_on_critic(children, self.actor, self.critic, observations)
 
-        return dict(n_candidates=model.prescreen_candidates, score=score)
+        return dict(n_candidates=settings.prescreen_candidates, score=score)
 
     def after_generation(self, result: GenerationResult) -> None:
         """
@@ -236,46 +314,58 @@ class LearnerBridge:
 
         :param result: The generation
         """
-        logger = self.model.logger
+        logger = self.logger
         if result.injected_index is not None:
             for key, rule in (("", beaten_by_champion), ("_by_elite", beaten_by_elite), ("_in_duel", beaten_in_duel)):
                 logger.record(f"ga/injected_beaten{key}", int(rule(result)))
+        lead = champion_lead(result)
+        if lead is not None:
+            logger.record("ga/copy_lead", lead)
+            logger.record("ga/lead_noise", lead_noise(result))
         copied = self.copy_champion(result)
         logger.record("ga/pulled", int(not copied and self.pull(result)))
+
+    def beyond_noise(self, result: GenerationResult) -> bool:
+        """
+        :param result: A generation
+        :return: Whether the champion's lead in the duel is more than ``pull_margin`` standard errors (true for a
+            margin of 0, which asks for no duel)
+        """
+        margin = self.settings.pull_margin
+        if margin == 0:
+            return True
+        lead = champion_lead(result)
+        return lead is not None and lead > margin * lead_noise(result)
 
     def pull(self, result: GenerationResult) -> bool:
         """
         :param result: The generation
         :return: Whether the learner's actor moved ``elite_pull`` of the way toward ``pull_target``, which beat it
-        :raises ValueError: for a ``pull_target`` no rule knows
+            (by more than ``pull_margin`` standard errors in the duel)
         """
-        model = self.model
-        rule = PULL_RULES.get(model.pull_target)
-        if rule is None:  # learn checks it first (check_xtd3_args): no unknown value is taken for a known one
-            raise ValueError(f"pull_target must be one of {PULL_TARGETS}, got {model.pull_target!r}")
-        pulled = model.elite_pull > 0 and rule(result)
+        settings = self.settings
+        pulled = settings.elite_pull > 0 and PULL_RULES[settings.pull_target](result) and self.beyond_noise(result)
         if pulled:
-            target = result.population[0] if model.pull_target == "elite" else model.search.champion.params
-            pull_toward(model.actor, target, model.elite_pull)
+            target = result.population[0] if settings.pull_target == "elite" else self.search.champion.params
+            pull_toward(self.actor, target, settings.elite_pull)
         return pulled
 
     def copy_champion(self, result: GenerationResult) -> bool:
         """
         With ``copy_margin``: the learner's actor and actor target take the champion's parameters, and the actor's
-        optimizer starts again, when the champion led the injected actor by more than the margin in the generation's
-        duel (:func:`champion_lead`). Logged as ``ga/copied`` and ``ga/copy_lead``.
+        optimizer starts again, when the champion led the injected actor in the generation's duel
+        (:func:`champion_lead`) by more than the margin and by more than ``pull_margin`` standard errors. Logged as
+        ``ga/copied``.
 
         :param result: The generation
         :return: Whether it copied
         """
-        model = self.model
         lead = champion_lead(result)
-        if lead is not None:
-            model.logger.record("ga/copy_lead", lead)
-        copied = model.copy_margin is not None and lead is not None and lead > model.copy_margin
+        margin = self.settings.copy_margin
+        copied = margin is not None and lead is not None and lead > margin and self.beyond_noise(result)
         if copied:
-            for actor in (model.actor, model.actor_target):
-                vector_to_actor(model.search.champion.params, actor)
-            model.actor.optimizer.state.clear()  # a fresh Adam state
-        model.logger.record("ga/copied", int(copied))
+            for actor in (self.actor, self.actor_target):
+                vector_to_actor(self.search.champion.params, actor)
+            self.actor.optimizer.state.clear()  # a fresh Adam state
+        self.logger.record("ga/copied", int(copied))
         return copied

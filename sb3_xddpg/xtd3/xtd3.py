@@ -1,3 +1,4 @@
+import inspect
 from collections.abc import Sequence
 from typing import Any, TypeVar, cast
 
@@ -5,6 +6,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TrainFreq, TrainFrequencyUnit
 from stable_baselines3.td3.policies import Actor, TD3Policy
@@ -17,10 +19,14 @@ from sb3_xddpg.common.evaluation import EnvFactory, Transitions
 from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
-from sb3_xddpg.xtd3.bridges import LearnerBridge
-from sb3_xddpg.xtd3.pending import PendingGeneration, next_generation_interval
+from sb3_xddpg.xtd3.allocation import next_allocation
+from sb3_xddpg.xtd3.bridges import BridgeSettings, LearnerBridge, non_finite_networks
+from sb3_xddpg.xtd3.pending import PendingGeneration
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
+
+#: The arguments XTD3 passes on to its learner's constructor (AETD3's, but the last, ``_init_setup_model``).
+LEARNER_ARGUMENTS = tuple(inspect.signature(AETD3.__init__).parameters)[1:-1]
 
 
 @with_ga_parameters
@@ -52,17 +58,25 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param generation_freq: Explorer steps (summed over explorers) between two generations, or before the second (>= 1)
     :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, for an interval that doubles
         while the injected actor is among the fittest and halves otherwise; None: a fixed ``generation_freq``
+    :param ga_share_bounds: ``(low, high)``, ``0 < low <= high < 1``: the share of env steps the population's
+        generations take starts at ``high``, halves while the injected actor is among the fittest and doubles
+        otherwise, within the bounds (logged as ``ga/share``); None: the interval is ``generation_freq``'s rule
     :param genetic_updates_per_step: Gradient steps per environment step of a generation (>= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param guided_fraction: Fraction of the offspring trained on the learner's first critic (CEM-RL), in [0, 1]
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (1 to 100,000)
+    :param guided_steps_per_step: More steps per guided offspring for each env step of the last generation (CEM-RL's
+        1), in [0, 10]
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
     :param guided_patience: Generations without a guided elite after which one row only is guided (0 to 1,000; 0: off)
     :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` when it beat the injected
         actor (Supe-RL's soft update), in [0, 1]; 0: never
     :param pull_target: Whom ``elite_pull`` follows, by which comparison: ``"duel"`` (the champion, in the held-out
         duel), ``"champion"`` (its held-out mean) or ``"elite"`` (the last generation's fittest)
+    :param pull_margin: The pull and the hard copy act only when the champion led the injected actor in the duel by
+        more than this many standard errors of the lead (``ga/lead_noise``), >= 0; 0: on any lead
+        (needs ``pull_target="duel"`` when above 0)
     :param copy_margin: Replace the learner's actor by the champion (ERL's hard copy) when the champion's held-out
         trial mean in the generation's duel exceeds the injected actor's by more than this, in units of return, on
         at least as many episodes (a float >= 0); None: never
@@ -115,15 +129,18 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         common_random_numbers: bool = False,
         generation_freq: int = 5_000,
         generation_freq_bounds: tuple[int, int] | None = None,
+        ga_share_bounds: tuple[float, float] | None = None,
         genetic_updates_per_step: float = 0.0,
         genetic_buffer_size: int | None = None,
         genetic_fraction: float = 0.3,
         guided_fraction: float = 0.5,
         guided_steps: int = 100,
+        guided_steps_per_step: float = 0.0,
         guided_learning_rate: float = 1e-3,
         guided_patience: int = 3,
         elite_pull: float = 0.1,
         pull_target: str = "duel",
+        pull_margin: float = 0.0,
         copy_margin: float | None = None,
         prescreen_candidates: int = 1,
         population_env: str | EnvFactory | None = None,
@@ -148,38 +165,8 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     ) -> None:
         generation_freq_bounds = check_xtd3_args(locals())  # and again in _setup_model, for load()
         # AETD3's by name: in XDDPG's MRO the next constructor is AEDDPG's, which takes none of TD3's own arguments.
-        AETD3.__init__(
-            self,
-            policy=policy,
-            env=env,
-            learning_rate=learning_rate,
-            buffer_size=buffer_size,
-            learning_starts=learning_starts,
-            batch_size=batch_size,
-            tau=tau,
-            gamma=gamma,
-            train_freq=train_freq,
-            gradient_steps=gradient_steps,
-            action_noise=action_noise,
-            explorer_noise_scales=explorer_noise_scales,
-            episodic_buffer_size=episodic_buffer_size,
-            episodic_fraction=episodic_fraction,
-            episodic_return_quantile=episodic_return_quantile,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
-            optimize_memory_usage=optimize_memory_usage,
-            n_steps=n_steps,
-            policy_delay=policy_delay,
-            target_policy_noise=target_policy_noise,
-            target_noise_clip=target_noise_clip,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            policy_kwargs=policy_kwargs,
-            verbose=verbose,
-            seed=seed,
-            device=device,
-            _init_setup_model=False,
-        )
+        learner = {name: value for name, value in locals().items() if name in LEARNER_ARGUMENTS}
+        AETD3.__init__(self, **learner, _init_setup_model=False)
         self._store_ga_args(locals())
         self.generation_freq = generation_freq
         self.genetic_updates_per_step = genetic_updates_per_step
@@ -190,16 +177,19 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.genetic_fraction = genetic_fraction
         self.guided_fraction = guided_fraction
         self.guided_steps = guided_steps
+        self.guided_steps_per_step = guided_steps_per_step
         self.guided_learning_rate = guided_learning_rate
         self.guided_patience = guided_patience
         self.elite_pull = elite_pull
         self.pull_target = pull_target
+        self.pull_margin = pull_margin
         self.copy_margin = copy_margin
         self.prescreen_candidates = prescreen_candidates
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
+        self.ga_share_bounds = ga_share_bounds
+        self.ga_share: float | None = None
         self.generation_interval = generation_freq
-        self.bridge = LearnerBridge(self)
         if _init_setup_model:
             self._setup_model()
 
@@ -208,16 +198,32 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return {**super()._memory_kwargs(), **memory}  # genetic_buffer_size None: the buffer takes buffer_size
 
     def _setup_model(self) -> None:
-        # Again, as the constructor checks them, for what load() restored or was given (keywords, custom_objects).
-        self._apply_hybrid_settings()
+        self._apply_hybrid_settings()  # again, for what load() restored or was given
         super()._setup_model()
         self._setup_search(learner_challenges=True)
+        self._make_bridge(Logger(folder=None, output_formats=[]))
+
+    def _make_bridge(self, logger: Logger) -> None:
+        self.bridge = LearnerBridge(
+            actor=self.actor,
+            actor_target=self.actor_target,
+            critic=self.critic,
+            search=self.search,
+            memory=self.replay_buffer,
+            vec_normalize_env=self._vec_normalize_env,
+            settings=BridgeSettings.from_args(vars(self)),
+            logger=logger,
+        )
 
     def _apply_hybrid_settings(self) -> None:
-        """Check X-DDPG's own settings as the model holds them and apply ``generation_freq`` (at construction, ``load``
-        and every ``learn``); raise a ValueError naming the offending parameter."""
+        """Check X-DDPG's own settings (at construction, ``load`` and every ``learn``) and apply the interval's."""
         self.generation_freq_bounds = check_xtd3_args(vars(self))
-        if self.generation_freq_bounds is None:  # a fixed interval
+        bounds = self.ga_share_bounds
+        if bounds is None:
+            self.ga_share = None
+        elif self.ga_share is None or not bounds[0] <= self.ga_share <= bounds[1]:
+            self.ga_share = float(bounds[1])  # a share starts at its high bound
+        if self.generation_freq_bounds is None and self.ga_share is None:  # a fixed interval
             self.generation_interval = self.generation_freq
 
     def _evaluator_is_async(self) -> bool:
@@ -228,11 +234,15 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return super()._check_settings()
 
     def _apply_settings(self) -> None:
-        if self._pending_generation is not None:
-            # Left by a learn() that was interrupted: folded in under the settings it was submitted with.
+        if self._pending_generation is not None:  # left by an interrupted learn(): under its own settings
             self._fold_in_generation()
         self._apply_hybrid_settings()
         super()._apply_settings()
+
+    def set_logger(self, logger: Logger) -> None:
+        super().set_logger(logger)
+        if "bridge" in vars(self):
+            self.bridge.logger = logger  # the bridges log where the model does
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_pending_generation", "bridge"]  # not an evaluation in flight
@@ -249,8 +259,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
-        if self._pending_generation is not None:
-            # Left by a learn() that was interrupted: fold it in before counters are reset.
+        if self._pending_generation is not None:  # left by an interrupted learn(): before counters are reset
             self._fold_in_generation()
         if reset_num_timesteps:
             self.explorer_timesteps_at_last_generation = 0
@@ -261,6 +270,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._start_budget(callback, reset_num_timesteps, envs_reset)
+        self._make_bridge(self.logger)
         return total_timesteps, callback
 
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
@@ -273,17 +283,18 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return self.explorer_timesteps - self.explorer_timesteps_at_last_generation >= self.generation_interval
 
     def _follow_the_learner(self, result: GenerationResult) -> None:
-        """With ``generation_freq_bounds``: the next ``generation_interval``, after ``result``."""
-        if self.generation_freq_bounds is not None and result.injected_rank is not None and not result.cut_by_budget:
+        """With ``generation_freq_bounds`` or ``ga_share_bounds``: the next ``generation_interval``, after ``result``."""
+        if result.injected_rank is not None and not result.cut_by_budget:
             won = result.injected_rank <= max(1, self.n_elites)
-            self.generation_interval = next_generation_interval(self.generation_interval, self.generation_freq_bounds, won)
+            self.generation_interval, self.ga_share = next_allocation(
+                self.generation_interval, self.ga_share, won, self.generation_freq_bounds, self.ga_share_bounds,
+                self.budget.last_generation_timesteps,
+            )  # fmt: skip
 
     def run_scheduled_generation(self) -> GenerationResult | None:
         """
-        Run one generation with the learner's actor injected (with ``async_generations``: fold in the one running and
-        submit the next); called by :class:`~sb3_xddpg.common.callbacks.GenerationCallback`.
-
-        :return: The generation run or folded in by this call; None: none, or skipped for the budget
+        :return: The generation run with the learner's actor injected, or folded in (``async_generations``: the next
+            is submitted); None: none, or skipped for the budget
         """
         self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
@@ -295,7 +306,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         max_steps = self.budget.steps_left(budget, self.num_timesteps)
         bridged = self.bridge.may_cross()
         injected = self.bridge.injected(bridged)
-        self.bridge.guide(bridged)
+        self.bridge.guide(bridged, self.num_timesteps, self.budget.last_generation_timesteps)
         if self.async_generations:
             injected_index, seeds = self.search.start_generation(injected)
             self._pending_generation = PendingGeneration.submit(
@@ -303,7 +314,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
             )  # fmt: skip
             return folded
-        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **self.bridge.screen(bridged))
+        result = self.run_generation(
+            injected, collect_transitions=collect, max_steps=max_steps, **self.bridge.screen(bridged, self.num_timesteps)
+        )
         self._learn_from_generation(result)
         return result
 
@@ -315,13 +328,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     @property
     def champion(self) -> Actor:
-        """
-        The individual a user deploys; after a ``learn`` that crowned none, a copy of the learner's actor.
-
-        :raises ValueError: before any ``learn``, and when none was crowned and the learner's actor is not finite
-        """
+        """The individual a user deploys; after a ``learn`` that crowned none, a copy of the learner's actor (if finite)."""
         if not self.champion_state.crowned and self.learn_called:
-            if "actor" in self.bridge.diverged():
+            if non_finite_networks(actor=self.actor):
                 raise ValueError(
                     f"{type(self).__name__} has no champion: {self.no_champion_reason()}; and the learner's actor, "
                     "deployed until one is crowned, holds NaN or infinite parameters (its training diverged)"
@@ -330,21 +339,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return super().champion
 
     def _first_generation_budget(self) -> str:
-        cost = self.budget.expected_generation_cost()
-        every = f"generations come every {self.generation_interval} explorer steps"
-        if cost is None:
-            return f": {every}, and none starts while its cost is unknown (the env's episodes have no TimeLimit)"
-        return (
-            f": {every} and one costs about {cost} env steps, so a budget of about {self.generation_interval + cost} "
-            "would hold one"
-        )
+        return self.budget.first_generation_hint(self.generation_interval)
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """
-        The final challenge (:meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`), the learner first.
-
         :param total_timesteps: The budget ``learn`` works to
-        :return: What happened
+        :return: The final challenge (:meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`), the learner first
         """
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
@@ -369,7 +369,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self._n_updates - pending.n_updates_at_submission,
             max_steps=min(pending.max_steps, left),
             collect_transitions=self.bridge.collects,
-            **self.bridge.screen(not self.bridge.diverged()),
+            **self.bridge.screen(not self.bridge.diverged(), self.num_timesteps),
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
         self._learn_from_generation(result)
@@ -381,16 +381,16 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self._learn_from_evaluation(result.transitions(), result.n_steps)
         self._follow_the_learner(result)
         self.logger.record("ga/generation_interval", self.generation_interval)
+        if self.ga_share is not None:
+            self.logger.record("ga/share", self.ga_share)
         self.logger.record("ga/explorer_timesteps", self.explorer_timesteps)
         self._record_memory_sizes()
         self.logger.dump(step=self.num_timesteps)
 
     def _learn_from_evaluation(self, transitions: Transitions | None, n_steps: int) -> None:
         """
-        The transitions of evaluation steps in the genetic memory, and their gradient steps.
-
-        :param transitions: The evaluation's transitions (None: none collected)
-        :param n_steps: Its environment steps
+        :param transitions: An evaluation's transitions, for the genetic memory (None: none collected)
+        :param n_steps: Its env steps, which earn ``genetic_updates_per_step`` gradient steps each
         """
         if self.bridge.collects and transitions is not None:
             self.replay_buffer.add_genetic(transitions)

@@ -1,0 +1,48 @@
+"""When X-DDPG's generations come: the interval and the population's share of env steps, following who wins."""
+
+from sb3_xddpg.xtd3.pending import next_generation_interval
+
+
+def next_ga_share(share: float, bounds: tuple[float, float], learner_won: bool) -> float:
+    """
+    :param share: The population's share of env steps now
+    :param bounds: Its ``(low, high)`` bounds
+    :param learner_won: Whether the injected actor was among the fittest in the last generation
+    :return: The next share: half as large after the learner won, twice as large after it lost, within the bounds
+    """
+    low, high = bounds
+    return min(high, max(low, share / 2 if learner_won else share * 2))
+
+
+def interval_for_share(share: float, generation_cost: int) -> int:
+    """
+    :param share: The population's share of env steps
+    :param generation_cost: The env steps a generation takes
+    :return: The explorer steps between two generations that give the population that share (at least 1)
+    """
+    return max(1, round(generation_cost * (1 - share) / share))
+
+
+def next_allocation(
+    interval: int,
+    share: float | None,
+    learner_won: bool,
+    freq_bounds: tuple[int, int] | None,
+    share_bounds: tuple[float, float] | None,
+    generation_cost: int,
+) -> tuple[int, float | None]:
+    """
+    :param interval: The explorer steps between the last two generations
+    :param share: The population's share of env steps now (None: without ``ga_share_bounds``)
+    :param learner_won: Whether the injected actor ranked among the ``max(1, n_elites)`` fittest
+    :param freq_bounds: ``generation_freq_bounds``
+    :param share_bounds: ``ga_share_bounds``
+    :param generation_cost: The env steps of the last generation
+    :return: The next interval and share (both as they were without either bounds)
+    """
+    if freq_bounds is not None:
+        return next_generation_interval(interval, freq_bounds, learner_won), share
+    if share_bounds is not None and share is not None:
+        share = next_ga_share(share, (share_bounds[0], share_bounds[1]), learner_won)
+        return interval_for_share(share, generation_cost), share
+    return interval, share

@@ -1,7 +1,4 @@
-"""
-The step counts of GA and XDDPG and their budget rule, :class:`StepBudget`; the rule's arithmetic is in the pure
-functions below it (the user guide's "The step budget" says why it is so).
-"""
+"""The step counts of GA and XDDPG and their budget rule (:class:`StepBudget`), its arithmetic as pure functions."""
 
 from collections import deque
 from collections.abc import Iterator
@@ -21,13 +18,8 @@ MAX_UNCHALLENGED_GENERATIONS = 5
 
 class StepBudget:
     """
-    The evaluations' step counts and the budget rule, ``model.budget``. It is given the numbers it judges (the steps
-    so far, the budget of ``learn``, the env's ``TimeLimit``) and returns the steps to count; the algorithm, the one
-    owner of ``num_timesteps``, applies them (:meth:`~sb3_xddpg.common.evolution.EvolutionaryAlgorithm._count_steps`).
-
-    Saved with the model (:data:`SAVED`): ``eval_timesteps``, ``held_out_timesteps``, ``last_generation_timesteps``
-    (the next generation's expected cost), ``longest_episode``, ``explorer_episode_lengths`` (the last 100) and
-    ``explorer_episode_steps`` (each explorer's open episode). Not saved: ``final_challenge``, this ``learn``'s.
+    The evaluations' step counts and the budget rule, ``model.budget``: given the steps so far, the budget of
+    ``learn`` and the env's ``TimeLimit``, its ``count`` methods return the steps the algorithm counts.
     """
 
     SAVED = (
@@ -58,8 +50,7 @@ class StepBudget:
             setattr(self, name, value)
 
     def setup(self, settings: GASettings, champion: Champion, n_final_challengers: int, step_limit: int | None) -> None:
-        """
-        :param settings: The GA's settings
+        """:param settings: The GA's settings
         :param champion: The search's champion (whether one is crowned changes what a challenge costs)
         :param n_final_challengers: The most challengers of the final challenge
         :param step_limit: The ``TimeLimit`` of the training env's episodes (:func:`episode_step_limit`), None if none
@@ -70,8 +61,7 @@ class StepBudget:
     # Counting.
 
     def start_learn(self, reset_num_timesteps: bool, n_envs: int, envs_reset: bool) -> None:
-        """
-        :param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps`` (the evaluations' counts follow it)
+        """:param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps`` (the evaluations' counts follow it)
         :param n_envs: The explorers
         :param envs_reset: Whether SB3 resets the envs (new explorer episodes begin)
         :raises ValueError: if the episodes go on but the model holds no step count of ``n_envs`` open episodes
@@ -89,8 +79,7 @@ class StepBudget:
             )
 
     def count(self, n_population: int, n_held_out: int) -> int:
-        """
-        :param n_population: Steps of the population's evaluation
+        """:param n_population: Steps of the population's evaluation
         :param n_held_out: Steps of held-out episodes
         :return: The environment steps to count in ``num_timesteps``
         """
@@ -99,8 +88,7 @@ class StepBudget:
         return n_population + n_held_out
 
     def count_generation(self, result: GenerationResult) -> int:
-        """
-        :param result: A generation (its steps are the next one's expected cost; a cut one sets no episode price)
+        """:param result: A generation (its steps are the next one's expected cost; a cut one sets no episode price)
         :return: The environment steps to count
         """
         n_population = result.rollout.n_steps
@@ -111,8 +99,7 @@ class StepBudget:
         return steps
 
     def count_final_challenge(self, result: FinalChallenge) -> int:
-        """
-        :param result: This ``learn``'s final challenge, kept as ``final_challenge``
+        """:param result: This ``learn``'s final challenge, kept as ``final_challenge``
         :return: The environment steps to count
         """
         self.final_challenge = result
@@ -128,24 +115,21 @@ class StepBudget:
     # The rule.
 
     def steps_left(self, total_timesteps: int, num_timesteps: int) -> int:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :param num_timesteps: The steps so far
         :return: The steps left
         """
         return total_timesteps - num_timesteps
 
     def generation_can_start(self, total_timesteps: int, num_timesteps: int) -> bool:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :param num_timesteps: The steps so far
         :return: Whether the steps left hold a step for each evaluation episode of a generation
         """
         return self.steps_left(total_timesteps, num_timesteps) >= self.settings.population_size * self.settings.n_eval_episodes
 
     def generation_fits_budget(self, total_timesteps: int, num_timesteps: int) -> bool:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :param num_timesteps: The steps so far
         :return: Whether an XDDPG generation may start: it can, and its known :meth:`expected_generation_cost` fits
         """
@@ -154,10 +138,7 @@ class StepBudget:
         return fits and self.generation_can_start(total_timesteps, num_timesteps)
 
     def expected_generation_cost(self) -> int | None:
-        """
-        :return: The steps the next generation is expected to take: the last one's; before any, its episodes at the
-            explorers' mean episode length, or the env's ``TimeLimit``; None when none is known
-        """
+        """:return: The next generation's expected steps: the last one's, else its episodes at the explorers' mean length"""
         if self.last_generation_timesteps > 0:
             return self.last_generation_timesteps
         lengths = self.explorer_episode_lengths
@@ -170,8 +151,7 @@ class StepBudget:
         return episodes_per_generation(self.settings, self.champion.crowned)
 
     def generation_budget(self, total_timesteps: int) -> int:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :return: The budget generations work to: less the final challenge's reserve until it is played
         """
         return total_timesteps - self.final_challenge_reserve(total_timesteps)
@@ -179,16 +159,13 @@ class StepBudget:
     def challenge_shape(
         self, n_candidates: int, price: float, generation_steps: int, overdue: bool, num_timesteps: int, total_timesteps: int
     ) -> tuple[int, int] | None:
-        """
-        :param n_candidates: The challengers a generation's challenge may take, strongest first
+        """:param n_candidates: The challengers a generation's challenge may take, strongest first
         :param price: The expected steps of one of its held-out episodes
         :param generation_steps: The steps of the generation's evaluation, not counted yet
-        :param overdue: Whether the title went unchallenged for :data:`MAX_UNCHALLENGED_GENERATIONS` (the challenge may
-            then take what is left of ``champion_budget`` of the whole ``learn``)
+        :param overdue: Whether the title went unchallenged for :data:`MAX_UNCHALLENGED_GENERATIONS`
         :param num_timesteps: The steps so far
         :param total_timesteps: The budget of ``learn`` (0: unknown)
-        :return: The first of :func:`challenge_shapes` that fits the champion's share (:func:`challenge_fits`), the
-            final challenge's reserve set aside; None if none fits
+        :return: The first of :func:`challenge_shapes` that fits the share (:func:`challenge_fits`), None if none fits
         """
         budget = total_timesteps
         reserve = self.final_challenge_reserve(budget) if budget > 0 else 0
@@ -210,22 +187,18 @@ class StepBudget:
         return None
 
     def final_challenge_due(self, total_timesteps: int, num_timesteps: int, margin: int) -> bool:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :param num_timesteps: The steps so far
         :param margin: The steps of the next step of the training loop (a GA generation, an XDDPG rollout)
-        :return: Whether the final challenge is to be played now: not played yet, its cost known and above 0, and the
-            next step of the loop would leave less than it
+        :return: Whether the final challenge, unplayed and of known cost, is due: the next loop step would leave less
         """
         cost = None if self.final_challenge is not None else self.expected_final_challenge_cost(total_timesteps)
         return cost is not None and cost > 0 and self.steps_left(total_timesteps, num_timesteps) < cost + margin
 
     def final_challenge_shape(self, total_timesteps: int, steps_left: int | None = None) -> tuple[int, int] | None:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :param steps_left: The steps the final challenge may take at most (None: no bound but the share)
-        :return: Its challengers and held-out episodes each (:func:`final_challenge_shape`); None before an episode's
-            price is known
+        :return: Its challengers and held-out episodes each (:func:`final_challenge_shape`); None while no price is known
         """
         return final_challenge_shape(
             self.settings,
@@ -238,8 +211,7 @@ class StepBudget:
         )
 
     def expected_final_challenge_cost(self, total_timesteps: int) -> int | None:
-        """
-        :param total_timesteps: The budget ``learn`` works to
+        """:param total_timesteps: The budget ``learn`` works to
         :return: The steps the final challenge may take (0 without challengers, None if unknown)
         """
         shape = self.final_challenge_shape(total_timesteps)
@@ -252,10 +224,8 @@ class StepBudget:
         return int(np.ceil((challengers + champion_plays(self.champion.crowned)) * episodes * price))
 
     def final_challenge_reserve(self, total_timesteps: int) -> int:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :return: The steps kept for the final challenge until it is played: its smallest shape's cost, if the share
-            holds it; else 0
+        """:param total_timesteps: The budget ``learn`` works to
+        :return: The steps kept for the final challenge until it is played: its smallest shape's cost if the share holds it
         """
         shape = None if self.final_challenge is not None else self.final_challenge_shape(total_timesteps)
         if shape is None or shape == (0, 0):
@@ -263,10 +233,7 @@ class StepBudget:
         return int(np.ceil((1 + champion_plays(True)) * (self.episode_length_estimate() or 0.0)))
 
     def episode_length_estimate(self) -> float | None:
-        """
-        :return: The price of a held-out episode: the env's ``TimeLimit``, else the longest episode of a whole
-            generation, else the longest recent explorer episode; None before any
-        """
+        """:return: A held-out episode's price: the ``TimeLimit``, else the longest whole episode seen; None before any"""
         if self.step_limit is not None:
             return float(self.step_limit)
         if self.longest_episode > 0:
@@ -277,8 +244,7 @@ class StepBudget:
 
 
 def first_generation_cost(episode_length: float | None, n_episodes: int) -> int | None:
-    """
-    :param episode_length: The expected length of an episode (None: unknown)
+    """:param episode_length: The expected length of an episode (None: unknown)
     :param n_episodes: The episodes a generation plays at most
     :return: The steps of ``n_episodes`` such episodes, rounded up; None when the length is unknown
     """
@@ -288,8 +254,7 @@ def first_generation_cost(episode_length: float | None, n_episodes: int) -> int 
 
 
 def episodes_per_generation(settings: GASettings, crowned: bool) -> int:
-    """
-    :param settings: The GA's settings
+    """:param settings: The GA's settings
     :param crowned: Whether a champion is crowned
     :return: The most episodes a generation plays, its challenge's (:func:`champion_plays`) included
     """
@@ -300,15 +265,13 @@ def episodes_per_generation(settings: GASettings, crowned: bool) -> int:
 def challenge_fits(
     cost: float, *, steps: float, held_out: int, champion_budget: float, total: int, final_reserve: int
 ) -> bool:
-    """
-    :param cost: The expected held-out steps of a challenge
+    """:param cost: The expected held-out steps of a challenge
     :param steps: The environment steps so far, the generation's evaluation included
     :param held_out: The held-out steps so far
     :param champion_budget: The share of environment steps held-out episodes may take
     :param total: The budget of ``learn`` (0: unknown)
     :param final_reserve: The final challenge's expected cost (0: played, or none)
-    :return: Whether the held-out steps plus ``cost`` stay within ``champion_budget`` of all the steps plus ``cost``,
-        less the final challenge's reserve in proportion to the budget spent
+    :return: Whether held-out steps plus ``cost`` stay within ``champion_budget`` of all steps, less the prorated reserve
     """
     steps = steps + cost
     allowance = champion_budget * steps
@@ -326,16 +289,14 @@ def final_challenge_shape(
     n_final_challengers: int,
     steps_left: int | None = None,
 ) -> tuple[int, int] | None:
-    """
-    :param settings: The GA's settings
+    """:param settings: The GA's settings
     :param total_timesteps: The budget of ``learn``
     :param held_out_timesteps: The held-out steps already played
     :param episode_length: The price of a held-out episode (None: unknown)
     :param crowned: Whether a champion is crowned
     :param n_final_challengers: The most challengers
     :param steps_left: The steps the final challenge may take at most (None: no bound but the share)
-    :return: The first of :func:`challenge_shapes` whose rows fit what is left of the share and ``steps_left``;
-        ``(0, 0)`` when none fits or without held-out episodes; None when ``episode_length`` is unknown
+    :return: The first of :func:`challenge_shapes` that fits the share left and ``steps_left`` (else ``(0, 0)``), or None
     """
     if settings.champion_eval_episodes == 0:
         return 0, 0
@@ -350,11 +311,9 @@ def final_challenge_shape(
 
 
 def challenge_shapes(n_challengers: int, n_episodes: int) -> Iterator[tuple[int, int]]:
-    """
-    :param n_challengers: The challengers, strongest first
+    """:param n_challengers: The challengers, strongest first
     :param n_episodes: ``champion_eval_episodes``
-    :return: The (challengers, episodes per row) a challenge may take, largest first: all, then fewer challengers, then
-        the strongest alone at fewer episodes (the one place this order is written)
+    :return: The (challengers, episodes per row), largest first: fewer challengers, then the strongest at fewer episodes
     """
     for challengers in range(n_challengers, 0, -1):
         yield challengers, n_episodes
@@ -364,8 +323,7 @@ def challenge_shapes(n_challengers: int, n_episodes: int) -> Iterator[tuple[int,
 
 
 def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
-    """
-    :param max_steps: Steps an evaluation may take at most (None: no limit)
+    """:param max_steps: Steps an evaluation may take at most (None: no limit)
     :param n_episodes: Episodes it plays
     :return: The ``max_episode_steps`` that keeps ``n_episodes`` episodes within ``max_steps`` (None: no limit)
     """
@@ -373,8 +331,7 @@ def episode_limit(max_steps: int | None, n_episodes: int) -> int | None:
 
 
 def async_evaluation_steps(steps_left: int, expected_cost: int | None) -> int:
-    """
-    :param steps_left: The steps an asynchronous generation may take (:meth:`StepBudget.steps_left`)
+    """:param steps_left: The steps an asynchronous generation may take (:meth:`StepBudget.steps_left`)
     :param expected_cost: Its :meth:`StepBudget.expected_generation_cost` (None: unknown)
     :return: The steps its evaluation may take: twice its cost, or half the steps left if more (the explorers the rest)
     """
@@ -384,8 +341,7 @@ def async_evaluation_steps(steps_left: int, expected_cost: int | None) -> int:
 
 
 def episode_step_limit(env: VecEnv | None) -> int | None:
-    """
-    :param env: A model's training env
+    """:param env: A model's training env
     :return: Its first env's ``TimeLimit`` (the spec's ``max_episode_steps``, or a wrapper's), None if it has none
     """
     if env is None:

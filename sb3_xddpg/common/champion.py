@@ -11,20 +11,15 @@ CHAMPION_TRIAL_ROWS = ("trial", "estimate")
 
 
 def champion_plays(crowned: bool) -> int:
-    """
-    :param crowned: Whether a champion is crowned
-    :return: The rows of held-out episodes a challenge plays beside its challengers: the champion's
-        :data:`CHAMPION_TRIAL_ROWS`, and a new champion's confirmation
+    """:param crowned: Whether a champion is crowned
+    :return: The held-out rows a challenge plays beside its challengers: its :data:`CHAMPION_TRIAL_ROWS` and one more
     """
     return (len(CHAMPION_TRIAL_ROWS) if crowned else 0) + 1
 
 
 class Champion:
     """
-    The champion and its record, ``model.champion_state``, saved through :data:`SAVED_TENSORS`: ``params``,
-    ``returns`` (the held-out episodes played after it was crowned, which ``fitness`` is the mean of),
-    ``trial_returns`` (its pooled trials, the bar a challenger must beat), ``fitness`` (``-inf`` before it is
-    crowned), :attr:`generation` and :attr:`held_out`. The user guide's "The champion" says why.
+    The champion, ``model.champion_state``: ``fitness`` is the mean of ``returns``, its held-out episodes since crowned.
 
     :param params: The flat parameters it holds until it is crowned (a row of the initial population)
     """
@@ -59,8 +54,6 @@ class Champion:
 
     def crown(self, params: th.Tensor, returns: th.Tensor, generation: int, *, held_out: bool) -> None:
         """
-        Make ``params`` the champion; its trial pool starts empty.
-
         :param params: Its flat parameters
         :param returns: The returns its fitness is the mean of
         :param generation: The model's generation count when it is crowned
@@ -76,23 +69,19 @@ class Champion:
     def beats(self, params: th.Tensor, fitness: th.Tensor) -> bool:
         """
         :param params: Flat parameters of an individual that was not selected (the injected actor)
-        :param fitness: Its ranking fitness in one generation, an unbiased estimate of its mean return (see
-            :func:`~sb3_xddpg.common.genetic.rank_fitness`)
-        :return: Whether the champion is crowned on held-out episodes (:attr:`held_out`), is another individual, and
-            its ``fitness`` (the mean of those episodes' returns) is above ``fitness``
+        :param fitness: Its ranking fitness in one generation (:func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :return: Whether the champion, another individual crowned on held-out episodes, has a higher ``fitness``
         """
         return self.crowned and self.held_out and not th.equal(self.params, params) and bool(self.fitness > fitness)
 
     def crown_if_fitter(self, params: th.Tensor, returns: th.Tensor, fitness: th.Tensor, generation: int) -> bool:
         """
-        The best-in-history rule (``champion_eval_episodes=0``): crown ``params`` if its scalar fitness beats the
-        champion's.
+        The best-in-history rule (``champion_eval_episodes=0``): crown ``params`` if its fitness beats the champion's.
 
         :param params: Flat parameters of the generation's fittest individual
         :param returns: Its selection returns
-        :param fitness: Its ranking fitness (see :func:`~sb3_xddpg.common.genetic.rank_fitness`)
+        :param fitness: Its ranking fitness
         :param generation: The model's generation count
-        :return: Whether it was crowned
         """
         if fitness > self.fitness:
             self.crown(params, returns, generation, held_out=False)
@@ -102,8 +91,7 @@ class Champion:
     def trial_rows(self, challengers: th.Tensor) -> th.Tensor:
         """
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
-        :return: The rows a trial plays its held-out episodes with: the challengers, then, if there is a champion,
-            its :data:`CHAMPION_TRIAL_ROWS`, read back by :meth:`challenge`
+        :return: A trial's rows: the challengers, then the champion's :data:`CHAMPION_TRIAL_ROWS` if it is crowned
         """
         rows = list(challengers)
         if self.crowned:
@@ -112,14 +100,12 @@ class Champion:
 
     def challenge(self, n_challengers: int, returns: np.ndarray, fitness: np.ndarray) -> int | None:
         """
-        Settle a trial played with :meth:`trial_rows`: the champion's trial returns join its trial pool and its
-        estimate returns join ``returns`` (``fitness`` follows them).
+        Settle a trial of :meth:`trial_rows`: the champion's rows join ``trial_returns`` and ``returns``.
 
         :param n_challengers: The challengers the trial rows began with
         :param returns: The trial's returns, one row per trial row
         :param fitness: The trial's mean return of each row
-        :return: The challenger whose trial mean beats the champion's pooled trial mean (without a champion: any
-            finite mean), the best if several do; None if none does
+        :return: The best challenger whose trial mean beats the champion's pooled one (uncrowned: any finite one), or None
         """
         bar = th.tensor(-th.inf, dtype=th.float64)
         if self.crowned:

@@ -1,20 +1,4 @@
-"""
-The checks of the algorithms' arguments. Each error names the parameter, says what is allowed and shows what was
-given. A float must be finite (``min([nan]) < 0`` is False, so a range check alone lets NaN through), an integer
-must be an ``int`` (not a float, a string or a bool), a flag must be a bool, and nothing is clamped.
-
-Here: the range checks every module uses (:func:`check_int`, :func:`check_float`, :func:`check_bool`), the Box
-action space, the GA's arguments (:data:`GA_ARGUMENTS`, :func:`check_ga_args`) and X-DDPG's own
-(:func:`check_xtd3_args`). Four checks live with what they check: the evaluator settings in
-:func:`sb3_xddpg.common.evaluation.check_evaluator_args` (beside the evaluator kinds), the memory settings in
-:mod:`sb3_xddpg.common.buffers`, and, in :mod:`sb3_xddpg.aetd3`, the AE learner's own checks of SB3's arguments
-(``check_learner_args``: they name the replay buffer classes) and the explorers' noise scales (they depend on the
-env's number of explorers).
-
-Every check of an algorithm's settings runs twice: in the constructor, and in ``_setup_model`` once SB3's ``load``
-has restored the settings, since what ``load`` is given (its keywords, its ``custom_objects``) bypasses the
-constructor. So each takes the settings as the model holds them (``locals()`` in a constructor, ``vars(model)``).
-"""
+"""The checks of the algorithms' arguments: each error names the parameter, what is allowed and what was given."""
 
 import math
 import numbers
@@ -29,11 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 
 class UnsupportedSpaceError(ValueError, AssertionError):
-    """
-    An env whose space the algorithm does not support. A ``ValueError``, as every bad input to this package, and an
-    ``AssertionError``, what SB3's algorithms raise for an unsupported space, so that code written for either
-    catches it.
-    """
+    """An env whose space the algorithm does not support: a ``ValueError``, and an ``AssertionError`` as in SB3."""
 
 
 @overload
@@ -99,8 +79,7 @@ def check_bool(name: str, value: Any) -> None:
     """
     :param name: The parameter's name, as the user spells it
     :param value: What the user gave
-    :raises ValueError: unless ``value`` is a bool (Python's or numpy's), so that a string such as ``"False"`` is
-        not taken for True
+    :raises ValueError: unless ``value`` is a bool (Python's or numpy's; a string such as ``"False"`` is not)
     """
     if not isinstance(value, bool | np.bool_):
         raise ValueError(f"{name} must be True or False, got {value!r}")
@@ -192,12 +171,7 @@ def check_ga_args(args: Mapping[str, Any]) -> None:
 
 @dataclass(frozen=True)
 class GASettings:
-    """
-    The GA's arguments (:data:`GA_ARGUMENTS`) as the genetic search and the step budget read them, checked once. The
-    algorithm keeps them as attributes under their own names (SB3's ``save`` / ``load`` and rl-zoo3 read them
-    there) and builds this from them in ``_setup_model``, so that a value given to ``load`` is checked and used.
-    Their meaning and ranges: GA's or XDDPG's docstring.
-    """
+    """The GA's arguments (:data:`GA_ARGUMENTS`) as the genetic search and the step budget read them, checked once."""
 
     population_size: int
     n_eval_episodes: int
@@ -278,8 +252,7 @@ def check_async_settings(async_generations: bool, evaluator: str) -> None:
     """
     :param async_generations: X-DDPG's ``async_generations``
     :param evaluator: The algorithm's ``evaluator``
-    :raises ValueError: if ``async_generations`` is not a bool, or X-DDPG's asynchronous generations are asked of an
-        evaluator without workers
+    :raises ValueError: if ``async_generations`` is not a bool, or is True with an evaluator without workers
     """
     check_bool("async_generations", async_generations)
     if async_generations and evaluator == "in_process":
@@ -301,14 +274,10 @@ def check_copy_margin(copy_margin: Any) -> None:
 
 def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
-    Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
-    ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``guided_patience``,
-    ``elite_pull``, ``pull_target``, ``copy_margin``, ``prescreen_candidates`` and ``async_generations`` (with
-    ``evaluator``). The GA's arguments are :func:`check_ga_args`'s, the memory settings the buffer's.
+    Validate X-DDPG's own arguments (XTD3's and XDDPG's; the GA's are :func:`check_ga_args`'s).
 
-    :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
-        them)
-    :return: ``generation_freq_bounds`` as a tuple of ints, or None (see :func:`check_generation_freq_bounds`)
+    :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)``)
+    :return: ``generation_freq_bounds`` as a tuple of ints, or None
     :raises ValueError: naming the offending parameter and what is allowed
     """
     generation_freq = args["generation_freq"]

@@ -7,16 +7,14 @@ import torch as th
 
 
 def rank_fitness(fitness: th.Tensor) -> th.Tensor:
-    """
-    :param fitness: Scalar fitness of each individual, shape ``(population_size,)``
+    """:param fitness: Scalar fitness of each individual, shape ``(population_size,)``
     :return: A copy with every non-finite value ``-inf``, so that such an individual ranks below every finite one
     """
     return th.where(th.isfinite(fitness), fitness, th.full_like(fitness, -th.inf))
 
 
 def fittest(fitness: np.ndarray | th.Tensor) -> tuple[int, float] | None:
-    """
-    :param fitness: Scalar fitness of each individual, shape ``(population_size,)``
+    """:param fitness: Scalar fitness of each individual, shape ``(population_size,)``
     :return: The row and fitness of the fittest by :func:`rank_fitness` (the first of equals), None if none is finite
     """
     ranking = rank_fitness(th.as_tensor(fitness, dtype=th.float64))
@@ -26,8 +24,7 @@ def fittest(fitness: np.ndarray | th.Tensor) -> tuple[int, float] | None:
 
 
 def elite_indices(fitness: th.Tensor, n_elites: int) -> th.Tensor:
-    """
-    :param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
+    """:param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
     :param n_elites: How many indices to return
     :return: The ``n_elites`` fittest, fittest first (ties keep population order), shape ``(n_elites,)``
     """
@@ -36,8 +33,7 @@ def elite_indices(fitness: th.Tensor, n_elites: int) -> th.Tensor:
 
 
 def tournament_selection(fitness: th.Tensor, n_selected: int, tournament_size: int, rng: np.random.Generator) -> th.Tensor:
-    """
-    :param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
+    """:param fitness: Ranking fitness (see :func:`rank_fitness`), shape ``(population_size,)``
     :param n_selected: Number of winners to return
     :param tournament_size: Contestants per tournament, between 1 and ``population_size``
     :param rng: Source of randomness
@@ -58,15 +54,11 @@ def uniform_crossover(
     rng: np.random.Generator,
     block_ids: th.Tensor | None = None,
 ) -> th.Tensor:
-    """
-    Uniform crossover: every block of genes comes from either parent with probability 1/2 (a block: one neuron's
-    incoming weights and bias, as in ERL's row swap; without ``block_ids``, every gene).
-
-    :param parents_a: First parents, shape ``(n_children, n_params)``
+    """:param parents_a: First parents, shape ``(n_children, n_params)``
     :param parents_b: Second parents, same shape
     :param rng: Source of randomness
-    :param block_ids: Block index of each gene, long tensor of shape ``(n_params,)``, values in ``[0, n_blocks)``
-    :return: Children, shape ``(n_children, n_params)``
+    :param block_ids: Block of each gene, ``(n_params,)`` (a neuron's incoming weights and bias, ERL's row; None: a gene)
+    :return: Children, each block from either parent with probability 1/2, shape ``(n_children, n_params)``
     """
     n_children, n_params = parents_a.shape
     if block_ids is None:
@@ -78,8 +70,7 @@ def uniform_crossover(
 
 
 def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.random.Generator) -> th.Tensor:
-    """
-    :param params: Individuals to mutate, shape ``(n, n_params)``
+    """:param params: Individuals to mutate, shape ``(n, n_params)``
     :param sigma: Standard deviation of the noise (>= 0)
     :param rate: Probability that a gene is mutated, in [0, 1]
     :param rng: Source of randomness
@@ -94,8 +85,7 @@ def gaussian_mutation(params: th.Tensor, sigma: float, rate: float, rng: np.rand
 
 
 def screen_offspring(children: th.Tensor, scores: th.Tensor, n_keep: int) -> th.Tensor:
-    """
-    :param children: Candidate children, shape ``(n_children, n_params)``
+    """:param children: Candidate children, shape ``(n_children, n_params)``
     :param scores: Their surrogate fitness (PGPS's critic; a non-finite score ranks last), shape ``(n_children,)``
     :param n_keep: How many to keep, in ``[0, n_children]``
     :return: The rows kept, the highest scores, ascending: long tensor of shape ``(n_keep,)``
@@ -123,8 +113,7 @@ def reproduce(
     score: Callable[[th.Tensor], th.Tensor] | None = None,
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
-    One generation of an elitist GA: the ``n_elites`` fittest unchanged, then offspring of two tournament winners
-    (crossed, mutated), ordered by their first parent's fitness; with ``n_candidates`` above 1, ``score`` screens them.
+    An elitist GA's generation: the elites, then tournament winners' offspring ordered by their first parent's fitness.
 
     :param population: Evaluated population, shape ``(population_size, n_params)``
     :param fitness: Ranking fitness (see :func:`rank_fitness`)

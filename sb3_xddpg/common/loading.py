@@ -1,8 +1,4 @@
-"""
-What ``load`` says when a file holds another kind of model, told from its data (a population, an episodic
-memory, DDPG's or TD3's learner settings); the check that a loaded population fits the model; and the upgrade of
-an earlier version's zip and replay buffer, the one place history is written.
-"""
+"""``load``'s checks (the kind of model a file holds, the loaded population) and the upgrade of earlier versions' files."""
 
 import inspect
 import os
@@ -41,10 +37,8 @@ CONTENTS = {
 def saved_family(data: dict[str, Any]) -> str | None:
     """
     :param data: The data of a zip saved by SB3's ``save``
-    :return: Which of :data:`ALGORITHMS` (or a subclass of it) saved it: a population and an episodic memory make
-        an XDDPG or an XTD3, a population alone a GA, an episodic memory alone an AEDDPG or an AETD3, the DDPG
-        version when the learner's settings are DDPG's (an XTD3 given them saves what an XDDPG saves); None for
-        another SB3 algorithm
+    :return: Which of :data:`ALGORITHMS` saved it, told by its population, its episodic memory and its learner's
+        settings (DDPG's: the DDPG version); None for another SB3 algorithm
     """
     learner = "DDPG" if has_ddpg_learner(data) else "TD3"
     if "population_size" in data:
@@ -74,9 +68,7 @@ def saved_data(path: Any, custom_objects: dict[str, Any] | None = None) -> dict[
     """
     :param path: A zip saved by SB3's ``save`` (a path, with or without its ``.zip``, or a file object)
     :param custom_objects: Saved values to replace, by name, as SB3's ``load`` takes them
-    :return: Its data (the class parameters, not the network weights: only the ``data`` entry is read), ``{}`` if
-        it has none, None if it cannot be read; SB3's warnings about values it cannot deserialize are not repeated
-        (its ``load`` gives them)
+    :return: Its ``data`` entry (``{}`` if none, None if unreadable), without SB3's warnings (its ``load`` gives them)
     """
     try:
         file = open_path(path, "r", suffix="zip")
@@ -99,8 +91,7 @@ def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> s
     :param data: The file's data (:func:`saved_data`)
     :param path: The file ``load`` was given
     :param cls: The class whose ``load`` was called
-    :return: A message naming the kind of model in the file and the ``load`` to use; None when the file holds the
-        kind ``cls`` loads (SB3's ``load`` then decides) or cannot be read
+    :return: A message naming the file's kind of model and the ``load`` to use; None if ``cls`` loads it or it is unreadable
     """
     if data is None:
         return None
@@ -124,8 +115,7 @@ def load_failure_message(data: dict[str, Any] | None, path: Any, cls: type) -> s
 def settings_trained_with(data: dict[str, Any] | None) -> dict[str, Any]:
     """
     :param data: The file's data (:func:`saved_data`)
-    :return: The hybrids' settings an earlier version's file lacks, with the values it was trained with
-        (:data:`HYBRID_SETTINGS_BEFORE`, not the class's default); none for a file of this version or another family
+    :return: The hybrids' settings an earlier version's file lacks, at the values it was trained with (not the defaults)
     """
     if data is None or saved_family(data) not in ("XDDPG", "XTD3"):
         return {}
@@ -134,11 +124,9 @@ def settings_trained_with(data: dict[str, Any] | None) -> dict[str, Any]:
 
 def check_loaded_population(search: Any, path: Any) -> None:
     """
-    :param search: The :class:`~sb3_xddpg.common.search.GeneticSearch` of a GA, XTD3 or XDDPG that ``load`` has
-        just restored
+    :param search: The :class:`~sb3_xddpg.common.search.GeneticSearch` that ``load`` has just restored
     :param path: The file it came from
-    :raises ValueError: if the saved population, fitness or champion has a shape that does not fit the model's
-        ``population_size`` and architecture
+    :raises ValueError: if the saved population, fitness or champion does not fit ``population_size`` and the policy
     """
     n_params, size = len(search.block_ids), search.settings.population_size
     expected = {
@@ -156,17 +144,12 @@ def check_loaded_population(search: Any, path: Any) -> None:
 
 def upgrade_saved_attributes(attributes: dict[str, Any]) -> int | None:
     """
-    Bring what SB3's ``load`` put into a model's attributes from a zip of an earlier version to this version's
-    layout, one step per version, oldest first; a zip of this version (or a new model) passes unchanged.
-
-    - **0.5.0**: X-DDPG's ``explorer_timesteps_at_last_generation`` was ``last_generation_explorer_timesteps``.
-    - **0.6.0.dev0**: the search's ``generation`` and ``ga_rng`` and the budget's counters were attributes of the
-      model, and the champion's generation an int ``champion_generation`` (its tensors were saved as
-      ``champion_params``, ..., which the model's views of them take back).
+    Bring an earlier version's zip, as SB3's ``load`` put it into a model's attributes, to this version's layout,
+    one step per version: 0.5.0's ``last_generation_explorer_timesteps``; 0.6.0.dev0's search and budget state on
+    the model and its int ``champion_generation``.
 
     :param attributes: The model's ``__dict__``, changed in place
-    :return: The champion's generation where the zip held it as an int (the caller puts it into the champion once it
-        is made), else None
+    :return: The champion's generation a zip held as an int (for the champion once it is made), else None
     """
     if "last_generation_explorer_timesteps" in attributes:
         attributes["explorer_timesteps_at_last_generation"] = attributes.pop("last_generation_explorer_timesteps")
@@ -180,8 +163,7 @@ def upgrade_saved_attributes(attributes: dict[str, Any]) -> int | None:
 
 def upgrade_search(search: GeneticSearch) -> None:
     """
-    :param search: A search ``load`` unpickled; what a zip saved before 0.6.0 lacks is given the earlier behaviour:
-        no generation without a guided elite or a challenge, the origins unknown (``setup`` sizes them)
+    :param search: A search ``load`` unpickled; what a zip before 0.6.0 lacks gets the earlier behaviour, origins unknown
     """
     state = vars(search)
     state.setdefault("generations_without_guided_elite", 0)
@@ -193,8 +175,7 @@ def upgrade_search(search: GeneticSearch) -> None:
 def restore_champion_generation(search: GeneticSearch, champion_generation: int | None) -> None:
     """
     :param search: The search, set up
-    :param champion_generation: What :func:`upgrade_saved_attributes` returned: the champion's generation a
-        0.6.0.dev0 zip held as an int (None: none)
+    :param champion_generation: What :func:`upgrade_saved_attributes` returned
     """
     if champion_generation is not None:
         search.champion.restore_generation(champion_generation)
@@ -202,8 +183,7 @@ def restore_champion_generation(search: GeneticSearch, champion_generation: int 
 
 def from_0_6_dev(attributes: dict[str, Any]) -> None:
     """
-    :param attributes: A model's ``__dict__`` holding the search's and the budget's state under the names 0.6.0.dev0
-        gave them; they become its ``search`` and ``budget`` as this version saves them
+    :param attributes: A model's ``__dict__`` with 0.6.0.dev0's search and budget state, moved to ``search`` and ``budget``
     """
     search = GeneticSearch.__new__(GeneticSearch)
     vars(search).update(generation=attributes.pop("generation"), rng=attributes.pop("ga_rng"))
@@ -218,9 +198,8 @@ def from_0_6_dev(attributes: dict[str, Any]) -> None:
 
 def upgrade_buffer_state(state: dict[str, Any]) -> None:
     """
-    Bring the state of a :class:`~sb3_xddpg.SplitReplayBuffer` that ``save_replay_buffer`` pickled with an earlier
-    version to this version's, one step per change: before 0.3.0 it had no non-finite bookkeeping; up to 0.5.0 it
-    kept every transition of an explorer's open episode in a list, with no running return.
+    Bring a :class:`~sb3_xddpg.SplitReplayBuffer` an earlier version pickled to this version's state (before 0.3.0:
+    no non-finite bookkeeping; to 0.5.0: the open episodes as lists, with no running return).
 
     :param state: What ``__setstate__`` is given, changed in place
     """
@@ -237,8 +216,7 @@ def upgrade_buffer_state(state: dict[str, Any]) -> None:
 
 
 class CheckedLoadMixin(BaseAlgorithm):
-    """SB3's ``load``, refusing a file that holds another kind of model than the class loads, with a message naming
-    it (:func:`load_failure_message`)."""
+    """SB3's ``load``, refusing a file of another kind of model with a message naming it (:func:`load_failure_message`)."""
 
     @classmethod
     def load(
@@ -258,7 +236,6 @@ class CheckedLoadMixin(BaseAlgorithm):
         :param env: The env to run the loaded model in (None: none, as SB3)
         :param device: Device to load onto
         :param custom_objects: Saved values to replace, by name (see SB3); also a setting the file lacks
-            (:func:`settings_the_file_lacks`)
         :param print_system_info: Whether to print the system info the file was saved with
         :param force_reset: Whether the env is reset before the next ``learn`` (see SB3)
         :param kwargs: Attributes to set on the loaded model (see SB3), over :func:`settings_trained_with`

@@ -20,8 +20,7 @@ INITIAL, OFFSPRING, GUIDED, INJECTED, UNKNOWN = range(len(ORIGINS))
 
 def guided_rows(origins: np.ndarray, n_elites: int) -> np.ndarray:
     """
-    :param origins: The origins of an evaluated population (its first ``n_elites`` rows are the elites kept from the
-        last generation, which keep the origin they were born with)
+    :param origins: The origins of an evaluated population (its first ``n_elites`` rows are the elites, kept as born)
     :param n_elites: The elites kept per generation
     :return: The rows guided in this generation: the offspring rows marked ``guided``
     """
@@ -31,20 +30,15 @@ def guided_rows(origins: np.ndarray, n_elites: int) -> np.ndarray:
 @dataclass(frozen=True)
 class Duel:
     """
-    What a duel of challengers and the champion played and decided
-    (:meth:`~sb3_xddpg.common.search.GeneticSearch.duel`).
+    What a duel of challengers and the champion played and decided (:meth:`~sb3_xddpg.common.search.GeneticSearch.duel`).
 
     :param played: The held-out rollouts played
     :param trial_episodes: The trial episodes each row played whole (0: the trial decided nothing)
     :param crowned: The challenger crowned, None if none was
-    :param trial_means: Each challenger's trial mean return (as :func:`~sb3_xddpg.common.genetic.rank_fitness` ranks
-        it), empty when the trial decided nothing
-    :param champion_trial_mean: The trial mean of the champion after the duel: a new champion's in this trial, else the
-        champion's pooled trial mean (``-inf`` without a champion, or when the trial decided nothing)
-    :param rows: The population rows of the challengers, in order (a generation's duel; empty for the final
-        challenge)
-    :param unconfirmed: The challenger that won the trial but was not crowned, since a confirmation episode returned
-        a non-finite value (None: none)
+    :param trial_means: Each challenger's trial mean, as ``rank_fitness`` ranks it (empty: the trial decided nothing)
+    :param champion_trial_mean: The champion's trial mean after the duel: a new one's, else the pooled (``-inf``: none)
+    :param rows: The population rows of the challengers, in order (empty for the final challenge)
+    :param unconfirmed: The trial's winner that a non-finite confirmation return kept from the crown (None: none)
     :param unconfirmed_returns: Its confirmation returns
     """
 
@@ -60,8 +54,7 @@ class Duel:
     def champion_beat(self, challenger: int) -> bool:
         """
         :param challenger: A challenger's index in the duel
-        :return: Whether the trial decided, the challenger was not crowned, and the champion after the duel had a
-            trial mean above the challenger's: both on held-out episodes, the champion on at least as many
+        :return: Whether the trial decided and the champion after it (on as many episodes at least) beat this challenger
         """
         if not self.trial_episodes or self.crowned == challenger:
             return False
@@ -76,31 +69,22 @@ class GenerationResult:
     :param generation: Index of the generation (0 for the first)
     :param population: The evaluated population, ``(population_size, n_params)``, before reproduction
     :param fitness: Scalar fitness of each evaluated individual (mean return; may hold NaN)
-    :param ranking_fitness: ``fitness`` as selection ranks it (:func:`~sb3_xddpg.common.genetic.rank_fitness`: a
-        non-finite fitness below every finite one), computed once by the generation
+    :param ranking_fitness: ``fitness`` as selection ranks it (:func:`~sb3_xddpg.common.genetic.rank_fitness`)
     :param rollout: The evaluation: episode returns, lengths, transitions, time
     :param injected_index: Row of the injected DDPG actor in ``population``, or None
     :param elites: Rows of ``population`` kept unchanged in the next generation
     :param parents: Rows of ``population`` each offspring was made from, ``(n_offspring, 2)``
     :param origins: Where each evaluated row came from (:data:`ORIGINS`)
-    :param champion_fitness: The champion's held-out mean after the generation, when it was crowned on held-out
-        episodes and is not the injected actor; ``-inf`` otherwise, and in a generation the budget cut
-    :param elite_fitness: The generation's fitness of the first row of ``population``, the fittest of the last
-        selection (None: in the first generation, without elites, or in a generation the budget cut)
-    :param duel_injected_mean: The injected actor's trial mean in the generation's held-out duel (None: it did not
-        challenge, the trial decided nothing, or it was crowned)
+    :param champion_fitness: The champion's held-out mean, if crowned on held-out episodes and not the injected actor
+    :param elite_fitness: The fitness of the first row, the last selection's fittest (None: no elite, or a cut)
+    :param duel_injected_mean: The injected actor's trial mean in the generation's duel (None: no decided trial)
     :param duel_injected_episodes: Its trial episodes there (0: none)
     :param duel_champion_mean: The trial mean there of the champion after the duel (``-inf``: none)
     :param duel_champion_episodes: The champion's trial episodes behind that mean (pooled over its trials)
-    :param gradient_steps_during_evaluation: Gradient steps the learner took while the population was evaluated
-        (0 for a synchronous generation; see X-DDPG's ``async_generations``)
-    :param held_out: The held-out evaluations of the champion's challengers and of the champion (see
-        :meth:`~sb3_xddpg.common.search.GeneticSearch.challenge_champion`), empty with ``champion_eval_episodes=0``
-    :param cut_by_budget: Whether the budget truncated some of the generation's evaluation episodes (the population
-        and the champion then stay as they were; logged as ``ga/cut_by_budget``, with held-out episodes the budget
-        cut, which decide nothing)
-    :param generations_since_challenge: Generations since a challenge of the champion decided, after this one (0: it
-        played one)
+    :param gradient_steps_during_evaluation: Gradient steps the learner took during the evaluation (``async_generations``)
+    :param held_out: The held-out evaluations of the champion's challengers and of the champion
+    :param cut_by_budget: Whether the budget truncated some evaluation episodes (nothing then changes)
+    :param generations_since_challenge: Generations since a challenge of the champion decided, after this one
     """
 
     generation: int
@@ -203,9 +187,7 @@ def injected_comparison(
 @dataclass
 class FinalChallenge:
     """
-    The deployed-policy rule's challenge: near the end of ``learn`` the best the run has now (XDDPG's DDPG actor, the
-    population's fittest elites) challenge the champion on held-out episodes, so that ``model.champion`` is never
-    the worse of them, however rarely ``champion_budget`` let generations challenge.
+    The final challenge near the end of ``learn``: the learner's actor and the fittest elites duel the champion.
 
     :param timesteps: ``num_timesteps`` when it was played
     :param held_out: The held-out rollouts played (empty when none fitted the budget)
@@ -262,8 +244,6 @@ def record_generation(
 
 def record_final_challenge(logger: Logger, result: FinalChallenge, champion: Champion) -> None:
     """
-    Log the final challenge (the ``ga/final_`` keys).
-
     :param logger: The model's logger
     :param result: The final challenge
     :param champion: The champion after it

@@ -1,8 +1,4 @@
-"""
-The explorers' open episodes, kept in a checkpoint as what replays them (the env's random state at the reset, the
-reset's arguments, every action since), since an env's state cannot in general be saved: a resumed run goes on
-with them (:func:`continue_episodes`).
-"""
+"""The explorers' open episodes, kept in a checkpoint as what replays them (:func:`continue_episodes`)."""
 
 import copy
 from dataclasses import dataclass, field
@@ -35,8 +31,7 @@ class EpisodeRecord:
 
 class EpisodeRecorder(gym.Wrapper):
     """
-    Records the open episode of the env it wraps (:class:`EpisodeRecord`) and replays one into it. The observations,
-    rewards and random draws of the env are left as they are.
+    Records the open episode of the env it wraps (:class:`EpisodeRecord`) and replays one; the env is left as it is.
 
     :param env: The env, outermost wrapper included (SB3's ``Monitor``), whose state a replay rebuilds
     """
@@ -65,8 +60,7 @@ class EpisodeRecorder(gym.Wrapper):
 
         :param record: What :meth:`episode_record` returned
         :return: The observation after the last action (the reset's, if there is none)
-        :raises ValueError: if the episode ends before its last action (the env is not deterministic, or is
-            another env)
+        :raises ValueError: if the episode ends before its last action (a non-deterministic env, or another env)
         """
         self.env.unwrapped.np_random.bit_generator.state = copy.deepcopy(record.rng_state)
         observation, _ = self.env.reset(seed=record.seed, options=copy.deepcopy(record.options))
@@ -81,9 +75,8 @@ class EpisodeRecorder(gym.Wrapper):
 def record_episodes(env: VecEnv) -> list[EpisodeRecord] | None:
     """
     :param env: A model's training env
-    :return: The record of each of its envs' open episodes, None unless every one is wrapped in an
-        :class:`EpisodeRecorder` and has begun an episode, and ``env`` has no VecEnv wrapper (whose own state, such as
-        VecNormalize's statistics or VecMonitor's counters, a replay does not rebuild)
+    :return: Each env's open episode record; None unless each is wrapped in an :class:`EpisodeRecorder` and has begun
+        one, and ``env`` has no VecEnv wrapper (whose state, VecNormalize's statistics say, a replay does not rebuild)
     """
     if isinstance(env, VecEnvWrapper) or not all(env.env_is_wrapped(EpisodeRecorder)):
         return None
@@ -93,13 +86,10 @@ def record_episodes(env: VecEnv) -> list[EpisodeRecord] | None:
 
 def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> bool:
     """
-    Replay ``records`` into the envs of a model loaded with ``force_reset=False``, so that its next step continues
-    the episodes the saved model was in. If the replay does not reach exactly the observations the model was saved
-    with (another machine's floats, a non-deterministic env), the model's envs are reset at ``learn`` as after SB3's
-    default load (new episodes, with the seeds the env was made with), with a warning.
+    Replay ``records`` into a model loaded with ``force_reset=False``, so that it continues the saved episodes; a
+    replay that reaches other observations is warned about, and ``learn`` resets the envs as SB3's default load does.
 
-    :param model: The loaded model, its env a VecEnv of envs wrapped in :class:`EpisodeRecorder` and its
-        ``_last_obs`` the saved one
+    :param model: The loaded model, its envs wrapped in :class:`EpisodeRecorder`, its ``_last_obs`` the saved one
     :param records: The saved model's :func:`record_episodes`
     :return: Whether the episodes continue
     :raises ValueError: if ``records`` is not one record per env, or the env is not made as ``model`` needs

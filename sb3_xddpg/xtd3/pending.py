@@ -10,44 +10,29 @@ from sb3_xddpg.common.search import GeneticSearch
 
 
 def next_generation_interval(interval: int, bounds: tuple[int, int], learner_won: bool) -> int:
-    """
-    :param interval: The explorer steps between the last two generations
+    """:param interval: The explorer steps between the last two generations
     :param bounds: ``generation_freq_bounds``, ``(low, high)``
     :param learner_won: Whether the injected actor ranked among the ``max(1, n_elites)`` fittest
-    :return: The next interval: doubled when the learner won, halved when it lost, within the bounds
-    """
+    :return: The next interval: doubled when the learner won, halved when it lost, within the bounds"""
     low, high = bounds
     return min(high, max(low, interval * 2 if learner_won else interval // 2))
 
 
 @dataclass
 class PendingGeneration:
-    """
-    A generation whose evaluation runs in the workers (``async_generations``) and is folded in later.
-
-    :param evaluation: The handle of its evaluation
-    :param injected_index: Row of the injected actor (what ``start_generation`` returned)
-    :param n_updates_at_submission: The learner's gradient step count when it was submitted
-    :param max_steps: The steps its evaluation and held-out episodes may take (see
-        :meth:`~sb3_xddpg.XTD3.run_scheduled_generation`)
-    :param explorer_allowance: The explorer steps that may be taken while it runs: the budget left at submission
-        less ``max_steps``, so that together they never pass the budget
-    :param explorer_timesteps_at_submission: ``explorer_timesteps`` when it was submitted
-    """
+    """A generation whose evaluation runs in the workers (``async_generations``), folded in later."""
 
     evaluation: PendingEvaluation
-    injected_index: int | None
-    n_updates_at_submission: int
-    max_steps: int
-    explorer_allowance: int
+    injected_index: int | None  # row of the injected actor (what ``start_generation`` returned)
+    n_updates_at_submission: int  # the learner's gradient steps when it was submitted
+    max_steps: int  # the steps its evaluation and held-out episodes may take
+    explorer_allowance: int  # the explorer steps meanwhile: the budget left at submission less ``max_steps``
     explorer_timesteps_at_submission: int
 
     def allowance_spent(self, explorer_timesteps: int, n_envs: int) -> bool:
-        """
-        :param explorer_timesteps: The model's ``explorer_timesteps`` now
+        """:param explorer_timesteps: The model's ``explorer_timesteps`` now
         :param n_envs: Explorer steps one more step of the VecEnv takes
-        :return: Whether one more explorer step would pass ``explorer_allowance``
-        """
+        :return: Whether one more explorer step would pass ``explorer_allowance``"""
         return explorer_timesteps - self.explorer_timesteps_at_submission + n_envs > self.explorer_allowance
 
     @classmethod
@@ -62,9 +47,7 @@ class PendingGeneration:
         n_updates: int,
         explorer_timesteps: int,
     ) -> "PendingGeneration":
-        """
-        Submit the evaluation of the population ``search.start_generation`` left; the budget left is split between
-        it and the explorers stepping while it runs (:func:`~sb3_xddpg.common.budget.async_evaluation_steps`).
+        """Submit the evaluation ``search.start_generation`` set up (:func:`~.async_evaluation_steps` splits the steps).
 
         :param search: The search
         :param seeds: What ``start_generation`` drew
@@ -73,9 +56,7 @@ class PendingGeneration:
         :param max_steps: The steps the generation and the explorers meanwhile may take
         :param expected_cost: The generation's expected cost (None: unknown)
         :param n_updates: The learner's gradient step count now
-        :param explorer_timesteps: The model's ``explorer_timesteps`` now
-        :return: The generation in flight
-        """
+        :param explorer_timesteps: The model's ``explorer_timesteps`` now"""
         evaluation_steps = async_evaluation_steps(max_steps, expected_cost)
         evaluation = search.submit(seeds, collect_transitions, evaluation_steps)
         return cls(evaluation, injected_index, n_updates, evaluation_steps, max_steps - evaluation_steps, explorer_timesteps)

@@ -23,8 +23,7 @@ class EvaluationWorkerError(RuntimeError):
 
 class RemoteError(RuntimeError):
     """
-    What a worker raised, as its type's name and message, when the error cannot travel back by pickle as it is (a
-    class the worker got by value has no name there; pickled by value it would overwrite the user's own class).
+    What a worker raised, as its type's name and message, when the error cannot travel back by pickle by name.
 
     :param description: The error's type's name and its message (``"ValueError: boom"``)
     """
@@ -35,8 +34,7 @@ class RemoteError(RuntimeError):
 
 @dataclass
 class BlockFailure:
-    """
-    :param index: The worker's index
+    """:param index: The worker's index
     :param worker: The worker's name, as messages give it
     :param error: What it raised, or why it died
     :param died: Whether the worker died (or was given up on) rather than raised
@@ -53,16 +51,14 @@ class BlockFailure:
 
 
 def describe_error(error: BaseException) -> str:
-    """
-    :param error: An error, or the :class:`RemoteError` that stands for one
+    """:param error: An error, or the :class:`RemoteError` that stands for one
     :return: ``"ValueError: boom"`` for ``ValueError("boom")``: the error's type's name and its message
     """
     return str(error) if isinstance(error, RemoteError) else f"{type(error).__name__}: {error}"
 
 
 def _round_trips(error: BaseException) -> bool:
-    """
-    :param error: What a worker raised
+    """:param error: What a worker raised
     :return: Whether pickle, which pickles classes by name only, can send ``error`` and read it back
     """
     try:
@@ -73,8 +69,7 @@ def _round_trips(error: BaseException) -> bool:
 
 
 def sendable_error(error: BaseException) -> BaseException:
-    """
-    :param error: What a worker raised
+    """:param error: What a worker raised
     :return: ``error`` if it travels back by pickle as it is; else an ``IndividualEvaluationError`` around a
         :class:`RemoteError` of the env's error; else a :class:`RemoteError` (never something pickled by value)
     """
@@ -89,8 +84,7 @@ def sendable_error(error: BaseException) -> BaseException:
 
 
 def _describe_block(rows: slice, cols: slice) -> str:
-    """
-    :param rows: The block's individuals
+    """:param rows: The block's individuals
     :param cols: The block's episodes
     :return: ``"individuals 2-3 (episodes 0-4)"``
     """
@@ -99,8 +93,7 @@ def _describe_block(rows: slice, cols: slice) -> str:
 
 
 def describe_failure(failure: BlockFailure, rows: slice, cols: slice) -> tuple[str, list[int]]:
-    """
-    :param failure: A block's failure
+    """:param failure: A block's failure
     :param rows: The block's individuals
     :param cols: The block's episodes
     :return: The message naming the worker and the individual(s), and the rows concerned
@@ -125,8 +118,7 @@ def describe_failure(failure: BlockFailure, rows: slice, cols: slice) -> tuple[s
 
 
 def evaluation_failed(failures: list[tuple[tuple[slice, slice], BlockFailure]]) -> EvaluationWorkerError:
-    """
-    :param failures: Each failed block (its individuals and episodes) with its failure, in the blocks' order
+    """:param failures: Each failed block (its individuals and episodes) with its failure, in the blocks' order
     :return: The error naming every failed worker and the individuals concerned
     """
     messages, individuals = [], []

@@ -1,22 +1,4 @@
-"""
-rl-baselines3-zoo (``rl_zoo3``) integration: the one place that registers ``xddpg``, ``aeddpg``, ``xtd3``,
-``aetd3`` and ``ga``.
-
-Importing this module registers them (:func:`register`, idempotent), so rl_zoo3's own entry points work once a
-process has imported it before they build their argument parsers::
-
-    python -c "import sb3_xddpg.zoo, rl_zoo3.train as t; t.train()" --algo xddpg --env Pendulum-v1 \\
-        -conf zoo_configs/xddpg.yml
-
-or, in a script, ``import sb3_xddpg.zoo`` then ``rl_zoo3.train.train()`` / ``rl_zoo3.enjoy.enjoy()``. The
-``xddpg`` console script (:mod:`sb3_xddpg.cli`) does this for you.
-
-rl_zoo3 reads its algorithm table from one dict object, ``rl_zoo3.utils.ALGOS``, which ``rl_zoo3.train``,
-``rl_zoo3.exp_manager``, ``rl_zoo3.enjoy``, ``rl_zoo3.record_video`` and the hub scripts import by reference;
-its optuna samplers and converters live in ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` and
-``HYPERPARAMS_CONVERTER``. :func:`register` adds entries to those dicts in place, so every module sees them and
-no rl_zoo3 file is changed.
-"""
+"""rl-baselines3-zoo (``rl_zoo3``) integration: importing this module registers the package's algorithms there."""
 
 import inspect
 from collections.abc import Iterator, Sequence
@@ -48,10 +30,8 @@ CONFIG_DIR = _PACKAGE / "zoo_configs" if (_PACKAGE / "zoo_configs").is_dir() els
 
 class ZooGA(GA):
     """
-    :class:`~sb3_xddpg.GA` as registered in rl_zoo3 under ``ga``: the same algorithm (same saved files, loadable
-    with ``GA.load``), whose ``learn`` wraps the callbacks in an :class:`EnvStepCallback` so that the zoo's
-    step-counted callbacks (evaluation, checkpoints, optuna pruning, progress bar) see environment steps instead
-    of generations. See :class:`~sb3_xddpg.GA` for the parameters.
+    :class:`~sb3_xddpg.GA` as registered in rl_zoo3 (``ga``): the same algorithm and files, its ``learn``'s callbacks
+    wrapped in an :class:`EnvStepCallback` so that the zoo's callbacks count environment steps.
     """
 
     def learn(
@@ -86,8 +66,7 @@ POPULATION_ALGOS = ("xddpg", "xtd3", "ga")
 def constructor_defaults(algorithm_class: type[BaseAlgorithm]) -> dict[str, Any]:
     """
     :param algorithm_class: One of the package's algorithms
-    :return: The default of each constructor argument that has one, read from the constructor (the one place it is
-        defined), so that the search spaces below are built around it
+    :return: The default of each constructor argument that has one, read from the constructor
     """
     parameters = inspect.signature(algorithm_class.__init__).parameters.values()
     return {p.name: p.default for p in parameters if p.default is not inspect.Parameter.empty}
@@ -160,8 +139,7 @@ def sample_genetic_params(trial: "optuna.Trial", defaults: dict[str, Any]) -> di
 
 def sample_ga_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of the GA's hyperparameters (the zoo's sampler signature), around :class:`~sb3_xddpg.GA`'s
-    defaults.
+    Optuna sampler of the GA's hyperparameters (the zoo's sampler signature), around :class:`~sb3_xddpg.GA`'s defaults.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space (unused: the GA has no action noise)
@@ -174,10 +152,8 @@ def sample_ga_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additio
 
 def convert_ga_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    Turn sampled (or stored, with ``--trial-id``) GA parameters into constructor arguments.
-
-    :param sampled_params: Parameters as optuna stores them
-    :return: Constructor arguments (every GA parameter is sampled under its own name, so only the types change)
+    :param sampled_params: GA parameters as optuna stores them (a trial sampled, or stored for ``--trial-id``)
+    :return: Constructor arguments (each sampled under its own name: only the types change)
     """
     params = dict(sampled_params)
     for name in ("population_size", "n_eval_episodes", "generation_freq"):
@@ -243,8 +219,7 @@ def _sample_x_params(
 
 def sample_aeddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of AE-DDPG: the zoo's DDPG sampler plus the episodic memory fraction. The zoo's noise choice
-    becomes the explorers' base noise (no noise: the random walk).
+    Optuna sampler of AE-DDPG: the zoo's DDPG sampler (its noise, the explorers' base noise) and the episodic fraction.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space
@@ -266,9 +241,7 @@ def sample_aetd3_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
 
 def sample_xddpg_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """
-    Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, the generation frequency, both memory
-    fractions, the share of critic-guided offspring and their actor steps, the critic's pre-screening and the pull toward
-    the elite and its target.
+    Optuna sampler of X-DDPG: the zoo's DDPG sampler, the GA's parameters, ``generation_freq``, the memories, the bridges.
 
     :param trial: The optuna trial
     :param n_actions: Dimension of the action space
@@ -290,9 +263,8 @@ def sample_xtd3_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addit
 
 def convert_aeddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    :param sampled_params: Parameters of a stored trial of :func:`sample_aeddpg_params` or
-        :func:`sample_aetd3_params`
-    :return: Constructor arguments (the learner's part converted by the zoo's off-policy converter)
+    :param sampled_params: Parameters of a stored trial of :func:`sample_aeddpg_params` or :func:`sample_aetd3_params`
+    :return: Constructor arguments (by the zoo's off-policy converter)
     """
     from rl_zoo3.hyperparams_opt import convert_offpolicy_params
 
@@ -302,8 +274,7 @@ def convert_aeddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
 def convert_xddpg_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
     :param sampled_params: Parameters of a stored trial of :func:`sample_xddpg_params` or :func:`sample_xtd3_params`
-    :return: Constructor arguments (the learner's part by the zoo's off-policy converter, the GA part by
-        :func:`convert_ga_params`)
+    :return: Constructor arguments (the learner's by the zoo's off-policy converter, the GA's by :func:`convert_ga_params`)
     """
     return convert_ga_params(convert_aeddpg_params(sampled_params))
 
@@ -326,10 +297,8 @@ CONVERTERS = {
 
 def register() -> None:
     """
-    Add ``xddpg``, ``aeddpg``, ``xtd3``, ``aetd3`` and ``ga`` to rl_zoo3's algorithm table and to its optuna sampler
-    and converter tables, in place (every rl_zoo3 module holds references to these same dicts). Idempotent; call it
-    (or import this module) before rl_zoo3 builds an argument parser, since ``--algo`` choices are read from the
-    table then.
+    Add ``xddpg``, ``aeddpg``, ``xtd3``, ``aetd3`` and ``ga`` to rl_zoo3's algorithm, sampler and converter tables,
+    in place; idempotent.
 
     :raises ImportError: if rl_zoo3 is not installed
     """
@@ -344,9 +313,8 @@ def register() -> None:
 
 class EnjoyLoader:
     """
-    Stands in for an algorithm class in rl_zoo3's table while its ``enjoy`` / ``record_video`` scripts run: their
-    ``ALGOS[algo].load(path, **kwargs)`` then loads the model with tiny replay memories (nothing is trained) and
-    returns either the model (its learner's agent, or the GA's champion for ``ga``) or the population's champion.
+    Stands in for an algorithm class in rl_zoo3's table while ``enjoy`` / ``record_video`` run: its ``load`` gives
+    the model, with tiny replay memories, or the population's champion.
 
     :param algo_class: The registered class
     :param champion: Whether to return ``model.champion`` instead of the model

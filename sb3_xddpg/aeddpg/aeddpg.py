@@ -19,8 +19,7 @@ SelfAEDDPG = TypeVar("SelfAEDDPG", bound="AEDDPG")
 class AEDDPG(AETD3, DDPG):
     """
     AE-DDPG-style distributed exploration on top of SB3's DDPG (Zhang et al., 2019): :class:`~sb3_xddpg.AETD3` with
-    SB3's DDPG as the learner, one critic and no policy delay nor target policy smoothing, fixed as SB3's ``DDPG``
-    fixes them of ``TD3`` (its constructor takes none of TD3's own arguments). A subclass of SB3's ``DDPG`` too.
+    DDPG's settings fixed, as SB3's ``DDPG`` fixes them of ``TD3``; a subclass of SB3's ``DDPG`` too.
     """
 
     def __init__(

@@ -31,13 +31,9 @@ MEMORY_ARGUMENTS = (
 
 def check_learner_args(args: Mapping[str, Any]) -> None:
     """
-    Validate what the AE learners (and the hybrids) require of SB3's off-policy arguments: ``buffer_size``,
-    ``batch_size``, ``learning_starts``, ``replay_buffer_class`` (a :class:`SplitReplayBuffer`, or None for the
-    default) and ``n_steps`` (1). The memory settings are the buffer's to check, the noise scales
-    :meth:`AETD3._check_explorer_noise`'s.
+    Validate what the AE learners (and the hybrids) require of SB3's off-policy arguments.
 
-    :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
-        them)
+    :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)``)
     :raises ValueError: naming the offending parameter and what is allowed
     """
     check_int("buffer_size", args["buffer_size"], low=1)
@@ -62,23 +58,12 @@ def check_learner_args(args: Mapping[str, Any]) -> None:
 
 class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
     """
-    AE-TD3: AE-DDPG's distributed exploration and episodic memory (Zhang et al., 2019) on SB3's TD3. TD3's own
-    arguments (``policy_delay``, ``target_policy_noise``, ``target_noise_clip``, ``n_critics`` in ``policy_kwargs``)
-    work as in SB3, with TD3's defaults; :class:`~sb3_xddpg.AEDDPG` is the special case that fixes them as SB3's DDPG
-    does.
+    AE-TD3: AE-DDPG's distributed exploration and episodic memory (Zhang et al., 2019) on SB3's TD3, with TD3's own
+    arguments and defaults; :class:`~sb3_xddpg.AEDDPG` is its DDPG case.
 
-    Every environment of the VecEnv is an explorer acting with the current actor plus its own action noise:
-    explorer ``i`` gets an independent copy of ``action_noise`` multiplied by ``explorer_noise_scales[i]``
-    (default: a :class:`~sb3_xddpg.common.noise.RandomWalkActionNoise` and scales spread geometrically from 0.5
-    to 2). Use ``make_vec_env(env_id, n_envs=N, vec_env_cls=SubprocVecEnv)`` to run explorers in parallel.
-    The replay buffer is a :class:`~sb3_xddpg.SplitReplayBuffer`: besides the explorer memory, an episodic
-    memory keeps whole explorer episodes with a high return (at least the ``episodic_return_quantile``
-    quantile of the recent ones), and a fraction ``episodic_fraction`` (AE-DDPG's rho) of each batch comes
-    from it.
-
-    All other parameters are the SB3 learner's, with its defaults, but ``gradient_steps=-1``: one gradient step per
-    explorer transition whatever the number of explorers (SB3's ``gradient_steps=1`` is one step per VecEnv step, i.e.
-    per ``n_envs`` transitions).
+    Every env of the VecEnv is an explorer acting with the current actor plus its own scaled copy of
+    ``action_noise``; an episodic memory of the explorers' high-return episodes feeds part of every batch
+    (:class:`~sb3_xddpg.SplitReplayBuffer`).
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -89,33 +74,23 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
     :param tau: the soft update coefficient ("Polyak update", between 0 and 1)
     :param gamma: the discount factor
     :param train_freq: Update the model every ``train_freq`` steps (int or tuple ``(n, "step")``)
-    :param gradient_steps: How many gradient steps to do after each rollout (-1, the default: one per explorer
-        transition, as SB3's 1 with one env)
-    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``); an
-        :class:`~sb3_xddpg.common.noise.ExplorerActionNoise` with one scale per env, without
-        ``explorer_noise_scales``, is taken as it is, its scales becoming ``explorer_noise_scales``
-    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0); None: spread from
-        0.5 to 2 (1 for a single explorer). ``load`` keeps the saved scales; with an env of another number of envs
-        it refuses them, and takes new ones as ``load(path, env, explorer_noise_scales=[...] or None)``
+    :param gradient_steps: How many gradient steps to do after each rollout (-1: one per explorer transition)
+    :param action_noise: Base noise of the explorers (None: ``RandomWalkActionNoise(sigma=0.02, bound=0.3)``; an
+        ``ExplorerActionNoise`` is taken as it is, without ``explorer_noise_scales``)
+    :param explorer_noise_scales: Multiplier of each explorer's noise, one per env (>= 0; None: from 0.5 to 2)
     :param episodic_buffer_size: Capacity of the episodic memory (0 disables it)
-    :param episodic_fraction: Fraction of each batch from the episodic memory (rho), in [0, 1]
-    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to enter the
-        episodic memory, in [0, 1]
-    :param replay_buffer_class: Must be :class:`SplitReplayBuffer` or a subclass (None: SplitReplayBuffer, or
-        :class:`~sb3_xddpg.common.buffers.DictSplitReplayBuffer` for a Dict observation space)
-    :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (the memory settings above are
-        constructor arguments and may not be given here)
+    :param episodic_fraction: Fraction of each batch from the episodic memory (AE-DDPG's rho), in [0, 1]
+    :param episodic_return_quantile: Quantile of recent explorer returns an episode must reach to be kept, in [0, 1]
+    :param replay_buffer_class: :class:`SplitReplayBuffer` or a subclass (None: it, or ``DictSplitReplayBuffer``)
+    :param replay_buffer_kwargs: Other keyword arguments of the replay buffer (not the memory settings above)
     :param optimize_memory_usage: Not supported by SplitReplayBuffer (must be False)
-    :param n_steps: Must be 1 (SplitReplayBuffer stores single-step transitions)
+    :param n_steps: Must be 1 (SplitReplayBuffer stores one-step transitions)
     :param policy_delay: The actor and the target networks are updated once every ``policy_delay`` critic updates
-        (TD3's delayed policy updates; 1: at every update, as DDPG)
     :param target_policy_noise: Standard deviation of the Gaussian noise added to the target policy's actions
-        (TD3's target policy smoothing)
     :param target_noise_clip: Limit of the absolute value of that noise (0: no smoothing, as DDPG)
     :param stats_window_size: Window size for the rollout logging, in episodes (SB3's)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation (``n_critics``: the number of
-        critics, by default TD3's 2, or DDPG's 1 for the DDPG classes)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (``n_critics``: TD3's 2, DDPG's 1)
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) on which the code should be run
@@ -210,9 +185,8 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
     @staticmethod
     def _check_buffer_kwargs(replay_buffer_kwargs: dict[str, Any] | None) -> None:
         """
-        Refuse the memory settings in ``replay_buffer_kwargs``: they are constructor arguments. A constructor check
-        only: ``_setup_model`` writes the model's own settings into ``replay_buffer_kwargs``, which ``save`` keeps,
-        so a loaded model holds them there, overwritten by the model's at every ``_setup_model``.
+        Refuse the memory settings in ``replay_buffer_kwargs`` (a constructor check only: ``_setup_model`` puts the
+        model's own there).
 
         :param replay_buffer_kwargs: The constructor's ``replay_buffer_kwargs``
         :raises ValueError: naming the memory settings it holds
@@ -235,9 +209,7 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
 
     def _check_explorer_noise(self) -> None:
         """
-        Check ``explorer_noise_scales`` against the number of explorers (``n_envs``), at construction and at
-        ``load``, where the env may have another number of envs than the saved model. Scales spread by default
-        (``explorer_noise_scales=None``) are spread again over the new number.
+        Check ``explorer_noise_scales`` against the number of explorers, at construction and at ``load``.
 
         :raises ValueError: naming the setting, the number of envs and, for ``load``, how to pass new scales
         """
@@ -270,8 +242,7 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
 
     def _explorer_noise(self) -> ExplorerActionNoise:
         """
-        :return: ``action_noise`` turned into one copy per explorer, scaled by ``explorer_noise_scales`` (None: the
-            default spread); kept if it already is one with these scales
+        :return: ``action_noise`` as one copy per explorer, scaled by ``explorer_noise_scales`` (kept if it is one)
         :raises ValueError: if the scales do not fit the number of explorers (see :meth:`_check_explorer_noise`)
         """
         assert self.env is not None, "You must set the environment before calling learn()"
@@ -313,8 +284,7 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
         """
-        SB3's ``load_replay_buffer``, refusing a buffer whose memory settings differ from the model's (its batch
-        fractions would silently replace the model's): the model keeps its buffer and the error names both settings.
+        SB3's ``load_replay_buffer``, refusing (the model keeps its own) a buffer of other memory settings.
 
         :param path: Path to the pickled replay buffer
         :param truncate_last_traj: See SB3 (HER only)

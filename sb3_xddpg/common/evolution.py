@@ -51,9 +51,7 @@ class ActorMaker(Protocol):
 class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
     """
     An SB3 algorithm that holds a genetic search (``model.search``) and a step budget (``model.budget``): the base of
-    GA and XTD3. Its constructor stores the GA's arguments under their own names (SB3's ``load`` and rl-zoo3 read them
-    there); ``_setup_model`` calls :meth:`_setup_search`. Its views of their state:
-    :class:`~sb3_xddpg.common.views.SearchViews`.
+    GA and XTD3.
     """
 
     search: GeneticSearch
@@ -132,8 +130,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         Check the settings as the model holds them now, at every ``learn`` and ``save``; subclasses add their own.
 
         :return: The GA's settings
-        :raises ValueError: naming the offending parameter and what is allowed (``population_size`` is fixed once the
-            population is made)
+        :raises ValueError: naming the offending parameter and what is allowed (``population_size`` is fixed)
         """
         settings = self._checked_ga_settings()
         rows = len(self.search.population)
@@ -149,8 +146,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
 
     def _apply_settings(self) -> None:
         """
-        At every ``learn``: the search and the budget take the settings as the model holds them (an evaluator whose
-        settings changed is closed, to be built again).
+        At every ``learn``: the search and the budget take the settings as the model holds them.
 
         :raises ValueError: see :meth:`_check_settings`
         """
@@ -326,8 +322,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
 
     def _finish_learn(self, deployed: str) -> None:
         """
-        The end of a ``learn`` that returns: the evaluator released, and a warning when no champion is crowned or the
-        final challenge decided nothing.
+        End a ``learn``: release the evaluator; warn of no champion, or of a final challenge that decided nothing.
 
         :param deployed: What ``model.champion`` gives meanwhile, for the warning
         """

@@ -1,9 +1,4 @@
-"""
-Callbacks that measure what the paper measures, without touching the training: the fitness distributions of a
-GA's / X-DDPG's individuals (:class:`FitnessDistributionCallback`) and learning curves of any SB3 algorithm
-(:class:`LearningCurveCallback`). Their episodes are measurement: they are not added to ``num_timesteps``, and
-the time they take is kept out of the training wall-clock they report (:class:`~sb3_xddpg.study.records.StudyClock`).
-"""
+"""The study's measuring callbacks: their episodes count in no ``num_timesteps`` and no training time they report."""
 
 from collections.abc import Iterable
 from typing import Any
@@ -77,9 +72,8 @@ def elite_origins(origins: np.ndarray) -> dict[str, int]:
 
 def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, int]]:
     """
-    The paper's "best individuals in evolution history": a generation's fittest individual is recorded when its
-    scalar fitness is strictly above every scalar fitness seen in earlier generations (NaN / infinite fitness
-    never counts).
+    The paper's "best individuals in evolution history": each generation's fittest whose finite scalar fitness is
+    above every earlier one.
 
     :param fitness_history: Scalar fitness of each generation's individuals, in generation order
     :return: ``(generation index, individual row)`` of each record
@@ -96,29 +90,10 @@ def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, in
 
 class FitnessDistributionCallback(BaseCallback):
     """
-    Tracks a :class:`~sb3_xddpg.GA` or :class:`~sb3_xddpg.XDDPG` run as the paper does: after each generation
-
-    - **best in history**: if the generation's fittest individual has a scalar fitness strictly above every
-      earlier one (:func:`best_in_history`), its ``n_episodes`` distribution is estimated;
-    - **population**: at the generations in ``population_generations`` and, if ``final_population``, for the
-      last generation evaluated when training ends, every individual's distribution is estimated.
-
-    Each record's overestimation gap (scalar fitness minus the distribution's mean) goes to the SB3 logger
-    (``study/best_gap``, ``study/best_true_mean``, ``study/best_true_std``, ``study/population_gap_mean``) and
-    every record (kind, generation, timesteps, individual, scalar fitness, statistics, the returns) to
-    ``csv_path``; one row per generation (mean / best scalar fitness, the injected actor's fitness, its rank and whether the
-    champion's held-out mean beat it (``injected_beaten``), whether the last generation's fittest did
-    (``injected_beaten_by_elite``) and whether the champion beat it in the duel (``injected_beaten_in_duel``): what
-    ``elite_pull`` follows, by its ``pull_target``), how many offspring were guided, the champion's origin and
-    how many elites come from each origin, see :data:`~sb3_xddpg.common.results.ORIGINS`; none in a generation the
-    budget cut) goes to ``generations_path``. Rows are
-    written as they come. Measurement episodes use the model's population evaluator and are not counted in
-    ``num_timesteps``.
-
-    Works with ``GA`` (``on_step`` once per generation) and ``XDDPG`` (``on_step`` once per explorer step; a
-    new generation is seen from ``model.generation`` changing). XDDPG runs its generations at the end of a rollout,
-    and this callback records one at the start of the next, so a checkpoint written there by a callback after
-    this one (the study runner's :class:`~sb3_xddpg.study.checkpoint.CheckpointCallback`) keeps its row.
+    Tracks a :class:`~sb3_xddpg.GA` or :class:`~sb3_xddpg.XDDPG` run as the paper does: after each generation, the
+    distribution of a new best in history (:func:`best_in_history`) and, at ``population_generations`` and at the
+    end, of every individual. The gaps go to the logger (``study/``), the records to ``csv_path``, a row per
+    generation to ``generations_path`` (:data:`GENERATION_COLUMNS`).
 
     :param n_episodes: Episodes per distribution (the paper: 50)
     :param csv_path: CSV file of the distribution records (None: none written)
@@ -288,14 +263,9 @@ class FitnessDistributionCallback(BaseCallback):
 
 class LearningCurveCallback(BaseCallback):
     """
-    Learning curves for any SB3 algorithm: every ``eval_freq`` environment steps (``num_timesteps``, all steps
-    counted), plus at the start and the end of training, the model's members play ``n_eval_episodes``
-    noise-free episodes (the same start states every time) and one row per member is written to ``csv_path``
-    with the env steps and the training wall-clock (measurement time excluded).
-
-    Members: ``agent`` (the learner's actor for DDPG / TD3 / AE-DDPG / X-DDPG, the policy for other algorithms
-    such as ARS; none for the GA) and ``champion`` (GA / X-DDPG: the best individual so far). Actors are
-    evaluated together in one batched rollout. The episodes are not counted in ``num_timesteps``.
+    Learning curves for any SB3 algorithm: every ``eval_freq`` environment steps, and at the start and the end of
+    training, each member (``agent``: the learner's actor or the policy, none for the GA; ``champion``) plays
+    ``n_eval_episodes`` noise-free episodes, the same start states each time, a row per member in ``csv_path``.
 
     :param env: Env id or a function returning a new environment to evaluate in
     :param eval_freq: Environment steps between two evaluations
@@ -406,8 +376,7 @@ class LearningCurveCallback(BaseCallback):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """
-        Continue from a checkpoint: the next evaluation comes when it would have, and the resumed training's start
-        adds none.
+        Continue from a checkpoint: the next evaluation comes when it would have (none at the resumed start).
 
         :param state: What ``state_dict`` returned
         """

@@ -1,7 +1,4 @@
-"""
-A study's settings (:class:`StudyConfig`) and what they make of each of its algorithms (:data:`ALGORITHMS`): the
-training env (:func:`make_env`) and the untrained model (:func:`make_model`).
-"""
+"""A study's settings (:class:`StudyConfig`) and each algorithm's training env and untrained model from them."""
 
 import os
 from dataclasses import dataclass, field
@@ -43,15 +40,13 @@ class StudyConfig:
     :param label: Name of the env's folder (default: the env id, with the gamma when it is not 0.99)
     :param net_arch: Hidden layers of every actor and critic (the paper: DDPG's [400, 300])
     :param gamma: Discount factor of the gradient methods
-    :param population_size: GA / X-DDPG population size (X-TD3's too; what says X-DDPG below holds for X-TD3, and
-        what says AE-DDPG or DDPG for AE-TD3 or TD3)
+    :param population_size: GA / X-DDPG population size (X-DDPG here and below: X-TD3 too; AE-DDPG, DDPG: their TD3s)
     :param n_eval_episodes: Episodes per scalar fitness (the paper: 5)
     :param generation_freq: X-DDPG explorer steps between generations
     :param genetic_updates_per_step: X-DDPG gradient steps per environment step of a generation
     :param n_champion_candidates: GA / X-DDPG individuals per generation that challenge the champion
     :param champion_eval_episodes: GA / X-DDPG held-out episodes per challenger (0: best scalar fitness ever)
-    :param common_random_numbers: Whether GA / X-DDPG individuals of a generation play the same start states
-        (None: each algorithm's default, True for GA and False for X-DDPG)
+    :param common_random_numbers: Whether GA / X-DDPG individuals of a generation play the same start states (None: default)
     :param n_explorers: Explorers (envs) of AE-DDPG and X-DDPG
     :param learning_starts: Steps before the gradient methods learn
     :param batch_size: Minibatch size of the gradient methods
@@ -60,15 +55,12 @@ class StudyConfig:
     :param ars_n_delta: ARS perturbations per update
     :param ars_delta_std: ARS perturbation std
     :param ars_learning_rate: ARS step size
-    :param evaluator: Population evaluator of GA / X-DDPG (``"in_process"`` keeps each run on one core, so
-        that two runs side by side on two cores do not compete with worker processes)
+    :param evaluator: Population evaluator of GA / X-DDPG (``"in_process"``: each run on one core)
     :param eval_freq: Env steps between two learning-curve evaluations
     :param n_curve_episodes: Episodes per learning-curve evaluation
     :param n_distribution_episodes: Episodes per fitness distribution (the paper: 50)
-    :param checkpoint_freq: Env steps between two checkpoints of a run in progress (0: none, an interrupted run
-        restarts)
-    :param algorithm_kwargs: Further constructor arguments per algorithm name (``{"XDDPG": {"mutation_sigma":
-        0.1}}``), over those above
+    :param checkpoint_freq: Env steps between two checkpoints of a run in progress (0: none, an interrupted run restarts)
+    :param algorithm_kwargs: Further constructor arguments per algorithm name, over those above
     :param verbose: 1 prints progress lines
     """
 
@@ -141,20 +133,15 @@ def make_env(config: StudyConfig, algorithm: str, seed: int) -> Any:
     :param config: The study settings
     :param algorithm: One of :data:`ALGORITHMS`
     :param seed: Seed of the env's episodes
-    :return: The training env of ``algorithm``: ``n_explorers`` envs for the AE learners and the hybrids (stepped one
-        after the other, DummyVecEnv: the study's processes are one core each), one env for the others; each wrapped
-        in an :class:`~sb3_xddpg.study.episodes.EpisodeRecorder`, so that a checkpoint keeps its open episode
+    :return: The training env of ``algorithm``: ``n_explorers`` envs (a DummyVecEnv) for the AE learners and the
+        hybrids, else one; each in an :class:`~sb3_xddpg.study.episodes.EpisodeRecorder`, for the checkpoints
     """
     n_envs = config.n_explorers if algorithm in HYBRIDS + EXPLORER_LEARNERS else 1
     return make_vec_env(config.env_id, n_envs=n_envs, seed=seed, wrapper_class=EpisodeRecorder)
 
 
 def _gradient_kwargs(config: StudyConfig, seed: int) -> dict[str, Any]:
-    """
-    :param config: The study settings
-    :param seed: Seed of the run
-    :return: The constructor arguments that every gradient method (AE learner, hybrid, SB3 learner) takes
-    """
+    """:return: The constructor arguments that every gradient method (AE learner, hybrid, SB3 learner) takes"""
     return dict(
         gamma=config.gamma,
         learning_starts=config.learning_starts,
@@ -167,10 +154,7 @@ def _gradient_kwargs(config: StudyConfig, seed: int) -> dict[str, Any]:
 
 
 def _genetic_kwargs(config: StudyConfig) -> dict[str, Any]:
-    """
-    :param config: The study settings
-    :return: The constructor arguments of the population that the GA and the hybrids take
-    """
+    """:return: The constructor arguments of the population that the GA and the hybrids take"""
     genetic: dict[str, Any] = dict(
         population_size=config.population_size,
         n_eval_episodes=config.n_eval_episodes,
@@ -184,13 +168,7 @@ def _genetic_kwargs(config: StudyConfig) -> dict[str, Any]:
 
 
 def _env_model_kwargs(config: StudyConfig, algorithm: str, seed: int, env: Any) -> dict[str, Any]:
-    """
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS` but the GA
-    :param seed: Seed of the run
-    :param env: The run's training env (:func:`make_env`)
-    :return: The constructor arguments of ``algorithm`` from the study settings (before ``algorithm_kwargs``)
-    """
+    """:return: The constructor arguments of ``algorithm`` (not the GA) from the study settings, before ``algorithm_kwargs``"""
     if algorithm in EXPLORER_LEARNERS:
         return _gradient_kwargs(config, seed)
     if algorithm in HYBRIDS:

@@ -1,13 +1,4 @@
-"""
-Estimation of an individual's *fitness distribution*: the returns of many (default 50) noise-free episodes, as
-opposed to the *scalar fitness* (the mean of the few episodes the GA evaluates), whose overestimation of the
-distribution's mean is the paper's Generalization Limit.
-
-Actors with the DDPG architecture (population rows, the champion, a DDPG / TD3 / X-DDPG actor) play their
-episodes with the batched population rollout (:class:`~sb3_xddpg.common.evaluation.InProcessEvaluator`), so the
-distributions of many individuals cost about as much as one. Any other SB3 policy (e.g. sb3-contrib's ARS) plays
-its episodes in lockstep with one batched ``predict`` per step.
-"""
+"""An individual's *fitness distribution*: the returns of many noise-free episodes, beside its scalar fitness."""
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -81,8 +72,7 @@ class FitnessDistribution:
 
 def distribution_seeds(n_individuals: int, n_episodes: int, seed: int | np.random.Generator | None) -> np.ndarray:
     """
-    Reset seeds for distribution estimates: every individual plays the same ``n_episodes`` start states, so that
-    differences between individuals are not differences between their episodes.
+    Reset seeds for distribution estimates: every individual plays the same ``n_episodes`` start states.
 
     :param n_individuals: Number of individuals estimated together
     :param n_episodes: Episodes per individual
@@ -102,9 +92,7 @@ def estimate_population_distributions(
     normalizer: ObservationNormalizer | None = None,
 ) -> list[FitnessDistribution]:
     """
-    Fitness distributions of many individuals at once (all their episodes in one batched rollout).
-
-    Measurement only: these steps are not added to any model's ``num_timesteps``.
+    Fitness distributions of many individuals in one batched rollout (counted in no model's ``num_timesteps``).
 
     :param population: Flat parameters, ``(n_individuals, n_params)`` (rows of a GA / X-DDPG population)
     :param evaluator: The population evaluator (e.g. ``model.population_evaluator``)
@@ -138,8 +126,7 @@ def env_factory(env: str | EnvFactory) -> EnvFactory:
 def learner_actor(model: BaseAlgorithm) -> Actor | None:
     """
     :param model: An SB3 algorithm
-    :return: The actor its ``predict`` acts with, if it has one of its own (DDPG, AE-DDPG, X-DDPG; not the GA, which
-        acts with its champion, nor ARS)
+    :return: The actor its ``predict`` acts with, if it has one of its own (DDPG's, X-DDPG's; not the GA's nor ARS's)
     """
     actor = getattr(model, "actor", None)
     return actor if isinstance(actor, Actor) else None
@@ -166,8 +153,7 @@ def rollout_policy(
     normalizer: ObservationNormalizer | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """
-    Play one noise-free episode per seed with any SB3 policy, all episodes in lockstep (one batched
-    ``policy.predict`` per step).
+    Play one noise-free episode per seed with any SB3 policy, in lockstep (one batched ``predict`` per step).
 
     :param policy: An SB3 policy (``predict(obs, deterministic=True)``)
     :param env_fn: Returns a new environment
@@ -253,8 +239,7 @@ def estimate_fitness_distributions(
     max_envs: int = 128,
 ) -> list[FitnessDistribution]:
     """
-    Fitness distributions of several actors of one architecture, all episodes batched (e.g. an X-DDPG's
-    champion and DDPG actor together).
+    Fitness distributions of several actors of one architecture, all episodes batched.
 
     :param individuals: SB3 TD3/DDPG actors sharing an architecture
     :param env: Env id or a function returning a new environment

@@ -1,18 +1,4 @@
-"""
-The Generalization Limit study: GA, X-DDPG, AE-DDPG, SB3's DDPG and sb3-contrib's ARS (and, when asked for, their
-TD3 counterparts: X-TD3, AE-TD3 and SB3's TD3) trained on one env with the same budget of environment steps (every
-step counted, GA evaluations included), with learning curves, fitness distributions and a final 50-episode estimate
-of each run's champion / agent, written as the runs go.
-
-Layout of the results folder: ``<out>/<env label>/<algorithm>/seed_<seed>/`` holds ``config.json``,
-``curve.csv`` (:class:`~sb3_xddpg.study.callbacks.LearningCurveCallback`), ``distributions.csv`` and
-``generations.csv`` (GA / X-DDPG, :class:`~sb3_xddpg.study.callbacks.FitnessDistributionCallback`) and, once the
-run is complete, ``final.json``. A run whose ``final.json`` exists is skipped. A run in progress writes a
-checkpoint every ``checkpoint_freq`` env steps into its ``checkpoint/`` subfolder
-(:mod:`~sb3_xddpg.study.checkpoint`, ignored by git, deleted once the run is complete), so an interrupted study
-resumes by running the same command again: each unfinished run continues from its last checkpoint (or restarts
-if it has none).
-"""
+"""The Generalization Limit study's runner: each algorithm trained on one env with the same budget of env steps."""
 
 import dataclasses
 import json
@@ -66,11 +52,9 @@ __all__ = [
 def final_members(model: BaseAlgorithm) -> dict[str, Any]:
     """
     :param model: A trained model of the study
-    :return: What a user of the trained model could deploy, by name: ``agent`` (the learner's actor, or ARS's
-        policy), ``champion`` (GA / X-DDPG: the champion the generations chose, before the final challenge),
-        ``deployed`` (what the package says to deploy: ``model.champion`` for GA / X-DDPG, the agent for the others)
-        and ``population_best`` (GA / X-DDPG: the last generation's fittest individual by scalar fitness, what ERL
-        reports beside its agent)
+    :return: What a user could deploy, by name: ``agent`` (the learner's actor, or ARS's policy), ``champion`` (the
+        generations' champion, before the final challenge), ``deployed`` (``model.champion``, else the agent) and
+        ``population_best`` (the last generation's fittest by scalar fitness, as ERL reports)
     """
     members: dict[str, Any] = {}
     actor = learner_actor(model)
@@ -94,10 +78,7 @@ def final_members(model: BaseAlgorithm) -> dict[str, Any]:
 
 
 def _distribution_json(distribution: FitnessDistribution) -> dict[str, Any]:
-    """
-    :param distribution: A final distribution
-    :return: It as ``final.json`` writes it: its summary and its returns
-    """
+    """:return: ``distribution`` as ``final.json`` writes it: its summary and its returns"""
     return dict(distribution.summary(), returns=[float(r) for r in distribution.returns])
 
 
@@ -113,12 +94,7 @@ def _field_defaults() -> dict[str, Any]:
 
 
 def _run_settings(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
-    """
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS`
-    :param seed: Seed of the run
-    :return: The settings of the run, as ``config.json`` holds them but the study's seeds (which do not change it)
-    """
+    """:return: The settings of the run, as ``config.json`` holds them but the study's seeds (which do not change it)"""
     settings = dict(dataclasses.asdict(config), algorithm=algorithm, seed=seed)
     settings.pop("seeds")  # the study's other seeds do not change this run
     return settings
@@ -128,10 +104,6 @@ def _resume_run(
     config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCheckpoint
 ) -> tuple[BaseAlgorithm, CheckpointState]:
     """
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS`
-    :param seed: Seed of the run
-    :param checkpoint: The run's checkpoint, which exists
     :return: The run's model and the checkpoint's state, the results CSVs cut back to their size at the checkpoint
     :raises ValueError: if the checkpoint was written with other settings
     """
@@ -158,12 +130,7 @@ def _resume_run(
 
 def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCheckpoint) -> tuple[BaseAlgorithm, Any]:
     """
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS`
-    :param seed: Seed of the run
-    :param checkpoint: The run's checkpoint, which may not exist
-    :return: The run's model and, when it continues from ``checkpoint``, the checkpoint's state (else None: a new run
-        in a new folder)
+    :return: The run's model and, when it continues from ``checkpoint``, the checkpoint's state (None: a new run)
     :raises ValueError: if the checkpoint was written with other settings
     """
     if checkpoint.exists():
@@ -179,14 +146,7 @@ def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCh
 
 
 def _measuring_callbacks(config: StudyConfig, algorithm: str, run_dir: str, measure_seed: int, clock: StudyClock) -> list[Any]:
-    """
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS`
-    :param run_dir: The run's results folder
-    :param measure_seed: Seed of the measurement episodes
-    :param clock: The run's training clock, which the callbacks keep their measurement out of
-    :return: The run's measuring callbacks: the fitness distributions first (GA / X-DDPG), then the learning curve
-    """
+    """:return: The run's measuring callbacks: the fitness distributions first (GA / X-DDPG), then the learning curve"""
     measuring: list[Any] = [
         LearningCurveCallback(
             config.env_id,
@@ -216,13 +176,7 @@ def _measuring_callbacks(config: StudyConfig, algorithm: str, run_dir: str, meas
 def _checkpoint_state_of(
     model: BaseAlgorithm, run_dir: str, clock: StudyClock, measuring: list[Any]
 ) -> Callable[[], CheckpointState]:
-    """
-    :param model: The run's model
-    :param run_dir: The run's results folder
-    :param clock: The run's training clock
-    :param measuring: The run's measuring callbacks
-    :return: What returns the run's :class:`CheckpointState` at the moment it is called
-    """
+    """:return: What returns the run's :class:`CheckpointState` at the moment it is called"""
     csv_names = ["curve.csv", "distributions.csv", "generations.csv"]
 
     def checkpoint_state() -> CheckpointState:
@@ -251,19 +205,7 @@ def _train(
     callbacks: list[Any],
     clock: StudyClock,
 ) -> None:
-    """
-    Train the run's model up to the budget, from the start or from its checkpoint, its clock started (or continued)
-    right before.
-
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS`
-    :param seed: Seed of the run
-    :param model: The run's model
-    :param resumed: The state of the checkpoint the run continues from (None: a new run)
-    :param measuring: The run's measuring callbacks (:func:`_measuring_callbacks`)
-    :param callbacks: Every callback of the training: the measuring ones, then the checkpoint's if any
-    :param clock: The run's training clock
-    """
+    """Train the run's model up to the budget, from the start or from ``resumed``, its clock started right before."""
     if resumed is None:
         clock.start()
         model.learn(config.budget, callback=callbacks)
@@ -279,15 +221,7 @@ def _train(
 def _final_counts(
     config: StudyConfig, algorithm: str, seed: int, model: BaseAlgorithm, clock: StudyClock, resumed: bool
 ) -> dict[str, Any]:
-    """
-    :param config: The study settings
-    :param algorithm: One of :data:`ALGORITHMS`
-    :param seed: Seed of the run
-    :param model: The run's trained model
-    :param clock: The run's training clock, read now: the training time
-    :param resumed: Whether the run continued from a checkpoint
-    :return: The beginning of ``final.json``: the run, its step counts and training time, no distribution yet
-    """
+    """:return: The beginning of ``final.json``: the run, its step counts and training time, no distribution yet"""
     train_wall_s = clock.training_seconds()
     train_cpu_s = clock.training_cpu_seconds()
     return dict(
@@ -310,15 +244,7 @@ def _final_counts(
 
 
 def _measure_final(final: dict[str, Any], config: StudyConfig, model: BaseAlgorithm, measure_seed: int) -> None:
-    """
-    Estimate the distribution of each of :func:`final_members` and add them to ``final``, with the final challenge's
-    and the champion's facts.
-
-    :param final: The run's ``final.json`` content so far (:func:`_final_counts`), completed in place
-    :param config: The study settings
-    :param model: The run's trained model
-    :param measure_seed: Seed of the measurement episodes
-    """
+    """Add to ``final`` the distribution of each of :func:`final_members`, the final challenge's and the champion's facts."""
     measured: dict[int, dict[str, Any]] = {}  # one member under two names is measured once
     for name, member in final_members(model).items():
         if id(member) not in measured:
@@ -349,8 +275,7 @@ def _close(model: BaseAlgorithm) -> None:
 
 def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
     """
-    Train one algorithm with one seed, writing its files and checkpoints as it goes (continuing from its last
-    checkpoint if it has one); then estimate the final champion's / agent's distribution and write ``final.json``.
+    Train one algorithm with one seed (from its last checkpoint, if any), then measure it and write ``final.json``.
 
     :param config: The study settings
     :param algorithm: One of :data:`ALGORITHMS`
@@ -383,8 +308,7 @@ def run_one(config: StudyConfig, algorithm: str, seed: int) -> dict[str, Any]:
 
 def run_study(config: StudyConfig) -> list[dict[str, Any]]:
     """
-    Every (seed, algorithm) run of the study not completed yet, seed by seed (so a study cut short has whole
-    seeds of every algorithm), then the figures and the table.
+    Every run of the study not completed yet, seed by seed (so a study cut short has whole seeds of every algorithm).
 
     :param config: The study settings
     :return: The ``final.json`` content of every run done now

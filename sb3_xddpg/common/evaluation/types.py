@@ -163,9 +163,7 @@ class EvaluationRequest:
 
 class PendingEvaluation:
     """
-    An evaluation that :meth:`PopulationEvaluator.submit` started: :meth:`ready` says whether it has finished
-    (never waits), :meth:`result` waits for it and returns it, once. An evaluator runs one evaluation at a time:
-    the next ``submit`` needs this one's result taken first, or the evaluator closed (which drops it).
+    An evaluation :meth:`PopulationEvaluator.submit` started: :meth:`ready` never waits, :meth:`result` waits, once.
 
     :param evaluator: The evaluator that runs it
     :param rollout: The result, when the evaluation is already done (evaluators without workers)
@@ -205,11 +203,8 @@ class PendingEvaluation:
 
 class PopulationEvaluator(ABC):
     """
-    Evaluates a population: returns and, optionally, transitions of ``n_episodes`` episodes per individual.
-
-    Implementations differ in where the episodes run; for the same population and seeds they return the same
-    results. They implement :meth:`_submit` (and, if the evaluation runs elsewhere, :meth:`pending_ready` and
-    :meth:`pending_result`); the one-evaluation-at-a-time rule lives here.
+    Evaluates a population: returns and, optionally, transitions of ``n_episodes`` episodes per individual. Where
+    the episodes run is the implementation's (:meth:`_submit`); the results are the same.
     """
 
     _running: PendingEvaluation | None = None
@@ -223,8 +218,7 @@ class PopulationEvaluator(ABC):
         max_episode_steps: int | None = None,
     ) -> PendingEvaluation:
         """
-        Start an evaluation, and return without waiting for it where the evaluator has workers (an evaluator
-        without workers evaluates here, at once). One evaluation at a time.
+        Start an evaluation, returning at once where the evaluator has workers; one evaluation at a time.
 
         :param population: ``(population_size, n_params)``, copied before this returns
         :param seeds: Reset seed of each episode, integer array of shape ``(population_size, n_episodes)``

@@ -30,21 +30,12 @@ MEMORY_NAMES = ("explorer", "episodic", "genetic")
 
 class SplitReplayBuffer(ReplayBuffer):
     """
-    A replay buffer made of up to three memories, each batch drawn from them in fixed proportions.
-
-    - the **explorer** memory: this buffer's own storage, filled by ``add`` (what SB3's ``collect_rollouts``
-      stores, one row per step of the ``n_envs`` explorers);
-    - the **episodic** memory (AE-DDPG): whole explorer episodes whose return is at least the
-      ``episodic_return_quantile`` quantile of the previous ``episodic_window`` explorer episodes' returns (the
-      first episode is always kept);
-    - the **genetic** memory (X-DDPG): transitions of the GA's evaluation rollouts, added with
-      :meth:`add_genetic`.
-
-    A batch of ``batch_size`` takes ``round(genetic_fraction * batch_size)`` rows from the genetic memory,
-    ``round(episodic_fraction * batch_size)`` from the episodic one and the rest from the explorer memory
-    (largest-remainder rounding, so the counts always add up). The share of an empty memory goes to the
-    non-empty ones in proportion to their fractions. Within a memory rows are drawn uniformly, as in
-    :class:`ReplayBuffer`. Usable as ``replay_buffer_class`` of any SB3 off-policy algorithm.
+    A replay buffer of up to three memories, each batch drawn from them in fixed proportions: the **explorer**
+    memory (its own storage, filled by ``add``), the **episodic** one (AE-DDPG: whole explorer episodes whose return
+    reaches the ``episodic_return_quantile`` of the last ``episodic_window``; the first is kept) and the **genetic**
+    one (X-DDPG: the GA's evaluation transitions, :meth:`add_genetic`). A batch takes ``genetic_fraction`` and
+    ``episodic_fraction`` of its rows from those two (largest-remainder rounding; an empty memory's share goes to the
+    others) and the rest from the explorers'. Usable as any SB3 off-policy algorithm's ``replay_buffer_class``.
 
     :param buffer_size: Capacity of the explorer memory (transitions)
     :param observation_space: Observation space
@@ -163,12 +154,9 @@ class SplitReplayBuffer(ReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         """
-        Add one step of every explorer to the explorer memory (and track episodes for the episodic one). A step in
-        which some explorer's transition holds a NaN or infinite value is kept out of the explorer memory for all
-        explorers (one row holds them all), and that explorer's episode out of the episodic memory; the non-finite
-        transitions are counted in :attr:`n_non_finite` and the first one warns. Of an explorer's unfinished episode
-        only the newest ``episodic_buffer_size`` transitions are held (all the episodic memory would keep of it) and
-        its return as a running sum, so an episode that never ends takes bounded memory.
+        Add one step of every explorer to the explorer memory and to their open episodes. A step with a NaN or
+        infinite transition is kept out for all explorers (one row holds them), and that explorer's episode out of the
+        episodic memory; counted in :attr:`n_non_finite`, the first warned about.
 
         :param obs: Observations of every explorer, before the step
         :param next_obs: Observations after the step
@@ -207,13 +195,7 @@ class SplitReplayBuffer(ReplayBuffer):
                 self._close_episode(i)
 
     def _count_non_finite(self, memory: str, n: int, fields: list[str]) -> None:
-        """
-        Count transitions kept out of a memory for their non-finite values, warning the first time.
-
-        :param memory: The memory they were kept out of ("explorer" or "genetic")
-        :param n: How many
-        :param fields: Which of :data:`~sb3_xddpg.common.replay.CHECKED_FIELDS` held the non-finite values
-        """
+        """Count ``n`` transitions kept out of ``memory`` for non-finite ``fields``, warning the first time."""
         self.non_finite_fields.update(fields)
         if not self._warned_non_finite:
             self._warned_non_finite = True
@@ -278,8 +260,7 @@ class SplitReplayBuffer(ReplayBuffer):
         """
         Add evaluation transitions of the GA to the genetic memory.
 
-        :param transitions: Rows to add (unnormalized observations, actions in [-1, 1]); rows with a NaN or infinite
-            value are dropped and counted in :attr:`n_non_finite`
+        :param transitions: Rows to add (unnormalized observations, actions in [-1, 1]; non-finite ones are dropped)
         """
         if self.genetic is None:
             raise ValueError("This SplitReplayBuffer has no genetic memory (genetic_buffer_size=0)")
@@ -369,11 +350,7 @@ class SplitReplayBuffer(ReplayBuffer):
 
 
 class DictSplitReplayBuffer(SplitReplayBuffer, DictReplayBuffer):
-    """
-    :class:`SplitReplayBuffer` for Dict observation spaces (SB3's ``MultiInputPolicy``): every memory is a
-    :class:`~stable_baselines3.common.buffers.DictReplayBuffer`. AE-DDPG and X-DDPG use it for Dict spaces.
-    Takes the parameters of :class:`SplitReplayBuffer`.
-    """
+    """:class:`SplitReplayBuffer` for Dict observation spaces (``MultiInputPolicy``), with its parameters."""
 
     memory_class = DictReplayBuffer
 

@@ -1,14 +1,4 @@
-"""
-The environments a population is evaluated in, seen exactly as the learner sees its own.
-
-By default they are copies of the training env (its first env, with every gymnasium wrapper but SB3's
-``Monitor``, which would count the population's episodes in the training log), seen through the observation
-wrappers of the training VecEnv (``VecTransposeImage``, ``VecFrameStack``, ``VecExtractDictObs``). ``VecNormalize``
-is not rebuilt: the evaluation applies a frozen copy of its statistics
-(:class:`~sb3_xddpg.common.evaluation.ObservationNormalizer`), so that evaluations never update them. Gymnasium
-wrappers that keep running statistics across episodes (``NormalizeObservation``, ``NormalizeReward``) are refused
-(:func:`check_no_running_statistics`): each copy would update its own statistics.
-"""
+"""The environments a population is evaluated in, seen exactly as the learner sees its own."""
 
 import copy
 import dataclasses
@@ -57,13 +47,10 @@ def population_env_factory(population_env: str | EnvFactory | None, training_env
     """
     How to build the environments the population is evaluated in.
 
-    :param population_env: An env id for ``gym.make``, a function returning a new env, or None for copies of
-        the training env (see :func:`copy_env_factory`)
-    :param training_env: The algorithm's VecEnv (None: the env is used as ``population_env`` makes it); its
-        observation wrappers are applied to every population env (see :func:`observation_wrappers`)
+    :param population_env: An env id, a function returning a new env, or None for copies of the training env
+    :param training_env: The algorithm's VecEnv, whose observation wrappers every population env gets (None: none)
     :return: A function returning a new environment (picklable by cloudpickle, for worker evaluators)
-    :raises ValueError: if ``population_env`` is none of the above, or the training env can be neither copied nor
-        rebuilt, or its wrappers cannot be reproduced
+    :raises ValueError: if ``population_env`` is none of the above, or the training env cannot be reproduced
     """
     if isinstance(population_env, str):
         base: EnvFactory = functools.partial(gym.make, population_env)
@@ -81,8 +68,7 @@ def population_env_factory(population_env: str | EnvFactory | None, training_env
 
 def running_statistics_wrappers(env: gym.Env | VecEnv) -> list[type[gym.Wrapper]]:
     """
-    :param env: A gymnasium env (its wrapper chain is walked, into the VecEnv of a :class:`VecWrappedEnv`) or a
-        VecEnv (each of its envs is asked, in whatever process it lives)
+    :param env: A gymnasium env (its wrapper chain, into a :class:`VecWrappedEnv`'s VecEnv) or a VecEnv (each env)
     :return: The classes of :data:`RUNNING_STATISTICS_WRAPPERS` that wrap it (or any of its envs)
     """
     if isinstance(env, VecEnv):
@@ -98,15 +84,12 @@ def running_statistics_wrappers(env: gym.Env | VecEnv) -> list[type[gym.Wrapper]
 
 def check_no_running_statistics(env: gym.Env | VecEnv, source: str) -> None:
     """
-    Refuse an env the population cannot share with the learner: one wrapped in a gymnasium wrapper that keeps
-    running statistics across episodes (``NormalizeObservation``, ``NormalizeReward``). Every population env would
-    update its own statistics, so the population would be evaluated on observations or rewards normalized unlike
-    the learner's. Wrappers whose state ends with the episode (frame stacking, time limits) are fine.
+    Refuse an env in a gymnasium wrapper that keeps running statistics across episodes (every population env would
+    update its own).
 
     :param env: The training env or a population env (see :func:`running_statistics_wrappers`)
     :param source: What ``env`` is, as the error names it (e.g. ``"The training env"``)
-    :raises ValueError: naming the wrapper and the fix, SB3's ``VecNormalize``, whose statistics the population
-        evaluation shares frozen
+    :raises ValueError: naming the wrapper and the fix, SB3's ``VecNormalize``
     """
     for wrapper in running_statistics_wrappers(env):
         normalized = RUNNING_STATISTICS_WRAPPERS[wrapper]
@@ -132,8 +115,7 @@ def checked_population_env_factory(
     :param observation_space: The algorithm's observation space
     :param action_space: The algorithm's action space
     :return: How to make the population's envs (:func:`population_env_factory`), checked on one it made
-    :raises ValueError: if they cannot be made, their spaces differ from the algorithm's, or they or the training
-        env keep running statistics across episodes (see :func:`check_no_running_statistics`)
+    :raises ValueError: if they cannot be made, their spaces differ, or they keep running statistics
     """
     source = "copies of the training env" if population_env is None else f"population_env={population_env!r}"
     if training_env is not None:
@@ -173,11 +155,7 @@ def _load_copy(blob: bytes) -> gym.Env:
 
 
 def _monitorless_copy(env: gym.Env) -> gym.Env:
-    """
-    :param env: A gymnasium env
-    :return: A deep copy of ``env`` with every SB3 ``Monitor`` of its wrapper chain replaced by (the copy of) the
-        env it wraps; classes and functions are shared, not copied (``copy.deepcopy`` never rebuilds them)
-    """
+    """:return: A deep copy of ``env`` without the SB3 ``Monitor``s of its wrapper chain (classes and functions shared)"""
     monitors = []
     wrapper = env
     while isinstance(wrapper, gym.Wrapper):
@@ -193,14 +171,7 @@ def _monitorless_copy(env: gym.Env) -> gym.Env:
 class EnvCopies:
     """
     Returns copies of one env: deep copies in this process, unpickled copies in a process it is pickled to (a
-    worker's).
-
-    A by-value pickle of the env is never unpickled in the process that made it. cloudpickle pickles the classes
-    it cannot import by name (those of ``__main__``, of a function's body, of modules registered by value) by
-    value, and unpickles one in a process where that class lives by overwriting the class's attributes: its
-    methods would become copies whose globals are frozen as they were at pickling, so the user's own classes
-    would change. ``copy.deepcopy`` shares classes and functions instead of rebuilding them. Pickled, an
-    ``EnvCopies`` travels as ``blob``, which the receiving process unpickles once per copy.
+    worker's), since a by-value pickle unpickled where its classes live overwrites them.
 
     :param env: The env to copy (a copy of its own, which the copies are made of)
     :param blob: The same env pickled by cloudpickle, for the processes this factory is sent to
@@ -220,11 +191,8 @@ class EnvCopies:
 
 def copy_env_factory(training_env: VecEnv) -> EnvFactory:
     """
-    Copies of the training env: its first env with its gymnasium wrappers, SB3's ``Monitor`` left out, when the
-    VecEnv holds its envs in this process (``DummyVecEnv``): deep copies in this process and, sent to a worker,
-    copies unpickled there (cloudpickle; see :class:`EnvCopies`), so the env must be picklable and deep-copyable.
-    Envs in other processes (``SubprocVecEnv``) cannot be copied whole: they are rebuilt from their registered
-    spec (the wrappers ``gym.make`` applied; others are lost).
+    Copies of the training env's first env, its wrappers but SB3's ``Monitor`` (:class:`EnvCopies`); envs in other
+    processes (``SubprocVecEnv``) are rebuilt from their registered spec.
 
     :param training_env: The algorithm's VecEnv
     :return: A function returning a new copy
@@ -264,18 +232,12 @@ def copy_env_factory(training_env: VecEnv) -> EnvFactory:
 
 def observation_wrappers(training_env: VecEnv) -> tuple[WrapperSpec, ...]:
     """
-    The VecEnv wrappers of the training env that change observations, innermost first, as specs to rebuild
-    them around each population env: ``VecTransposeImage``, ``VecFrameStack`` and ``VecExtractDictObs``.
-    ``VecNormalize`` is left out (the evaluation normalizes with a frozen copy of its statistics), and so are
-    wrappers that leave observations alone (``VecMonitor``, ``VecCheckNan``, ``VecVideoRecorder``).
-
-    A wrapper of another class that keeps the observation space is assumed to leave observations alone, with a
-    warning; one that changes it cannot be reproduced.
+    The VecEnv wrappers of the training env that change observations, as specs to rebuild around each population
+    env (``VecNormalize`` left out: its statistics apply frozen).
 
     :param training_env: The algorithm's VecEnv
     :return: The wrappers to rebuild, innermost first
-    :raises ValueError: for a wrapper that cannot be reproduced, or an observation wrapper above a
-        ``VecNormalize`` that normalizes observations (the frozen statistics apply last)
+    :raises ValueError: for a wrapper that cannot be reproduced, or one above a ``VecNormalize`` of observations
     """
     chain = []
     venv: VecEnv = training_env
@@ -327,10 +289,8 @@ def _channels_order(wrapper: VecFrameStack) -> str | dict[str, str] | None:
 
 class VecWrappedEnv(gym.Env):
     """
-    One environment seen through VecEnv wrappers, as a gymnasium env: a one-env ``DummyVecEnv`` with the
-    wrappers rebuilt around it. ``reset(seed=...)`` seeds the wrapped env's next reset; a step that ends an
-    episode returns the episode's last observation (not the auto-reset one), with ``terminated`` and ``truncated``
-    told apart as SB3 records them (``TimeLimit.truncated``).
+    One environment seen through VecEnv wrappers, as a gymnasium env; a step that ends an episode returns its last
+    observation, ``terminated`` and ``truncated`` told apart.
 
     :param env_fn: Returns the env to wrap
     :param wrappers: VecEnv wrappers to apply, innermost first (see :func:`observation_wrappers`)

@@ -1,8 +1,4 @@
-"""
-The lockstep rollout of a population: every individual plays several episodes, all environments step together
-and the actions of all individuals come from one batched forward pass per step
-(:class:`~sb3_xddpg.common.population.StackedActor`).
-"""
+"""The lockstep rollout of a population: all envs step together, all the actions from one forward pass per step."""
 
 import time
 from typing import Any
@@ -24,11 +20,7 @@ from sb3_xddpg.common.population import StackedActor
 
 
 class _StepRecord:
-    """
-    What every environment saw at every step of a lockstep rollout, in arrays with a leading time axis that
-    double in length when full (the number of steps is not known in advance). Rows of environments that are
-    not running stay zero; ``running[t, k]`` says which rows are real.
-    """
+    """What every env saw at every step of a lockstep rollout, in arrays that double when full (``running``: real rows)."""
 
     def __init__(self, n_envs: int, observation_space: spaces.Space, action_dim: int, capacity: int = 256) -> None:
         # Row t + 1: after step t; in the space's type (uint8 images stay uint8), a dict of arrays for a Dict space.
@@ -75,11 +67,8 @@ def rollout_population(
     max_episode_steps: int | None = None,
 ) -> PopulationRollout:
     """
-    Play one episode per ``(individual, episode)`` pair, all in lockstep, with deterministic actions.
-
-    Environment ``i * n_episodes + j`` plays episode ``j`` of individual ``i``, reset with ``seeds[i, j]``; an
-    environment that finished its episode is not stepped again. The actions of all individuals come from one
-    forward pass per step. Transitions come step by step, and within a step environment by environment.
+    Play one episode per ``(individual, episode)`` pair in lockstep, deterministic: env ``i * n_episodes + j`` plays
+    episode ``j`` of individual ``i``, reset with ``seeds[i, j]``; transitions come step by step, env by env.
 
     :param envs: At least ``population_size * n_episodes`` environments with the population's spaces
     :param actor: Stacked forward pass of the population's architecture
@@ -87,8 +76,7 @@ def rollout_population(
     :param seeds: Reset seeds, integer array of shape ``(population_size, n_episodes)``
     :param normalizer: Applied to observations before the forward pass (None: raw observations)
     :param collect_transitions: Whether to return the transitions
-    :param max_episode_steps: Truncate every episode after this many steps, as a ``TimeLimit`` would (None: only
-        the environment ends episodes); the budget rule of GA and X-DDPG uses it
+    :param max_episode_steps: Truncate every episode after this many steps, as a ``TimeLimit`` would (None: no limit)
     :return: Returns, lengths and transitions
     :raises IndividualEvaluationError: when an environment raises, naming the individual and the seed
     """
@@ -105,17 +93,8 @@ def rollout_population(
 
 class _Lockstep:
     """
-    A lockstep rollout under way: the environments still running, the individuals with an episode still running
-    (and their stacked parameters) and the record of every step so far. Built, it has reset every environment.
-
-    :param envs: At least ``population_size * n_episodes`` environments with the population's spaces
-    :param actor: Stacked forward pass of the population's architecture
-    :param population: ``(population_size, n_params)``
-    :param seeds: Reset seeds, integer array of shape ``(population_size, n_episodes)``
-    :param normalizer: Applied to observations before the forward pass (None: raw observations)
-    :param max_episode_steps: Truncate every episode after this many steps (None: only the environment ends
-        episodes)
-    :raises IndividualEvaluationError: when an environment raises on reset, naming the individual and the seed
+    A lockstep rollout under way, of :func:`rollout_population`'s arguments: the envs and the individuals still
+    running and the record so far. Built, it has reset every env.
     """
 
     def __init__(
@@ -149,20 +128,11 @@ class _Lockstep:
         self.n_cut = 0
 
     def _error(self, k: int, error: Exception) -> IndividualEvaluationError:
-        """
-        :param k: The environment that raised
-        :param error: What it raised
-        :return: The error naming the individual environment ``k`` plays and its episode's seed
-        """
+        """:return: The error naming the individual env ``k`` plays and its episode's seed"""
         return IndividualEvaluationError(k // self.n_episodes, int(self.flat_seeds[k]), error)
 
     def _reset(self, observation_space: spaces.Space) -> _StepRecord:
-        """
-        Reset environment ``k`` with seed ``k`` of the flat seeds, for every ``k``.
-
-        :param observation_space: The environments' observation space
-        :return: A record whose row 0 holds the first observations
-        """
+        """:return: A record whose row 0 holds the first observations, env ``k`` reset with flat seed ``k``"""
         first = []
         for k, seed in enumerate(self.flat_seeds):
             try:
@@ -174,11 +144,7 @@ class _Lockstep:
         return record
 
     def run(self) -> None:
-        """
-        Step the running environments together until every episode has ended.
-
-        :raises IndividualEvaluationError: when an environment raises, naming the individual and the seed
-        """
+        """Step the running environments together until every episode has ended."""
         while self.running:
             self.record.ensure(self.step + 1)
             self.record.running[self.step, self.running] = True
@@ -189,12 +155,7 @@ class _Lockstep:
                 self.stacked, self.alive = self.actor.select(self.stacked, keep), self.alive[keep]
 
     def _act(self) -> np.ndarray:
-        """
-        Record this step's actions: one forward pass of the individuals with an episode still running.
-
-        :return: The actions as the environments take them: in the action space's bounds and shape, one per
-            environment
-        """
+        """:return: This step's actions (one forward pass of the individuals still playing, recorded), as the envs take them"""
         population_size, n_episodes = self.population_size, self.n_episodes
         inputs = index_observations(self.record.observations, self.step)
         if self.normalizer is not None:
@@ -211,12 +172,7 @@ class _Lockstep:
         return (self.low + 0.5 * (actions + 1.0) * (self.high - self.low)).reshape(self.n_envs, *self.action_shape)
 
     def _step_envs(self, env_actions: np.ndarray) -> bool:
-        """
-        Step every running environment once, in order, and drop those whose episode ended.
-
-        :param env_actions: The actions of :meth:`_act`, one per environment
-        :return: Whether an individual played its last episode this step
-        """
+        """:return: Whether an individual played its last episode, every running env stepped once and the ended dropped"""
         next_observations = index_observations(self.record.observations, self.step + 1)
         still_running = []
         shrink = False
@@ -231,16 +187,7 @@ class _Lockstep:
         return shrink
 
     def _step_env(self, k: int, action: np.ndarray, next_observations: Any) -> bool:
-        """
-        Step environment ``k`` and record what it returns, cutting its episode at the step limit.
-
-        :param k: The environment
-        :param action: Its action
-        :param next_observations: The record's row of observations after this step (a dict of rows for a Dict
-            space), written into
-        :return: Whether its episode ended
-        :raises IndividualEvaluationError: when the environment raises, naming the individual and the seed
-        """
+        """:return: Whether env ``k``'s episode ended (cut at the step limit), its step recorded"""
         try:
             obs, reward, term, trunc, _ = self.envs[k].step(action)
         except Exception as error:
@@ -260,11 +207,7 @@ class _Lockstep:
         return False
 
     def result(self, collect_transitions: bool, start: float) -> PopulationRollout:
-        """
-        :param collect_transitions: Whether to return the transitions
-        :param start: When the rollout started (a ``time.perf_counter()`` value)
-        :return: Returns, lengths and transitions of the finished rollout
-        """
+        """:return: Returns, lengths and transitions of the finished rollout, begun at ``time.perf_counter()`` ``start``"""
         mask = self.record.running[: self.step]
         # Summed in time order in float64 (numpy reduces axis 0 row by row), as an episode loop would.
         returns = self.record.rewards[: self.step].astype(np.float64).sum(axis=0)
@@ -279,10 +222,7 @@ class _Lockstep:
         )
 
     def _transitions(self, mask: np.ndarray) -> Transitions:
-        """
-        :param mask: ``mask[t, k]``: whether environment ``k`` was running at step ``t``
-        :return: The transitions, step by step and within a step environment by environment
-        """
+        """:return: The transitions where ``mask[t, k]`` (env ``k`` running at step ``t``), step by step"""
         step, record = self.step, self.record
         terminated, truncated = record.terminated[:step][mask], record.truncated[:step][mask]
         individuals = np.repeat(np.arange(self.population_size), self.n_episodes)

@@ -28,11 +28,7 @@ DEFAULT_ALGO = "xddpg"
 
 
 def _find_flag(argv: Sequence[str], *names: str) -> str | None:
-    """
-    :param argv: Command-line arguments
-    :param names: Spellings of one option (``--algo``, ``-conf`` ...)
-    :return: The option's last value in ``argv`` (``--x v`` or ``--x=v``), or None if absent
-    """
+    """:return: The last value in ``argv`` of the option spelt ``names`` (``--x v`` or ``--x=v``), or None if absent"""
     value = None
     for i, arg in enumerate(argv):
         for name in names:

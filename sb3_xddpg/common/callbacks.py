@@ -64,10 +64,8 @@ class GenerationCallback(BaseCallback):
 
 class EnvStepCallback(EventCallback):
     """
-    Calls ``callback.on_step()`` once per ``n_envs`` environment steps since the last call, for an algorithm that
-    calls callbacks once per generation (GA), so that SB3's and rl_zoo3's step-counted callbacks count environment
-    steps: ``GA.learn(T, callback=EnvStepCallback(CheckpointCallback(10_000, path)))`` saves every 10,000 of them.
-    It also forwards the training end.
+    Calls ``callback.on_step()`` once per ``n_envs`` environment steps since the last call, so that step-counted
+    callbacks of a GA (called once per generation) count environment steps.
 
     :param callback: The callback(s) to forward to
     """
@@ -100,8 +98,7 @@ def all_callbacks(
     """
     :param callback: A callback tree
     :param inside: Whether to walk into a callback's children
-    :return: ``callback`` and every callback inside it: a ``CallbackList``'s, an ``EventCallback``'s (``callback``,
-        ``callback_after_eval``) and an ``EvalCallback``'s ``callback_on_new_best``
+    :return: ``callback`` and every callback inside it (lists, event callbacks, ``EvalCallback``'s new-best one)
     """
     if callback is None:
         return
@@ -124,11 +121,7 @@ def find_progress_bar(callback: BaseCallback | None) -> ProgressBarCallback | No
 
 
 def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback, str, int]]:
-    """
-    :param callback: A callback tree
-    :return: SB3's step-counted callbacks in ``callback`` called at each step (not under an :class:`EnvStepCallback`
-        or an ``EvalCallback``), each with the name and value of its frequency
-    """
+    """:return: ``callback``'s step-counted callbacks called at each step, with their frequency's name and value"""
     for found in all_callbacks(callback, lambda c: not isinstance(c, EnvStepCallback | EvalCallback)):
         if isinstance(found, CheckpointCallback):
             yield found, "save_freq", found.save_freq
@@ -138,8 +131,7 @@ def _step_counted(callback: BaseCallback | None) -> Iterator[tuple[BaseCallback,
 
 def warn_generation_counted_frequencies(callback: BaseCallback, n_generations: int | None, budget: int) -> None:
     """
-    Warn about each ``CheckpointCallback`` / ``EvalCallback`` of a GA's ``learn`` whose frequency exceeds the
-    generations the budget allows: the GA calls callbacks once per generation, so such a callback never acts.
+    Warn about each ``CheckpointCallback`` / ``EvalCallback`` of a GA's ``learn`` whose frequency exceeds its generations.
 
     :param callback: The callbacks ``learn`` runs
     :param n_generations: The generations the budget is expected to allow, None if unknown (no warning)

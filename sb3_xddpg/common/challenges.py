@@ -63,7 +63,7 @@ class ChampionChallenges:
     ) -> Duel | None:
         """
         Choose the champion: on held-out episodes in a challenge that fits ``champion_budget``, or by the highest scalar
-        fitness ever seen (``champion_eval_episodes == 0``). The user guide's "The champion" says why.
+        fitness ever seen (``champion_eval_episodes == 0``).
 
         :param rollout: The generation's evaluation of ``population``
         :param ranking: Its ranking fitness
@@ -103,13 +103,7 @@ class ChampionChallenges:
     def _challenge_shape(
         self, rollout: PopulationRollout, candidates: list[int], steps: tuple[int, int]
     ) -> tuple[int, int] | None:
-        """
-        :param rollout: The generation's evaluation
-        :param candidates: The challengers, strongest first
-        :param steps: See :meth:`challenge_champion`
-        :return: The challengers and episodes each the challenge takes (:meth:`StepBudget.challenge_shape`); the
-            first challenge is always played, one episode of one challenger at least; None: none is played
-        """
+        """:return: The challenge's challengers and episodes each (the first is always played, at least ``(1, 1)``), or None"""
         if not candidates:
             return None
         # Priced at the candidates' episodes in this generation: where episodes grow with the policy, the strongest
@@ -129,8 +123,7 @@ class ChampionChallenges:
         allowance: int | None = None,
     ) -> Duel:
         """
-        The challengers and the champion :func:`~sb3_xddpg.common.duel.play_duel`; a trial winner whose confirmation
-        returned a non-finite value is not crowned, with a warning.
+        The challengers and the champion :func:`~sb3_xddpg.common.duel.play_duel` (a non-finite confirmation: warned).
 
         :param challengers: Flat parameters of the challengers, ``(n, n_params)``
         :param origins: Their origins (:data:`~sb3_xddpg.common.results.ORIGINS`)
@@ -165,13 +158,7 @@ class ChampionChallenges:
     def _held_out_rollout(
         self, params: th.Tensor, max_steps: int | None, collect_transitions: bool, n_episodes: int | None = None
     ) -> PopulationRollout | None:
-        """
-        :param params: Rows to evaluate, ``(n, n_params)``
-        :param max_steps: Steps the episodes may take (None: no limit)
-        :param collect_transitions: Whether to keep the transitions
-        :param n_episodes: Held-out episodes per row (None: ``champion_eval_episodes``)
-        :return: Their held-out episodes, None if they cannot fit ``max_steps``
-        """
+        """:return: The held-out episodes of ``params`` (``n_episodes`` each, None: the default), None if over ``max_steps``"""
         per_row = self.settings.champion_eval_episodes if n_episodes is None else n_episodes
         total = len(params) * per_row
         if max_steps is not None and max_steps < total:
@@ -204,8 +191,7 @@ class ChampionChallenges:
         self, total_timesteps: int, num_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
     ) -> FinalChallenge:
         """
-        The deployed-policy rule: :meth:`final_challengers` and the champion :meth:`duel` in the shape of
-        :meth:`StepBudget.final_challenge_shape`, the trial lengthened while the share allows; once per ``learn``.
+        The final challenge, once per ``learn``: :meth:`final_challengers` and the champion :meth:`duel`.
 
         :param total_timesteps: The budget ``learn`` works to
         :param num_timesteps: The steps so far

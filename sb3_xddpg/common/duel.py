@@ -28,10 +28,8 @@ def play_duel(
     episode_length: float | None = None,
 ) -> Duel:
     """
-    The challengers and the champion play ``n_episodes`` held-out trial episodes each (the champion's pooled with its
-    earlier ones); the best trial mean that beats the champion's is crowned on ``n_episodes`` fresh episodes (on its
-    trial if the budget cuts them, not at all if one is non-finite). With an ``allowance`` (the final challenge) the
-    trial goes on in rounds of one more episode per row while they fit. The user guide's "The champion" says why.
+    The challengers and the champion play a held-out trial; the best trial mean that beats the champion's is crowned
+    on fresh episodes (the rule: the user guide's "The champion"); with an ``allowance``, the trial is lengthened.
 
     :param champion: The champion, settled and crowned in place
     :param challengers: Flat parameters of the challengers, ``(n, n_params)``
@@ -76,14 +74,7 @@ def play_duel(
 def _confirm(
     champion: Champion, params: th.Tensor, trial_returns: np.ndarray, fresh: PopulationRollout | None, generation: int
 ) -> bool:
-    """
-    :param champion: The champion, crowned in place
-    :param params: The trial's winner
-    :param trial_returns: Its trial returns
-    :param fresh: Its fresh episodes (None or cut: no room for them; it is crowned on its trial, ``held_out=False``)
-    :param generation: The generation count it is crowned in
-    :return: Whether it was crowned (not when a fresh episode returned a non-finite value)
-    """
+    """:return: Whether ``params`` was crowned: on ``fresh`` if finite, on its trial if they were cut (or None)"""
     if fresh is None or fresh.n_cut:
         champion.crown(params, th.as_tensor(trial_returns, dtype=th.float64), generation, held_out=False)
         return True
@@ -102,17 +93,7 @@ def _extra_trial_rounds(
     max_steps: int | None,
     collect_transitions: bool,
 ) -> list[PopulationRollout]:
-    """
-    :param rows: The trial's rows (:meth:`~sb3_xddpg.common.champion.Champion.trial_rows`)
-    :param trial: Their first episodes, played whole
-    :param play: Plays the held-out episodes
-    :param allowance: Held-out steps the duel may take, the trial's included
-    :param confirmation: The steps set aside for a new champion's confirmation episodes
-    :param max_steps: Steps its held-out episodes may take (None: no limit)
-    :param collect_transitions: Whether the rollouts keep their transitions
-    :return: The rounds of one more episode per row, each on fresh held-out seeds; only the last may have been cut by
-        the budget (it then decides nothing)
-    """
+    """:return: Rounds of one more episode per row while they fit ``allowance`` less ``confirmation`` (the last may be cut)"""
     longest = int(np.max(trial.lengths))
     spent = trial.n_steps
     rounds: list[PopulationRollout] = []

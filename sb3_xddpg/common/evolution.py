@@ -61,10 +61,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
     _followers: tuple[BaseCallback, ...] = ()
 
     def _store_ga_args(self, args: dict[str, Any]) -> None:
-        """
-        :param args: The constructor's arguments by name (its ``locals()``); the GA's are checked and stored
-        :raises ValueError: naming the offending parameter and the allowed range
-        """
+        """Check the GA's arguments of the constructor's ``locals()`` and store them under their own names."""
         settings = checked_ga_settings(args)
         self.population_size = settings.population_size
         self.n_eval_episodes = settings.n_eval_episodes
@@ -83,11 +80,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         self.eval_timeout = settings.eval_timeout
 
     def _setup_search(self, learner_challenges: bool) -> None:
-        """
-        Build the search and the budget from the GA's arguments as the model holds them, or restore those ``load`` found.
-
-        :param learner_challenges: Whether the learner's actor plays the final challenge beside the fittest elites
-        """
+        """Build the search and the budget (or restore ``load``'s); ``learner_challenges``: in the final challenge."""
         settings = self._checked_ga_settings()
         n_final_challengers = settings.n_champion_candidates + int(learner_challenges)
         if self.env is not None:
@@ -119,19 +112,11 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         return False
 
     def _checked_ga_settings(self) -> GASettings:
-        """
-        :return: The GA's arguments as the model holds them, checked (:func:`checked_ga_settings`)
-        :raises ValueError: naming the offending parameter and what is allowed
-        """
+        """:return: The GA's arguments as the model holds them, checked (:func:`checked_ga_settings`)"""
         return checked_ga_settings(vars(self))
 
     def _check_settings(self) -> GASettings:
-        """
-        Check the settings as the model holds them now, at every ``learn`` and ``save``; subclasses add their own.
-
-        :return: The GA's settings
-        :raises ValueError: naming the offending parameter and what is allowed (``population_size`` is fixed)
-        """
+        """:return: The GA's settings, checked as the model holds them (every ``learn`` and ``save``; subclasses add theirs)"""
         settings = self._checked_ga_settings()
         rows = len(self.search.population)
         if settings.population_size != rows:
@@ -145,11 +130,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         return settings
 
     def _apply_settings(self) -> None:
-        """
-        At every ``learn``: the search and the budget take the settings as the model holds them.
-
-        :raises ValueError: see :meth:`_check_settings`
-        """
+        """At every ``learn``: the search and the budget take the settings as the model holds them."""
         settings = self._check_settings()
         search, budget = self.search, self.budget
         if settings != search.settings:
@@ -159,11 +140,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
             budget.setup(settings, search.champion, settings.n_champion_candidates + learner, episode_step_limit(self.env))
 
     def _start_learn(self, total_timesteps: Any) -> int:
-        """
-        :param total_timesteps: What ``learn`` was given, checked (:func:`check_total_timesteps`); the settings are applied
-        :return: It as an int
-        :raises ValueError: naming ``total_timesteps``, or the setting that is refused
-        """
+        """:return: ``total_timesteps`` as an int, checked (:func:`check_total_timesteps`), the settings applied"""
         total_timesteps = check_total_timesteps(total_timesteps)
         self._apply_settings()
         self._learn_called = True
@@ -187,30 +164,17 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         return policy.make_actor()
 
     def _population_env_factory(self) -> EnvFactory:
-        """
-        :return: How to make the population's envs (:func:`~sb3_xddpg.common.evaluation.envs.checked_population_env_factory`)
-        :raises ValueError: if they cannot be made, their spaces differ from the model's, or they keep running statistics
-        """
+        """:return: How to make the population's envs (:func:`~.checked_population_env_factory`)"""
         return checked_population_env_factory(self.population_env, self.env, self.observation_space, self.action_space)
 
     def _start_budget(self, callback: BaseCallback, reset_num_timesteps: bool, envs_reset: bool) -> None:
-        """
-        :meth:`StepBudget.start_learn`; this ``learn``'s progress bar and callbacks follow ``num_timesteps``.
-
-        :param callback: The callbacks of this ``learn``
-        :param reset_num_timesteps: Whether ``learn`` resets ``num_timesteps``
-        :param envs_reset: Whether SB3 resets the envs
-        """
+        """:meth:`StepBudget.start_learn`; this ``learn``'s progress bar and callbacks follow ``num_timesteps``."""
         self.budget.start_learn(reset_num_timesteps, self.n_envs, envs_reset)
         self._progress_bar = find_progress_bar(callback)
         self._followers = tuple(all_callbacks(callback))
 
     def _count_steps(self, steps: int) -> None:
-        """
-        Count evaluation steps in ``num_timesteps``; the progress bar and every callback's ``num_timesteps`` follow.
-
-        :param steps: What the budget returned (:meth:`StepBudget.count`)
-        """
+        """Count the budget's ``steps`` in ``num_timesteps``; the progress bar and the callbacks follow."""
         self.num_timesteps += steps
         self._show_progress()
         for callback in self._followers:
@@ -289,12 +253,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
     def _final_challenge(
         self, total_timesteps: int, collect_transitions: bool, agent: th.Tensor | None = None
     ) -> FinalChallenge:
-        """
-        :param total_timesteps: The budget ``learn`` works to
-        :param collect_transitions: Whether the held-out rollouts keep their transitions
-        :param agent: The learner's actor's flat parameters (None: a GA's, none)
-        :return: The final challenge played, counted and logged
-        """
+        """:return: The final challenge played (``agent``: the learner's actor, None for a GA), counted and logged"""
         result = self.search.play_final_challenge(total_timesteps, self.num_timesteps, collect_transitions, agent)
         self._count_steps(self.budget.count_final_challenge(result))
         record_final_challenge(self.logger, result, self.search.champion)
@@ -321,11 +280,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         return self.search.individual(params, self.device)
 
     def _finish_learn(self, deployed: str) -> None:
-        """
-        End a ``learn``: release the evaluator; warn of no champion, or of a final challenge that decided nothing.
-
-        :param deployed: What ``model.champion`` gives meanwhile, for the warning
-        """
+        """End a ``learn``: release the evaluator; warn of no champion (``deployed``) or an undecided final challenge."""
         self.close_population_evaluator()
         champion = self.search.champion
         if not champion.crowned:

@@ -9,10 +9,8 @@ from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 
 class RandomWalkActionNoise(ActionNoise):
     """
-    AE-DDPG's random-walk action noise: every step the noise moves by a zero-mean Gaussian increment, and it
-    starts again from ``mean`` at each episode (``reset``). The walk is confined to ``[mean - bound, mean +
-    bound]`` (increments that would leave the interval are cut at its edge) so that over a long episode it
-    perturbs the actions instead of saturating them.
+    AE-DDPG's random-walk action noise: zero-mean Gaussian steps from ``mean`` (again at each ``reset``), confined to
+    ``mean +- bound`` so that over a long episode it perturbs the actions instead of saturating them.
 
     :param mean: Starting point of the walk, in the action space's shape
     :param sigma: Standard deviation of each step's increment, same shape (>= 0)
@@ -74,11 +72,8 @@ class ScaledActionNoise(ActionNoise):
 
 def default_explorer_noise_scales(n_explorers: int) -> list[float]:
     """
-    Noise scales spread geometrically from 0.5 to 2 across explorers (1 for a single explorer), so that some
-    explorers stay close to the current policy and others wander further.
-
     :param n_explorers: Number of explorers
-    :return: One scale per explorer
+    :return: One noise scale per explorer, from 0.5 to 2 geometrically (1 for a single explorer)
     """
     if n_explorers == 1:
         return [1.0]

@@ -45,18 +45,12 @@ def observation_arrays(observations: Any) -> list[np.ndarray]:
 
 
 def observation_dtype(space: spaces.Space) -> np.dtype:
-    """
-    :return: The type observations of a space are recorded in: the space's own, as SB3's replay buffers store them
-        (uint8 images stay uint8, a Discrete is int64), float32 for a space without one
-    """
+    """:return: The type a space's observations are recorded in: the space's own, as SB3's buffers store them (else float32)"""
     return np.dtype(space.dtype) if space.dtype is not None else np.dtype(np.float32)
 
 
 def observation_shape(space: spaces.Space) -> tuple[int, ...]:
-    """
-    :return: The shape one observation of a space (not a Dict) is recorded in: SB3's ``get_obs_shape``, as its
-        replay buffers store it (a Discrete observation is one value, of shape ``(1,)``)
-    """
+    """:return: The shape one observation of a space (not a Dict) is recorded in: SB3's ``get_obs_shape``"""
     shape = get_obs_shape(space)
     assert isinstance(shape, tuple), f"{space} has no single shape"
     return shape
@@ -64,11 +58,9 @@ def observation_shape(space: spaces.Space) -> tuple[int, ...]:
 
 def empty_observations(space: spaces.Space, leading: tuple[int, ...]) -> Observations:
     """
-    :param space: A space SB3's off-policy algorithms observe: Box, Discrete, MultiDiscrete, MultiBinary, or a Dict
-        of them
+    :param space: A space SB3's off-policy algorithms observe (Box, Discrete, MultiDiscrete, MultiBinary, or a Dict)
     :param leading: The leading axes (e.g. time and env)
-    :return: Zeros of shape ``leading + observation_shape(space)``, in :func:`observation_dtype` (a dict of them for
-        a Dict)
+    :return: Zeros of shape ``leading + observation_shape(space)``, in :func:`observation_dtype` (a dict for a Dict)
     """
     if isinstance(space, spaces.Dict):
         return {key: _zeros(sub, leading) for key, sub in space.spaces.items()}

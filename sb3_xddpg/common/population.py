@@ -1,10 +1,4 @@
-"""
-A population of actors stored as one ``(population_size, n_params)`` tensor, and its batched forward pass.
-
-Individuals share the architecture of an SB3 TD3/DDPG :class:`~stable_baselines3.td3.policies.Actor`; a row of
-the population is the actor's parameters flattened in ``actor.parameters()`` order (the layout of SB3's
-``parameters_to_vector`` / ``load_from_vector``), so a row loads into a real actor without conversion.
-"""
+"""A population of SB3 actors as one ``(population_size, n_params)`` tensor (SB3's flat layout), and its forward pass."""
 
 import copy
 import logging
@@ -46,9 +40,7 @@ def actor_to_vector(actor: nn.Module) -> th.Tensor:
 
 def vector_to_actor(vector: th.Tensor, actor: nn.Module) -> None:
     """
-    Copy a flat parameter vector into ``actor``'s parameters, in place. A copy: the actor shares no memory with
-    ``vector`` (PyTorch's ``vector_to_parameters`` makes the parameters views of it, so that editing the actor would
-    edit the vector, a row of the population or the champion's parameters).
+    Copy ``vector`` into ``actor``'s parameters, in place (unlike PyTorch's ``vector_to_parameters``, no views of it).
 
     :param vector: Parameters in ``actor.parameters()`` order
     :param actor: The actor to overwrite
@@ -91,12 +83,8 @@ _ANNOUNCED: set[str] = set()
 
 class StackedActor:
     """
-    Forward pass of many actors of one architecture at once.
-
-    For the MlpPolicy actor (flatten extractor, then Linear layers with elementwise activations) the weights of
-    all individuals are stacked and each layer is one batched matrix product over the population, so the cost
-    per environment step does not grow with a Python loop over individuals. For any other architecture it falls
-    back to loading each individual into a copy of the actor in turn (correct, slower) and says so once.
+    Forward pass of many actors of one architecture at once: one batched matrix product per layer for the MlpPolicy
+    actor; for any other architecture, each individual in turn (slower, said once).
 
     :param template: Actor whose architecture every individual has; it is copied to the CPU, never modified
     """
@@ -121,10 +109,7 @@ class StackedActor:
         return f"{type(actor.features_extractor).__name__}, {layers or type(actor.mu).__name__}, {actor.observation_space}"
 
     def _linear_layout(self) -> list[nn.Module | tuple[int, int, int, int]] | None:
-        """
-        :return: For each module of ``actor.mu``: either ``(weight_offset, out, in, bias_offset)`` for a Linear
-            layer or the elementwise module itself; ``None`` if the architecture cannot be stacked.
-        """
+        """:return: Each module of ``actor.mu``, a Linear's ``(weight_offset, out, in, bias_offset)``; None: unstackable"""
         actor = self.actor
         if not isinstance(actor.features_extractor, FlattenExtractor) or not isinstance(actor.mu, nn.Sequential):
             return None
@@ -156,8 +141,7 @@ class StackedActor:
 
     def block_ids(self) -> th.Tensor:
         """
-        :return: For each parameter, the index of the neuron it feeds (incoming weights and bias of one output
-            unit form one block), used by neuron-level crossover; one block per parameter when not stackable.
+        :return: For each parameter, the neuron it feeds (neuron-level crossover's block); one each when unstackable
         """
         if self.layers is None:
             return th.arange(self.n_params)
@@ -196,8 +180,7 @@ class StackedActor:
 
     def select(self, stacked: list, rows: np.ndarray) -> list:
         """
-        Keep some individuals of a stack: a copy of their already stacked weights, cheaper than :meth:`stack`
-        (which transposes every weight matrix).
+        Keep some individuals of a stack: a copy of their stacked weights, cheaper than :meth:`stack`.
 
         :param stacked: Result of :meth:`stack` (or of this method)
         :param rows: Positions, in ``stacked``, of the individuals to keep
@@ -214,8 +197,7 @@ class StackedActor:
         Actions of every individual, in [-1, 1] (the actor's squashed output).
 
         :param stacked: Result of :meth:`stack`
-        :param observations: Already normalized observations, shape ``(population_size, batch, *obs_shape)`` (for
-            a Dict space, a dict of such arrays)
+        :param observations: Normalized observations, ``(population_size, batch, *obs_shape)`` (a dict for a Dict space)
         :return: Float32 array of shape ``(population_size, batch, action_dim)``
         """
         if isinstance(observations, dict):
@@ -256,9 +238,8 @@ def check_population(population: Any, shape: tuple[int, ...]) -> None:
     """
     :param population: What ``model.population`` is set to
     :param shape: The population's shape, ``(population_size, n_params)``
-    :raises ValueError: naming ``population``, unless it is a dense float32 tensor of ``shape`` with values (not a
-        ``meta`` tensor) that are all finite and of magnitude below :data:`MAX_PARAMETER`: a row that is not acts NaN
-        or infinite, which no generation can rank or train on
+    :raises ValueError: naming ``population``, unless it is a dense float32 tensor of ``shape`` with values (not
+        ``meta``), all finite and of magnitude below :data:`MAX_PARAMETER` (else a row acts NaN)
     """
     if (
         not isinstance(population, th.Tensor)

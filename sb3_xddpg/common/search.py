@@ -29,8 +29,7 @@ from sb3_xddpg.common.results import (
 class GeneticSearch(ChampionChallenges):
     """
     The population and the generation of a GA or an X-DDPG, ``model.search``: ``population``, ``fitness`` (NaN for a
-    row not evaluated yet), ``champion``, ``generation`` and ``rng``. SB3's ``save`` pickles :meth:`__getstate__`; its
-    tensors are the model's torch variables. The champion is chosen on held-out episodes (:meth:`challenge_champion`).
+    row not evaluated yet), ``champion``, ``generation`` and ``rng``.
 
     :param seed: The seed of ``rng``
     """
@@ -252,16 +251,7 @@ class GeneticSearch(ChampionChallenges):
         n_candidates: int,
         score: Callable[[th.Tensor], th.Tensor] | None,
     ) -> tuple[th.Tensor, th.Tensor]:
-        """
-        Replace the population by the elites, then the offspring (fitness NaN).
-
-        :param evaluated: The evaluated population
-        :param ranking: Its ranking fitness
-        :param fitness: Its scalar fitness
-        :param n_candidates: See :meth:`finish_generation`
-        :param score: See :meth:`finish_generation`
-        :return: The rows kept as elites and each offspring's two parents
-        """
+        """:return: The elites and each offspring's two parents, the population replaced by them (offspring fitness NaN)"""
         settings = self.settings
         next_population, elites, parents = reproduce(
             evaluated,
@@ -282,22 +272,13 @@ class GeneticSearch(ChampionChallenges):
         return elites, parents
 
     def _count_guided_elites(self, origins: np.ndarray, elites: th.Tensor) -> None:
-        """
-        Update ``generations_without_guided_elite``: reset when a row guided in this generation is an elite, one more when
-        guided rows were evaluated and none is.
-
-        :param origins: The origins of the evaluated population
-        :param elites: The rows kept as elites
-        """
+        """Reset ``generations_without_guided_elite`` when a guided row is an elite, else add one if any was guided."""
         guided = guided_rows(origins, self.settings.n_elites)
         if guided.size:
             made_elite = bool(np.isin(guided, elites.numpy()).any())
             self.generations_without_guided_elite = 0 if made_elite else self.generations_without_guided_elite + 1
 
     def _next_origins(self, elites: th.Tensor) -> np.ndarray:
-        """
-        :param elites: The rows kept as elites
-        :return: The origins of the next population: the elites keep theirs, the rest are offspring
-        """
+        """:return: The origins of the next population: the ``elites`` keep theirs, the rest are offspring"""
         offspring = np.full(self.settings.population_size - len(elites), OFFSPRING, dtype=np.int8)
         return np.concatenate([self.origins[elites.numpy()], offspring])

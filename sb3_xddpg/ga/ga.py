@@ -24,23 +24,12 @@ SelfGA = TypeVar("SelfGA", bound="GA")
 @with_ga_parameters
 class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
     """
-    Genetic Algorithm over DDPG-architecture actors, without gradients: the baseline of Section 3 of
-    "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
-    Reinforcement Learning".
+    Genetic Algorithm over DDPG-architecture actors, without gradients: the baseline of Section 3 of "Gradient Bias to
+    solve the Generalization Limit of Genetic Algorithms through hybridization with Reinforcement Learning".
 
-    Each generation every individual plays ``n_eval_episodes`` episodes without noise; its scalar fitness is
-    the mean return. The ``round(elite_fraction * population_size)`` fittest survive unchanged, the others are
-    replaced by offspring of tournament winners (uniform crossover of whole neurons with probability
-    ``crossover_prob``, then Gaussian mutation). A NaN or infinite fitness ranks below every finite one and is
-    never the champion. ``predict`` acts with the champion (also ``model.champion``): chosen on held-out
-    episodes, so that its fitness is not an overestimate (see
-    :meth:`~sb3_xddpg.common.search.GeneticSearch.challenge_champion`).
-
-    ``num_timesteps`` counts every environment step of the evaluations; callbacks' ``on_step`` is called once
-    per generation (so ``eval_freq`` / ``save_freq`` of SB3 callbacks count generations). ``learn`` runs generations
-    until the budget is spent, and the last one's episodes are truncated rather than overshoot (the budget rule,
-    :meth:`~sb3_xddpg.common.budget.StepBudget.generation_can_start`): ``num_timesteps`` never passes
-    ``total_timesteps`` and ends less than one step per evaluation episode below it.
+    Each generation evaluates, selects and breeds the population (the user guide's "What happens in a generation");
+    ``predict`` acts with the champion, ``model.champion`` (the guide's "The champion"); ``num_timesteps`` counts
+    every evaluation step, and callbacks run once per generation (the guide's "Counting environment steps").
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, or a :class:`GAPolicy` subclass)
     :param env: The environment (only its spaces and spec are used unless ``population_env`` is given)
@@ -133,11 +122,7 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         return total_timesteps, callback
 
     def _expected_generations(self, budget: int) -> int | None:
-        """
-        :param budget: Environment steps
-        :return: About how many generations ``budget`` allows at the expected cost of a generation (None:
-            unknown)
-        """
+        """:return: About how many generations ``budget`` steps allow at a generation's expected cost (None: unknown)"""
         cost = self.budget.expected_generation_cost()
         return None if cost is None else budget // cost
 
@@ -153,8 +138,7 @@ class GA(AtomicSaveMixin, CheckedLoadMixin, EvolutionaryAlgorithm):
         """
         Evolve the population for ``total_timesteps`` environment steps (all evaluation steps).
 
-        :param total_timesteps: Budget of environment steps: an int, or a whole float such as 1e5 (checked first, with
-            the settings as the model holds them now: see the user guide's Reliability, "Settings between learn calls")
+        :param total_timesteps: Budget of environment steps: an int, or a whole float such as 1e5
         :param callback: Callback(s) called once per generation
         :param log_interval: Dump the logs every ``log_interval`` generations
         :param tb_log_name: Name of the run for TensorBoard logging

@@ -1,14 +1,4 @@
-"""
-Checkpoints of a study run, so that a run longer than a session continues where it stopped.
-
-A checkpoint is a folder ``<run dir>/checkpoint/`` holding the model (``model.zip``, SB3's format), its replay
-buffer (``replay_buffer.pkl``, off-policy algorithms) and ``state.pkl``: the run's counters and clocks, the global
-random generators, the explorers' open episodes (:mod:`~sb3_xddpg.study.episodes`), the state of the measuring
-callbacks and the size of every results CSV at that moment. A run resumed from it takes the steps the uninterrupted
-run takes. A new
-checkpoint is written whole into ``checkpoint.new/`` and then renamed into place, so a run killed while it writes
-one keeps the previous one. The folder is deleted when the run is complete (``final.json`` written).
-"""
+"""Checkpoints of a study run (``<run dir>/checkpoint/``), so that a run continues where it stopped."""
 
 import os
 import pickle
@@ -38,12 +28,10 @@ class CheckpointState:
     :param num_timesteps: The model's ``num_timesteps`` when the checkpoint was written (checked at load)
     :param training_s: Training wall-clock seconds so far (measurement excluded, see ``StudyClock``)
     :param training_cpu_s: Process CPU seconds of training so far (measurement excluded)
-    :param csv_sizes: Byte size of each results CSV (by file name) when the checkpoint was written: rows written
-        after it are dropped at resume, since the run plays them again
+    :param csv_sizes: Byte size of each results CSV (by file name) when the checkpoint was written
     :param callbacks: ``state_dict()`` of each measuring callback, by class name
     :param rng: The global random generators (Python, NumPy, torch)
-    :param episodes: The training envs' open episodes (off-policy algorithms, whose checkpoint falls in the middle of
-        them; :func:`~sb3_xddpg.study.episodes.record_episodes`), None: the resumed run begins new ones
+    :param episodes: The training envs' open episodes (:func:`~.record_episodes`; None: the resumed run begins new ones)
     """
 
     num_timesteps: int
@@ -126,8 +114,7 @@ class RunCheckpoint:
         """
         :param model_class: The run's algorithm class
         :param env: A new training env for the loaded model
-        :return: The model with its replay buffer, and the saved state (the global generators already restored, the
-            saved open episodes replayed into ``env``)
+        :return: The model with its replay buffer, and the saved state (global generators and open episodes restored)
         :raises ValueError: if there is no checkpoint, or its model does not match its state
         """
         path = self._current()
@@ -164,10 +151,6 @@ class CheckpointCallback(BaseCallback):
     """
     Writes a :class:`RunCheckpoint` every ``save_freq`` environment steps (``num_timesteps``, every step counted).
 
-    Off-policy algorithms are saved at the start of a rollout, when the steps taken are in the replay buffer and
-    trained on (and an X-DDPG generation due has run); other algorithms (the GA: one ``on_step`` per generation)
-    after a step.
-
     :param checkpoint: Where to write
     :param save_freq: Environment steps between two checkpoints (>= 1)
     :param make_state: Returns the run's :class:`CheckpointState` at the moment of saving
@@ -196,5 +179,6 @@ class CheckpointCallback(BaseCallback):
         return True
 
     def _on_rollout_start(self) -> None:
+        # Off-policy: when the steps taken are in the replay buffer and trained on (and a generation due has run).
         if isinstance(self.model, OffPolicyAlgorithm):
             self._maybe_save()

@@ -1,18 +1,4 @@
-"""
-Rerunning a published study run from its own ``config.json`` with today's code (``python -m sb3_xddpg.study rerun``).
-
-A ``config.json`` holds the study's settings (:class:`~sb3_xddpg.study.config.StudyConfig`) but not the constructors'
-defaults the run took, and some of those have changed since (:data:`DEFAULT_CHANGES`). A rerun therefore pins every
-default that changed after the run's stage (:data:`STAGES`) back to its value then, unless the file sets it. A
-``config.json`` written since this module exists records its stage (``as_of``); an older one is given its stage by
-``--as-of`` (the docs' commands say which). A study setting the file lacks (one added to the runner after the run)
-takes the stage's value where :data:`DEFAULT_CHANGES` has one, else today's default, which is what the runner then
-passed (nothing: the constructor's default, pinned as above).
-
-What has no setting (the final challenge, the budget rule, the champion's trial episodes, ...) cannot be pinned: a
-rerun plays today's rules with the run's settings. The commit of each such change is in CHANGELOG.md; for the
-numbers of a published table bit for bit, run its command at the run's commit (docs/results.md names them).
-"""
+"""Rerunning a study run from its own ``config.json`` with today's code, the defaults changed since pinned back."""
 
 import dataclasses
 import glob
@@ -44,13 +30,11 @@ CURRENT_STAGE = STAGES[-1]
 @dataclass(frozen=True)
 class DefaultChange:
     """
-    A default that changed: from ``stage`` on (the commit ``commit``), ``setting`` of ``algorithms`` is ``after``; a
-    run of an earlier stage took ``before``.
+    A default that changed: from ``stage`` on, ``setting`` of ``algorithms`` is ``after``; before, ``before``.
 
     :param stage: The first stage (:data:`STAGES`) with the new default
     :param commit: The commit that changed it
-    :param algorithms: The study's algorithms whose constructor had the old default (``"study"``: a setting of the
-        study runner's ``config.json`` that the file of an earlier run lacks)
+    :param algorithms: The study's algorithms whose constructor had the old default (``"study"``: a study setting)
     :param setting: The constructor's (or the study's) setting
     :param before: Its value before ``stage``
     :param after: Its default since (checked against the constructors' by the tests)
@@ -115,8 +99,7 @@ def rerun_config(path: str, out: str, as_of: str | None = None, seeds: list[int]
     :param out: The results folder of the rerun (the run's layout under it)
     :param as_of: The run's stage (:data:`STAGES`); None: the one the file records
     :param seeds: Seeds of the rerun (None: the run's own)
-    :return: The study settings that run it again with today's code: the file's, with every default changed since
-        its stage pinned to its value then (where the file sets a setting, the file's value)
+    :return: The study settings that run it again: the file's, every default changed since its stage pinned to then
     :raises ValueError: when the file records no stage and none is given, or holds a setting the study does not know
     """
     with open(path) as file:

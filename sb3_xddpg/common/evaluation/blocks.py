@@ -1,10 +1,4 @@
-"""
-The work the process and Ray evaluators share: the population's ``(individual, episode)`` pairs split into
-rectangular blocks (a range of individuals x a range of episodes), one per worker (:func:`split_population`);
-what runs inside a worker (:class:`BlockWorker`); and :class:`BlockParallelEvaluator`, which hands the blocks
-out, turns the workers' failures into an :class:`~sb3_xddpg.common.evaluation.failures.EvaluationWorkerError`
-and merges the blocks' results into the in-process one (returns, lengths, and transitions in the same order).
-"""
+"""What the process and Ray evaluators share: the population's episodes in blocks, one per worker, merged back."""
 
 import copy
 import os
@@ -33,9 +27,8 @@ from sb3_xddpg.common.evaluation.types import (
 
 def split_population(population_size: int, n_episodes: int, n_blocks: int) -> list[tuple[slice, slice]]:
     """
-    Split the ``(population_size, n_episodes)`` grid of episodes into at most ``n_blocks`` rectangles of nearly
-    equal size: ranges of whole individuals first (so each block stacks few weights), then ranges of episodes
-    when there are more blocks than individuals.
+    Split the ``(population_size, n_episodes)`` grid into at most ``n_blocks`` near-equal rectangles: ranges of
+    individuals first (each block stacks few weights), then of episodes.
 
     :param population_size: Number of individuals
     :param n_episodes: Episodes per individual
@@ -95,9 +88,7 @@ class BlockWorker:
         :param collect_transitions: Whether to record the transitions
         :param max_episode_steps: Steps after which an episode is cut (None: no limit)
         :return: The block's rollout
-        :raises Exception: what the evaluation raised, made sendable
-            (:func:`~sb3_xddpg.common.evaluation.failures.sendable_error`): a worker process sends it with pickle,
-            a Ray actor with cloudpickle, by value, to be unpickled in the learner's process
+        :raises Exception: what the evaluation raised, made sendable (:func:`~.failures.sendable_error`)
         """
         try:
             return self.evaluator.evaluate(
@@ -115,17 +106,15 @@ class BlockWorker:
 
 class BlockParallelEvaluator(PopulationEvaluator):
     """
-    The work shared by the process and Ray evaluators: split the population into blocks, hand block ``w`` to
-    worker ``w``, report failures by individual and worker, and merge the blocks into one result equal to the
-    in-process one (returns, lengths, and transitions in the same order).
+    What the process and Ray evaluators share: block ``w`` to worker ``w``, failures named by individual and worker,
+    and the blocks merged into the in-process result (transitions in the same order).
 
     :param env_fn: Returns a new environment (must be picklable by cloudpickle: an env id lambda, a function)
     :param actor: Actor with the population's architecture
     :param n_workers: Number of workers
     :param max_envs: Upper bound on the environments alive at once in each worker
-    :param timeout: Seconds an evaluation may take from its submission (None: no limit); a worker that has not
-        answered by then is named in an :class:`~sb3_xddpg.common.evaluation.failures.EvaluationWorkerError` and
-        replaced
+    :param timeout: Seconds an evaluation may take from its submission (None: no limit), after which a silent worker
+        is named in the error and replaced
     """
 
     def __init__(
@@ -145,13 +134,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
 
     @abstractmethod
     def _send(self, tasks: list[tuple[np.ndarray, np.ndarray]], options: tuple[Any, ...]) -> None:
-        """
-        Hand block ``w`` to worker ``w`` without waiting.
-
-        :param tasks: For block ``w``: the parameter rows of its individuals and their seeds
-        :param options: The rest of :meth:`BlockWorker.evaluate`'s arguments (normalizer, collect_transitions,
-            max_episode_steps), the same for every block
-        """
+        """Hand block ``w`` (``tasks[w]``: rows and seeds) to worker ``w``, with :meth:`BlockWorker.evaluate`'s ``options``."""
 
     def _abandon(self) -> None:
         """Forget an evaluation that was interrupted, so that none of its answers reaches a later one."""

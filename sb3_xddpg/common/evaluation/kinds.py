@@ -39,9 +39,7 @@ def check_evaluator_args(evaluator: str, n_eval_workers: int | None, eval_timeou
 
 def resolve_evaluator(evaluator: str, n_eval_workers: int | None, async_generations: bool = False) -> tuple[str, int | None]:
     """
-    The whole ``"auto"`` rule (docs/performance.md says why): worker processes for asynchronous generations (a core
-    left to the learner), or for more than one worker asked, or from :data:`AUTO_PROCESSES_MIN_CORES` usable cores;
-    else in process; never Ray. Other kinds are returned unchanged.
+    The whole ``"auto"`` rule (docs/performance.md says why); other kinds are returned unchanged.
 
     :param evaluator: One of :data:`EVALUATOR_KINDS`
     :param n_eval_workers: Number of workers, or None

@@ -1,18 +1,7 @@
 """
-Population evaluation outside the learner's process: in local worker processes (:class:`ProcessEvaluator`) or
-as Ray actors on whatever cluster ``ray.init`` reaches (:class:`RayEvaluator`).
-
-Both split the population's ``(individual, episode)`` pairs into rectangular blocks (a range of individuals x a
-range of episodes), one per worker (:mod:`~sb3_xddpg.common.evaluation.blocks`). Each worker keeps its
-environments between generations and evaluates its block with the same batched rollout as
-:class:`~sb3_xddpg.common.evaluation.InProcessEvaluator`; parameters go in and returns, lengths and transitions
-come back as numpy arrays. Since every episode is reset with its own seed from the ``seeds`` array, results equal
-the in-process ones, and the transitions are put back in the in-process order, so X-DDPG's genetic memory
-receives the same rows in the same order.
-
-A worker that raises or dies makes :meth:`evaluate` raise :class:`EvaluationWorkerError` naming the worker and
-the individual(s) it was evaluating (:mod:`~sb3_xddpg.common.evaluation.failures`); no fitness is returned for
-that generation.
+Population evaluation outside the learner's process: local worker processes (:class:`ProcessEvaluator`) or Ray
+actors (:class:`RayEvaluator`), each playing a block of the population's episodes with the in-process rollout, so
+that the results, transitions included, are the in-process ones; a failed worker raises :class:`EvaluationWorkerError`.
 """
 
 import importlib.util
@@ -81,17 +70,14 @@ def _process_worker(remote: Connection, parent_remote: Connection, payload: byte
 
 class ProcessEvaluator(BlockParallelEvaluator):
     """
-    Evaluates the population in ``n_workers`` local worker processes, each stepping its block of episodes with
-    one batched forward pass per step. Workers start on the first :meth:`evaluate` and keep their environments
-    until :meth:`close` (which a model's ``learn`` calls when it returns); after a worker died, the pool is closed
-    and the next :meth:`evaluate` starts a new one.
+    Evaluates the population in ``n_workers`` local worker processes, which keep their envs until :meth:`close` (a
+    model's ``learn`` calls it when it returns); a pool that lost a worker is started anew.
 
     :param env_fn: Returns a new environment (cloudpickled to the workers)
     :param actor: Actor with the population's architecture
     :param n_workers: Number of worker processes (None: one per usable core)
     :param max_envs: Upper bound on the environments alive at once in each worker
-    :param start_method: multiprocessing start method (None: ``forkserver`` where available, else ``spawn``,
-        as SB3's SubprocVecEnv; ``fork`` is unsafe once torch has started its threads)
+    :param start_method: multiprocessing start method (None: ``forkserver`` where available, else ``spawn``, as SB3's)
     :param timeout: Seconds an evaluation may take from its submission (None: no limit)
     """
 
@@ -105,7 +91,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
         timeout: float | None = None,
     ) -> None:
         super().__init__(env_fn, actor, usable_cores() if n_workers is None else n_workers, max_envs, timeout)
-        if start_method is None:
+        if start_method is None:  # fork is unsafe once torch has started its threads
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.start_method = start_method
         self.processes: list[Any] = []
@@ -137,11 +123,7 @@ class ProcessEvaluator(BlockParallelEvaluator):
             raise EvaluationWorkerError(f"Evaluation workers failed to start: {details}", sorted(failed), [])
 
     def _collect(self, workers: list[int], deadline: float | None = None) -> dict[int, tuple[str, Any]]:
-        """
-        Wait for one message from each of ``workers``; a worker that exits without answering gives
-        ``("died", "exit code N")``, one still silent at ``deadline`` (a ``time.perf_counter()`` value)
-        ``("timeout", seconds)``.
-        """
+        """Wait for a message from each of ``workers``: ``("died", ...)`` if it exits, ``("timeout", ...)`` at ``deadline``."""
         answers: dict[int, tuple[str, Any]] = {}
         pending = set(workers)
         while pending:
@@ -235,13 +217,9 @@ def ray_is_installed() -> bool:
 
 class RayEvaluator(BlockParallelEvaluator):
     """
-    Evaluates the population as ``n_workers`` Ray actors (one CPU each), on the cluster this process is
-    connected to: the one of an earlier ``ray.init(address=...)``, else ``ray.init(address=address)`` (None:
-    ``RAY_ADDRESS`` if set, otherwise a new local cluster, which stays up for the process, as after a user's
-    ``ray.init``: Ray stops it at exit, ``ray.shutdown()`` sooner). Every node needs sb3-xddpg and the
-    environment's packages installed. Actors start on the first :meth:`evaluate` and keep their environments
-    between generations until :meth:`close` (which a model's ``learn`` calls when it returns) gives their CPUs back
-    to the cluster; an actor that died is replaced on the next :meth:`evaluate`.
+    Evaluates the population as ``n_workers`` Ray actors (one CPU each) on the cluster ``ray.init`` reaches (an
+    earlier one, else ``address``, ``RAY_ADDRESS`` or a new local one); every node needs sb3-xddpg and the env's
+    packages. Actors keep their envs until :meth:`close` (at the end of ``learn``); a dead one is replaced.
 
     :param env_fn: Returns a new environment (cloudpickled by Ray)
     :param actor: Actor with the population's architecture

@@ -54,8 +54,7 @@ def check_env_id(parser: argparse.ArgumentParser, env_id: str) -> None:
 def save_path(name: str) -> Path:
     """
     :param name: The ``--save`` argument
-    :return: The file the model is saved to: ``name``, with ``.zip`` added when it has no suffix, as SB3's ``save``
-        does (given a suffix, SB3 keeps the path as it is)
+    :return: The file the model is saved to: ``name``, with ``.zip`` added when it has no suffix, as SB3's ``save`` does
     """
     path = Path(name)
     return path if path.suffix else path.with_name(f"{path.name}.zip")
@@ -63,11 +62,7 @@ def save_path(name: str) -> Path:
 
 def minimum_timesteps(model: XDDPG) -> int | None:
     """
-    The smallest budget in which the budget rule lets ``model``'s first generation run whole, and so crown a champion:
-    ``generation_freq`` explorer steps, then the generation's expected cost (its population's and held-out episodes'
-    at the env's ``TimeLimit``, :meth:`~sb3_xddpg.common.budget.StepBudget.expected_generation_cost`) within what the
-    budget leaves beside the final challenge's reserve (:meth:`~sb3_xddpg.common.budget.StepBudget.generation_budget`),
-    priced as the generation will price it, at episodes of the ``TimeLimit``.
+    The smallest budget in which the budget rule lets ``model``'s first generation run whole, and so crown a champion.
 
     :param model: A new model, with its env
     :return: That budget, None when the env's episodes have no ``TimeLimit`` (the cost is then unknown)

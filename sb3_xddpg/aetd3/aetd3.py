@@ -184,13 +184,7 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
 
     @staticmethod
     def _check_buffer_kwargs(replay_buffer_kwargs: dict[str, Any] | None) -> None:
-        """
-        Refuse the memory settings in ``replay_buffer_kwargs`` (a constructor check only: ``_setup_model`` puts the
-        model's own there).
-
-        :param replay_buffer_kwargs: The constructor's ``replay_buffer_kwargs``
-        :raises ValueError: naming the memory settings it holds
-        """
+        """Refuse the memory settings in ``replay_buffer_kwargs`` (at construction; ``_setup_model`` puts them there)."""
         duplicated = sorted(set(replay_buffer_kwargs or {}) & set(MEMORY_ARGUMENTS))
         if duplicated:
             raise ValueError(
@@ -208,11 +202,7 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
         )
 
     def _check_explorer_noise(self) -> None:
-        """
-        Check ``explorer_noise_scales`` against the number of explorers, at construction and at ``load``.
-
-        :raises ValueError: naming the setting, the number of envs and, for ``load``, how to pass new scales
-        """
+        """Check ``explorer_noise_scales`` against the number of explorers, at construction and at ``load``."""
         scales = self.explorer_noise_scales
         if scales is None:
             return
@@ -241,10 +231,7 @@ class AETD3(AtomicSaveMixin, CheckedLoadMixin, TD3):
         super()._setup_model()
 
     def _explorer_noise(self) -> ExplorerActionNoise:
-        """
-        :return: ``action_noise`` as one copy per explorer, scaled by ``explorer_noise_scales`` (kept if it is one)
-        :raises ValueError: if the scales do not fit the number of explorers (see :meth:`_check_explorer_noise`)
-        """
+        """:return: ``action_noise`` as one copy per explorer, scaled by ``explorer_noise_scales`` (kept if it is one)"""
         assert self.env is not None, "You must set the environment before calling learn()"
         self._check_explorer_noise()
         n_explorers = self.env.num_envs

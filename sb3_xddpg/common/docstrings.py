@@ -1,9 +1,6 @@
 """
-Parameter docs written once. The docs of the parameters GA, XTD3 and XDDPG share
-(:data:`~sb3_xddpg.common.checks.GA_ARGUMENTS`): :func:`with_ga_parameters` puts them into a class docstring at each
-line ``.. GA parameters: <first> to <last>`` (a reST comment, so a docstring without the decorator still renders).
-The docstring of a DDPG special case (AEDDPG of AETD3, XDDPG of XTD3): :func:`as_special_case_of` follows the class's
-own introduction with its TD3 version's description and parameters, less those the special case does not take.
+Parameter docs written once: :func:`with_ga_parameters` puts the GA's into a class docstring at each line
+``.. GA parameters: <first> to <last>`` (a reST comment), :func:`as_special_case_of` a TD3 class's into its DDPG case's.
 """
 
 import inspect
@@ -103,10 +100,8 @@ _PARAMETER = re.compile(r"^:param (\w+):")
 
 def as_special_case_of(general: type) -> Callable[[SomeClass], SomeClass]:
     """
-    A class decorator for a special case of ``general`` whose constructor takes fewer arguments (AEDDPG of AETD3,
-    XDDPG of XTD3, as SB3's DDPG of TD3): the class's docstring, its own introduction, is followed by ``general``'s
-    docstring after its first paragraph (the description and the parameters), less the ``:param`` entries of the
-    arguments the class's constructor does not take.
+    A class decorator for a special case of ``general`` (AEDDPG of AETD3, XDDPG of XTD3): its own introduction, then
+    ``general``'s docstring after its first paragraph, less the ``:param`` entries of the arguments it does not take.
 
     :param general: The class whose description and parameter docs the special case shares
     :return: The decorator

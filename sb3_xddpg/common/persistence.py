@@ -12,10 +12,8 @@ from sb3_xddpg.common.notices import warn
 
 class AtomicSaveMixin(BaseAlgorithm):
     """
-    SB3's ``save``, written to a temporary file in the target's folder and renamed into place once complete: a save
-    that raises (a parameter that cannot be pickled, a full disk) or is killed leaves the previous file as it was.
-    The file format and SB3's path rules (``.zip`` added to a path without a suffix, missing folders made, a path
-    that is a folder saved to ``<path>_2``) are SB3's; a file object is written to directly, as SB3 does.
+    SB3's ``save``, written to a temporary file in the target's folder and renamed into place once complete, so that
+    a save that raises or is killed leaves the previous file as it was; SB3's format and path rules.
     """
 
     def save(

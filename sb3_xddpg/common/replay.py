@@ -15,8 +15,7 @@ def extend_buffer(buffer: ReplayBuffer, transitions: Transitions) -> None:
     Write many transitions into a single-env :class:`ReplayBuffer` at once (circular, oldest overwritten).
 
     :param buffer: A replay buffer with ``n_envs == 1``
-    :param transitions: Rows to append, observations in any shape that holds the buffer's per row (a Discrete
-        observation may be a scalar); if there are more than the buffer holds, only the newest are kept
+    :param transitions: Rows to append (observations in any shape holding the buffer's; past capacity, the newest)
     """
     assert buffer.n_envs == 1, "extend_buffer writes into single-env buffers"
     n = len(transitions)

@@ -31,11 +31,9 @@ class SearchViews:
     @population.setter
     def population(self, population: th.Tensor) -> None:
         """
-        Set the population (to seed it, say) to a copy of ``population`` (:meth:`~sb3_xddpg.common.search.GeneticSearch.
-        set_population`): its fitness is unknown (NaN) until a generation evaluates it, and its origins ``unknown``.
+        Set the population (to seed it, say) to a copy of ``population``, its fitness NaN and its origins ``unknown``.
 
-        :param population: A float32 tensor of the shape the population has, of finite values (see
-            :func:`~sb3_xddpg.common.population.check_population`)
+        :param population: A float32 tensor of the population's shape, of finite values (:func:`~.check_population`)
         :raises ValueError: naming ``population`` and what is allowed; the population is then unchanged
         """
         self.search.set_population(population)

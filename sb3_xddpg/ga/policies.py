@@ -22,14 +22,11 @@ _NOT_A_GA_POLICY_ARGUMENT = {
 
 def check_policy_kwargs(policy_class: type[BasePolicy], policy_kwargs: Mapping[str, Any]) -> None:
     """
-    Refuse, before the policy is built, a ``policy_kwargs`` key that the policy's constructor does not take (Python
-    would raise a TypeError naming neither ``policy_kwargs`` nor why); nothing is dropped. A constructor that takes
-    ``**kwargs`` takes every key.
+    Refuse, before the policy is built, a ``policy_kwargs`` key that the policy's constructor does not take.
 
     :param policy_class: The GA's policy class (a :class:`GAPolicy` or a subclass)
     :param policy_kwargs: The ``policy_kwargs`` the GA was given
-    :raises ValueError: naming ``policy_kwargs['key']``, why a GA policy does not take it (``n_critics``: a GA has
-        no critic) and the keys the policy takes
+    :raises ValueError: naming ``policy_kwargs['key']``, why a GA policy does not take it and the keys it takes
     """
     parameters = inspect.signature(policy_class.__init__).parameters
     if any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in parameters.values()):
@@ -56,8 +53,7 @@ class GAPolicy(BasePolicy):
     :param lr_schedule: Unused (the GA takes no gradient steps); accepted for SB3's policy interface
     :param net_arch: Hidden layer sizes of the actor; None means DDPG's [400, 300]
     :param activation_fn: Activation function
-    :param features_extractor_class: Features extractor to use (None: the class's default, ``FlattenExtractor``
-        for :class:`GAPolicy`)
+    :param features_extractor_class: Features extractor to use (None: the class's default, ``FlattenExtractor`` here)
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     """
@@ -126,18 +122,12 @@ MlpPolicy = GAPolicy
 
 
 class CnnPolicy(GAPolicy):
-    """
-    :class:`GAPolicy` for image observations: a ``NatureCNN`` features extractor by default (SB3's TD3 ``CnnPolicy``).
-    The population of such actors is evaluated one individual at a time. Takes :class:`GAPolicy`'s parameters.
-    """
+    """:class:`GAPolicy` for image observations: a ``NatureCNN`` features extractor by default, as SB3's TD3's."""
 
     default_features_extractor_class = NatureCNN
 
 
 class MultiInputPolicy(GAPolicy):
-    """
-    :class:`GAPolicy` for Dict observations: a ``CombinedExtractor`` by default (SB3's TD3 ``MultiInputPolicy``).
-    The population of such actors is evaluated one individual at a time. Takes :class:`GAPolicy`'s parameters.
-    """
+    """:class:`GAPolicy` for Dict observations: a ``CombinedExtractor`` by default, as SB3's TD3's."""
 
     default_features_extractor_class = CombinedExtractor

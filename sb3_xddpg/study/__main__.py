@@ -93,8 +93,7 @@ def algorithm_kwargs_value(text: str) -> dict[str, dict[str, Any]]:
 
 def check_env_id(parser: argparse.ArgumentParser, env_id: str) -> None:
     """
-    Exit through ``parser.error`` (status 2, the usage and the message) unless ``env_id`` makes an env with Box
-    actions, which every algorithm of the study needs.
+    Exit through ``parser.error`` (status 2) unless ``env_id`` makes an env with Box actions, as the study needs.
 
     :param parser: The ``run`` command's parser
     :param env_id: What ``--env`` was given

@@ -1,8 +1,4 @@
-"""
-Figures and table of the study, from the files :func:`~sb3_xddpg.study.runner.run_study` writes (every number
-is read from them): the paper's Fig. 1 to 4 as PNG and a markdown table. Needs matplotlib and pandas
-(``pip install sb3-xddpg[study]``).
-"""
+"""The study's figures (the paper's Fig. 1 to 4) and table, read from the runs' files; needs ``sb3-xddpg[study]``."""
 
 import glob
 import json
@@ -52,8 +48,7 @@ def load_runs(out: str) -> dict[str, pd.DataFrame]:
     Read every run under ``out`` (``<env>/<algorithm>/seed_<seed>/``), complete or not.
 
     :param out: Results folder of :func:`~sb3_xddpg.study.runner.run_study`
-    :return: ``finals`` (one row per complete run and member), ``curves``, ``distributions`` and ``generations``,
-        each with ``env``, ``algorithm`` and ``seed`` columns (empty frames where nothing was written)
+    :return: ``finals`` (a row per complete run and member), ``curves``, ``distributions`` and ``generations`` frames
     """
     tables: dict[str, list[pd.DataFrame]] = {"curves": [], "distributions": [], "generations": []}
     finals: list[dict[str, Any]] = []
@@ -127,8 +122,7 @@ def _empty(ax: Any, text: str) -> None:
 
 def figure_1(data: dict[str, pd.DataFrame], path: str) -> str:
     """
-    Fig. 1: mean and best scalar fitness of the GA population per generation, one panel per env; lines are
-    the mean over seeds, shading the range over seeds.
+    Fig. 1: mean and best scalar fitness of the GA population per generation (mean and range over seeds), per env.
 
     :param data: Output of :func:`load_runs`
     :param path: PNG file to write
@@ -219,9 +213,8 @@ def _distribution_figure(data: dict[str, pd.DataFrame], algorithms: list[str], t
 
 def figure_2(data: dict[str, pd.DataFrame], path: str) -> str:
     """
-    Fig. 2: GA individuals' estimated fitness distribution (mean +- std) against their scalar fitness, for (a)
-    the last generation and (b) the best individuals in evolution history; points below the diagonal are
-    overestimated.
+    Fig. 2: GA individuals' fitness distribution (mean +- std) against their scalar fitness, (a) the last
+    generation and (b) the best in history; points below the diagonal are overestimated.
 
     :param data: Output of :func:`load_runs`
     :param path: PNG file to write
@@ -232,8 +225,7 @@ def figure_2(data: dict[str, pd.DataFrame], path: str) -> str:
 
 def figure_3(data: dict[str, pd.DataFrame], path: str) -> str:
     """
-    Fig. 3: as Fig. 2 for the GA and X-DDPG together (with and without Gradient Bias); circled points are the
-    injected DDPG actors.
+    Fig. 3: as Fig. 2 for the GA and X-DDPG together; circled points are the injected DDPG actors.
 
     :param data: Output of :func:`load_runs`
     :param path: PNG file to write
@@ -259,9 +251,8 @@ def _on_grid(frame: pd.DataFrame, x: str, grid: np.ndarray) -> np.ndarray:
 
 def figure_4a(data: dict[str, pd.DataFrame], path: str) -> str:
     """
-    Fig. 4a: return of the X-DDPG DDPG agent and champion, AE-DDPG, DDPG, ARS (and the GA champion) against
-    env steps (every step counted, GA evaluations included) and against training wall-clock (measurement
-    excluded); lines are the mean over seeds, shading the range over seeds.
+    Fig. 4a: return of each algorithm's agent and champion against env steps (all counted) and training wall-clock
+    (measurement excluded); mean and range over seeds.
 
     :param data: Output of :func:`load_runs`
     :param path: PNG file to write
@@ -306,8 +297,7 @@ def figure_4a(data: dict[str, pd.DataFrame], path: str) -> str:
 
 def figure_4b(data: dict[str, pd.DataFrame], path: str) -> str:
     """
-    Fig. 4b: X-DDPG's best individuals in history (scalar fitness and estimated distribution) against the
-    return of its DDPG agent, over env steps.
+    Fig. 4b: X-DDPG's best individuals in history (scalar fitness, distribution) and its agent's return, over steps.
 
     :param data: Output of :func:`load_runs`
     :param path: PNG file to write
@@ -364,9 +354,8 @@ def figure_4b(data: dict[str, pd.DataFrame], path: str) -> str:
 
 def results_table(data: dict[str, pd.DataFrame]) -> str:
     """
-    The markdown table: per env and algorithm (and member), the final 50-episode mean over seeds +- its std
-    over seeds, the mean within-run std, the mean overestimation gap of the best-in-history individuals and of
-    the last population, env steps, generations and training wall time.
+    The markdown table: per env, algorithm and member, the final mean over seeds +- its std, the within-run std, the
+    overestimation gaps, env steps, generations and training wall time.
 
     :param data: Output of :func:`load_runs`
     :return: The table as markdown

@@ -1,8 +1,4 @@
-"""
-What the study's measuring callbacks (:mod:`~sb3_xddpg.study.callbacks`) record with: the training clock that leaves
-their measurement out (:class:`StudyClock`) and the CSV writer that keeps every row written so far
-(:class:`CsvWriter`).
-"""
+"""What the study's measuring callbacks record with: a training clock without their time, and a CSV writer."""
 
 import csv
 import os
@@ -16,9 +12,7 @@ from sb3_xddpg.common.notices import warn
 
 class StudyClock:
     """
-    Training wall-clock and process CPU time without measurement: the time since ``start()`` minus the time spent
-    inside ``measuring()`` blocks, so evaluation callbacks do not slow down the curves they draw. A resumed run
-    starts it with the seconds it had trained before it stopped.
+    Training wall-clock and CPU time since ``start()``, less the time spent inside ``with clock:`` blocks.
     """
 
     def __init__(self) -> None:
@@ -56,11 +50,8 @@ class StudyClock:
 
 class CsvWriter:
     """
-    Appends rows to a CSV file and flushes each one, so a run cut short leaves every row written so far.
-
-    A file that holds rows already (a run that continues) keeps its header: rows are written in its columns, so one
-    begun by a version that wrote fewer columns stays one table (the columns it lacks are not written, with a
-    warning). A file that holds only a header gets this version's.
+    Appends rows to a CSV file and flushes each one; a file that holds rows already keeps its header (the columns
+    it lacks are not written, with a warning).
 
     :param path: File to write (its folder is created); None writes nothing
     :param columns: Column names, written as a header when the file is new

@@ -103,10 +103,7 @@ def _run_settings(config: StudyConfig, algorithm: str, seed: int) -> dict[str, A
 def _resume_run(
     config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCheckpoint
 ) -> tuple[BaseAlgorithm, CheckpointState]:
-    """
-    :return: The run's model and the checkpoint's state, the results CSVs cut back to their size at the checkpoint
-    :raises ValueError: if the checkpoint was written with other settings
-    """
+    """:return: The run's model and the checkpoint's state, the results CSVs cut back to their size at the checkpoint"""
     run_dir = config.run_dir(algorithm, seed)
     config_path = os.path.join(run_dir, "config.json")
     with open(config_path) as file:
@@ -129,10 +126,7 @@ def _resume_run(
 
 
 def _start_run(config: StudyConfig, algorithm: str, seed: int, checkpoint: RunCheckpoint) -> tuple[BaseAlgorithm, Any]:
-    """
-    :return: The run's model and, when it continues from ``checkpoint``, the checkpoint's state (None: a new run)
-    :raises ValueError: if the checkpoint was written with other settings
-    """
+    """:return: The run's model and, continuing from ``checkpoint`` (which must have its settings), its state, else None"""
     if checkpoint.exists():
         return _resume_run(config, algorithm, seed, checkpoint)
     run_dir = config.run_dir(algorithm, seed)

@@ -20,11 +20,9 @@ SelfXDDPG = TypeVar("SelfXDDPG", bound="XDDPG")
 @as_special_case_of(XTD3)
 class XDDPG(XTD3, AEDDPG):
     """
-    Explorative DDPG: a Genetic Algorithm over DDPG-architecture actors run beside an AE-DDPG learner, from
-    "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through hybridization with
-    Reinforcement Learning". It is :class:`~sb3_xddpg.XTD3` with SB3's DDPG as the learner: one critic and no policy
-    delay nor target policy smoothing, fixed as SB3's ``DDPG`` fixes them of ``TD3`` (its constructor takes none of
-    TD3's own arguments); a subclass of :class:`~sb3_xddpg.AEDDPG` and of SB3's ``DDPG`` too.
+    Explorative DDPG, from "Gradient Bias to solve the Generalization Limit of Genetic Algorithms through
+    hybridization with Reinforcement Learning": :class:`~sb3_xddpg.XTD3` with DDPG's settings fixed, as SB3's ``DDPG``
+    fixes them of ``TD3``; a subclass of :class:`~sb3_xddpg.AEDDPG` and of SB3's ``DDPG`` too.
     """
 
     def __init__(

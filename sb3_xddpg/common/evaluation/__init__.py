@@ -1,7 +1,6 @@
 """
-Evaluation of a whole population, one job per module (docs/architecture.md's table): ``types``, ``envs``,
-``rollout``, ``in_process``, ``failures``, ``blocks``, ``workers``, ``kinds``. For the same population and seeds
-every evaluator returns the same returns, lengths and transitions, in the same order.
+Evaluation of a whole population, one job per module (docs/architecture.md's table): for the same population and
+seeds every evaluator returns the same returns, lengths and transitions, in the same order.
 """
 
 from sb3_xddpg.common.evaluation.envs import EnvFactory, population_env_factory

@@ -58,9 +58,7 @@ def describe_error(error: BaseException) -> str:
 
 
 def _round_trips(error: BaseException) -> bool:
-    """:param error: What a worker raised
-    :return: Whether pickle, which pickles classes by name only, can send ``error`` and read it back
-    """
+    """:return: Whether pickle, which pickles classes by name only, can send ``error`` and read it back"""
     try:
         pickle.loads(pickle.dumps(error))
     except Exception:
@@ -84,10 +82,7 @@ def sendable_error(error: BaseException) -> BaseException:
 
 
 def _describe_block(rows: slice, cols: slice) -> str:
-    """:param rows: The block's individuals
-    :param cols: The block's episodes
-    :return: ``"individuals 2-3 (episodes 0-4)"``
-    """
+    """:return: A block's individuals and episodes as words: ``"individuals 2-3 (episodes 0-4)"``"""
     individuals = f"individual {rows.start}" if rows.stop - rows.start == 1 else f"individuals {rows.start}-{rows.stop - 1}"
     return f"{individuals} (episodes {cols.start}-{cols.stop - 1})"
 

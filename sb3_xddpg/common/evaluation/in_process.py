@@ -23,16 +23,15 @@ def wave_width(population_size: int, n_episodes: int, max_envs: int) -> int:
     :param population_size: Number of individuals
     :param n_episodes: Episodes per individual
     :param max_envs: The evaluator's ``max_envs``
-    :return: How many episodes of every individual :class:`InProcessEvaluator` plays in one wave (the episodes
-        of wave ``w`` are ``w * width ... (w + 1) * width - 1``)
+    :return: How many episodes of every individual :class:`InProcessEvaluator` plays in one wave
     """
     return max(1, min(n_episodes, max_envs // population_size))
 
 
 def transition_layout(lengths: np.ndarray, max_envs: int) -> tuple[np.ndarray, np.ndarray]:
     """
-    Which episode and step each row of :meth:`InProcessEvaluator.evaluate`'s transitions comes from, computed
-    from the episode lengths alone (rows are wave by wave, then step by step, then environment by environment).
+    Which episode and step each row of :meth:`InProcessEvaluator.evaluate`'s transitions comes from (wave by wave,
+    step by step, env by env).
 
     :param lengths: Episode lengths of the evaluation, ``(population_size, n_episodes)``
     :param max_envs: The evaluator's ``max_envs``
@@ -54,10 +53,7 @@ def transition_layout(lengths: np.ndarray, max_envs: int) -> tuple[np.ndarray, n
 
 class InProcessEvaluator(PopulationEvaluator):
     """
-    Evaluates the population in this process with one batched forward pass per step.
-
-    Episodes run in waves of at most ``max_envs`` environments (whole individuals' episode blocks), so that
-    estimating 50-episode distributions of many individuals does not create hundreds of environments at once.
+    Evaluates the population in this process, in waves of at most ``max_envs`` envs, one forward pass per step.
 
     :param env_fn: Returns a new environment
     :param actor: Actor with the population's architecture

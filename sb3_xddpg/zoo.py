@@ -297,8 +297,7 @@ CONVERTERS = {
 
 def register() -> None:
     """
-    Add ``xddpg``, ``aeddpg``, ``xtd3``, ``aetd3`` and ``ga`` to rl_zoo3's algorithm, sampler and converter tables,
-    in place; idempotent.
+    Add the package's algorithms to rl_zoo3's algorithm, sampler and converter tables, in place; idempotent.
 
     :raises ImportError: if rl_zoo3 is not installed
     """
@@ -313,8 +312,7 @@ def register() -> None:
 
 class EnjoyLoader:
     """
-    Stands in for an algorithm class in rl_zoo3's table while ``enjoy`` / ``record_video`` run: its ``load`` gives
-    the model, with tiny replay memories, or the population's champion.
+    Stands in for a class in rl_zoo3's table during ``enjoy``: its ``load`` gives the model or its champion.
 
     :param algo_class: The registered class
     :param champion: Whether to return ``model.champion`` instead of the model

@@ -17,10 +17,7 @@ MAX_UNCHALLENGED_GENERATIONS = 5
 
 
 class StepBudget:
-    """
-    The evaluations' step counts and the budget rule, ``model.budget``: given the steps so far, the budget of
-    ``learn`` and the env's ``TimeLimit``, its ``count`` methods return the steps the algorithm counts.
-    """
+    """The evaluations' step counts and the budget rule, ``model.budget``, given the numbers it judges."""
 
     SAVED = (
         "eval_timesteps",

@@ -46,10 +46,7 @@ class GenerationHost(Protocol):
 
 
 class GenerationCallback(BaseCallback):
-    """
-    Runs X-DDPG's generations, and near the end of the budget its final challenge, from SB3's loop: after the user's
-    callbacks, at the end of each rollout (its transitions stored; never after a callback stopped training).
-    """
+    """Runs X-DDPG's generations and its final challenge from SB3's loop, at the end of each rollout."""
 
     def _on_step(self) -> bool:
         return True

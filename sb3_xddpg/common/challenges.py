@@ -62,8 +62,7 @@ class ChampionChallenges:
         steps: tuple[int, int],
     ) -> Duel | None:
         """
-        Choose the champion: on held-out episodes in a challenge that fits ``champion_budget``, or by the highest scalar
-        fitness ever seen (``champion_eval_episodes == 0``).
+        Choose the champion on held-out episodes, or by the highest fitness ever (``champion_eval_episodes == 0``).
 
         :param rollout: The generation's evaluation of ``population``
         :param ranking: Its ranking fitness

@@ -28,8 +28,7 @@ def play_duel(
     episode_length: float | None = None,
 ) -> Duel:
     """
-    The challengers and the champion play a held-out trial; the best trial mean that beats the champion's is crowned
-    on fresh episodes (the rule: the user guide's "The champion"); with an ``allowance``, the trial is lengthened.
+    The challengers and the champion play a held-out trial and its winner is confirmed (the guide's "The champion").
 
     :param champion: The champion, settled and crowned in place
     :param challengers: Flat parameters of the challengers, ``(n, n_params)``

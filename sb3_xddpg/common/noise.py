@@ -9,8 +9,7 @@ from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 
 class RandomWalkActionNoise(ActionNoise):
     """
-    AE-DDPG's random-walk action noise: zero-mean Gaussian steps from ``mean`` (again at each ``reset``), confined to
-    ``mean +- bound`` so that over a long episode it perturbs the actions instead of saturating them.
+    AE-DDPG's random-walk action noise: Gaussian steps from ``mean`` (again at each ``reset``) within ``mean +- bound``.
 
     :param mean: Starting point of the walk, in the action space's shape
     :param sigma: Standard deviation of each step's increment, same shape (>= 0)

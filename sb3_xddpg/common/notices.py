@@ -11,8 +11,7 @@ _LIBRARIES = tuple(os.path.dirname(path) + os.sep for path in (os.path.dirname(_
 
 def warn(message: str, category: type[Warning] = UserWarning) -> None:
     """
-    ``warnings.warn`` at the first frame outside sb3-xddpg and SB3 (under ``python -m sb3_xddpg...``: the package's
-    outermost frame).
+    ``warnings.warn`` at the first frame outside sb3-xddpg and SB3 (under ``python -m``, the package's outermost).
 
     :param message: The warning's text
     :param category: The warning's class

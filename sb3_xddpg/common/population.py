@@ -83,8 +83,7 @@ _ANNOUNCED: set[str] = set()
 
 class StackedActor:
     """
-    Forward pass of many actors of one architecture at once: one batched matrix product per layer for the MlpPolicy
-    actor; for any other architecture, each individual in turn (slower, said once).
+    Forward pass of many actors of one architecture at once (an MlpPolicy's stacked; others in turn, said once).
 
     :param template: Actor whose architecture every individual has; it is copied to the CPU, never modified
     """

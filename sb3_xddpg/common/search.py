@@ -28,8 +28,7 @@ from sb3_xddpg.common.results import (
 
 class GeneticSearch(ChampionChallenges):
     """
-    The population and the generation of a GA or an X-DDPG, ``model.search``: ``population``, ``fitness`` (NaN for a
-    row not evaluated yet), ``champion``, ``generation`` and ``rng``.
+    The population and the generation of a GA or an X-DDPG, ``model.search``, with its champion and generator.
 
     :param seed: The seed of ``rng``
     """
@@ -122,8 +121,7 @@ class GeneticSearch(ChampionChallenges):
 
     def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
         """
-        Inject ``injected`` into the last row (never an elite) and draw the evaluation seeds (one row of them for all with
-        ``common_random_numbers``). The population must not change until :meth:`finish_generation`.
+        Inject ``injected`` into the last row and draw the seeds; the population must not change until it is finished.
 
         :param injected: Flat parameters of an actor to inject (the learner's in X-DDPG), or None
         :return: The row of the injected actor (None if none) and the seeds, ``(population_size, n_eval_episodes)``
@@ -142,8 +140,7 @@ class GeneticSearch(ChampionChallenges):
         self, train: Callable[[th.Tensor], th.Tensor], fraction: float, *, patience: int = 0
     ) -> tuple[list[int], list[int]]:
         """
-        Let ``train`` change the first ``round(fraction * n)`` of the ``n`` offspring rows, the injected row left out; a row
-        it gives back non-finite is kept as it was. After ``patience`` generations without a guided elite, only one row.
+        Let ``train`` change the first ``fraction`` of the offspring rows (a non-finite result is not kept).
 
         :param train: Maps offspring rows ``(k, n_params)`` to their trained parameters
         :param fraction: The share of the offspring to train, in [0, 1]

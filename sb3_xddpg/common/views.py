@@ -11,10 +11,7 @@ from sb3_xddpg.common.search import GeneticSearch
 
 
 class SearchViews:
-    """
-    The views of :class:`~sb3_xddpg.common.evolution.EvolutionaryAlgorithm`: read-only but ``population``, which may
-    be set to a tensor of its shape (they change through the search).
-    """
+    """The views of :class:`~sb3_xddpg.common.evolution.EvolutionaryAlgorithm`, read-only but ``population``."""
 
     search: GeneticSearch
     budget: StepBudget

@@ -45,8 +45,7 @@ def check_policy_kwargs(policy_class: type[BasePolicy], policy_kwargs: Mapping[s
 
 class GAPolicy(BasePolicy):
     """
-    Policy of the GA: one deterministic actor with the architecture of DDPG's (SB3's TD3 ``Actor``), no critic.
-    ``GA.predict`` acts with ``actor``, which holds the champion after each generation.
+    Policy of the GA: one deterministic actor of DDPG's architecture (SB3's TD3 ``Actor``), which holds the champion.
 
     :param observation_space: Observation space
     :param action_space: Action space (Box)

@@ -72,8 +72,7 @@ def elite_origins(origins: np.ndarray) -> dict[str, int]:
 
 def best_in_history(fitness_history: Iterable[np.ndarray]) -> list[tuple[int, int]]:
     """
-    The paper's "best individuals in evolution history": each generation's fittest whose finite scalar fitness is
-    above every earlier one.
+    The paper's "best individuals in evolution history": the fittest whose fitness is above every earlier one.
 
     :param fitness_history: Scalar fitness of each generation's individuals, in generation order
     :return: ``(generation index, individual row)`` of each record

@@ -86,8 +86,7 @@ def record_episodes(env: VecEnv) -> list[EpisodeRecord] | None:
 
 def continue_episodes(model: BaseAlgorithm, records: list[EpisodeRecord]) -> bool:
     """
-    Replay ``records`` into a model loaded with ``force_reset=False``, so that it continues the saved episodes; a
-    replay that reaches other observations is warned about, and ``learn`` resets the envs as SB3's default load does.
+    Replay ``records`` into a model loaded with ``force_reset=False``, so that it continues the saved episodes.
 
     :param model: The loaded model, its envs wrapped in :class:`EpisodeRecorder`, its ``_last_obs`` the saved one
     :param records: The saved model's :func:`record_episodes`

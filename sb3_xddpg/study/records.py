@@ -50,8 +50,7 @@ class StudyClock:
 
 class CsvWriter:
     """
-    Appends rows to a CSV file and flushes each one; a file that holds rows already keeps its header (the columns
-    it lacks are not written, with a warning).
+    Appends rows to a CSV file and flushes each one; a file that holds rows already keeps its header.
 
     :param path: File to write (its folder is created); None writes nothing
     :param columns: Column names, written as a header when the file is new

@@ -27,8 +27,7 @@ from sb3_xddpg.common.evaluation.types import (
 
 def split_population(population_size: int, n_episodes: int, n_blocks: int) -> list[tuple[slice, slice]]:
     """
-    Split the ``(population_size, n_episodes)`` grid into at most ``n_blocks`` near-equal rectangles: ranges of
-    individuals first (each block stacks few weights), then of episodes.
+    Split the ``(population_size, n_episodes)`` grid into at most ``n_blocks`` rectangles, individuals first.
 
     :param population_size: Number of individuals
     :param n_episodes: Episodes per individual
@@ -106,8 +105,7 @@ class BlockWorker:
 
 class BlockParallelEvaluator(PopulationEvaluator):
     """
-    What the process and Ray evaluators share: block ``w`` to worker ``w``, failures named by individual and worker,
-    and the blocks merged into the in-process result (transitions in the same order).
+    What the process and Ray evaluators share: block ``w`` to worker ``w``, merged into the in-process result.
 
     :param env_fn: Returns a new environment (must be picklable by cloudpickle: an env id lambda, a function)
     :param actor: Actor with the population's architecture

@@ -84,8 +84,7 @@ def running_statistics_wrappers(env: gym.Env | VecEnv) -> list[type[gym.Wrapper]
 
 def check_no_running_statistics(env: gym.Env | VecEnv, source: str) -> None:
     """
-    Refuse an env in a gymnasium wrapper that keeps running statistics across episodes (every population env would
-    update its own).
+    Refuse an env in a gymnasium wrapper that keeps running statistics across episodes.
 
     :param env: The training env or a population env (see :func:`running_statistics_wrappers`)
     :param source: What ``env`` is, as the error names it (e.g. ``"The training env"``)
@@ -170,8 +169,7 @@ def _monitorless_copy(env: gym.Env) -> gym.Env:
 
 class EnvCopies:
     """
-    Returns copies of one env: deep copies in this process, unpickled copies in a process it is pickled to (a
-    worker's), since a by-value pickle unpickled where its classes live overwrites them.
+    Returns copies of one env: deep copies in this process, unpickled copies in a process it is pickled to.
 
     :param env: The env to copy (a copy of its own, which the copies are made of)
     :param blob: The same env pickled by cloudpickle, for the processes this factory is sent to
@@ -183,6 +181,7 @@ class EnvCopies:
 
     def __call__(self) -> gym.Env:
         """:return: A new copy of the env"""
+        # deepcopy shares classes and functions; a by-value pickle unpickled here would overwrite the user's classes.
         return copy.deepcopy(self.env)
 
     def __reduce__(self) -> tuple[Any, ...]:
@@ -191,8 +190,7 @@ class EnvCopies:
 
 def copy_env_factory(training_env: VecEnv) -> EnvFactory:
     """
-    Copies of the training env's first env, its wrappers but SB3's ``Monitor`` (:class:`EnvCopies`); envs in other
-    processes (``SubprocVecEnv``) are rebuilt from their registered spec.
+    Copies of the training env's first env, without SB3's ``Monitor``, or envs rebuilt from its registered spec.
 
     :param training_env: The algorithm's VecEnv
     :return: A function returning a new copy
@@ -232,8 +230,7 @@ def copy_env_factory(training_env: VecEnv) -> EnvFactory:
 
 def observation_wrappers(training_env: VecEnv) -> tuple[WrapperSpec, ...]:
     """
-    The VecEnv wrappers of the training env that change observations, as specs to rebuild around each population
-    env (``VecNormalize`` left out: its statistics apply frozen).
+    The training env's VecEnv wrappers that change observations, to rebuild around each population env.
 
     :param training_env: The algorithm's VecEnv
     :return: The wrappers to rebuild, innermost first
@@ -289,8 +286,7 @@ def _channels_order(wrapper: VecFrameStack) -> str | dict[str, str] | None:
 
 class VecWrappedEnv(gym.Env):
     """
-    One environment seen through VecEnv wrappers, as a gymnasium env; a step that ends an episode returns its last
-    observation, ``terminated`` and ``truncated`` told apart.
+    One environment seen through VecEnv wrappers, as a gymnasium env (an ended episode's last observation).
 
     :param env_fn: Returns the env to wrap
     :param wrappers: VecEnv wrappers to apply, innermost first (see :func:`observation_wrappers`)

@@ -30,8 +30,7 @@ def wave_width(population_size: int, n_episodes: int, max_envs: int) -> int:
 
 def transition_layout(lengths: np.ndarray, max_envs: int) -> tuple[np.ndarray, np.ndarray]:
     """
-    Which episode and step each row of :meth:`InProcessEvaluator.evaluate`'s transitions comes from (wave by wave,
-    step by step, env by env).
+    Which episode and step each row of :meth:`InProcessEvaluator.evaluate`'s transitions comes from.
 
     :param lengths: Episode lengths of the evaluation, ``(population_size, n_episodes)``
     :param max_envs: The evaluator's ``max_envs``

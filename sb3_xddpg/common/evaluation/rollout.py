@@ -92,10 +92,7 @@ def rollout_population(
 
 
 class _Lockstep:
-    """
-    A lockstep rollout under way, of :func:`rollout_population`'s arguments: the envs and the individuals still
-    running and the record so far. Built, it has reset every env.
-    """
+    """A lockstep rollout under way (of :func:`rollout_population`'s arguments); built, it has reset every env."""
 
     def __init__(
         self,

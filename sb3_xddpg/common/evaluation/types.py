@@ -70,9 +70,8 @@ class ObservationNormalizer:
 @dataclass
 class Transitions:
     """
-    Transitions of many episodes, one row per environment step: unnormalized observations, the actor's actions in
-    [-1, 1] (as SB3 stores them), ``dones`` (termination or truncation), ``timeouts`` (truncation alone) and the
-    ``individuals`` that produced them.
+    Transitions of many episodes, one row per step: unnormalized observations, actions in [-1, 1] as SB3 stores them,
+    ``timeouts`` (truncation alone) and the ``individuals`` that played them.
     """
 
     observations: Observations
@@ -202,10 +201,7 @@ class PendingEvaluation:
 
 
 class PopulationEvaluator(ABC):
-    """
-    Evaluates a population: returns and, optionally, transitions of ``n_episodes`` episodes per individual. Where
-    the episodes run is the implementation's (:meth:`_submit`); the results are the same.
-    """
+    """Evaluates a population: the returns and transitions of ``n_episodes`` episodes per individual."""
 
     _running: PendingEvaluation | None = None
 

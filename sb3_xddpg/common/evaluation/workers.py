@@ -70,8 +70,7 @@ def _process_worker(remote: Connection, parent_remote: Connection, payload: byte
 
 class ProcessEvaluator(BlockParallelEvaluator):
     """
-    Evaluates the population in ``n_workers`` local worker processes, which keep their envs until :meth:`close` (a
-    model's ``learn`` calls it when it returns); a pool that lost a worker is started anew.
+    Evaluates the population in ``n_workers`` local worker processes, which keep their envs until :meth:`close`.
 
     :param env_fn: Returns a new environment (cloudpickled to the workers)
     :param actor: Actor with the population's architecture

@@ -201,3 +201,30 @@ def test_mutation_sigma_has_one_default_that_the_zoo_configs_repeat():
         config = yaml.safe_load((PACKAGE.parent / "zoo_configs" / f"{name}.yml").read_text())
         values = {env_id: entry["mutation_sigma"] for env_id, entry in config.items() if "mutation_sigma" in entry}
         assert values and set(values.values()) == {MUTATION_SIGMA}, f"zoo_configs/{name}.yml: {values}"
+
+
+def docstring_lines(source: str) -> int:
+    """:return: The lines of every module, class and function docstring of ``source``"""
+    lines = 0
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+                lines += first.end_lineno - first.lineno + 1
+    return lines
+
+
+def test_docstrings_are_at_most_22_percent_of_the_package_and_a_third_of_any_file():
+    # SB3's form: a summary line and the :params; the reasoning is told once, in docs/guide (issue 50).
+    assert docstring_lines('"""One."""\n\n\ndef f():\n    """\n    Two.\n    """\n') == 4
+    total = documented = 0
+    over = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        source = path.read_text()
+        n_lines, n_doc = len(source.splitlines()), docstring_lines(source)
+        total, documented = total + n_lines, documented + n_doc
+        if n_lines and n_doc / n_lines > 1 / 3:
+            over.append(f"{path.relative_to(PACKAGE.parent)} {n_doc / n_lines:.3f}")
+    assert not over, f"files whose docstrings are over a third of their lines: {over}"
+    share = documented / total
+    assert share <= 0.22, f"docstrings are {share:.3f} of the package's lines ({documented} of {total})"

@@ -28,9 +28,7 @@ from sb3_xddpg.common.results import (
 
 class GeneticSearch(ChampionChallenges):
     """
-    The population and the generation of a GA or an X-DDPG, ``model.search``: ``population``, ``fitness`` (NaN for a
-    row not evaluated yet), ``champion``, ``generation`` and ``rng``. SB3's ``save`` pickles :meth:`__getstate__`; its
-    tensors are the model's torch variables. The champion is chosen on held-out episodes (:meth:`challenge_champion`).
+    The population and the generation of a GA or an X-DDPG, ``model.search``, with its champion and generator.
 
     :param seed: The seed of ``rng``
     """
@@ -123,8 +121,7 @@ class GeneticSearch(ChampionChallenges):
 
     def start_generation(self, injected: th.Tensor | None = None) -> tuple[int | None, np.ndarray]:
         """
-        Inject ``injected`` into the last row (never an elite) and draw the evaluation seeds (one row of them for all with
-        ``common_random_numbers``). The population must not change until :meth:`finish_generation`.
+        Inject ``injected`` into the last row and draw the seeds; the population must not change until it is finished.
 
         :param injected: Flat parameters of an actor to inject (the learner's in X-DDPG), or None
         :return: The row of the injected actor (None if none) and the seeds, ``(population_size, n_eval_episodes)``
@@ -143,8 +140,7 @@ class GeneticSearch(ChampionChallenges):
         self, train: Callable[[th.Tensor], th.Tensor], fraction: float, *, patience: int = 0
     ) -> tuple[list[int], list[int]]:
         """
-        Let ``train`` change the first ``round(fraction * n)`` of the ``n`` offspring rows, the injected row left out; a row
-        it gives back non-finite is kept as it was. After ``patience`` generations without a guided elite, only one row.
+        Let ``train`` change the first ``fraction`` of the offspring rows (a non-finite result is not kept).
 
         :param train: Maps offspring rows ``(k, n_params)`` to their trained parameters
         :param fraction: The share of the offspring to train, in [0, 1]
@@ -252,16 +248,7 @@ class GeneticSearch(ChampionChallenges):
         n_candidates: int,
         score: Callable[[th.Tensor], th.Tensor] | None,
     ) -> tuple[th.Tensor, th.Tensor]:
-        """
-        Replace the population by the elites, then the offspring (fitness NaN).
-
-        :param evaluated: The evaluated population
-        :param ranking: Its ranking fitness
-        :param fitness: Its scalar fitness
-        :param n_candidates: See :meth:`finish_generation`
-        :param score: See :meth:`finish_generation`
-        :return: The rows kept as elites and each offspring's two parents
-        """
+        """:return: The elites and each offspring's two parents, the population replaced by them (offspring fitness NaN)"""
         settings = self.settings
         next_population, elites, parents = reproduce(
             evaluated,
@@ -282,22 +269,13 @@ class GeneticSearch(ChampionChallenges):
         return elites, parents
 
     def _count_guided_elites(self, origins: np.ndarray, elites: th.Tensor) -> None:
-        """
-        Update ``generations_without_guided_elite``: reset when a row guided in this generation is an elite, one more when
-        guided rows were evaluated and none is.
-
-        :param origins: The origins of the evaluated population
-        :param elites: The rows kept as elites
-        """
+        """Reset ``generations_without_guided_elite`` when a guided row is an elite, else add one if any was guided."""
         guided = guided_rows(origins, self.settings.n_elites)
         if guided.size:
             made_elite = bool(np.isin(guided, elites.numpy()).any())
             self.generations_without_guided_elite = 0 if made_elite else self.generations_without_guided_elite + 1
 
     def _next_origins(self, elites: th.Tensor) -> np.ndarray:
-        """
-        :param elites: The rows kept as elites
-        :return: The origins of the next population: the elites keep theirs, the rest are offspring
-        """
+        """:return: The origins of the next population: the ``elites`` keep theirs, the rest are offspring"""
         offspring = np.full(self.settings.population_size - len(elites), OFFSPRING, dtype=np.int8)
         return np.concatenate([self.origins[elites.numpy()], offspring])

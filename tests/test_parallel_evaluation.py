@@ -65,6 +65,15 @@ def assert_same_rollout(rollout, expected):
     np.testing.assert_allclose(rollout.returns, expected.returns, **RETURN_TOLERANCE)
     for name in expected.transitions.__dataclass_fields__:
         np.testing.assert_allclose(getattr(rollout.transitions, name), getattr(expected.transitions, name), **RETURN_TOLERANCE)
+    # With a fitness horizon: the same episodes cut, ended on the same observations.
+    assert (rollout.horizon_cut is None) == (expected.horizon_cut is None)
+    if expected.horizon_cut is not None:
+        np.testing.assert_array_equal(rollout.horizon_cut, expected.horizon_cut)
+        np.testing.assert_allclose(rollout.final_observations, expected.final_observations, **RETURN_TOLERANCE)
+
+
+# Cuts some of the episodes of the seeds below (LunarLander: 67 to 340 steps), not those that end before.
+HORIZON = 95
 
 
 @pytest.fixture(scope="module")
@@ -128,6 +137,10 @@ def test_processes_equal_in_process(processes, actor, population):
     with pytest.raises(RuntimeError, match="dropped"):
         dropped.result()
     assert_same_rollout(processes.evaluate(population, seeds), expected)  # a new pool
+    # With a fitness horizon, in waves: some episodes cut, some ended before it.
+    cut = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds, horizon=HORIZON)
+    assert cut.horizon_cut.any() and not cut.horizon_cut.all() and cut.lengths.max() == HORIZON
+    assert_same_rollout(processes.evaluate(population, seeds, horizon=HORIZON), cut)
 
 
 def test_nan_fitness_is_kept(processes, population):
@@ -208,6 +221,9 @@ def test_ray_evaluator_equals_in_process(actor, population):
         seeds = np.arange(6).reshape(3, 2) + 20
         expected = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds)
         assert_same_rollout(evaluator.evaluate(population, seeds), expected)
+        cut = InProcessEvaluator(faulty_env_fn, actor, max_envs=3).evaluate(population, seeds, horizon=HORIZON)
+        assert cut.horizon_cut.any()
+        assert_same_rollout(evaluator.evaluate(population, seeds, horizon=HORIZON), cut)
         seeds[1, 1] = RAISE_SEED
         with pytest.raises(
             EvaluationWorkerError, match=r"Ray worker 0 \(pid \d+ on .*\) raised while evaluating individual 1 "

@@ -29,6 +29,7 @@ from sb3_xddpg.common.evaluation.types import (
     PopulationRollout,
     Transitions,
 )
+from sb3_xddpg.common.observations import Observations, map_observations
 
 
 def split_population(population_size: int, n_episodes: int, n_blocks: int) -> list[tuple[slice, slice]]:
@@ -85,6 +86,7 @@ class BlockWorker:
         normalizer: ObservationNormalizer | None,
         collect_transitions: bool,
         max_episode_steps: int | None,
+        horizon: int | None = None,
     ) -> PopulationRollout:
         """
         Evaluate one block (its individuals' rows and their seeds), as :meth:`InProcessEvaluator.evaluate`.
@@ -94,6 +96,7 @@ class BlockWorker:
         :param normalizer: The learner's frozen observation statistics, or None
         :param collect_transitions: Whether to record the transitions
         :param max_episode_steps: Steps after which an episode is cut (None: no limit)
+        :param horizon: Steps after which an episode is cut as a horizon cut (None: none)
         :return: The block's rollout
         :raises Exception: what the evaluation raised, made sendable
             (:func:`~sb3_xddpg.common.evaluation.failures.sendable_error`): a worker process sends it with pickle,
@@ -101,7 +104,7 @@ class BlockWorker:
         """
         try:
             return self.evaluator.evaluate(
-                th.from_numpy(population), seeds, normalizer, collect_transitions, max_episode_steps
+                th.from_numpy(population), seeds, normalizer, collect_transitions, max_episode_steps, horizon
             )
         except Exception as error:
             sendable = sendable_error(error)
@@ -150,7 +153,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
 
         :param tasks: For block ``w``: the parameter rows of its individuals and their seeds
         :param options: The rest of :meth:`BlockWorker.evaluate`'s arguments (normalizer, collect_transitions,
-            max_episode_steps), the same for every block
+            max_episode_steps, horizon), the same for every block
         """
 
     def _abandon(self) -> None:
@@ -172,7 +175,7 @@ class BlockParallelEvaluator(PopulationEvaluator):
         blocks = split_population(population_size, n_episodes, self.n_workers)
         tasks = [(params[rows], np.ascontiguousarray(seeds[rows, cols])) for rows, cols in blocks]
         try:
-            self._send(tasks, (request.normalizer, collect_transitions, request.max_episode_steps))
+            self._send(tasks, (request.normalizer, collect_transitions, request.max_episode_steps, request.horizon))
         except BaseException:
             self._abandon()
             raise
@@ -205,7 +208,8 @@ class BlockParallelEvaluator(PopulationEvaluator):
             lengths[rows, cols] = rollout.lengths
         transitions = self._merge_transitions(blocks, rollouts, *shape) if submission.collect_transitions else None
         n_cut = sum(rollout.n_cut for rollout in rollouts)
-        return PopulationRollout(returns, lengths, transitions, time.perf_counter() - submission.start, n_cut)
+        seconds = time.perf_counter() - submission.start
+        return PopulationRollout(returns, lengths, transitions, seconds, n_cut, *_merge_horizon(blocks, rollouts, shape))
 
     def _merge_transitions(
         self, blocks: list[tuple[slice, slice]], rollouts: list[PopulationRollout], population_size: int, n_episodes: int
@@ -225,3 +229,23 @@ class BlockParallelEvaluator(PopulationEvaluator):
         wave = episode // wave_width(population_size, n_episodes, self.max_envs)
         order = np.lexsort((episode, merged.individuals, step, wave))
         return merged.take(order)
+
+
+def _merge_horizon(
+    blocks: list[tuple[slice, slice]], rollouts: list[PopulationRollout], shape: tuple[int, int]
+) -> tuple[np.ndarray | None, Observations | None]:
+    """:return: The blocks' ``horizon_cut`` and ``final_observations`` put back in the population's grid (None: none)"""
+    if rollouts[0].final_observations is None:
+        return None, None
+    horizon_cut = np.zeros(shape, dtype=bool)
+    final = map_observations(lambda array: np.zeros((*shape, *array.shape[2:]), array.dtype), rollouts[0].final_observations)
+    for (rows, cols), rollout in zip(blocks, rollouts, strict=True):
+        assert rollout.horizon_cut is not None
+        horizon_cut[rows, cols] = rollout.horizon_cut
+
+        def write(target: np.ndarray, block: np.ndarray, rows: slice = rows, cols: slice = cols) -> np.ndarray:
+            target[rows, cols] = block
+            return target
+
+        map_observations(write, final, rollout.final_observations)
+    return horizon_cut, final

@@ -15,6 +15,7 @@ from sb3_xddpg.common.evaluation.types import (
     PopulationRollout,
     Transitions,
 )
+from sb3_xddpg.common.observations import Observations, map_observations
 from sb3_xddpg.common.population import StackedActor
 
 
@@ -94,6 +95,7 @@ class InProcessEvaluator(PopulationEvaluator):
                 request.normalizer,
                 collect_transitions,
                 request.max_episode_steps,
+                request.horizon,
             )
             for j in range(0, n_episodes, per_wave)
         ]
@@ -108,9 +110,19 @@ class InProcessEvaluator(PopulationEvaluator):
             transitions,
             time.perf_counter() - start,
             sum(w.n_cut for w in waves),
+            *_horizon_parts(waves),
         )
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
         self.envs = []
+
+
+def _horizon_parts(waves: list[PopulationRollout]) -> tuple[np.ndarray | None, Observations | None]:
+    """:return: The waves' ``horizon_cut`` and ``final_observations``, joined along the episodes (None: no horizon)"""
+    if waves[0].horizon_cut is None:
+        return None, None
+    horizon_cut = np.concatenate([w.horizon_cut for w in waves if w.horizon_cut is not None], axis=1)
+    parts = [w.final_observations for w in waves]
+    return horizon_cut, map_observations(lambda *arrays: np.concatenate(arrays, axis=1), *parts)

@@ -73,6 +73,7 @@ def rollout_population(
     normalizer: ObservationNormalizer | None = None,
     collect_transitions: bool = True,
     max_episode_steps: int | None = None,
+    horizon: int | None = None,
 ) -> PopulationRollout:
     """
     Play one episode per ``(individual, episode)`` pair, all in lockstep, with deterministic actions.
@@ -89,6 +90,8 @@ def rollout_population(
     :param collect_transitions: Whether to return the transitions
     :param max_episode_steps: Truncate every episode after this many steps, as a ``TimeLimit`` would (None: only
         the environment ends episodes); the budget rule of GA and X-DDPG uses it
+    :param horizon: Cut every episode after this many steps in the same way, but count those cuts apart
+        (``horizon_cut``) and return the observations episodes ended on (None: no horizon); X-DDPG's ``fitness_horizon``
     :return: Returns, lengths and transitions
     :raises IndividualEvaluationError: when an environment raises, naming the individual and the seed
     """
@@ -98,7 +101,8 @@ def rollout_population(
     if len(envs) < n_envs:
         raise ValueError(f"rollout_population needs {n_envs} environments, got {len(envs)}")
     check_max_episode_steps(max_episode_steps)
-    lockstep = _Lockstep(envs, actor, population, seeds, normalizer, max_episode_steps)
+    check_max_episode_steps(horizon, "horizon")
+    lockstep = _Lockstep(envs, actor, population, seeds, normalizer, max_episode_steps, horizon)
     lockstep.run()
     return lockstep.result(collect_transitions, start)
 
@@ -115,6 +119,7 @@ class _Lockstep:
     :param normalizer: Applied to observations before the forward pass (None: raw observations)
     :param max_episode_steps: Truncate every episode after this many steps (None: only the environment ends
         episodes)
+    :param horizon: Truncate every episode after this many steps, as a horizon cut (None: none)
     :raises IndividualEvaluationError: when an environment raises on reset, naming the individual and the seed
     """
 
@@ -126,13 +131,19 @@ class _Lockstep:
         seeds: np.ndarray,
         normalizer: ObservationNormalizer | None,
         max_episode_steps: int | None,
+        horizon: int | None = None,
     ) -> None:
         self.envs, self.actor, self.normalizer = envs, actor, normalizer
         self.population_size, self.n_episodes = seeds.shape
         self.n_envs = self.population_size * self.n_episodes
         self.flat_seeds = seeds.reshape(-1)
-        # Every episode of the rollout starts at step 0, so the lockstep step is each episode's own step count.
-        self.last_step = max_episode_steps - 1 if max_episode_steps is not None else -1
+        # Every episode of the rollout starts at step 0, so the lockstep step is each episode's own step count. The
+        # horizon cuts when it is within the budget's limit (a cut at both is the horizon's: the budget holds it).
+        limits = [limit for limit in (max_episode_steps, horizon) if limit is not None]
+        self.last_step = min(limits) - 1 if limits else -1
+        self.horizon = horizon
+        self.horizon_cuts = horizon is not None and (max_episode_steps is None or horizon <= max_episode_steps)
+        self.horizon_cut = np.zeros(self.n_envs, dtype=bool)
         action_space = envs[0].action_space
         assert isinstance(action_space, spaces.Box)
         self.action_shape = action_space.shape
@@ -252,8 +263,11 @@ class _Lockstep:
             next_observations[k] = obs
         self.record.rewards[self.step, k] = reward
         if self.step == self.last_step and not (term or trunc):
-            trunc = True
-            self.n_cut += 1
+            trunc = True  # marked as a TimeLimit marks it: the critic bootstraps there
+            if self.horizon_cuts:
+                self.horizon_cut[k] = True
+            else:
+                self.n_cut += 1
         if term or trunc:
             self.record.terminated[self.step, k], self.record.truncated[self.step, k] = term, trunc
             return True
@@ -270,12 +284,23 @@ class _Lockstep:
         returns = self.record.rewards[: self.step].astype(np.float64).sum(axis=0)
         lengths = mask.sum(axis=0)
         transitions = self._transitions(mask) if collect_transitions else None
+        shape = (self.population_size, self.n_episodes)
+        horizon_cut, final_observations = None, None
+        if self.horizon is not None:
+            horizon_cut = self.horizon_cut.reshape(shape)
+            # Row lengths[k] of the record: what environment k observed after its episode's last step.
+            final_observations = map_observations(
+                lambda array: array[lengths, np.arange(self.n_envs)].reshape(*shape, *array.shape[2:]),
+                self.record.observations,
+            )
         return PopulationRollout(
-            returns.reshape(self.population_size, self.n_episodes),
-            lengths.reshape(self.population_size, self.n_episodes),
+            returns.reshape(shape),
+            lengths.reshape(shape),
             transitions,
             time.perf_counter() - start,
             self.n_cut,
+            horizon_cut,
+            final_observations,
         )
 
     def _transitions(self, mask: np.ndarray) -> Transitions:
@@ -297,7 +322,7 @@ class _Lockstep:
         )
 
 
-def check_max_episode_steps(max_episode_steps: int | None) -> None:
-    """:raises ValueError: unless ``max_episode_steps`` is None or >= 1"""
+def check_max_episode_steps(max_episode_steps: int | None, name: str = "max_episode_steps") -> None:
+    """:raises ValueError: naming ``name``, unless ``max_episode_steps`` is None or >= 1"""
     if max_episode_steps is not None:
-        check_int("max_episode_steps (or None)", max_episode_steps, low=1)
+        check_int(f"{name} (or None)", max_episode_steps, low=1)

@@ -123,6 +123,11 @@ class PopulationRollout:
     :param transitions: Every transition, or None if they were not collected
     :param seconds: Wall-clock time the evaluation took
     :param n_cut: Episodes the evaluation's ``max_episode_steps`` truncated (the environment had not ended them)
+    :param horizon_cut: With a ``horizon``: which episodes it cut (the environment had not ended them), same shape
+    :param final_observations: With a ``horizon``: the unnormalized observation each episode ended on,
+        ``(population_size, n_episodes, *obs_shape)`` (a dict of them for a Dict space)
+    :param bootstrap: The discounted values added to the returns of the episodes the horizon cut (0 for the others),
+        same shape as ``returns``; None: none added
     """
 
     returns: np.ndarray
@@ -130,11 +135,24 @@ class PopulationRollout:
     transitions: Transitions | None
     seconds: float = 0.0
     n_cut: int = 0
+    horizon_cut: np.ndarray | None = None
+    final_observations: Observations | None = None
+    bootstrap: np.ndarray | None = None
+
+    @property
+    def values(self) -> np.ndarray:
+        """The value of each episode: its return, plus its ``bootstrap`` if any."""
+        return self.returns if self.bootstrap is None else self.returns + self.bootstrap
 
     @property
     def fitness(self) -> np.ndarray:
-        """Scalar fitness: the mean return of each individual (NaN if any of its returns is NaN)."""
-        return self.returns.mean(axis=1)
+        """Scalar fitness: the mean value of each individual's episodes (NaN if any of them is NaN)."""
+        return self.values.mean(axis=1)
+
+    @property
+    def n_horizon_cut(self) -> int:
+        """Episodes the evaluation's ``horizon`` cut."""
+        return 0 if self.horizon_cut is None else int(self.horizon_cut.sum())
 
     @property
     def n_steps(self) -> int:
@@ -152,6 +170,7 @@ class EvaluationRequest:
     :param normalizer: Observation normalization to apply before the forward pass (None: none)
     :param collect_transitions: Whether to return the transitions
     :param max_episode_steps: Truncate every episode after this many steps (None: no limit of our own)
+    :param horizon: Cut every episode after this many steps, to be valued by a critic (None: none)
     """
 
     population: th.Tensor
@@ -159,6 +178,7 @@ class EvaluationRequest:
     normalizer: ObservationNormalizer | None = None
     collect_transitions: bool = True
     max_episode_steps: int | None = None
+    horizon: int | None = None
 
 
 class PendingEvaluation:
@@ -221,6 +241,7 @@ class PopulationEvaluator(ABC):
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
         max_episode_steps: int | None = None,
+        horizon: int | None = None,
     ) -> PendingEvaluation:
         """
         Start an evaluation, and return without waiting for it where the evaluator has workers (an evaluator
@@ -231,12 +252,13 @@ class PopulationEvaluator(ABC):
         :param normalizer: Observation normalization to apply before the forward pass
         :param collect_transitions: Whether to return the transitions
         :param max_episode_steps: Truncate every episode after this many steps (None: no limit of our own)
+        :param horizon: Cut every episode after this many steps, as truncated, and say which it cut (None: none)
         :return: The handle of the evaluation
         :raises RuntimeError: if the result of the previous evaluation was not taken yet
         """
         if self._running is not None:
             raise RuntimeError("An evaluation is already running: take its result() before submitting another one")
-        request = EvaluationRequest(population, seeds, normalizer, collect_transitions, max_episode_steps)
+        request = EvaluationRequest(population, seeds, normalizer, collect_transitions, max_episode_steps, horizon)
         self._running = self._submit(request)
         return self._running
 
@@ -247,9 +269,10 @@ class PopulationEvaluator(ABC):
         normalizer: ObservationNormalizer | None = None,
         collect_transitions: bool = True,
         max_episode_steps: int | None = None,
+        horizon: int | None = None,
     ) -> PopulationRollout:
         """:meth:`submit`, then wait for the result; the parameters are :meth:`submit`'s."""
-        return self.submit(population, seeds, normalizer, collect_transitions, max_episode_steps).result()
+        return self.submit(population, seeds, normalizer, collect_transitions, max_episode_steps, horizon).result()
 
     @abstractmethod
     def _submit(self, request: EvaluationRequest) -> PendingEvaluation:

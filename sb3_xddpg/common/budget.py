@@ -100,14 +100,17 @@ class StepBudget:
 
     def count_generation(self, result: GenerationResult) -> int:
         """
-        :param result: A generation (its steps are the next one's expected cost; a cut one sets no episode price)
+        :param result: A generation (its steps are the next one's expected cost; a cut one, and the episodes a horizon
+            cut, set no episode price)
         :return: The environment steps to count
         """
-        n_population = result.rollout.n_steps
+        rollout = result.rollout
+        n_population = rollout.n_steps
         steps = self.count(n_population, result.n_steps - n_population)
         self.last_generation_timesteps = steps
-        if not result.cut_by_budget:
-            self.longest_episode = max(self.longest_episode, int(np.max(result.rollout.lengths)))
+        whole = rollout.lengths if rollout.horizon_cut is None else rollout.lengths[~rollout.horizon_cut]
+        if not result.cut_by_budget and whole.size:
+            self.longest_episode = max(self.longest_episode, int(np.max(whole)))
         return steps
 
     def count_final_challenge(self, result: FinalChallenge) -> int:

@@ -113,8 +113,10 @@ class ChampionChallenges:
         if not candidates:
             return None
         # Priced at the candidates' episodes in this generation: where episodes grow with the policy, the strongest
-        # play the longest.
+        # play the longest. An episode a horizon cut is shorter than the whole held-out one: at least the estimate.
         price = float(np.max(rollout.lengths[candidates].mean(axis=1)))
+        if rollout.horizon_cut is not None and rollout.horizon_cut[candidates].any():
+            price = max(price, self.budget.episode_length_estimate() or price)
         overdue = self.generations_since_challenge >= MAX_UNCHALLENGED_GENERATIONS
         shape = self.budget.challenge_shape(len(candidates), price, rollout.n_steps, overdue, *steps)
         return shape if self.champion.crowned else shape or (1, 1)
@@ -228,5 +230,5 @@ class ChampionChallenges:
 
 
 def selection_returns(rollout: PopulationRollout, row: int) -> th.Tensor:
-    """:return: The returns of ``row`` in the generation's evaluation, as float64"""
-    return th.as_tensor(rollout.returns[row], dtype=th.float64)
+    """:return: The episode values of ``row`` in the generation's evaluation (its returns without a horizon), as float64"""
+    return th.as_tensor(rollout.values[row], dtype=th.float64)

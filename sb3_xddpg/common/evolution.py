@@ -24,7 +24,7 @@ from sb3_xddpg.common.evaluation.envs import EnvFactory, check_no_running_statis
 from sb3_xddpg.common.loading import check_loaded_population, restore_champion_generation, upgrade_saved_attributes
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult, record_final_challenge, record_generation
-from sb3_xddpg.common.search import GeneticSearch
+from sb3_xddpg.common.search import BootstrapValue, GeneticSearch
 from sb3_xddpg.common.views import SearchViews
 
 # The search's tensors as SB3 saves them (``_get_torch_save_params``), through the model's views of them.
@@ -235,6 +235,8 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         max_steps: int | None = None,
         n_candidates: int = 1,
         score: Callable[[th.Tensor], th.Tensor] | None = None,
+        horizon: int | None = None,
+        value: BootstrapValue | None = None,
     ) -> GenerationResult:
         """
         One generation (:class:`~sb3_xddpg.common.search.GeneticSearch`): evaluated, the champion challenged, reproduced.
@@ -244,13 +246,15 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         :param max_steps: Environment steps the generation may take at most (None: no limit); episodes are truncated to it
         :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
         :param score: The surrogate fitness of children, with ``n_candidates`` above 1
+        :param horizon: Steps after which the evaluation's episodes are cut (None: whole episodes)
+        :param value: Values the states they were cut at (X-DDPG's ``fitness_horizon``: the learner's critic)
         :return: What happened; also kept as ``last_generation``
         """
         injected_index, seeds = self.search.start_generation(injected)
-        rollout = self.search.evaluate(seeds, collect_transitions, max_steps)
+        rollout = self.search.evaluate(seeds, collect_transitions, max_steps, horizon)
         return self.finish_generation(
             rollout, injected_index, max_steps=max_steps, collect_transitions=collect_transitions,
-            n_candidates=n_candidates, score=score,
+            n_candidates=n_candidates, score=score, value=value,
         )  # fmt: skip
 
     def finish_generation(
@@ -262,6 +266,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         collect_transitions: bool = False,
         n_candidates: int = 1,
         score: Callable[[th.Tensor], th.Tensor] | None = None,
+        value: BootstrapValue | None = None,
     ) -> GenerationResult:
         """
         :meth:`~sb3_xddpg.common.search.GeneticSearch.finish_generation`, its steps counted, and its log (the ``ga/`` keys).
@@ -273,11 +278,12 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         :param collect_transitions: Whether the held-out episodes' transitions are kept too
         :param n_candidates: Children made per offspring row, of which ``score`` keeps the best (1: all are kept)
         :param score: The surrogate fitness of children, with ``n_candidates`` above 1
+        :param value: Values the episodes the evaluation's horizon cut (None: their returns)
         :return: What happened
         """
         result = self.search.finish_generation(
             rollout, injected_index, gradient_steps_during_evaluation, max_steps, collect_transitions,
-            n_candidates, score, num_timesteps=self.num_timesteps, total_timesteps=self._total_timesteps,
+            n_candidates, score, num_timesteps=self.num_timesteps, total_timesteps=self._total_timesteps, value=value,
         )  # fmt: skip
         self._count_steps(self.budget.count_generation(result))
         record_generation(self.logger, result, self.search.champion, self.search.champion_origin, self.budget.eval_timesteps)

@@ -75,7 +75,8 @@ class GenerationResult:
 
     :param generation: Index of the generation (0 for the first)
     :param population: The evaluated population, ``(population_size, n_params)``, before reproduction
-    :param fitness: Scalar fitness of each evaluated individual (mean return; may hold NaN)
+    :param fitness: Scalar fitness of each evaluated individual (mean return, or mean episode value with a horizon; may
+        hold NaN)
     :param ranking_fitness: ``fitness`` as selection ranks it (:func:`~sb3_xddpg.common.genetic.rank_fitness`: a
         non-finite fitness below every finite one), computed once by the generation
     :param rollout: The evaluation: episode returns, lengths, transitions, time
@@ -249,6 +250,7 @@ def record_generation(
     logger.record("ga/eval_timesteps", eval_timesteps)
     logger.record("ga/eval_time_s", result.rollout.seconds)
     logger.record("ga/eval_steps_per_s", result.rollout.n_steps / max(result.rollout.seconds, 1e-9))
+    _record_horizon(logger, result.rollout)
     elites = result.origins[result.elites.numpy()]
     for code, origin in enumerate(ORIGINS):
         logger.record(f"ga/elites_{origin}", float(np.mean(elites == code)) if len(elites) else float("nan"))
@@ -258,6 +260,15 @@ def record_generation(
         logger.record("ga/injected_rank", result.injected_rank)
         logger.record("ga/injected_survived", int(bool(result.injected_survived)))
         logger.record("ga/injected_parent_count", result.injected_parent_count)
+
+
+def _record_horizon(logger: Logger, rollout: PopulationRollout) -> None:
+    """Log the episodes a horizon cut (``ga/fitness_horizon_cut``) and their bootstrap mean (``ga/fitness_bootstrap_mean``)."""
+    if rollout.horizon_cut is None:
+        return
+    logger.record("ga/fitness_horizon_cut", rollout.n_horizon_cut)
+    if rollout.bootstrap is not None and rollout.n_horizon_cut:
+        logger.record("ga/fitness_bootstrap_mean", float(rollout.bootstrap[rollout.horizon_cut].mean()))
 
 
 def record_final_challenge(logger: Logger, result: FinalChallenge, champion: Champion) -> None:

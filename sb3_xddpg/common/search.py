@@ -1,6 +1,7 @@
 """The genetic search of GA and XTD3, ``model.search``: the population, its generator, evaluator and champion."""
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -13,6 +14,7 @@ from sb3_xddpg.common.champion import Champion
 from sb3_xddpg.common.checks import GASettings
 from sb3_xddpg.common.evaluation import ObservationNormalizer, PendingEvaluation, PopulationEvaluator, PopulationRollout
 from sb3_xddpg.common.genetic import rank_fitness, reproduce
+from sb3_xddpg.common.observations import Observations, index_observations
 from sb3_xddpg.common.population import StackedActor, check_population, initial_population, vector_to_actor
 from sb3_xddpg.common.results import (
     GUIDED,
@@ -24,6 +26,10 @@ from sb3_xddpg.common.results import (
     guided_rows,
     injected_comparison,
 )
+
+#: ``value(rows, observations, steps)``: the value, discounted ``steps`` steps back to the episode's start, of the state
+#: (unnormalized ``observations``, one per row) an episode of the actor ``rows`` (flat parameters) was cut at.
+BootstrapValue = Callable[[th.Tensor, Observations, np.ndarray], np.ndarray]
 
 
 class GeneticSearch(ChampionChallenges):
@@ -164,24 +170,30 @@ class GeneticSearch(ChampionChallenges):
         self.origins[guided] = GUIDED
         return guided, sorted(set(rows) - set(guided))
 
-    def submit(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PendingEvaluation:
+    def submit(
+        self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None, horizon: int | None = None
+    ) -> PendingEvaluation:
         """
         :param seeds: What :meth:`start_generation` drew
         :param collect_transitions: Whether to keep the transitions
         :param max_steps: Steps the evaluation may take (None: no limit); its episodes are truncated to fit
+        :param horizon: Steps after which its episodes are cut, for :meth:`finish_generation`'s ``value`` (None: whole)
         :return: The handle of the evaluation of every individual's ``n_eval_episodes`` episodes, without noise
         """
-        return self.evaluator.submit(*self._request(seeds, collect_transitions, max_steps))
+        return self.evaluator.submit(*self._request(seeds, collect_transitions, max_steps, horizon))
 
-    def evaluate(self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None) -> PopulationRollout:
+    def evaluate(
+        self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None, horizon: int | None = None
+    ) -> PopulationRollout:
         """:meth:`submit`, waiting for it; the parameters are :meth:`submit`'s."""
-        return self.evaluator.evaluate(*self._request(seeds, collect_transitions, max_steps))
+        return self.evaluator.evaluate(*self._request(seeds, collect_transitions, max_steps, horizon))
 
     def _request(
-        self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None
-    ) -> tuple[th.Tensor, np.ndarray, ObservationNormalizer | None, bool, int | None]:
+        self, seeds: np.ndarray, collect_transitions: bool, max_steps: int | None, horizon: int | None
+    ) -> tuple[th.Tensor, np.ndarray, ObservationNormalizer | None, bool, int | None, int | None]:
         """:return: The evaluator's arguments for the population's evaluation (the parameters are :meth:`submit`'s)"""
-        return self.population, seeds, self._observations(), collect_transitions, episode_limit(max_steps, seeds.size)
+        limit = episode_limit(max_steps, seeds.size)
+        return self.population, seeds, self._observations(), collect_transitions, limit, horizon
 
     def finish_generation(
         self,
@@ -195,6 +207,7 @@ class GeneticSearch(ChampionChallenges):
         *,
         num_timesteps: int,
         total_timesteps: int,
+        value: BootstrapValue | None = None,
     ) -> GenerationResult:
         """
         The rest of a generation: fitness ranked, the champion challenged, the next population bred (none if cut).
@@ -208,8 +221,10 @@ class GeneticSearch(ChampionChallenges):
         :param score: The surrogate fitness of children (X-DDPG: the learner's critic), with ``n_candidates`` above 1
         :param num_timesteps: The steps so far (the evaluation's not counted yet)
         :param total_timesteps: The budget of ``learn`` (0: unknown)
+        :param value: Values the episodes the evaluation's horizon cut (:func:`bootstrapped`; None: their returns)
         :return: What happened; also kept as ``last_generation``
         """
+        rollout = bootstrapped(rollout, self.population, value)
         ranking = rank_fitness(th.as_tensor(rollout.fitness, dtype=th.float64))
         evaluated, evaluated_origins = self.population, self.origins.copy()
         cut, duel = rollout.n_cut > 0, None  # a cut generation keeps the population and the champion
@@ -301,3 +316,20 @@ class GeneticSearch(ChampionChallenges):
         """
         offspring = np.full(self.settings.population_size - len(elites), OFFSPRING, dtype=np.int8)
         return np.concatenate([self.origins[elites.numpy()], offspring])
+
+
+def bootstrapped(rollout: PopulationRollout, population: th.Tensor, value: BootstrapValue | None) -> PopulationRollout:
+    """
+    :param rollout: An evaluation of ``population``, with a horizon or not
+    :param population: The evaluated rows
+    :param value: Values the states the horizon cut episodes at (None: their returns stand)
+    :return: ``rollout`` with ``bootstrap``: each cut episode's ``value`` (to be added to its return), 0 for the others
+    """
+    cut = rollout.horizon_cut
+    if value is None or cut is None or not cut.any() or rollout.final_observations is None:
+        return rollout
+    individuals, episodes = np.nonzero(cut)
+    observations = index_observations(rollout.final_observations, (individuals, episodes))
+    bootstrap = np.zeros(rollout.returns.shape, dtype=np.float64)
+    bootstrap[cut] = value(population[th.as_tensor(individuals)], observations, rollout.lengths[cut])
+    return replace(rollout, bootstrap=bootstrap)

@@ -61,6 +61,7 @@ class PendingGeneration:
         expected_cost: int | None,
         n_updates: int,
         explorer_timesteps: int,
+        horizon: int | None = None,
     ) -> "PendingGeneration":
         """
         Submit the evaluation of the population ``search.start_generation`` left; the budget left is split between
@@ -74,8 +75,9 @@ class PendingGeneration:
         :param expected_cost: The generation's expected cost (None: unknown)
         :param n_updates: The learner's gradient step count now
         :param explorer_timesteps: The model's ``explorer_timesteps`` now
+        :param horizon: Steps after which its episodes are cut (``fitness_horizon``; None: whole episodes)
         :return: The generation in flight
         """
         evaluation_steps = async_evaluation_steps(max_steps, expected_cost)
-        evaluation = search.submit(seeds, collect_transitions, evaluation_steps)
+        evaluation = search.submit(seeds, collect_transitions, evaluation_steps, horizon)
         return cls(evaluation, injected_index, n_updates, evaluation_steps, max_steps - evaluation_steps, explorer_timesteps)

@@ -250,6 +250,8 @@ MAX_GUIDED_STEPS = 100_000
 #: The largest ``guided_patience``, in generations: a patience longer than a run's generations is never reached, the
 #: same as 0 (which says so).
 MAX_GUIDED_PATIENCE = 1_000
+#: The largest ``fitness_horizon``: steps of an evaluation episode before the critic finishes it.
+MAX_FITNESS_HORIZON = 100_000
 
 
 def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
@@ -303,8 +305,9 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     """
     Validate X-DDPG's own arguments (XTD3's and XDDPG's): ``generation_freq``, ``generation_freq_bounds``,
     ``genetic_updates_per_step``, ``guided_fraction``, ``guided_steps``, ``guided_learning_rate``, ``guided_patience``,
-    ``elite_pull``, ``pull_target``, ``copy_margin``, ``prescreen_candidates`` and ``async_generations`` (with
-    ``evaluator``). The GA's arguments are :func:`check_ga_args`'s, the memory settings the buffer's.
+    ``elite_pull``, ``pull_target``, ``copy_margin``, ``prescreen_candidates``, ``fitness_horizon`` and
+    ``async_generations`` (with ``evaluator``). The GA's arguments are :func:`check_ga_args`'s, the memory settings
+    the buffer's.
 
     :param args: Their values by name (the constructor's ``locals()``, or ``vars(model)`` once ``load`` has restored
         them)
@@ -323,5 +326,7 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_choice("pull_target", args["pull_target"], PULL_TARGETS)
     check_copy_margin(args["copy_margin"])
     check_int("prescreen_candidates", args["prescreen_candidates"], 1, MAX_PRESCREEN_CANDIDATES)
+    if args["fitness_horizon"] is not None:
+        check_int("fitness_horizon (or None: whole episodes)", args["fitness_horizon"], 1, MAX_FITNESS_HORIZON)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

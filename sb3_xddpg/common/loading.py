@@ -22,8 +22,10 @@ from sb3_xddpg.common.search import GeneticSearch
 
 # The hybrids' settings added after 0.5.0, each with the behaviour of the versions before it: no critic-guided
 # offspring and no pull (0.6.0.dev0 and 0.5.0), the guided share of every generation, the pull decided by the
-# champion's held-out mean.
-HYBRID_SETTINGS_BEFORE: dict[str, Any] = dict(guided_fraction=0.0, elite_pull=0.0, guided_patience=0, pull_target="champion")
+# champion's held-out mean, the fitness of whole episodes.
+HYBRID_SETTINGS_BEFORE: dict[str, Any] = dict(
+    guided_fraction=0.0, elite_pull=0.0, guided_patience=0, pull_target="champion", fitness_horizon=None
+)
 
 # This package's algorithms whose files can be told apart by their data, most specific first.
 ALGORITHMS = ("XDDPG", "XTD3", "GA", "AEDDPG", "AETD3")

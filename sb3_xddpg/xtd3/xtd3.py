@@ -18,6 +18,7 @@ from sb3_xddpg.common.evolution import EvolutionaryAlgorithm
 from sb3_xddpg.common.population import actor_to_vector
 from sb3_xddpg.common.results import FinalChallenge, GenerationResult
 from sb3_xddpg.xtd3.bridges import LearnerBridge
+from sb3_xddpg.xtd3.fitness import critic_value
 from sb3_xddpg.xtd3.pending import PendingGeneration, next_generation_interval
 
 SelfXTD3 = TypeVar("SelfXTD3", bound="XTD3")
@@ -67,6 +68,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         trial mean in the generation's duel exceeds the injected actor's by more than this, in units of return, on
         at least as many episodes (a float >= 0); None: never
     :param prescreen_candidates: Children per offspring row, screened by the learner's first critic (PGPS; 1 to 100)
+    :param fitness_horizon: Steps of an evaluation episode, then the first critic's value (1 to 100,000; None: whole episodes)
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the evaluator's workers while the learner keeps training
     :param replay_buffer_class: :class:`SplitReplayBuffer` or a subclass (None: it, or ``DictSplitReplayBuffer``)
@@ -126,6 +128,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         pull_target: str = "duel",
         copy_margin: float | None = None,
         prescreen_candidates: int = 1,
+        fitness_horizon: int | None = None,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
@@ -196,6 +199,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.pull_target = pull_target
         self.copy_margin = copy_margin
         self.prescreen_candidates = prescreen_candidates
+        self.fitness_horizon = fitness_horizon
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.generation_interval = generation_freq
@@ -301,9 +305,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self._pending_generation = PendingGeneration.submit(
                 self.search, seeds, injected_index, collect, max_steps,
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
+                self._fitness_horizon(bridged).get("horizon"),
             )  # fmt: skip
             return folded
-        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **self.bridge.screen(bridged))
+        kwargs = self.bridge.screen(bridged) | self._fitness_horizon(bridged)
+        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **kwargs)
         self._learn_from_generation(result)
         return result
 
@@ -370,6 +376,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             max_steps=min(pending.max_steps, left),
             collect_transitions=self.bridge.collects,
             **self.bridge.screen(not self.bridge.diverged()),
+            value=self._fitness_horizon(not self.bridge.diverged()).get("value"),
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
         self._learn_from_generation(result)
@@ -448,3 +455,10 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         else:
             self._finish_learn("model.champion is the learner's actor until one is crowned")
         return self
+
+    def _fitness_horizon(self, may_cross: bool) -> dict[str, Any]:
+        """:return: ``fitness_horizon`` and the critic's value of its cuts, once the critic trains (none: whole episodes)"""
+        if self.fitness_horizon is None or not (may_cross and self.bridge.learning_started):
+            return {}
+        value = critic_value(self.actor, self.critic, self.gamma, self._vec_normalize_env)
+        return dict(horizon=self.fitness_horizon, value=value)

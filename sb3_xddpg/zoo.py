@@ -121,6 +121,8 @@ COPY_MARGINS = [None, 0.0, 10.0, 50.0]
 # Generations without a guided elite before the guided share falls to one probe row (0: a fixed share).
 GUIDED_PATIENCES = [0, 3, 10]
 PRESCREEN_CANDIDATES = [1, 5, 20]
+# Steps of an evaluation episode before the learner's critic finishes it (None: whole episodes).
+FITNESS_HORIZONS = [None, 200, 500]
 
 
 def config_path(algo: str) -> Path:
@@ -226,7 +228,7 @@ def _sample_x_params(
     )
     params.update(_sample_memory_params(trial, defaults, genetic=True))
     # The bridges back from the population: critic-guided offspring (CEM-RL's half), critic-screened offspring
-    # (PGPS), the pull toward the elite and the hard copy of the champion.
+    # (PGPS), the pull toward the elite and the hard copy of the champion; and the critic's cheaper fitness (ERL-Re2).
     categorical: dict[str, Sequence[Any]] = {
         "guided_fraction": GUIDED_FRACTIONS,
         "guided_steps": GUIDED_STEPS,
@@ -235,6 +237,7 @@ def _sample_x_params(
         "elite_pull": ELITE_PULLS,
         "pull_target": list(PULL_TARGETS),
         "copy_margin": COPY_MARGINS,
+        "fitness_horizon": FITNESS_HORIZONS,
     }
     for name, choices in categorical.items():
         params[name] = trial.suggest_categorical(name, around(choices, defaults[name]))

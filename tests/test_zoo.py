@@ -232,6 +232,7 @@ def test_samplers_give_valid_models_and_convert_back():
                 assert params["guided_fraction"] in zoo.GUIDED_FRACTIONS and params["guided_steps"] in zoo.GUIDED_STEPS
                 assert params["elite_pull"] in zoo.ELITE_PULLS and params["pull_target"] in PULL_TARGETS
                 assert params["prescreen_candidates"] in zoo.PRESCREEN_CANDIDATES and params["copy_margin"] in zoo.COPY_MARGINS
+                assert params["fitness_horizon"] in zoo.FITNESS_HORIZONS
             # A copy: SB3's DDPG adds n_critics to the policy_kwargs dict it is given.
             small_buffer = {"buffer_size": 10} if algo != "ga" else {}
             model = model_class("MlpPolicy", "Pendulum-v1", **copy.deepcopy(params), **small_buffer)

@@ -42,6 +42,7 @@ default: &default
   pull_target: duel
   copy_margin: null
   prescreen_candidates: 1
+  fitness_horizon: null
   episodic_buffer_size: 100000
   episodic_fraction: 0.1
   episodic_return_quantile: 0.8

@@ -124,10 +124,8 @@ class PopulationRollout:
     :param seconds: Wall-clock time the evaluation took
     :param n_cut: Episodes the evaluation's ``max_episode_steps`` truncated (the environment had not ended them)
     :param horizon_cut: With a ``horizon``: which episodes it cut (the environment had not ended them), same shape
-    :param final_observations: With a ``horizon``: the unnormalized observation each episode ended on,
-        ``(population_size, n_episodes, *obs_shape)`` (a dict of them for a Dict space)
-    :param bootstrap: The discounted values added to the returns of the episodes the horizon cut (0 for the others),
-        same shape as ``returns``; None: none added
+    :param final_observations: With a ``horizon``: the unnormalized observation each episode ended on, ``returns``-shaped
+    :param bootstrap: The discounted values added to the returns of the episodes the horizon cut (0 elsewhere), or None
     """
 
     returns: np.ndarray

@@ -234,7 +234,7 @@ class GeneticSearch(ChampionChallenges):
             steps = (num_timesteps, total_timesteps)
             duel = self.challenge_champion(rollout, ranking, injected_index, left, collect_transitions, steps)
             elites, parents = self._reproduce(evaluated, ranking, rollout.fitness, n_candidates, score)
-        origins = self.origins.copy() if cut else self._next_origins(elites)
+            self._count_guided_elites(evaluated_origins, elites)
         elite_known = self.generation > 0 and self.settings.n_elites > 0  # row 0 is the last selection's fittest
         result = GenerationResult(
             generation=self.generation,
@@ -252,11 +252,8 @@ class GeneticSearch(ChampionChallenges):
             origins=evaluated_origins,
             generations_since_challenge=self.generations_since_challenge,
         )
-        if not cut:
-            self._count_guided_elites(evaluated_origins, elites)
-        self.origins = origins
+        self.origins, self.last_generation = self.origins.copy() if cut else self._next_origins(elites), result
         self.generation += 1
-        self.last_generation = result
         return result
 
     def _reproduce(

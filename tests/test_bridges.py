@@ -407,7 +407,8 @@ def test_guided_offspring_take_more_steps_after_a_longer_generation(model_class)
     rows = capture_logs(model)
     model.learn(150)
     logged = [row["ga/guided_steps"] for row in rows if "ga/guided_steps" in row]
-    assert logged and all(steps > 5 for steps in logged)  # every generation's steps are counted
+    # Before the first generation no steps are known; after it each generation's steps add to every guided row's.
+    assert len(logged) >= 2 and logged[0] >= 5 and all(steps > 5 for steps in logged[1:])
 
 
 @pytest.mark.parametrize("value", [-0.5, 10.5, float("nan"), True])

@@ -226,6 +226,8 @@ MAX_GUIDED_STEPS_PER_STEP = 10.0
 #: The largest ``guided_patience``, in generations: a patience longer than a run's generations is never reached, the
 #: same as 0 (which says so).
 MAX_GUIDED_PATIENCE = 1_000
+#: The largest ``fitness_horizon``: steps of an evaluation episode before the critic finishes it.
+MAX_FITNESS_HORIZON = 100_000
 
 
 def check_generation_freq_bounds(bounds: Any, generation_freq: int) -> tuple[int, int] | None:
@@ -323,5 +325,7 @@ def check_xtd3_args(args: Mapping[str, Any]) -> tuple[int, int] | None:
     check_copy_margin(args["copy_margin"])
     check_ga_share_bounds(args["ga_share_bounds"], args["generation_freq_bounds"])
     check_int("prescreen_candidates", args["prescreen_candidates"], 1, MAX_PRESCREEN_CANDIDATES)
+    if args["fitness_horizon"] is not None:
+        check_int("fitness_horizon (or None: whole episodes)", args["fitness_horizon"], 1, MAX_FITNESS_HORIZON)
     check_async_settings(args["async_generations"], args["evaluator"])
     return bounds

@@ -13,7 +13,7 @@ import torch as th
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.vec_env import VecNormalize
-from stable_baselines3.td3.policies import Actor
+from stable_baselines3.td3.policies import Actor, TD3Policy
 
 from sb3_xddpg.common.buffers import SplitReplayBuffer
 from sb3_xddpg.common.checks import PULL_TARGETS
@@ -21,6 +21,7 @@ from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.population import actor_to_vector, vector_to_actor
 from sb3_xddpg.common.results import GenerationResult
 from sb3_xddpg.common.search import GeneticSearch
+from sb3_xddpg.xtd3.fitness import critic_value
 
 
 def non_finite_networks(**networks: th.nn.Module) -> list[str]:
@@ -153,6 +154,7 @@ class BridgeSettings:
     learning_starts: int
     batch_size: int
     learning_rate: Any
+    gamma: float
     guided_fraction: float
     guided_steps: int
     guided_steps_per_step: float
@@ -163,6 +165,7 @@ class BridgeSettings:
     pull_target: str
     pull_margin: float
     copy_margin: float | None
+    fitness_horizon: int | None
 
     @classmethod
     def from_args(cls, args: Mapping[str, Any]) -> "BridgeSettings":
@@ -175,9 +178,7 @@ class LearnerBridge:
     The learner's side of the bridges (``model.bridge``): its injection, the offspring it guides and screens, the pull
     toward ``pull_target`` and the hard copy of the champion. XTD3 builds one at setup and at every ``learn``.
 
-    :param actor: The learner's actor
-    :param actor_target: Its target network
-    :param critic: The learner's critic
+    :param networks: The learner's policy: its ``actor``, ``actor_target`` and ``critic``
     :param search: The genetic search the learner crosses to
     :param memory: The learner's replay buffer
     :param vec_normalize_env: The learner's ``VecNormalize``, if any (replay states are normalized as it sees them)
@@ -188,16 +189,14 @@ class LearnerBridge:
     def __init__(
         self,
         *,
-        actor: Actor,
-        actor_target: Actor,
-        critic: ContinuousCritic,
+        networks: TD3Policy,
         search: GeneticSearch,
         memory: SplitReplayBuffer,
         vec_normalize_env: VecNormalize | None,
         settings: BridgeSettings,
         logger: Logger,
     ) -> None:
-        self.actor, self.actor_target, self.critic = actor, actor_target, critic
+        self.actor, self.actor_target, self.critic = networks.actor, networks.actor_target, networks.critic
         self.search = search
         self.memory = memory
         self.vec_normalize_env = vec_normalize_env
@@ -307,6 +306,18 @@ class LearnerBridge:
             return score_on_critic(children, self.actor, self.critic, observations)
 
         return dict(n_candidates=settings.prescreen_candidates, score=score)
+
+    def fitness_horizon(self, may_cross: bool, num_timesteps: int) -> dict[str, Any]:
+        """
+        :param may_cross: Whether the learner may cross now
+        :param num_timesteps: The env steps so far
+        :return: ``fitness_horizon`` and the critic's value of the episodes it cuts, once the critic trains (none:
+            whole episodes)
+        """
+        horizon = self.settings.fitness_horizon
+        if horizon is None or not (may_cross and self.learning_started(num_timesteps)):
+            return {}
+        return dict(horizon=horizon, value=critic_value(self.actor, self.critic, self.settings.gamma, self.vec_normalize_env))
 
     def after_generation(self, result: GenerationResult) -> None:
         """

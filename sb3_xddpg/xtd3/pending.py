@@ -46,6 +46,7 @@ class PendingGeneration:
         expected_cost: int | None,
         n_updates: int,
         explorer_timesteps: int,
+        horizon: int | None = None,
     ) -> "PendingGeneration":
         """Submit the evaluation ``search.start_generation`` set up (:func:`~.async_evaluation_steps` splits the steps).
 
@@ -56,7 +57,8 @@ class PendingGeneration:
         :param max_steps: The steps the generation and the explorers meanwhile may take
         :param expected_cost: The generation's expected cost (None: unknown)
         :param n_updates: The learner's gradient step count now
-        :param explorer_timesteps: The model's ``explorer_timesteps`` now"""
+        :param explorer_timesteps: The model's ``explorer_timesteps`` now
+        :param horizon: Steps after which its episodes are cut (``fitness_horizon``; None: whole episodes)"""
         evaluation_steps = async_evaluation_steps(max_steps, expected_cost)
-        evaluation = search.submit(seeds, collect_transitions, evaluation_steps)
+        evaluation = search.submit(seeds, collect_transitions, evaluation_steps, horizon)
         return cls(evaluation, injected_index, n_updates, evaluation_steps, max_steps - evaluation_steps, explorer_timesteps)

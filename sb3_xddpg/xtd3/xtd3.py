@@ -58,29 +58,27 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param generation_freq: Explorer steps (summed over explorers) between two generations, or before the second (>= 1)
     :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, for an interval that doubles
         while the injected actor is among the fittest and halves otherwise; None: a fixed ``generation_freq``
-    :param ga_share_bounds: ``(low, high)``, ``0 < low <= high < 1``: the share of env steps the population's
-        generations take starts at ``high``, halves while the injected actor is among the fittest and doubles
-        otherwise, within the bounds (logged as ``ga/share``); None: the interval is ``generation_freq``'s rule
+    :param ga_share_bounds: ``(low, high)`` in (0, 1): the population's share of env steps, from ``high``, halves while
+        the injected actor is among the fittest, doubles otherwise (``ga/share``); None: no share rule
     :param genetic_updates_per_step: Gradient steps per environment step of a generation (>= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
     :param guided_fraction: Fraction of the offspring trained on the learner's first critic (CEM-RL), in [0, 1]
     :param guided_steps: Actor-gradient steps per guided offspring, on replay batches of ``batch_size`` (1 to 100,000)
-    :param guided_steps_per_step: More steps per guided offspring for each env step of the last generation (CEM-RL's
-        1), in [0, 10]
+    :param guided_steps_per_step: More steps per guided offspring per env step of the last generation, in [0, 10]
     :param guided_learning_rate: Learning rate of each guided offspring's own Adam optimizer (> 0)
     :param guided_patience: Generations without a guided elite after which one row only is guided (0 to 1,000; 0: off)
     :param elite_pull: Fraction of the way the learner's actor moves toward ``pull_target`` when it beat the injected
         actor (Supe-RL's soft update), in [0, 1]; 0: never
     :param pull_target: Whom ``elite_pull`` follows, by which comparison: ``"duel"`` (the champion, in the held-out
         duel), ``"champion"`` (its held-out mean) or ``"elite"`` (the last generation's fittest)
-    :param pull_margin: The pull and the hard copy act only when the champion led the injected actor in the duel by
-        more than this many standard errors of the lead (``ga/lead_noise``), >= 0; 0: on any lead
-        (needs ``pull_target="duel"`` when above 0)
+    :param pull_margin: The pull and the hard copy need a lead in the duel above this many of its standard errors
+        (``ga/lead_noise``), >= 0 (above 0: with ``pull_target="duel"``); 0: any lead
     :param copy_margin: Replace the learner's actor by the champion (ERL's hard copy) when the champion's held-out
         trial mean in the generation's duel exceeds the injected actor's by more than this, in units of return, on
         at least as many episodes (a float >= 0); None: never
     :param prescreen_candidates: Children per offspring row, screened by the learner's first critic (PGPS; 1 to 100)
+    :param fitness_horizon: Steps of an evaluation episode, then the first critic's value (1 to 100,000; None: whole episodes)
     .. GA parameters: population_env to eval_timeout
     :param async_generations: Evaluate each generation in the evaluator's workers while the learner keeps training
     :param replay_buffer_class: :class:`SplitReplayBuffer` or a subclass (None: it, or ``DictSplitReplayBuffer``)
@@ -143,6 +141,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         pull_margin: float = 0.0,
         copy_margin: float | None = None,
         prescreen_candidates: int = 1,
+        fitness_horizon: int | None = None,
         population_env: str | EnvFactory | None = None,
         evaluator: str = "auto",
         n_eval_workers: int | None = None,
@@ -185,6 +184,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.pull_margin = pull_margin
         self.copy_margin = copy_margin
         self.prescreen_candidates = prescreen_candidates
+        self.fitness_horizon = fitness_horizon
         self.explorer_timesteps_at_last_generation = 0
         self.generation_freq_bounds = generation_freq_bounds
         self.ga_share_bounds = ga_share_bounds
@@ -205,9 +205,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def _make_bridge(self, logger: Logger) -> None:
         self.bridge = LearnerBridge(
-            actor=self.actor,
-            actor_target=self.actor_target,
-            critic=self.critic,
+            networks=self.policy,
             search=self.search,
             memory=self.replay_buffer,
             vec_normalize_env=self._vec_normalize_env,
@@ -312,11 +310,11 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self._pending_generation = PendingGeneration.submit(
                 self.search, seeds, injected_index, collect, max_steps,
                 self.budget.expected_generation_cost(), self._n_updates, self.explorer_timesteps,
+                self.bridge.fitness_horizon(bridged, self.num_timesteps).get("horizon"),
             )  # fmt: skip
             return folded
-        result = self.run_generation(
-            injected, collect_transitions=collect, max_steps=max_steps, **self.bridge.screen(bridged, self.num_timesteps)
-        )
+        kwargs = self.bridge.screen(bridged, self.num_timesteps) | self.bridge.fitness_horizon(bridged, self.num_timesteps)
+        result = self.run_generation(injected, collect_transitions=collect, max_steps=max_steps, **kwargs)
         self._learn_from_generation(result)
         return result
 
@@ -370,6 +368,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             max_steps=min(pending.max_steps, left),
             collect_transitions=self.bridge.collects,
             **self.bridge.screen(not self.bridge.diverged(), self.num_timesteps),
+            value=self.bridge.fitness_horizon(not self.bridge.diverged(), self.num_timesteps).get("value"),
         )
         self.logger.record("ga/gradient_steps_during_eval", result.gradient_steps_during_evaluation)
         self._learn_from_generation(result)

@@ -52,6 +52,8 @@ FED = dict(genetic_updates_per_step=1.0)
 SHARE = dict(FED, ga_share_bounds=[0.05, 0.5])
 MARGIN = dict(SHARE, pull_margin=1.0)
 GROWN = dict(MARGIN, guided_steps_per_step=0.1)
+HORIZON = dict(SHARE, fitness_horizon=200)  # ERL-Re2's fitness: 200 steps, then the critic
+ALL = dict(GROWN, fitness_horizon=200)
 # variant: (algorithm, settings over ZOO_HALFCHEETAH, constructor arguments)
 VARIANTS: dict[str, tuple[str, dict, dict]] = {
     "TD3": ("TD3", {}, {}),
@@ -59,7 +61,15 @@ VARIANTS: dict[str, tuple[str, dict, dict]] = {
     **{
         f"{algorithm}{suffix}": (algorithm, HYBRID, kwargs)
         for algorithm in ("XTD3", "XDDPG")
-        for suffix, kwargs in (("", {}), ("_fed", FED), ("_share", SHARE), ("_margin", MARGIN), ("_grown", GROWN))
+        for suffix, kwargs in (
+            ("", {}),
+            ("_fed", FED),
+            ("_share", SHARE),
+            ("_margin", MARGIN),
+            ("_grown", GROWN),
+            ("_horizon", HORIZON),
+            ("_all", ALL),
+        )
     },
 }
 

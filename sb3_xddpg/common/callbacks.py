@@ -36,7 +36,7 @@ class GenerationHost(Protocol):
     def run_scheduled_generation(self) -> Any:
         """Run (or, asynchronously, submit) one generation."""
 
-    _total_timesteps: int
+    total_timesteps: int
 
     def final_challenge_due(self) -> bool:
         """:return: Whether the final challenge of the champion is to be played now (the deployed-policy rule)."""
@@ -56,7 +56,7 @@ class GenerationCallback(BaseCallback):
         if model.generation_due():
             model.run_scheduled_generation()
         if model.final_challenge_due():
-            model.play_final_challenge(model._total_timesteps)
+            model.play_final_challenge(model.total_timesteps)
 
 
 class EnvStepCallback(EventCallback):

@@ -147,6 +147,11 @@ class SearchViews:
         )
 
     @property
+    def total_timesteps(self) -> int:
+        """The budget the last ``learn`` worked to, in env steps (SB3's ``_total_timesteps``)."""
+        return self._total_timesteps
+
+    @property
     def learn_called(self) -> bool:
         """Whether ``learn`` has been called on the model (``learn(0)`` included), here or before it was saved."""
         return self._learn_called or self._total_timesteps > 0

@@ -14,6 +14,7 @@ skipped, an unfinished one continues from its last checkpoint, written every 50k
     python benchmarks/zoo_budget.py run --variant XTD3_0.6 --seeds 0           # X-TD3 with the defaults of 0.6
     python benchmarks/zoo_budget.py run --variant XDDPG_bridges --seeds 0 1 2 3 4  # with the bridges (defaults)
     python benchmarks/zoo_budget.py run --variant XTD3_bridges --seeds 0 1
+    python benchmarks/zoo_budget.py run --variant XDDPG_fed_100k --seeds 0 1  # the HalfCheetah issue's search
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -29,6 +30,7 @@ import json
 import os
 
 import numpy as np
+from halfcheetah_300k import ALL, FED, GROWN, HORIZON, MARGIN, SHARE  # the HalfCheetah issue's mechanisms
 from records import learning_curves, save_curve_figure
 from swimmer_1m import ADAPTIVE_KWARGS, BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # written out once for both envs
 
@@ -94,6 +96,24 @@ VARIANTS = {
     # Its second proof: the adaptive bridges that replaced them as defaults (benchmarks/bridges.py's "adaptive").
     "XDDPG_adaptive": ("XDDPG", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XDDPG": ADAPTIVE_KWARGS})),
     "XTD3_adaptive": ("XTD3", f"{ENV_ID}_adaptive", dict(GA_06, algorithm_kwargs={"XTD3": ADAPTIVE_KWARGS})),
+    # The HalfCheetah issue's search at 100k: today's defaults, then its mechanisms one more at a time.
+    **{
+        f"{algorithm}{suffix}_100k": (
+            algorithm,
+            f"{ENV_ID}{suffix}_100k",
+            dict(GA_06, budget=100_000, algorithm_kwargs={algorithm: {**ADAPTIVE_KWARGS, **mechanisms}}),
+        )
+        for algorithm in ("XDDPG", "XTD3")
+        for suffix, mechanisms in (
+            ("", {}),
+            ("_fed", FED),
+            ("_share", SHARE),
+            ("_margin", MARGIN),
+            ("_grown", GROWN),
+            ("_horizon", HORIZON),
+            ("_all", ALL),
+        )
+    },
 }
 # The zoo's published DDPG score on LunarLanderContinuous (rl-baselines3-zoo benchmark table).
 ZOO_PUBLISHED = "230 +- 92"

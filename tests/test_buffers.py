@@ -73,6 +73,24 @@ def test_sampled_batch_respects_the_fractions(genetic_fraction, episodic_fractio
     assert int((rewards == 1.0).sum()) == 200 - round(200 * genetic_fraction) - round(200 * episodic_fraction)
 
 
+def test_a_batch_joined_before_it_becomes_tensors_is_the_memories_batches_joined(monkeypatch):
+    # sample joins the memories' rows as arrays; the samples of each memory (SB3's sample), joined, are the reference.
+    buffer = filled_buffer()
+    for memory in (buffer, buffer.episodic, buffer.genetic):
+        memory.rewards[:] = np.random.default_rng(0).random(memory.rewards.shape)
+        memory.timeouts[::3] = 1.0
+    np.random.seed(1)
+    joined = [buffer.sample(64) for _ in range(5)]
+    state = np.random.get_state()[1].copy()
+    monkeypatch.setattr(buffer, "_draws_as_sb3", lambda memory: False)
+    np.random.seed(1)
+    reference = [buffer.sample(64) for _ in range(5)]
+    assert np.array_equal(np.random.get_state()[1], state)  # the same random draws
+    for batch, expected in zip(joined, reference, strict=True):
+        for value, wanted in zip(batch, expected, strict=True):
+            assert (value is None and wanted is None) or (value.dtype == wanted.dtype and th.equal(value, wanted))
+
+
 def test_empty_memories_give_their_share_to_the_others():
     buffer = SplitReplayBuffer(
         100, OBS, ACT, device="cpu", genetic_fraction=0.5, episodic_buffer_size=10, episodic_fraction=0.2

@@ -7,6 +7,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import get_device
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -16,12 +17,13 @@ from sb3_xddpg.common.loading import upgrade_buffer_state
 from sb3_xddpg.common.notices import warn
 from sb3_xddpg.common.observations import stack_observations
 from sb3_xddpg.common.replay import (
+    composition,
     concatenate_samples,
     extend_buffer,
     finite_rows,
-    largest_remainder,
     name_fields,
     row,
+    sample_arrays,
     which_non_finite,
 )
 
@@ -323,16 +325,11 @@ class SplitReplayBuffer(ReplayBuffer):
         :return: How many rows of a batch come from each memory
         """
         sizes = self.memory_sizes()
-        weights = np.array(
-            [1.0 - self.genetic_fraction - self.episodic_fraction, self.episodic_fraction, self.genetic_fraction]
-        )
-        weights = np.maximum(weights, 0.0) * np.array([sizes[name] > 0 for name in MEMORY_NAMES])
-        if weights.sum() == 0:
-            # Every memory with a share is empty: draw from whichever holds data.
-            weights = np.array([sizes[name] > 0 for name in MEMORY_NAMES], dtype=float)
-        if weights.sum() == 0:
+        filled = tuple(sizes[name] > 0 for name in MEMORY_NAMES)
+        if not any(filled):
             raise ValueError(self._empty_message())
-        return dict(zip(MEMORY_NAMES, largest_remainder(batch_size, weights).tolist(), strict=True))
+        counts = composition(batch_size, self.genetic_fraction, self.episodic_fraction, filled)
+        return dict(zip(MEMORY_NAMES, counts, strict=True))
 
     def _empty_message(self) -> str:
         """:return: Why every memory is empty, and what to do, for the error of sampling from them"""
@@ -358,14 +355,25 @@ class SplitReplayBuffer(ReplayBuffer):
         :return: The batch, explorer rows first, then episodic, then genetic
         """
         counts = self.batch_composition(batch_size)
-        memories = {"explorer": None, "episodic": self.episodic, "genetic": self.genetic}
+        memories: dict[str, ReplayBuffer | None] = {"explorer": self, "episodic": self.episodic, "genetic": self.genetic}
+        drawn = [(memory, count) for name, count in counts.items() if count > 0 and (memory := memories[name]) is not None]
+        if len(drawn) > 1 and all(self._draws_as_sb3(memory) for memory, _ in drawn):
+            # The memories' rows as SB3 would draw them, joined before they become tensors (one per field).
+            fields = zip(*(sample_arrays(memory, count, env) for memory, count in drawn), strict=True)
+            return ReplayBufferSamples(*(self.to_torch(np.concatenate(arrays)) for arrays in fields))
         parts = []
-        for name, count in counts.items():
-            if count == 0:
-                continue
-            inner = memories[name]
-            parts.append(super().sample(count, env=env) if inner is None else inner.sample(count, env=env))
+        for memory, count in drawn:
+            parts.append(super().sample(count, env=env) if memory is self else memory.sample(count, env=env))
         return parts[0] if len(parts) == 1 else concatenate_samples(parts)
+
+    def _draws_as_sb3(self, memory: ReplayBuffer) -> bool:
+        """
+        :param memory: This buffer (its explorer memory) or one of its inner memories
+        :return: Whether its ``sample`` is SB3's ``ReplayBuffer.sample``, which :func:`sample_arrays` draws as it does
+        """
+        kind = type(memory)
+        sample_kept = memory is self or kind.sample is ReplayBuffer.sample  # this buffer's explorer rows: super().sample
+        return sample_kept and kind._get_samples is ReplayBuffer._get_samples and kind.to_torch is ReplayBuffer.to_torch
 
 
 class DictSplitReplayBuffer(SplitReplayBuffer, DictReplayBuffer):

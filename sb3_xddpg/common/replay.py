@@ -1,10 +1,12 @@
 """Operations on SB3 replay buffers, transitions and batches: bulk writes, finiteness checks, rows and joined samples."""
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_xddpg.common.evaluation import Transitions
 from sb3_xddpg.common.observations import map_observations, observation_arrays
@@ -94,6 +96,49 @@ def concatenate_samples(parts: list[Any]) -> Any:
         return th.cat(values)
 
     return type(parts[0])(*(join(values) for values in zip(*parts, strict=True)))
+
+
+def sample_arrays(buffer: ReplayBuffer, batch_size: int, env: VecNormalize | None = None) -> tuple[np.ndarray, ...]:
+    """
+    SB3's ``ReplayBuffer.sample`` (without ``optimize_memory_usage``) up to the tensors: the same random draws, the same
+    rows, as arrays, so that the memories' rows can be joined before they become tensors.
+
+    :param buffer: A replay buffer whose ``sample`` is SB3's
+    :param batch_size: Number of rows
+    :param env: VecNormalize to normalize observations and rewards with, as in SB3
+    :return: Observations, actions, next observations, dones (timeouts excepted) and rewards, as SB3's
+        ``ReplayBufferSamples`` holds them
+    """
+    upper_bound = buffer.buffer_size if buffer.full else buffer.pos
+    batch_inds = np.random.randint(0, upper_bound, size=batch_size)
+    env_indices = np.random.randint(0, high=buffer.n_envs, size=(len(batch_inds),))
+    next_obs = buffer._normalize_obs(buffer.next_observations[batch_inds, env_indices, :], env)
+    return (
+        buffer._normalize_obs(buffer.observations[batch_inds, env_indices, :], env),
+        buffer.actions[batch_inds, env_indices, :],
+        next_obs,
+        (buffer.dones[batch_inds, env_indices] * (1 - buffer.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+        buffer._normalize_reward(buffer.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+    )
+
+
+@lru_cache(maxsize=256)
+def composition(
+    batch_size: int, genetic_fraction: float, episodic_fraction: float, filled: tuple[bool, ...]
+) -> tuple[int, ...]:
+    """
+    :param batch_size: Size of the batch
+    :param genetic_fraction: The genetic memory's share
+    :param episodic_fraction: The episodic memory's share
+    :param filled: Whether the explorer, episodic and genetic memories hold a transition (one at least)
+    :return: How many rows of a batch come from each of them (see :meth:`SplitReplayBuffer.batch_composition`)
+    """
+    weights = np.array([1.0 - genetic_fraction - episodic_fraction, episodic_fraction, genetic_fraction])
+    weights = np.maximum(weights, 0.0) * np.array(filled)
+    if weights.sum() == 0:
+        # Every memory with a share is empty: draw from whichever holds data.
+        weights = np.array(filled, dtype=float)
+    return tuple(largest_remainder(batch_size, weights).tolist())
 
 
 def largest_remainder(total: int, weights: np.ndarray) -> np.ndarray:

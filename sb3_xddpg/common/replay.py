@@ -54,7 +54,14 @@ def finite_rows(n: int, *arrays: Any) -> np.ndarray:
     finite = np.ones(n, dtype=bool)
     for array in arrays:
         for part in observation_arrays(array):
-            finite &= np.isfinite(np.asarray(part, dtype=np.float64).reshape(n, -1)).all(axis=1)
+            values = np.asarray(part)
+            if values.dtype.kind in "biu":
+                continue  # booleans and integers are finite
+            if values.dtype.kind != "f":
+                values = values.astype(np.float64)
+            checked = np.isfinite(values)
+            if not checked.all():  # the usual case, all finite, takes one reduction
+                finite &= checked.reshape(n, -1).all(axis=1)
     return finite
 
 

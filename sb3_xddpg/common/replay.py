@@ -105,7 +105,7 @@ def concatenate_samples(parts: list[Any]) -> Any:
     return type(parts[0])(*(join(values) for values in zip(*parts, strict=True)))
 
 
-def sample_arrays(buffer: ReplayBuffer, batch_size: int, env: VecNormalize | None = None) -> tuple[np.ndarray, ...]:
+def sample_arrays(buffer: ReplayBuffer, batch_size: int, env: VecNormalize | None = None) -> tuple[Any, ...]:
     """
     SB3's ``ReplayBuffer.sample`` (without ``optimize_memory_usage``) up to the tensors: the same random draws, the same
     rows, as arrays, so that the memories' rows can be joined before they become tensors.

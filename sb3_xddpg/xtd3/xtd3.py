@@ -90,7 +90,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param target_noise_clip: Limit of the absolute value of that noise (0: no smoothing, as DDPG)
     :param stats_window_size: Window size for the rollout logging, in explorer episodes (SB3's)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation (``n_critics``: TD3's 2)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (``n_critics``: TD3's 2, DDPG's 1)
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) of the learner; the population is always evaluated on the CPU

@@ -199,6 +199,7 @@ OTHER_STAGES = {
     **{f"study_update_rate/{label}": "0.6.0.dev0" for label in (
         "LunarLanderContinuous-v3_g0.5", "LunarLanderContinuous-v3_g1", "Swimmer-v5_g0", "Swimmer-v5_g1",
     )},
+    "study_halfcheetah_300k/HalfCheetah-v5": "0.6.0.dev0+ffde789",
 }  # fmt: skip
 """The stage of every other published folder (under ``docs/``), for ``rerun --as-of``."""
 

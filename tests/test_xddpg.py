@@ -172,10 +172,10 @@ def test_population_sees_observations_normalized_like_the_learner():
     evaluate = evaluator.evaluate
     learner_stats = []
 
-    def spy(population, seeds, normalizer=None, collect_transitions=True, max_episode_steps=None):
+    def spy(population, seeds, *args, **kwargs):
         if seeds.max() < 2**31:  # a generation's evaluation (held-out episodes have seeds of their own)
             learner_stats.append((env.obs_rms.mean.copy(), env.obs_rms.var.copy()))
-        return evaluate(population, seeds, normalizer, collect_transitions, max_episode_steps)
+        return evaluate(population, seeds, *args, **kwargs)
 
     evaluator.evaluate = spy
     model.learn(3_000)  # a generation at 500 explorer steps (1,200 steps), and 1,000 kept for the final challenge

@@ -228,3 +228,21 @@ def test_docstrings_are_at_most_22_percent_of_the_package_and_a_third_of_any_fil
     assert not over, f"files whose docstrings are over a third of their lines: {over}"
     share = documented / total
     assert share <= 0.22, f"docstrings are {share:.3f} of the package's lines ({documented} of {total})"
+
+
+def long_parts(source: str, max_lines: int = 450, max_function_lines: int = 60) -> list[str]:
+    """:return: ``file`` if ``source`` is over ``max_lines``, and each function over ``max_function_lines`` but ``__init__``"""
+    found = ["file"] if len(source.splitlines()) > max_lines else []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.name != "__init__":
+            if node.end_lineno is not None and node.end_lineno - node.lineno + 1 > max_function_lines:
+                found.append(node.name)
+    return found
+
+
+def test_files_are_at_most_450_lines_and_functions_but_constructors_at_most_60():
+    # A change stays cheap where a file is read whole and a function at a glance (issue 50).
+    assert long_parts("def f():\n" + "    x = 1\n" * 60) == ["f"] and long_parts("x = 1\n" * 451) == ["file"]
+    assert long_parts("class A:\n    def __init__(self):\n" + "        x = 1\n" * 70) == []
+    over = {str(path.relative_to(PACKAGE.parent)): long_parts(path.read_text()) for path in sorted(PACKAGE.rglob("*.py"))}
+    assert not {path: parts for path, parts in over.items() if parts}

@@ -13,7 +13,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import tables  # noqa: E402  (benchmarks/ is a folder of scripts, not a package)
 
-from sb3_xddpg.study.rerun import STAGES, rerun_config  # noqa: E402
+from sb3_xddpg.study.rerun import RUN_KEYS, STAGES, rerun_config  # noqa: E402
 
 
 def test_the_pages_hold_the_tables_the_script_makes():
@@ -53,7 +53,7 @@ def _check_rerun(config: str) -> None:
     algorithm = saved["algorithm"]
     assert again.algorithms == [algorithm] and again.seeds == [saved["seed"]] and again.out == "rerun"
     for name, value in saved.items():
-        if name not in ("algorithm", "seed", "seeds", "algorithms", "out", "algorithm_kwargs", "verbose"):
+        if name not in (*RUN_KEYS, "algorithms", "out", "algorithm_kwargs", "verbose"):
             assert getattr(again, name) == value, (config, name)
     # What the file sets is kept; the pins only add what it does not say.
     kwargs = again.algorithm_kwargs.get(algorithm, {})

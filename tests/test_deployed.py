@@ -116,8 +116,21 @@ def test_without_a_champion_the_agent_is_deployed():
     assert model.generation == 0
     assert model.final_challenge.crowned and model.final_challenge.previous_champion is None
     assert model.champion_generation == 0 and len(model.champion_returns) == 5  # estimated on fresh episodes
-    # The explorers trained on with the steps the challenge left: the deployed actor is the agent as it was then.
+    # The explorers took the steps the challenge left, and trained nothing: the deployed actor is the agent.
     assert model.final_challenge.timesteps < model.num_timesteps
+    assert th.equal(model.champion_state.params, actor_to_vector(model.actor))
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_the_crowned_agent_is_the_actor_learn_ends_with(model_class):
+    # Its held-out steps earn their updates before the final challenge is played, and the explorer steps it leaves
+    # train nothing: the deployed copy is not the agent of some thousand updates earlier.
+    model = bandit_model(model_class, generation_freq=10_000, genetic_updates_per_step=1.0)
+    model.learn(300)
+    challenge = model.final_challenge
+    assert challenge.crowned and challenge.timesteps < model.num_timesteps  # explorer steps followed it
+    assert th.equal(model.champion_state.params, actor_to_vector(model.actor))
+    assert model.genetic_updates == sum(r.n_steps for r in challenge.held_out) > 0  # one-step episodes: priced exactly
 
 
 def test_with_the_best_in_history_rule_there_is_no_agent_challenge():
@@ -268,7 +281,8 @@ def test_on_growing_episodes_the_deployed_policy_ends_at_the_agents_level(model_
         previous = model.individual(final.previous_champion)
         returns["champion"] = np.asarray(evaluate_policy(previous, env, n_eval_episodes=20, return_episode_rewards=True)[0])
     better = max((r for name, r in returns.items() if name != "deployed"), key=np.mean)
-    error = better.std(ddof=1) / np.sqrt(len(better))
+    # Two standard errors of the difference of the two means, each estimated on 20 episodes.
+    error = np.sqrt(sum(r.var(ddof=1) / len(r) for r in (better, returns["deployed"])))
     assert returns["deployed"].mean() >= better.mean() - 2 * error, {k: float(v.mean()) for k, v in returns.items()}
     since = [row["ga/generations_since_challenge"] for row in logs if "ga/generations_since_challenge" in row]
     assert since and max(since) <= 5  # the title was contested all along

@@ -216,6 +216,12 @@ class LearnerBridge:
         """:return: Which of the learner's actor and critic hold a NaN or infinite parameter (none: it may cross)"""
         return non_finite_networks(actor=self.actor, critic=self.critic)
 
+    def deployed_until_crowned(self) -> str:
+        """:return: What ``model.champion`` gives until a champion is crowned: the learner's actor, or (diverged) an error"""
+        if "actor" in self.diverged():
+            return "raises until one is: the learner's actor holds NaN or infinite parameters"
+        return "is the learner's actor until one is crowned"
+
     def may_cross(self) -> bool:
         """:return: Whether the learner may cross to the population now (its networks are finite), logged and warned"""
         diverged = self.diverged()

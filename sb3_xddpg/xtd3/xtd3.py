@@ -172,6 +172,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.genetic_updates = 0
         self.async_generations = async_generations
         self._pending_generation: PendingGeneration | None = None
+        self._after_final_challenge = False  # in learn, from a final challenge that crowned the agent on
         self.genetic_buffer_size = genetic_buffer_size
         self.genetic_fraction = genetic_fraction
         self.guided_fraction = guided_fraction
@@ -205,13 +206,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
 
     def _make_bridge(self, logger: Logger) -> None:
         self.bridge = LearnerBridge(
-            networks=self.policy,
-            search=self.search,
-            memory=self.replay_buffer,
-            vec_normalize_env=self._vec_normalize_env,
-            settings=BridgeSettings.from_args(vars(self)),
-            logger=logger,
-        )
+            networks=self.policy, search=self.search, memory=self.replay_buffer, vec_normalize_env=self._vec_normalize_env,
+            settings=BridgeSettings.from_args(vars(self)), logger=logger,
+        )  # fmt: skip
 
     def _apply_hybrid_settings(self) -> None:
         """Check X-DDPG's own settings (at construction, ``load`` and every ``learn``) and apply the interval's."""
@@ -259,6 +256,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     ) -> tuple[int, BaseCallback]:
         if self._pending_generation is not None:  # left by an interrupted learn(): before counters are reset
             self._fold_in_generation()
+        self._after_final_challenge = False
         if reset_num_timesteps:
             self.explorer_timesteps_at_last_generation = 0
         envs_reset = reset_num_timesteps or self._last_obs is None
@@ -283,16 +281,14 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     def _follow_the_learner(self, result: GenerationResult) -> None:
         """With ``generation_freq_bounds`` or ``ga_share_bounds``: the next ``generation_interval``, after ``result``."""
         if result.injected_rank is not None and not result.cut_by_budget:
-            won = result.injected_rank <= max(1, self.n_elites)
             self.generation_interval, self.ga_share = next_allocation(
-                self.generation_interval, self.ga_share, won, self.generation_freq_bounds, self.ga_share_bounds,
-                self.budget.last_generation_timesteps,
+                self.generation_interval, self.ga_share, result.injected_rank <= max(1, self.n_elites),
+                self.generation_freq_bounds, self.ga_share_bounds, self.budget.last_generation_timesteps,
             )  # fmt: skip
 
     def run_scheduled_generation(self) -> GenerationResult | None:
-        """
-        :return: The generation run with the learner's actor injected, or folded in (``async_generations``: the next
-            is submitted); None: none, or skipped for the budget
+        """:return: The generation run with the learner's actor injected, or folded in (``async_generations``: the next
+        is submitted); None: none, or skipped for the budget
         """
         self.explorer_timesteps_at_last_generation = self.explorer_timesteps
         folded = self._fold_in_generation() if self._pending_generation is not None else None
@@ -340,18 +336,26 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         return self.budget.first_generation_hint(self.generation_interval)
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
-        """
+        """The final challenge, played after the updates its held-out steps earn; a crowned agent trains no more in learn.
+
         :param total_timesteps: The budget ``learn`` works to
         :return: The final challenge (:meth:`~sb3_xddpg.common.search.GeneticSearch.play_final_challenge`), the learner first
         """
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
+        cost = self.budget.expected_final_challenge_cost(total_timesteps) or 0
+        self._learn_from_evaluation(None, min(cost, self.budget.steps_left(total_timesteps, self.num_timesteps)))
         agent = self.bridge.injected(self.bridge.may_cross())
-        result = self._final_challenge(total_timesteps, self.bridge.collects, agent=agent)
+        result = self._final_challenge(total_timesteps, self.bridge.collects, agent)
         parts = [r.transitions for r in result.held_out if r.transitions is not None]
-        transitions = Transitions.concatenate(parts) if parts else None
-        self._learn_from_evaluation(transitions, sum(r.n_steps for r in result.held_out))
+        self._learn_from_evaluation(Transitions.concatenate(parts) if parts else None, 0)
+        crowned = agent is not None and result.crowned and th.equal(self.champion_state.params, agent.to("cpu", th.float32))
+        self._after_final_challenge = crowned  # the deployed agent is the actor learn ends with
         return result
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        if not self._after_final_challenge:
+            super().train(gradient_steps, batch_size)
 
     def _fold_in_generation(self) -> GenerationResult:
         """Wait for the submitted generation's evaluation and apply it as the synchronous loop would have."""
@@ -387,13 +391,12 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         self.logger.dump(step=self.num_timesteps)
 
     def _learn_from_evaluation(self, transitions: Transitions | None, n_steps: int) -> None:
-        """
-        :param transitions: An evaluation's transitions, for the genetic memory (None: none collected)
+        """:param transitions: An evaluation's transitions, for the genetic memory (None: none collected)
         :param n_steps: Its env steps, which earn ``genetic_updates_per_step`` gradient steps each
         """
         if self.bridge.collects and transitions is not None:
             self.replay_buffer.add_genetic(transitions)
-        counted = min(n_steps, self.num_timesteps - self.learning_starts)
+        counted = 0 if self._after_final_challenge else min(n_steps, self.num_timesteps - self.learning_starts)
         n_updates = round(self.genetic_updates_per_step * max(0, counted))
         if n_updates > 0:
             self.train(gradient_steps=n_updates, batch_size=self.batch_size)
@@ -442,8 +445,6 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         )
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
-        if "actor" in self.bridge.diverged():
-            self._finish_learn("model.champion raises until one is: the learner's actor holds NaN or infinite parameters")
-        else:
-            self._finish_learn("model.champion is the learner's actor until one is crowned")
+        self._after_final_challenge = False
+        self._finish_learn(f"model.champion {self.bridge.deployed_until_crowned()}")
         return self

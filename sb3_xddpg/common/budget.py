@@ -102,7 +102,7 @@ class StepBudget:
         :return: The environment steps to count
         """
         self.final_challenge = result
-        return self.count(0, sum(r.n_steps for r in result.held_out))
+        return self.count(0, result.n_steps)
 
     def count_explorer_episodes(self, dones: np.ndarray) -> None:
         """:param dones: Which explorers' episodes the VecEnv step ended (their lengths join ``explorer_episode_lengths``)"""

@@ -211,6 +211,16 @@ class FinalChallenge:
     previous_champion: th.Tensor | None
     trial_episodes: int = 0
 
+    @property
+    def n_steps(self) -> int:
+        """Its env steps."""
+        return sum(r.n_steps for r in self.held_out)
+
+    def transitions(self) -> Transitions | None:
+        """:return: Every transition of its held-out episodes, or None if none was collected"""
+        parts = [r.transitions for r in self.held_out if r.transitions is not None]
+        return Transitions.concatenate(parts) if parts else None
+
 
 def record_generation(
     logger: Logger, result: GenerationResult, champion: Champion, champion_origin: int, eval_timesteps: int
@@ -267,7 +277,7 @@ def record_final_challenge(logger: Logger, result: FinalChallenge, champion: Cha
     :param result: The final challenge
     :param champion: The champion after it
     """
-    logger.record("ga/final_challenge_timesteps", sum(r.n_steps for r in result.held_out))
+    logger.record("ga/final_challenge_timesteps", result.n_steps)
     logger.record("ga/final_trial_episodes", result.trial_episodes)
     logger.record("ga/final_crowned", int(result.crowned))
     logger.record("ga/cut_by_budget", int(any(r.n_cut for r in result.held_out)))

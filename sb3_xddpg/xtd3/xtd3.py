@@ -344,13 +344,13 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         if self._pending_generation is not None:
             self._fold_in_generation()  # it may change the champion
         cost = self.budget.expected_final_challenge_cost(total_timesteps) or 0
-        self._learn_from_evaluation(None, min(cost, self.budget.steps_left(total_timesteps, self.num_timesteps)))
+        prepaid = min(cost, self.budget.steps_left(total_timesteps, self.num_timesteps))
+        self._learn_from_evaluation(None, prepaid)
         agent = self.bridge.injected(self.bridge.may_cross())
         result = self._final_challenge(total_timesteps, self.bridge.collects, agent)
-        parts = [r.transitions for r in result.held_out if r.transitions is not None]
-        self._learn_from_evaluation(Transitions.concatenate(parts) if parts else None, 0)
         crowned = agent is not None and result.crowned and th.equal(self.champion_state.params, agent.to("cpu", th.float32))
         self._after_final_challenge = crowned  # the deployed agent is the actor learn ends with
+        self._learn_from_evaluation(result.transitions(), max(0, result.n_steps - prepaid))  # (crowned: no updates)
         return result
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:

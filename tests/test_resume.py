@@ -209,6 +209,19 @@ def test_a_checkpoint_of_other_settings_is_refused(tmp_path):
     assert np.all([os.path.exists(os.path.join(run_dir, "checkpoint", f)) for f in ("model.zip", "state.pkl")])
 
 
+@pytest.mark.parametrize("lost", ["model.zip", "replay_buffer.pkl"])
+def test_a_checkpoint_that_lost_a_file_is_refused_by_name_and_kept(tmp_path, lost):
+    from sb3_xddpg.study.checkpoint import CheckpointState, RunCheckpoint
+
+    model = XDDPG("MlpPolicy", "Pendulum-v1", **tiny_kwargs(XDDPG))
+    checkpoint = RunCheckpoint(str(tmp_path))
+    checkpoint.save(model, CheckpointState(num_timesteps=0, training_s=0.0, training_cpu_s=0.0))
+    os.remove(os.path.join(checkpoint.path, lost))  # a copy of the folder that kept only its small files
+    with pytest.raises(ValueError, match=f"incomplete: {lost} missing"):
+        checkpoint.load(XDDPG, model.env)
+    assert os.path.exists(os.path.join(checkpoint.path, "state.pkl"))
+
+
 def test_a_checkpoint_written_before_a_setting_existed_continues_with_its_default(tmp_path):
     import dataclasses
 

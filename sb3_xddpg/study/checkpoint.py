@@ -115,11 +115,18 @@ class RunCheckpoint:
         :param model_class: The run's algorithm class
         :param env: A new training env for the loaded model
         :return: The model with its replay buffer, and the saved state (global generators and open episodes restored)
-        :raises ValueError: if there is no checkpoint, or its model does not match its state
+        :raises ValueError: if there is no checkpoint, a file of it is missing, or its model does not match its state
         """
         path = self._current()
         state = self.load_state()
         assert path is not None
+        needed = [MODEL_FILE] + ([BUFFER_FILE] if issubclass(model_class, OffPolicyAlgorithm) else [])
+        missing = [name for name in needed if not os.path.exists(os.path.join(path, name))]
+        if missing:
+            raise ValueError(
+                f"{path} is incomplete: {', '.join(missing)} missing beside {STATE_FILE}; "
+                "delete the checkpoint folder to restart the run"
+            )
         episodes = state.episodes  # None in a checkpoint written before episodes were kept
         model = model_class.load(os.path.join(path, MODEL_FILE), env=env, device="cpu", force_reset=episodes is None)
         if isinstance(model, OffPolicyAlgorithm):

@@ -133,6 +133,21 @@ def test_the_crowned_agent_is_the_actor_learn_ends_with(model_class):
     assert model.genetic_updates == sum(r.n_steps for r in challenge.held_out) > 0  # one-step episodes: priced exactly
 
 
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_final_challenge_the_agent_loses_earns_every_held_out_step_its_updates(model_class, monkeypatch):
+    # The updates are prepaid at the challenge's expected cost; the steps beyond it still earn theirs afterwards.
+    model = bandit_model(model_class, genetic_updates_per_step=1.0)
+    model.learn(300)
+    give_champion(model, 0.2)
+    vector_to_actor(constant_policy(model, -0.9), model.actor)
+    model.population_fitness[:] = float("nan")
+    monkeypatch.setattr(model.budget, "expected_final_challenge_cost", lambda total_timesteps: 1)  # priced short
+    before = model.genetic_updates
+    result = model.play_final_challenge(model.num_timesteps + 1_000)
+    assert not result.crowned and result.n_steps > 1
+    assert model.genetic_updates - before == result.n_steps
+
+
 def test_with_the_best_in_history_rule_there_is_no_agent_challenge():
     model = bandit_model(champion_eval_episodes=0)
     model.learn(300)

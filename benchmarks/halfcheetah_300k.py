@@ -11,6 +11,7 @@ SB3's 1M buffer, learning_starts 10k, batch 256, lr 1e-3, one env; Gaussian nois
 The hybrids' search (issue 52) runs the same settings at a shorter budget, one variant of the mechanisms at a time::
 
     python benchmarks/halfcheetah_300k.py run --variant XTD3_fed --seeds 0 1 --budget 100000
+    python benchmarks/halfcheetah_300k.py run --variant XTD3_horizon_g0 --seeds 1 --budget 100000  # learner's data
 
 A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
 continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 25k env
@@ -54,6 +55,11 @@ MARGIN = dict(SHARE, pull_margin=1.0)
 GROWN = dict(MARGIN, guided_steps_per_step=0.1)
 HORIZON = dict(SHARE, fitness_horizon=200)  # ERL-Re2's fitness: 200 steps, then the critic
 ALL = dict(GROWN, fitness_horizon=200)
+# Where the learner's data differs from TD3's, one difference removed at a time from HORIZON: no population
+# transitions in its batches, no episodic memory, or one explorer at TD3's noise (settings over HYBRID).
+NO_GENETIC = dict(HORIZON, genetic_fraction=0.0)
+NO_EPISODIC = dict(HORIZON, episodic_fraction=0.0)
+ONE_EXPLORER = dict(HYBRID, n_explorers=1)
 # variant: (algorithm, settings over ZOO_HALFCHEETAH, constructor arguments)
 VARIANTS: dict[str, tuple[str, dict, dict]] = {
     "TD3": ("TD3", {}, {}),
@@ -69,8 +75,11 @@ VARIANTS: dict[str, tuple[str, dict, dict]] = {
             ("_grown", GROWN),
             ("_horizon", HORIZON),
             ("_all", ALL),
+            ("_horizon_g0", NO_GENETIC),
+            ("_horizon_e0", NO_EPISODIC),
         )
     },
+    **{f"{algorithm}_horizon_1x": (algorithm, ONE_EXPLORER, HORIZON) for algorithm in ("XTD3", "XDDPG")},
 }
 
 

@@ -130,7 +130,7 @@ def test_the_crowned_agent_is_the_actor_learn_ends_with(model_class):
     challenge = model.final_challenge
     assert challenge.crowned and challenge.timesteps < model.num_timesteps  # explorer steps followed it
     assert th.equal(model.champion_state.params, actor_to_vector(model.actor))
-    assert model.genetic_updates == sum(r.n_steps for r in challenge.held_out) > 0  # one-step episodes: priced exactly
+    assert model.genetic_updates == challenge.n_steps > 0  # one-step episodes: priced exactly
 
 
 @pytest.mark.parametrize("model_class", [XDDPG, XTD3])

@@ -70,7 +70,7 @@ def minimum_timesteps(model: XDDPG) -> int | None:
     cost, length = model.budget.expected_generation_cost(), episode_step_limit(model.env)
     if cost is None or length is None:
         return None
-    needed = model.generation_interval + cost
+    needed = model.first_generation_wait + model.generation_interval + cost
     priced = StepBudget()
     priced.setup(model.budget.settings, model.champion_state, model.budget.n_final_challengers, length)
     priced.longest_episode = length

@@ -58,3 +58,30 @@ def test_a_run_logs_its_share_and_keeps_it_through_save_and_load(tmp_path):
 def test_ga_share_bounds_are_checked(overrides, match):
     with pytest.raises(ValueError, match=match):
         bandit_model(XDDPG, **overrides)
+
+
+@pytest.mark.parametrize("model_class", [XDDPG, XTD3])
+def test_a_shares_first_generation_comes_one_interval_after_learning_starts_with_the_learner_trained(model_class):
+    firsts = {}
+    for bounds in (None, (0.1, 0.5)):
+        model = bandit_model(model_class, ga_share_bounds=bounds, learning_starts=200)
+        seen = []
+        run = model.run_scheduled_generation
+        model.run_scheduled_generation = lambda seen=seen, run=run, model=model: (
+            seen.append((model.explorer_timesteps, model._n_updates)),
+            run(),
+        )[1]
+        model.learn(400)
+        firsts[bounds] = seen[0]
+    assert firsts[None] == (50, 0)  # a fixed interval counts from the start: the learner has not trained yet
+    explorer, updates = firsts[(0.1, 0.5)]
+    assert explorer == 250 and updates > 40  # a share follows a learner that trains: its interval counts from 200
+
+
+def test_a_budget_too_short_for_a_shares_first_generation_says_it_waits_for_learning_starts():
+    model = bandit_model(XDDPG, ga_share_bounds=(0.1, 0.5), learning_starts=200)
+    model.learn(240)
+    assert model.generation == 0
+    reason = model.no_champion_reason()
+    assert "generations come every 50 explorer steps, the first after 200 more" in reason
+    assert "so a budget of about 264 would hold one" in reason  # 200 + 50 + one generation's 14 steps

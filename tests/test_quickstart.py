@@ -69,8 +69,9 @@ def test_a_budget_below_what_the_budget_rule_needs_for_a_champion_is_refused_nam
     assert "error: --timesteps must be at least 9600 on Pendulum-v1: generation_freq=5000 explorer steps" in error
 
 
-@pytest.mark.parametrize("champion_budget", [0.1, 1.0])  # 1.0: the final challenge keeps steps aside at the floor
-def test_the_floor_is_the_smallest_budget_whose_first_generation_runs(champion_budget):
+# 1.0: the final challenge keeps steps aside at the floor; a share waits for learning_starts
+@pytest.mark.parametrize(("champion_budget", "ga_share_bounds"), [(0.1, None), (1.0, None), (0.1, (0.1, 0.5))])
+def test_the_floor_is_the_smallest_budget_whose_first_generation_runs(champion_budget, ga_share_bounds):
     import gymnasium as gym
     from conftest import tiny_kwargs
 
@@ -78,6 +79,7 @@ def test_the_floor_is_the_smallest_budget_whose_first_generation_runs(champion_b
 
     def model():
         kwargs = tiny_kwargs(XDDPG, evaluator="in_process", champion_budget=champion_budget)
+        kwargs.update(ga_share_bounds=ga_share_bounds)
         return XDDPG("MlpPolicy", gym.make("Pendulum-v1", max_episode_steps=20), **kwargs)
 
     floor = quickstart.minimum_timesteps(model())

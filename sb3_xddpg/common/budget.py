@@ -144,9 +144,10 @@ class StepBudget:
         length = float(np.mean(lengths)) if lengths else self.step_limit
         return first_generation_cost(length, self.episodes_per_generation)
 
-    def first_generation_hint(self, interval: int | None) -> str:
+    def first_generation_hint(self, interval: int | None, wait: int = 0) -> str:
         """
         :param interval: The explorer steps between generations (None: a GA's, which has none)
+        :param wait: The explorer steps before the first interval counts (``learning_starts`` under a share)
         :return: What budget a first generation needs, as the end of a sentence
         """
         cost = self.expected_generation_cost()
@@ -154,10 +155,11 @@ class StepBudget:
             if cost is None:
                 return ": the cost of a generation is unknown (the env's episodes have no TimeLimit)"
             return f": a generation with its held-out episodes costs about {cost} env steps"
-        every = f"generations come every {interval} explorer steps"
+        every = f"generations come every {interval} explorer steps" + (f", the first after {wait} more" if wait else "")
         if cost is None:
             return f": {every}, and none starts while its cost is unknown (the env's episodes have no TimeLimit)"
-        return f": {every} and one costs about {cost} env steps, so a budget of about {interval + cost} would hold one"
+        needed = wait + interval + cost
+        return f": {every} and one costs about {cost} env steps, so a budget of about {needed} would hold one"
 
     @property
     def episodes_per_generation(self) -> int:

@@ -58,8 +58,9 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
     :param generation_freq: Explorer steps (summed over explorers) between two generations, or before the second (>= 1)
     :param generation_freq_bounds: ``(low, high)`` explorer steps between generations, for an interval that doubles
         while the injected actor is among the fittest and halves otherwise; None: a fixed ``generation_freq``
-    :param ga_share_bounds: ``(low, high)`` in (0, 1): the population's share of env steps, from ``high``, halves while
-        the injected actor is among the fittest, doubles otherwise (``ga/share``); None: no share rule
+    :param ga_share_bounds: ``(low, high)`` in (0, 1): the population's share of env steps, from ``high`` (the first
+        generation ``generation_freq`` explorer steps after ``learning_starts``), halves while the injected actor is
+        among the fittest, doubles otherwise (``ga/share``); None: no share rule
     :param genetic_updates_per_step: Gradient steps per environment step of a generation (>= 0; ERL's rule is 1)
     :param genetic_buffer_size: Capacity of the genetic memory (None: ``buffer_size``; 0 disables it)
     :param genetic_fraction: Fraction of each batch from the genetic memory, in [0, 1]
@@ -258,7 +259,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             self._fold_in_generation()
         self._after_final_challenge = False
         if reset_num_timesteps:
-            self.explorer_timesteps_at_last_generation = 0
+            self.explorer_timesteps_at_last_generation = self.first_generation_wait
         envs_reset = reset_num_timesteps or self._last_obs is None
         # The generations join the user's callbacks, after them (see GenerationCallback).
         callbacks = [c for c in (as_callback(callback), GenerationCallback()) if c is not None]
@@ -332,8 +333,14 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
             return self.individual(actor_to_vector(self.actor))
         return super().champion
 
+    @property
+    def first_generation_wait(self) -> int:
+        """Explorer steps before a fresh ``learn``'s first interval counts: ``learning_starts`` under a share (it
+        follows a learner that trains), else 0."""
+        return self.learning_starts if self.ga_share is not None else 0
+
     def _first_generation_budget(self) -> str:
-        return self.budget.first_generation_hint(self.generation_interval)
+        return self.budget.first_generation_hint(self.generation_interval, self.first_generation_wait)
 
     def play_final_challenge(self, total_timesteps: int) -> FinalChallenge:
         """The final challenge, played after the updates its held-out steps earn; a crowned agent trains no more in learn.
@@ -435,14 +442,7 @@ class XTD3(EvolutionaryAlgorithm, AETD3):
         :raises ValueError: naming ``total_timesteps``, or a setting changed to a value construction would refuse
         """
         total_timesteps = self._start_learn(total_timesteps)
-        super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+        super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
         if self._pending_generation is not None:
             self._fold_in_generation()  # learn() returns with every submitted generation applied
         self._after_final_challenge = False

@@ -12,6 +12,7 @@ The hybrids' search (issue 52) runs the same settings at a shorter budget, one v
 
     python benchmarks/halfcheetah_300k.py run --variant XTD3_fed --seeds 0 1 --budget 100000
     python benchmarks/halfcheetah_300k.py run --variant XTD3_horizon_g0 --seeds 1 --budget 100000  # learner's data
+    python benchmarks/halfcheetah_300k.py run --variant XTD3_wait_g0 --seeds 1 --budget 100000  # the share waits
 
 A run writes a checkpoint every 50k env steps (``checkpoint/`` in its folder, ignored by git): the same command
 continues a stopped run from its last one. Each run writes ``curve.csv`` (10 noise-free episodes every 25k env
@@ -80,6 +81,10 @@ VARIANTS: dict[str, tuple[str, dict, dict]] = {
         )
     },
     **{f"{algorithm}_horizon_1x": (algorithm, ONE_EXPLORER, HORIZON) for algorithm in ("XTD3", "XDDPG")},
+    # HORIZON and NO_GENETIC again, run at 4fb0142 or later, where a share's first generation waits for
+    # learning_starts (a new name, so that their folders hold no runs of the schedule before)
+    **{f"{algorithm}_wait": (algorithm, HYBRID, HORIZON) for algorithm in ("XTD3", "XDDPG")},
+    **{f"{algorithm}_wait_g0": (algorithm, HYBRID, NO_GENETIC) for algorithm in ("XTD3", "XDDPG")},
 }
 
 

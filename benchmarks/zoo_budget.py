@@ -15,6 +15,7 @@ skipped, an unfinished one continues from its last checkpoint, written every 50k
     python benchmarks/zoo_budget.py run --variant XDDPG_bridges --seeds 0 1 2 3 4  # with the bridges (defaults)
     python benchmarks/zoo_budget.py run --variant XTD3_bridges --seeds 0 1
     python benchmarks/zoo_budget.py run --variant XDDPG_fed_100k --seeds 0 1  # the HalfCheetah issue's search
+    python benchmarks/zoo_budget.py run --variant XDDPG_wait_g0_100k --seeds 0 1  # its share that waits
     python benchmarks/zoo_budget.py report                                # table (markdown) and figure
 
 Each run writes ``curve.csv`` (10 noise-free episodes of the agent and, for X-DDPG, of ``model.champion`` every
@@ -30,7 +31,7 @@ import json
 import os
 
 import numpy as np
-from halfcheetah_300k import ALL, FED, GROWN, HORIZON, MARGIN, SHARE  # the HalfCheetah issue's mechanisms
+from halfcheetah_300k import ALL, FED, GROWN, HORIZON, MARGIN, NO_GENETIC, SHARE  # the HalfCheetah issue's mechanisms
 from records import learning_curves, save_curve_figure
 from swimmer_1m import ADAPTIVE_KWARGS, BRIDGED_KWARGS, GA_06, HYBRID_06_KWARGS, NO_BRIDGES  # written out once for both envs
 
@@ -112,6 +113,9 @@ VARIANTS = {
             ("_grown", GROWN),
             ("_horizon", HORIZON),
             ("_all", ALL),
+            # run at 4fb0142 or later, where a share's first generation waits for learning_starts
+            ("_wait", HORIZON),
+            ("_wait_g0", NO_GENETIC),
         )
     },
 }

@@ -200,7 +200,8 @@ OTHER_STAGES = {
         "LunarLanderContinuous-v3_g0.5", "LunarLanderContinuous-v3_g1", "Swimmer-v5_g0", "Swimmer-v5_g1",
     )},
     "study_halfcheetah_300k/HalfCheetah-v5": "0.6.0.dev0+ffde789",
-    **{f"study_halfcheetah_300k/HalfCheetah-v5_XTD3_{variant}_100k": "0.6.0.dev0+ffde789" for variant in ("all", "horizon")},
+    **{f"study_halfcheetah_300k/HalfCheetah-v5_XTD3_{variant}_100k": "0.6.0.dev0+ffde789"
+       for variant in ("all", "horizon", "horizon_g0", "horizon_1x")},
     "study_300k/LunarLanderContinuous-v3_horizon_100k": "0.6.0.dev0+ffde789",
 }  # fmt: skip
 """The stage of every other published folder (under ``docs/``), for ``rerun --as-of``."""

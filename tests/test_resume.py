@@ -138,8 +138,8 @@ def read_rows(path: str) -> list[dict]:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "algorithm, extra",
-    [("GA", {}), ("XDDPG", {}), ("XDDPG", BRIDGES), ("DDPG", {})],
-    ids=["GA", "XDDPG", "XDDPG_bridges", "DDPG"],
+    [("GA", {}), ("XDDPG", {}), ("XDDPG", BRIDGES), ("XTD3", {}), ("DDPG", {})],
+    ids=["GA", "XDDPG", "XDDPG_bridges", "XTD3", "DDPG"],
 )
 def test_a_killed_study_run_continues_from_its_checkpoint(tmp_path, algorithm, extra):
     from sb3_xddpg.study.runner import StudyConfig, run_study

@@ -86,7 +86,7 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         if self.env is not None:
             self._population_env_factory()  # fail here, not at the first generation
         champion_generation = upgrade_saved_attributes(vars(self))
-        template = self.new_actor()
+        template = cast(ActorMaker, self.policy).make_actor()  # drawn, as the initial population's stream has been
         search = vars(self).get("search") or GeneticSearch(self.seed)
         budget = vars(self).get("budget") or StepBudget()
 
@@ -159,9 +159,11 @@ class EvolutionaryAlgorithm(SearchViews, BaseAlgorithm):
         super().save(path, exclude, include)
 
     def new_actor(self) -> Actor:
-        """:return: A new actor of the architecture every individual has (both SB3's TD3Policy and GAPolicy make one)."""
-        policy = cast(ActorMaker, self.policy)  # SB3 types it as a BasePolicy
-        return policy.make_actor()
+        """:return: A new actor of the architecture every individual has (both SB3's TD3Policy and GAPolicy make one),
+        for parameters to be copied into: built without drawing from torch's global generator, so that when one is
+        built (an evaluator's, at its first generation after ``load``) does not change the run's random numbers"""
+        with th.random.fork_rng(devices=[]):
+            return cast(ActorMaker, self.policy).make_actor()  # SB3 types the policy as a BasePolicy
 
     def _population_env_factory(self) -> EnvFactory:
         """:return: How to make the population's envs (:func:`~.checked_population_env_factory`)"""

@@ -201,7 +201,7 @@ OTHER_STAGES = {
     )},
     "study_halfcheetah_300k/HalfCheetah-v5": "0.6.0.dev0+ffde789",
     **{f"study_halfcheetah_300k/HalfCheetah-v5_XTD3_{variant}_100k": "0.6.0.dev0+ffde789"
-       for variant in ("all", "horizon", "horizon_g0", "horizon_1x")},
+       for variant in ("all", "horizon", "horizon_g0", "horizon_1x", "wait_g0")},
     "study_300k/LunarLanderContinuous-v3_horizon_100k": "0.6.0.dev0+ffde789",
 }  # fmt: skip
 """The stage of every other published folder (under ``docs/``), for ``rerun --as-of``."""

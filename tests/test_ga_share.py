@@ -66,11 +66,12 @@ def test_a_shares_first_generation_comes_one_interval_after_learning_starts_with
     for bounds in (None, (0.1, 0.5)):
         model = bandit_model(model_class, ga_share_bounds=bounds, learning_starts=200)
         seen = []
-        run = model.run_scheduled_generation
-        model.run_scheduled_generation = lambda seen=seen, run=run, model=model: (
-            seen.append((model.explorer_timesteps, model._n_updates)),
-            run(),
-        )[1]
+
+        def recorded(model=model, run=model.run_scheduled_generation, seen=seen):
+            seen.append((model.explorer_timesteps, model._n_updates))  # when it runs, and what the learner had
+            return run()
+
+        model.run_scheduled_generation = recorded
         model.learn(400)
         firsts[bounds] = seen[0]
     assert firsts[None] == (50, 0)  # a fixed interval counts from the start: the learner has not trained yet
